@@ -1,0 +1,1 @@
+"""Constrained control allocation, pose control and the MAVLink bridge."""

@@ -1,0 +1,27 @@
+"""ament_python package modular_vtol_allocator; built by colcon or installed by pip."""
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'modular_vtol_allocator'
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='modular-vtol developers',
+    maintainer_email='dev@modular-vtol.org',
+    description='Constrained control allocation, pose controller and MAVLink bridge for modular ducted-fan aerial robots.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'allocator_node = modular_vtol_allocator.allocator_node:main',
+            'controller_node = modular_vtol_allocator.controller_node:main',
+            'mavlink_bridge = modular_vtol_allocator.mavlink.bridge_node:main',
+        ],
+    },
+)

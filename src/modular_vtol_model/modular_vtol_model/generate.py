@@ -1,0 +1,35 @@
+"""Standard formations: rings (planar, eq. 18 generalised) and vertical stacks (eq. 16)."""
+from __future__ import annotations
+
+import numpy as np
+
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.module import ModuleParams
+from modular_vtol_model.vehicle import Vehicle
+
+#: The prototype module of Section V-A (d = 0.1 m assumed, see model-notes.md).
+PROTOTYPE_MODULE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
+
+
+def ring(module: ModuleParams, n_modules: int, radius: float, first_yaw: float = 0.0) -> Vehicle:
+    """N modules evenly spaced on a horizontal circle, x axes at the centre.
+
+    N = 2 is eq. (17) and N = 3 is eq. (18); N = 1 is a single module at the centre.
+    """
+    if n_modules < 1:
+        raise ModelError('a ring needs at least one module')
+    if n_modules > 1 and radius <= 0:
+        raise ModelError('a ring of more than one module needs radius > 0')
+    psi = first_yaw + 2 * np.pi * np.arange(n_modules) / n_modules
+    r = np.full(n_modules, radius if n_modules > 1 else 0.0)
+    return Vehicle.from_formation(module, psi, r, np.zeros(n_modules), name=f'ring{n_modules}')
+
+
+def stack(module: ModuleParams, n_modules: int, spacing: float) -> Vehicle:
+    """N modules on one vertical axis, ``spacing`` apart, centred on the centroid (eq. 16)."""
+    if n_modules < 1:
+        raise ModelError('a stack needs at least one module')
+    if n_modules > 1 and spacing <= 0:
+        raise ModelError('a stack of more than one module needs spacing > 0')
+    h = spacing * ((n_modules - 1) / 2 - np.arange(n_modules))
+    return Vehicle.from_formation(module, np.zeros(n_modules), np.zeros(n_modules), h, name=f'stack{n_modules}')

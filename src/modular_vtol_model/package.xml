@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>modular_vtol_model</name>
+  <version>0.1.0</version>
+  <description>Vehicle model of modular ducted-fan aerial robots: effectiveness matrices, rank analysis, attainable sets, hover feasibility (pure Python, no ROS).</description>
+  <maintainer email="dev@modular-vtol.org">modular-vtol developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Simulator, bag tools, graph runner and the ``modular-vtol`` command line."""

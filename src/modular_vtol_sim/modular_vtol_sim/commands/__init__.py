@@ -1,0 +1,12 @@
+"""Subcommands of ``modular-vtol``, one module each.
+
+A command module defines ``register(subparsers)``, which adds its parser and sets
+``handler`` to a function ``(args) -> int``. Modules are imported on every start, so
+their top level imports only light modules; heavy ones (rclpy, matplotlib) are
+imported inside the handler.
+"""
+from __future__ import annotations
+
+
+class CommandError(Exception):
+    """A user error found by a command (bad argument combination, unreadable input)."""

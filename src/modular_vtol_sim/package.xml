@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>modular_vtol_sim</name>
+  <version>0.1.0</version>
+  <description>Rigid-body SE(3) simulator of the modular vehicle, bag recorder and player, graph runner and the modular-vtol command line.</description>
+  <maintainer email="dev@modular-vtol.org">modular-vtol developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>modular_vtol_model</exec_depend>
+  <exec_depend>modular_vtol_allocator</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- From PyPI (no rosdep key on Jazzy): rosbags; see requirements.txt -->
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,29 @@
+"""ament_python package modular_vtol_sim; built by colcon or installed by pip."""
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'modular_vtol_sim'
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='modular-vtol developers',
+    maintainer_email='dev@modular-vtol.org',
+    description='SE(3) simulator, bag tools, graph runner and the modular-vtol command line.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim_node = modular_vtol_sim.sim_node:main',
+            'recorder_node = modular_vtol_sim.recorder_node:main',
+            'player_node = modular_vtol_sim.player_node:main',
+            'mavlink_vehicle = modular_vtol_sim.mavlink_vehicle_node:main',
+            'modular-vtol = modular_vtol_sim.cli:main',
+        ],
+    },
+)
