@@ -7,10 +7,9 @@ centre of mass, in the body FRD frame. ``G_tau`` is the restored form of
 model-notes.md (the text of the paper shows two stray rows).
 
 Module i of Definition 1 sits at ``-R_psi_i [r_i, 0, h_i]`` from the centre of mass,
-with its x axis pointing at the formation's z axis. ``vane_offset`` (delta_i, rad)
-generalises this to a module whose vanes are yawed by delta_i from that convention
-(it happens when a payload moves the centre of mass sideways); delta_i = 0 is the
-paper's case.
+with its x axis pointing at the formation's z axis (:func:`fa_matrix`). A vehicle
+builds its matrix from the module positions and yaws (:func:`fa_matrix_at`), which
+is the same matrix and also holds when a payload moves the centre of mass sideways.
 
 >>> import numpy as np
 >>> B = fa_matrix(psi=[0.0, -2 * np.pi / 3, 2 * np.pi / 3], r=[0.7] * 3, h=[0.0] * 3, d=0.1)
@@ -66,55 +65,47 @@ def torque_map(r: float, h: float, d: float) -> NDArray[np.float64]:
     )
 
 
-def vane_rotation(delta: float) -> NDArray[np.float64]:
-    """Map from a module's own [T, Fx, Fy, tau_z] to the Definition-1 frame, shape (4, 4).
+def torque_map_at(q: ArrayLike, d: float) -> NDArray[np.float64]:
+    """G_tau for a module whose centre of mass is at ``q`` (module frame, relative to the
+    formation's centre of mass), shape (3, 4). ``torque_map(r, h, d)`` is the case
+    ``q = [-r, 0, -h]`` of Definition 1; this form also covers a module whose x axis does
+    not point at the formation's z axis (an off-axis payload moved the centre of mass).
 
-    Identity for delta = 0 (the paper's convention).
+    Columns: thrust ``-T e3`` at q, vane forces ``[Fx, Fy, 0]`` at ``q + d e3``, ``tau_z e3``.
     """
-    c, s = np.cos(delta), np.sin(delta)
+    x, y, z = (float(c) for c in np.asarray(q, dtype=float))
+    zp = z + d
     return np.array(
         [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, c, -s, 0.0],
-            [0.0, s, c, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
+            [-y, 0.0, -zp, 0.0],
+            [x, zp, 0.0, 0.0],
+            [0.0, -y, x, 1.0],
         ]
     )
 
 
-def module_blocks(
-    psi: ArrayLike,
-    r: ArrayLike,
-    h: ArrayLike,
-    d: float,
-    vane_offset: ArrayLike | None = None,
-) -> NDArray[np.float64]:
-    """Per-module blocks ``[R_psi G_f; R_psi G_tau(r, h)] D(delta)`` of B_FA, shape (N, 6, 4)."""
+def fa_matrix(psi: ArrayLike, r: ArrayLike, h: ArrayLike, d: float) -> NDArray[np.float64]:
+    """B_FA = [B_f; B_tau] of Definition 1 (eqs. 7, 8, 10), shape (6, 4N)."""
     psi_a, r_a, h_a = (np.atleast_1d(np.asarray(x, dtype=float)) for x in (psi, r, h))
     if not (psi_a.shape == r_a.shape == h_a.shape) or psi_a.ndim != 1:
         raise ValueError('psi, r and h must be 1-D sequences of the same length')
-    offsets = (
-        np.zeros_like(psi_a) if vane_offset is None else np.atleast_1d(np.asarray(vane_offset, dtype=float))
-    )
-    blocks = np.empty((psi_a.size, 6, 4))
-    for i, (psi_i, r_i, h_i, delta_i) in enumerate(zip(psi_a, r_a, h_a, offsets)):
-        rot = yaw_rotation(psi_i)
-        vanes = vane_rotation(delta_i)
-        blocks[i, :3] = rot @ FORCE_MAP @ vanes
-        blocks[i, 3:] = rot @ torque_map(r_i, h_i, d) @ vanes
-    return blocks
+    blocks = [
+        np.vstack([yaw_rotation(p) @ FORCE_MAP, yaw_rotation(p) @ torque_map(ri, hi, d)])
+        for p, ri, hi in zip(psi_a, r_a, h_a)
+    ]
+    return np.hstack(blocks)
 
 
-def fa_matrix(
-    psi: ArrayLike,
-    r: ArrayLike,
-    h: ArrayLike,
-    d: float,
-    vane_offset: ArrayLike | None = None,
-) -> NDArray[np.float64]:
-    """B_FA = [B_f; B_tau] (eqs. 7, 8, 10), shape (6, 4N)."""
-    blocks = module_blocks(psi, r, h, d, vane_offset)
-    return np.concatenate(list(blocks), axis=1)
+def fa_matrix_at(positions: ArrayLike, yaws: ArrayLike, d: float) -> NDArray[np.float64]:
+    """B_FA from module positions about the centre of mass (N, 3, body FRD) and module yaws
+    (N,), shape (6, 4N). Equal to :func:`fa_matrix` when the modules follow Definition 1."""
+    positions_a = np.asarray(positions, dtype=float).reshape(-1, 3)
+    yaws_a = np.asarray(yaws, dtype=float).reshape(-1)
+    blocks = []
+    for p, yaw in zip(positions_a, yaws_a):
+        rot = yaw_rotation(yaw)
+        blocks.append(np.vstack([rot @ FORCE_MAP, rot @ torque_map_at(rot.T @ p, d)]))
+    return np.hstack(blocks)
 
 
 def force_matrix_from_fa(b_fa: NDArray[np.float64]) -> NDArray[np.float64]:

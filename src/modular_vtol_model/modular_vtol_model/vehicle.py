@@ -12,7 +12,7 @@ included, so adding a payload recomputes r_i, h_i and psi_i as the paper does.
 >>> stack.ranks()
 (6, 4)
 >>> heavy = stack.with_payload(Payload(mass=3.0, position=np.array([0.0, 0.0, 0.5])))
->>> round(heavy.center_of_mass[2], 4), heavy.formation.h.round(4).tolist()
+>>> round(float(heavy.center_of_mass[2]), 4), heavy.formation.h.round(4).tolist()
 (0.25, [0.95, -0.45])
 """
 from __future__ import annotations
@@ -48,11 +48,11 @@ class Payload:
 
 @dataclass(frozen=True, eq=False)
 class Formation:
-    """Definition 1 about the centre of mass: psi_i, r_i, h_i (each (N,)) and vane yaw offsets.
+    """Definition 1 about the centre of mass: psi_i, r_i, h_i (each (N,), rad, m, m).
 
-    ``vane_offset`` is zero in the paper's convention; it is non-zero only when an
-    off-axis payload moves the centre of mass so that a module's x axis no longer
-    points at the formation's z axis.
+    ``vane_offset`` (N,) is each module's yaw minus psi_i (rad): zero in the paper's
+    convention, non-zero when an off-axis payload moved the centre of mass so that a
+    module's x axis no longer points at the formation's z axis.
     """
 
     psi: NDArray[np.float64]
@@ -194,8 +194,7 @@ class Vehicle:
     @cached_property
     def fa_matrix(self) -> NDArray[np.float64]:
         """B_FA (eqs. 7, 8, 10), shape (6, 4N)."""
-        f = self.formation
-        return effectiveness.fa_matrix(f.psi, f.r, f.h, self.module.cop_offset, f.vane_offset)
+        return effectiveness.fa_matrix_at(self.positions_about_com, self.yaws, self.module.cop_offset)
 
     @property
     def force_matrix(self) -> NDArray[np.float64]:
