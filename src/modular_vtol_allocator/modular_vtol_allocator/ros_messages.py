@@ -6,12 +6,11 @@ paper's frames (world NED, body FRD). The math is :mod:`modular_vtol_model.frame
 
 Invalid messages (NaN/Inf, unknown frame, wrong size) raise :class:`MessageError`
 with the reason, for the node to count, log and report on diagnostics.
+States are :class:`modular_vtol_model.state.RigidBodyState` (re-exported here).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -20,6 +19,7 @@ from numpy.typing import NDArray
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from modular_vtol_model import frames
+from modular_vtol_model.state import RigidBodyState
 
 #: Default REP-103 frame ids.
 BODY_FRAME = 'base_link'
@@ -31,25 +31,15 @@ ACTUATORS_LABEL = 'thrust,vane_x,vane_y,vane_z'
 ACTUATORS_PER_MODULE = 4
 
 
+__all__ = [
+    'RigidBodyState', 'MessageError', 'wrench_from_msg', 'wrench_to_msg', 'module_commands_to_msg',
+    'module_commands_from_msg', 'odometry_to_msg', 'odometry_from_msg', 'pose_from_msg', 'pose_to_msg',
+    'stamp_to_seconds', 'seconds_to_stamp', 'body_frame_is_frd', 'world_frame_is_ned',
+]
+
+
 class MessageError(ValueError):
     """A message that must not reach the core (non-finite, unknown frame, wrong size)."""
-
-
-@dataclass(frozen=True, eq=False)
-class RigidBodyState:
-    """A pose and twist in the paper's frames.
-
-    Attributes:
-        position: (3,) world NED (m).
-        velocity: (3,) world NED (m/s).
-        rotation: (3, 3) body FRD -> world NED.
-        angular_velocity: (3,) body FRD (rad/s).
-    """
-
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    rotation: NDArray[np.float64]
-    angular_velocity: NDArray[np.float64]
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -157,7 +147,7 @@ def odometry_to_msg(
         rotation = frames.NED_ENU @ rotation
     if not frd:
         rotation = rotation @ frames.FRD_FLU
-    body_velocity = rotation_body_velocity(state)
+    body_velocity = state.body_velocity()
     linear = body_velocity if frd else frames.frd_to_flu(body_velocity)
     angular = state.angular_velocity if frd else frames.frd_to_flu(state.angular_velocity)
     for name, values in (('position', position), ('velocity', linear), ('rate', angular), ('attitude', rotation)):
@@ -174,11 +164,6 @@ def odometry_to_msg(
     tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in linear)
     tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in angular)
     return msg
-
-
-def rotation_body_velocity(state: RigidBodyState) -> NDArray[np.float64]:
-    """World NED velocity expressed in body FRD, R^T v, (3,)."""
-    return np.asarray(state.rotation, dtype=float).T @ np.asarray(state.velocity, dtype=float)
 
 
 def odometry_from_msg(

@@ -6,10 +6,9 @@ along -z), world NED (gravity is ``+g e3``). ROS conversions live in
 
 Typical use::
 
-    >>> from modular_vtol_model import load_vehicle
-    >>> vehicle = load_vehicle('config/vehicles/planar3.yaml')    # doctest: +SKIP
-    >>> vehicle.ranks()                                            # doctest: +SKIP
-    (6, 4)
+    from modular_vtol_model import load_vehicle
+    vehicle = load_vehicle('config/vehicles/planar3.yaml')
+    vehicle.ranks()          # (6, 4): rank B_FA, rank B_VT, conditions (12)-(13)
 """
 from modular_vtol_model.config import load_vehicle, vehicle_from_mapping
 from modular_vtol_model.errors import ConfigError, ModelError

@@ -1,0 +1,86 @@
+"""Message conversions at the ROS boundary: REP-103 on topics, paper frames inside."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from scipy.spatial.transform import Rotation
+
+from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_model.state import RigidBodyState
+
+STAMP = rm.seconds_to_stamp(12.25)
+ATTITUDE = Rotation.from_euler('xyz', [0.3, -0.2, 1.1]).as_matrix()
+STATE = RigidBodyState(
+    position=np.array([1.0, 2.0, -3.0]),        # 3 m up in NED
+    velocity=np.array([0.5, -0.2, 0.1]),
+    rotation=ATTITUDE,
+    angular_velocity=np.array([0.1, 0.2, 0.3]),
+)
+
+
+@pytest.mark.parametrize(
+    ('world', 'body'), [('odom', 'base_link'), ('odom_ned', 'base_link_frd'), ('odom', 'base_link_frd'), ('odom_ned', 'base_link')]
+)
+def test_odometry_round_trip_in_every_convention(world, body):
+    msg = rm.odometry_to_msg(STATE, STAMP, world, body)
+    back = rm.odometry_from_msg(msg, 'odom', 'base_link')
+    np.testing.assert_allclose(back.position, STATE.position, atol=1e-12)
+    np.testing.assert_allclose(back.velocity, STATE.velocity, atol=1e-12)
+    np.testing.assert_allclose(back.rotation, STATE.rotation, atol=1e-12)
+    np.testing.assert_allclose(back.angular_velocity, STATE.angular_velocity, atol=1e-12)
+
+
+def test_odometry_is_rep103_enu_flu():
+    level = RigidBodyState.at_rest(np.array([1.0, 2.0, -3.0]))
+    msg = rm.odometry_to_msg(level, STAMP)
+    p = msg.pose.pose.position
+    assert (p.x, p.y, p.z) == (2.0, 1.0, 3.0)  # east, north, up
+    # Level with the nose north: FLU in ENU is a +90 deg yaw.
+    q = msg.pose.pose.orientation
+    assert q.z == pytest.approx(math.sin(math.pi / 4)) and q.w == pytest.approx(math.cos(math.pi / 4))
+    assert msg.header.frame_id == 'odom' and msg.child_frame_id == 'base_link'
+    assert rm.stamp_to_seconds(msg.header.stamp) == pytest.approx(12.25)
+
+
+def test_wrench_frames_and_rejections():
+    frd = np.array([1.0, 2.0, -30.0, 0.1, 0.2, 0.3])
+    msg = rm.wrench_to_msg(frd, STAMP, 'base_link')
+    assert msg.wrench.force.z == 30.0 and msg.wrench.force.y == -2.0  # FLU: thrust up is +z
+    np.testing.assert_allclose(rm.wrench_from_msg(msg), frd)
+    np.testing.assert_allclose(rm.wrench_from_msg(rm.wrench_to_msg(frd, STAMP, 'base_link_frd')), frd)
+    other = rm.wrench_to_msg(frd, STAMP, 'map')
+    with pytest.raises(rm.MessageError, match="frame 'map'"):
+        rm.wrench_from_msg(other)
+    bad = WrenchStamped()
+    bad.header.frame_id = 'base_link'
+    bad.wrench.torque.y = math.nan
+    with pytest.raises(rm.MessageError, match='NaN'):
+        rm.wrench_from_msg(bad)
+    with pytest.raises(rm.MessageError, match='NaN'):
+        rm.wrench_to_msg(np.array([0, 0, math.inf, 0, 0, 0]), STAMP)
+
+
+def test_module_commands_layout_and_checks():
+    commands = np.arange(12.0).reshape(3, 4)
+    msg = rm.module_commands_to_msg(commands)
+    assert [d.label for d in msg.layout.dim] == ['modules', 'thrust,vane_x,vane_y,vane_z']
+    assert [d.size for d in msg.layout.dim] == [3, 4] and [d.stride for d in msg.layout.dim] == [12, 4]
+    np.testing.assert_array_equal(rm.module_commands_from_msg(msg, 3), commands)
+    with pytest.raises(rm.MessageError, match='expected 2 x 4'):
+        rm.module_commands_from_msg(msg, 2)
+    with pytest.raises(rm.MessageError, match='NaN'):
+        rm.module_commands_to_msg(np.full((1, 4), np.nan))
+
+
+def test_pose_round_trip_and_zero_quaternion():
+    msg = rm.pose_to_msg(STATE.position, ATTITUDE, STAMP)
+    position, rotation = rm.pose_from_msg(msg)
+    np.testing.assert_allclose(position, STATE.position, atol=1e-12)
+    np.testing.assert_allclose(rotation, ATTITUDE, atol=1e-12)
+    msg.pose.orientation.w = 0.0
+    msg.pose.orientation.x = msg.pose.orientation.y = msg.pose.orientation.z = 0.0
+    with pytest.raises(rm.MessageError, match='quaternion'):
+        rm.pose_from_msg(msg)
