@@ -10,6 +10,8 @@
   <exec_depend>modular_vtol_model</exec_depend>
   <exec_depend>modular_vtol_allocator</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -1,4 +1,6 @@
 """ament_python package modular_vtol_sim; built by colcon or installed by pip."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'modular_vtol_sim'
@@ -10,6 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,0 +1,67 @@
+"""``modular-vtol run CONFIG``: the closed loop as separate node processes (sim, controller,
+allocator, optionally the recorder), the way ``ros2 launch`` would start them."""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from modular_vtol_model.config import load_vehicle
+from modular_vtol_sim.cli_common import print_json
+from modular_vtol_sim.commands import CommandError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``run`` subcommand."""
+    parser = subparsers.add_parser('run', help='run sim, controller and allocator nodes as a ROS 2 graph')
+    parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
+    parser.add_argument('--duration', type=float, default=10.0, metavar='S', help='simulated seconds (default 10)')
+    parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, payload)')
+    parser.add_argument('--record', metavar='BAG_DIR', help='record the project topics to this rosbag2 directory')
+    parser.add_argument('--namespace', default='/vtol', help='vehicle namespace (default /vtol)')
+    parser.add_argument('--mode', choices=['fa', 'vt'], help='allocation mode (default: fa if rank B_FA = 6)')
+    parser.add_argument('--real-time-factor', type=float, default=1.0, metavar='R',
+                        help='1 = wall clock (default), 0 = as fast as possible')
+    parser.add_argument('--lockstep', action='store_true', help='the sim waits for each command (no command missed)')
+    parser.add_argument('--params-dir', type=Path, metavar='DIR', help='ROS parameter files (default config/params)')
+    parser.add_argument('--json', action='store_true', help='print the summary as JSON')
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the graph, run it, stop it, print the summary."""
+    from modular_vtol_sim.graph import GraphError
+    from modular_vtol_sim.runner import RunOptions, run_graph
+
+    vehicle = load_vehicle(args.config)  # fails here, with the field named, before any process starts
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise CommandError('--duration must be > 0')
+    if args.real_time_factor < 0:
+        raise CommandError('--real-time-factor must be >= 0')
+    mode = args.mode or ('fa' if vehicle.ranks()[0] == 6 else 'vt')
+    options = RunOptions(
+        vehicle_file=Path(args.config),
+        duration=args.duration,
+        scenario_file=Path(args.scenario) if args.scenario else None,
+        record_dir=Path(args.record) if args.record else None,
+        namespace=args.namespace,
+        mode=mode,
+        real_time_factor=args.real_time_factor,
+        lockstep=args.lockstep,
+    )
+    if args.params_dir is not None:
+        options.params_dir = args.params_dir
+    try:
+        summary = run_graph(options, mode)
+    except GraphError as exc:
+        raise CommandError(str(exc)) from None
+    if args.json:
+        print_json(summary.as_dict())
+    else:
+        print(
+            f'{vehicle.name} ({mode}): {summary.sim_time:.2f} s simulated, final position error '
+            f'{summary.final_position_error:.4f} m, max attitude error {summary.max_attitude_error_deg:.2f} deg, '
+            f'saturated {summary.saturated_fraction:.1%} of allocations'
+        )
+    return 0

@@ -1,0 +1,243 @@
+"""``sim_node``: the plant of eq. (9) as a ROS 2 node.
+
+Subscribes ``module_commands`` (std_msgs/Float64MultiArray, (N, 4) rows
+[T, alpha_x, alpha_y, alpha_z]) and ``disturbance`` (WrenchStamped, a run-time
+constant disturbance); publishes ``odom`` (nav_msgs/Odometry, REP-103: ENU ``odom``,
+FLU ``base_link``), ``true_wrench`` and ``disturbance_wrench`` (WrenchStamped in the
+body frame), ``/clock`` when ``use_sim_time`` is set, and ``/diagnostics``.
+
+The plant steps ``time_step`` at a time; every ``1 / publish_rate`` of simulated time
+it publishes. ``real_time_factor`` paces simulated time against the wall clock
+(0 = as fast as possible). With ``lockstep`` the node waits, after each ``odom``, for
+the ``module_commands`` that answer it, so no command is missed at any speed. The
+plant does not move before the first command arrives: the initial state is published
+until the graph is connected.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_model import frames
+from modular_vtol_model.config import load_vehicle
+from modular_vtol_model.errors import ModelError
+from modular_vtol_sim.dynamics import Plant
+from modular_vtol_sim.scenario import load_scenario
+
+#: Wall seconds between two diagnostics messages.
+DIAGNOSTICS_PERIOD = 1.0
+
+
+class SimNode(Node):
+    """The simulated vehicle; see the module docstring for topics and parameters."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        self.declare_parameter('vehicle_file', '')
+        self.declare_parameter('scenario_file', '')
+        self.declare_parameter('time_step', 0.001)
+        self.declare_parameter('publish_rate', 200.0)
+        self.declare_parameter('real_time_factor', 1.0)
+        self.declare_parameter('lockstep', False)
+        self.declare_parameter('lockstep_timeout', 1.0)
+        self.declare_parameter('world_frame', rm.WORLD_FRAME)
+        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        param = self.get_parameter
+        self.vehicle = load_vehicle(param('vehicle_file').value)
+        scenario_file = param('scenario_file').value
+        self.scenario = load_scenario(scenario_file, self.vehicle) if scenario_file else None
+        self.plant = (
+            self.scenario.make_plant(self.vehicle, dt=param('time_step').value)
+            if self.scenario
+            else Plant(self.vehicle, dt=param('time_step').value)
+        )
+        rate = float(param('publish_rate').value)
+        self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
+        self.real_time_factor = float(param('real_time_factor').value)
+        self.lockstep = bool(param('lockstep').value)
+        self.lockstep_timeout = float(param('lockstep_timeout').value)
+        self.world_frame = param('world_frame').value
+        self.body_frame = param('body_frame').value
+        self.publish_clock = bool(param('use_sim_time').value)
+        if self.real_time_factor < 0 or rate <= 0:
+            raise ModelError('real_time_factor must be >= 0 and publish_rate > 0')
+
+        self._lock = threading.Lock()
+        self._commands_arrived = threading.Event()
+        self._started = False
+        self.rejected = 0
+        self.last_rejection = ''
+        self.lockstep_timeouts = 0
+
+        qos = QoSProfile(depth=10)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
+        self.true_pub = self.create_publisher(WrenchStamped, 'true_wrench', qos)
+        self.dist_pub = self.create_publisher(WrenchStamped, 'disturbance_wrench', qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self.clock_pub = self.create_publisher(Clock, '/clock', qos) if self.publish_clock else None
+        self.create_subscription(Float64MultiArray, 'module_commands', self._on_commands, qos)
+        self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, qos)
+        self._last_diagnostics = 0.0
+        self.get_logger().info(
+            f'{self.vehicle.name}: {self.vehicle.n_modules} modules, dt {self.plant.dt * 1e3:g} ms, '
+            f'publish every {self.steps_per_publish} steps, real-time factor {self.real_time_factor:g}, '
+            f'lockstep {self.lockstep}'
+        )
+
+    # ----- inputs -----------------------------------------------------------------------
+    def _on_commands(self, msg: Float64MultiArray) -> None:
+        try:
+            commands = rm.module_commands_from_msg(msg, self.vehicle.n_modules)
+            with self._lock:
+                self.plant.set_commands(commands)
+                self._started = True
+        except (rm.MessageError, ValueError) as exc:
+            self._reject(f'module_commands: {exc}')
+            return
+        self._commands_arrived.set()
+
+    def _on_disturbance(self, msg: WrenchStamped) -> None:
+        """A constant run-time disturbance; body-frame forces are turned into the world frame
+        with the attitude at receipt, world-frame torques into the body frame likewise."""
+        frame = msg.header.frame_id
+        f, t = msg.wrench.force, msg.wrench.torque
+        force = np.array([f.x, f.y, f.z], dtype=float)
+        torque = np.array([t.x, t.y, t.z], dtype=float)
+        try:
+            if not (np.all(np.isfinite(force)) and np.all(np.isfinite(torque))):
+                raise rm.MessageError('disturbance contains NaN or Inf')
+            with self._lock:
+                rotation = self.plant.state.rotation
+                if frame in (self.world_frame, self.world_frame + frames.NED_SUFFIX):
+                    ned = rm.world_frame_is_ned(frame, self.world_frame)
+                    force_ned = force if ned else frames.enu_to_ned(force)
+                    torque_ned = torque if ned else frames.enu_to_ned(torque)
+                    self.plant.disturbances.set_runtime_wrench(force_ned, rotation.T @ torque_ned)
+                else:
+                    frd = rm.body_frame_is_frd(frame, self.body_frame)
+                    force_frd = force if frd else frames.flu_to_frd(force)
+                    torque_frd = torque if frd else frames.flu_to_frd(torque)
+                    self.plant.disturbances.set_runtime_wrench(rotation @ force_frd, torque_frd)
+        except (rm.MessageError, ValueError) as exc:
+            self._reject(f'disturbance: {exc}')
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self.last_rejection = why
+        self.get_logger().warning(f'rejected {why}', throttle_duration_sec=1.0)
+
+    # ----- outputs ----------------------------------------------------------------------
+    def _stamp(self):
+        if self.publish_clock:
+            return rm.seconds_to_stamp(self.plant.time)
+        return self.get_clock().now().to_msg()
+
+    def publish_state(self) -> None:
+        """odom, true_wrench, disturbance_wrench and /clock at the plant's time."""
+        with self._lock:
+            state = self.plant.state
+            true_wrench = self.plant.true_wrench
+            disturbance = self.plant.disturbance_wrench_body
+            sim_time = self.plant.time
+        stamp = self._stamp()
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=rm.seconds_to_stamp(sim_time)))
+        self.odom_pub.publish(rm.odometry_to_msg(state, stamp, self.world_frame, self.body_frame))
+        self.true_pub.publish(rm.wrench_to_msg(true_wrench, stamp, self.body_frame))
+        self.dist_pub.publish(rm.wrench_to_msg(disturbance, stamp, self.body_frame))
+
+    def publish_diagnostics(self) -> None:
+        """One DiagnosticStatus: OK, WARN on clipped commands or rejections, ERROR once diverged."""
+        plant = self.plant
+        if plant.diverged:
+            level, message = DiagnosticStatus.ERROR, 'diverged: state held at its last finite value'
+        elif self.rejected or plant.commands_clipped:
+            level, message = DiagnosticStatus.WARN, 'commands clipped' if plant.commands_clipped else 'input rejected'
+        else:
+            level, message = DiagnosticStatus.OK, 'running' if self._started else 'waiting for module_commands'
+        values = {
+            'sim_time': f'{plant.time:.3f}',
+            'steps': str(plant.steps),
+            'rejected_messages': str(self.rejected),
+            'last_rejection': self.last_rejection,
+            'commands_clipped': str(plant.commands_clipped),
+            'lockstep_timeouts': str(self.lockstep_timeouts),
+        }
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_name()}: plant', message=message, hardware_id=self.vehicle.name,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._stamp()
+        self.diag_pub.publish(msg)
+
+    # ----- the loop -------------------------------------------------------------------------
+    def run(self) -> None:
+        """Step and publish until shutdown."""
+        period = self.steps_per_publish * self.plant.dt
+        wall_start = None
+        sim_start = 0.0
+        while rclpy.ok(context=self.context):
+            now = time.monotonic()
+            if now - self._last_diagnostics >= DIAGNOSTICS_PERIOD:
+                self._last_diagnostics = now
+                self.publish_diagnostics()
+            self._commands_arrived.clear()
+            self.publish_state()
+            if not self._started:
+                self._commands_arrived.wait(period)
+                continue
+            if self.lockstep and not self._commands_arrived.wait(self.lockstep_timeout):
+                self.lockstep_timeouts += 1
+                self.get_logger().warning('lockstep: no module_commands within the timeout', throttle_duration_sec=1.0)
+            with self._lock:
+                for _ in range(self.steps_per_publish):
+                    if not self.plant.step():
+                        break
+                sim_elapsed = self.plant.time
+            if wall_start is None:
+                wall_start, sim_start = time.monotonic(), sim_elapsed - period
+            if self.real_time_factor > 0:
+                delay = wall_start + (sim_elapsed - sim_start) / self.real_time_factor - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_sim sim_node --ros-args --params-file FILE``."""
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # ModelError/ConfigError: a bad vehicle, scenario or parameter
+        rclpy.logging.get_logger('sim_node').fatal(str(exc))
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
