@@ -23,8 +23,11 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
+from modular_vtol_allocator.control import PoseSetpoint
+from modular_vtol_model.config import save_vehicle
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.state import RigidBodyState
+from modular_vtol_model.vehicle import Vehicle
 from modular_vtol_sim import topics
 from modular_vtol_sim.graph import Graph, GraphError, NodeSpec
 
@@ -62,23 +65,30 @@ def load_node_parameters(path: Path) -> dict[str, Any]:
 
 @dataclass
 class RunOptions:
-    """What ``modular-vtol run`` was asked to do."""
+    """What ``modular-vtol run`` was asked to do.
+
+    Attributes:
+        vehicle_file: the vehicle YAML given to the sim.
+        vehicle: that vehicle with the scenario's payload (what controller and allocator use).
+        setpoint: the pose to hold (world NED), published on ``pose_setpoint``.
+    """
 
     vehicle_file: Path
+    vehicle: Vehicle
+    setpoint: PoseSetpoint
     duration: float = 10.0
     scenario_file: Path | None = None
     record_dir: Path | None = None
     namespace: str = '/vtol'
-    mode: str | None = None
     real_time_factor: float = 1.0
     lockstep: bool = False
     params_dir: Path = field(default_factory=default_params_dir)
-    setpoint_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    setpoint_yaw: float = 0.0
 
 
-def node_specs(options: RunOptions, mode: str) -> list[NodeSpec]:
-    """The nodes of the closed loop with their parameters."""
+def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) -> list[NodeSpec]:
+    """The nodes of the closed loop with their parameters. The sim applies the scenario's
+    payload itself; the controller and allocator get ``controlled_vehicle_file``, the same
+    vehicle with that payload, so their T_hov and limits are the plant's."""
     vehicle = str(Path(options.vehicle_file).resolve())
     scenario = str(Path(options.scenario_file).resolve()) if options.scenario_file else ''
     common = {'use_sim_time': True}
@@ -88,12 +98,13 @@ def node_specs(options: RunOptions, mode: str) -> list[NodeSpec]:
         'real_time_factor': float(options.real_time_factor),
         'lockstep': bool(options.lockstep),
     }
+    controlled = str(controlled_vehicle_file.resolve())
     controller = load_node_parameters(options.params_dir / 'controller.yaml') | common | {
-        'vehicle_file': vehicle,
+        'vehicle_file': controlled,
         'mode': mode,
     }
     allocator = load_node_parameters(options.params_dir / 'allocator.yaml') | common | {
-        'vehicle_file': vehicle,
+        'vehicle_file': controlled,
         'mode': mode,
     }
     specs = [
@@ -158,9 +169,8 @@ class RunMonitor:
         self._rm = rm
         self.node = node
         self.settle_time = settle_time
-        self.setpoint = np.asarray(options.setpoint_ned, dtype=float)
-        c, s = math.cos(options.setpoint_yaw), math.sin(options.setpoint_yaw)
-        self.setpoint_rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.setpoint = np.asarray(options.setpoint.position, dtype=float)
+        self.setpoint_rotation = np.asarray(options.setpoint.rotation, dtype=float)
         self.summary = RunSummary()
         self.last_state: RigidBodyState | None = None
         self.last_odom_wall = time.monotonic()
@@ -225,9 +235,11 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
     from rclpy.executors import SingleThreadedExecutor
 
     log = log or sys.stdout
+    workdir = Path(tempfile.mkdtemp(prefix='modular-vtol-run-'))
+    controlled_vehicle_file = workdir / 'vehicle.yaml'
+    save_vehicle(options.vehicle, controlled_vehicle_file)
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '-p', 'use_sim_time:=true'])
-    workdir = Path(tempfile.mkdtemp(prefix='modular-vtol-run-'))
     try:
         node = rclpy.create_node('run_monitor', namespace=options.namespace, context=context)
         monitor = RunMonitor(node, options, settle_time)
@@ -235,7 +247,8 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
-        graph = Graph(node_specs(options, mode), options.namespace, workdir, env=dict(os.environ), log=log)
+        specs = node_specs(options, mode, controlled_vehicle_file)
+        graph = Graph(specs, options.namespace, workdir, env=dict(os.environ), log=log)
         try:
             graph.start()
             deadline = time.monotonic() + CONNECT_TIMEOUT

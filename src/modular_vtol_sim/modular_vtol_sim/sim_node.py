@@ -55,14 +55,14 @@ class SimNode(Node):
         self.declare_parameter('world_frame', rm.WORLD_FRAME)
         self.declare_parameter('body_frame', rm.BODY_FRAME)
         param = self.get_parameter
-        self.vehicle = load_vehicle(param('vehicle_file').value)
+        vehicle = load_vehicle(param('vehicle_file').value)
         scenario_file = param('scenario_file').value
-        self.scenario = load_scenario(scenario_file, self.vehicle) if scenario_file else None
-        self.plant = (
-            self.scenario.make_plant(self.vehicle, dt=param('time_step').value)
-            if self.scenario
-            else Plant(self.vehicle, dt=param('time_step').value)
-        )
+        if scenario_file:
+            scenario = load_scenario(scenario_file)
+            self.plant = scenario.make_plant(vehicle, dt=param('time_step').value)
+        else:
+            self.plant = Plant(vehicle, dt=param('time_step').value)
+        self.vehicle = self.plant.vehicle
         rate = float(param('publish_rate').value)
         self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
         self.real_time_factor = float(param('real_time_factor').value)
@@ -200,6 +200,8 @@ class SimNode(Node):
                 self._commands_arrived.wait(period)
                 continue
             if self.lockstep and not self._commands_arrived.wait(self.lockstep_timeout):
+                if not rclpy.ok(context=self.context):
+                    break
                 self.lockstep_timeouts += 1
                 self.get_logger().warning('lockstep: no module_commands within the timeout', throttle_duration_sec=1.0)
             with self._lock:
@@ -215,6 +217,13 @@ class SimNode(Node):
                     time.sleep(delay)
 
 
+def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_sim sim_node --ros-args --params-file FILE``."""
     rclpy.init(args=args)
@@ -224,8 +233,7 @@ def main(args: list[str] | None = None) -> int:
         node = SimNode()
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True).start()
         node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -16,7 +16,7 @@ def register(subparsers: Any) -> None:
     """Add the ``run`` subcommand."""
     parser = subparsers.add_parser('run', help='run sim, controller and allocator nodes as a ROS 2 graph')
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
-    parser.add_argument('--duration', type=float, default=10.0, metavar='S', help='simulated seconds (default 10)')
+    parser.add_argument('--duration', type=float, metavar='S', help="simulated seconds (default: the scenario's, or 10)")
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, payload)')
     parser.add_argument('--record', metavar='BAG_DIR', help='record the project topics to this rosbag2 directory')
     parser.add_argument('--namespace', default='/vtol', help='vehicle namespace (default /vtol)')
@@ -31,22 +31,30 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Start the graph, run it, stop it, print the summary."""
+    from modular_vtol_allocator.control import select_mode
     from modular_vtol_sim.graph import GraphError
     from modular_vtol_sim.runner import RunOptions, run_graph
+    from modular_vtol_sim.scenario import Scenario, load_scenario
 
-    vehicle = load_vehicle(args.config)  # fails here, with the field named, before any process starts
-    if not (math.isfinite(args.duration) and args.duration > 0):
+    # Files are validated here, naming the field, before any process starts.
+    vehicle = load_vehicle(args.config)
+    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
+    duration = scenario.duration if args.duration is None else args.duration
+    if not (math.isfinite(duration) and duration > 0):
         raise CommandError('--duration must be > 0')
     if args.real_time_factor < 0:
         raise CommandError('--real-time-factor must be >= 0')
-    mode = args.mode or ('fa' if vehicle.ranks()[0] == 6 else 'vt')
+    controlled = scenario.vehicle_for(vehicle)
+    requested = args.mode or scenario.mode
+    mode = select_mode(controlled, requested).value
     options = RunOptions(
         vehicle_file=Path(args.config),
-        duration=args.duration,
+        vehicle=controlled,
+        setpoint=scenario.setpoint,
+        duration=duration,
         scenario_file=Path(args.scenario) if args.scenario else None,
         record_dir=Path(args.record) if args.record else None,
         namespace=args.namespace,
-        mode=mode,
         real_time_factor=args.real_time_factor,
         lockstep=args.lockstep,
     )

@@ -1,0 +1,188 @@
+"""``controller_node``: pose setpoint + odometry -> desired body wrench (the core is
+:mod:`modular_vtol_allocator.control`).
+
+Subscribes ``odom`` (nav_msgs/Odometry), ``pose_setpoint`` (geometry_msgs/PoseStamped)
+and ``achieved_wrench`` (the allocator's answer, for anti-windup); publishes
+``wrench_setpoint`` (WrenchStamped in ``base_link``, FLU per REP-103) once per odometry
+message, at most ``rate`` Hz, stamped with the odometry's time. Until a pose setpoint
+arrives it holds the first position it saw, level. Invalid messages are rejected,
+counted and reported on ``/diagnostics``; the last good wrench is never replaced by NaN.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.control import (
+    DEFAULT_GAINS,
+    PoseController,
+    PoseSetpoint,
+    gains_from_parameters,
+    gains_to_parameters,
+    select_mode,
+)
+from modular_vtol_model.config import load_vehicle
+
+#: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
+#: allocator is exact to 1e-6 when the wrench is attainable; 1e-4 leaves margin for the
+#: float round trip through the messages.
+SATURATION_TOLERANCE = 1e-4
+
+#: Seconds between two diagnostics messages.
+DIAGNOSTICS_PERIOD = 1.0
+
+
+def _flat_gain_defaults() -> dict[str, object]:
+    params = gains_to_parameters(DEFAULT_GAINS)
+    flat: dict[str, object] = {}
+
+    def walk(node: dict, prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(value, f'{prefix}{key}.')
+            else:
+                flat[f'{prefix}{key}'] = value
+
+    walk(next(iter(params.values()))['ros__parameters'], '')
+    return flat
+
+
+class ControllerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__('controller_node')
+        self.declare_parameter('vehicle_file', '')
+        self.declare_parameter('world_frame', rm.WORLD_FRAME)
+        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        gain_names = _flat_gain_defaults()
+        for name, default in gain_names.items():
+            self.declare_parameter(name, default)
+        gains = gains_from_parameters({name: self.get_parameter(name).value for name in gain_names}, 'parameters')
+        self.vehicle = load_vehicle(self.get_parameter('vehicle_file').value)
+        self.mode = select_mode(self.vehicle, gains.mode)
+        self.controller = PoseController(self.vehicle, self.mode, gains)
+        self.min_period = 1.0 / gains.rate
+        self.world_frame = self.get_parameter('world_frame').value
+        self.body_frame = self.get_parameter('body_frame').value
+        self.setpoint: PoseSetpoint | None = None
+        self.last_time: float | None = None
+        self.last_wrench: np.ndarray | None = None
+        self.saturated = False
+        self.rejected = 0
+        self.last_rejection = ''
+        self.published = 0
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+        self.create_subscription(PoseStamped, 'pose_setpoint', self._on_setpoint, 10)
+        self.create_subscription(WrenchStamped, 'achieved_wrench', self._on_achieved, 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self.last_rejection = why
+        self.get_logger().warning(f'rejected {why}', throttle_duration_sec=1.0)
+
+    def _on_setpoint(self, msg: PoseStamped) -> None:
+        try:
+            position, rotation = rm.pose_from_msg(msg, self.world_frame)
+        except rm.MessageError as exc:
+            self._reject(f'pose_setpoint: {exc}')
+            return
+        if self.setpoint is None or not np.allclose(position, self.setpoint.position):
+            self.controller.reset()
+        self.setpoint = PoseSetpoint(position=position, rotation=rotation)
+
+    def _on_achieved(self, msg: WrenchStamped) -> None:
+        try:
+            achieved = rm.wrench_from_msg(msg, self.body_frame)
+        except rm.MessageError as exc:
+            self._reject(f'achieved_wrench: {exc}')
+            return
+        if self.last_wrench is not None:
+            self.saturated = bool(np.max(np.abs(achieved - self.last_wrench)) > SATURATION_TOLERANCE)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            state = rm.odometry_from_msg(msg, self.world_frame, self.body_frame)
+        except rm.MessageError as exc:
+            self._reject(f'odom: {exc}')
+            return
+        now = rm.stamp_to_seconds(msg.header.stamp)
+        if self.setpoint is None:
+            self.setpoint = PoseSetpoint.level(state.position)
+        if self.last_time is not None and now == self.last_time and self.last_wrench is not None:
+            # The same instant again (a sim waiting for the graph): answer it, change nothing.
+            self.wrench_pub.publish(rm.wrench_to_msg(self.last_wrench, msg.header.stamp, self.body_frame))
+            return
+        if self.last_time is not None and now - self.last_time < self.min_period * 0.999:
+            if now > self.last_time:
+                return  # faster than `rate`: skip this one
+            self.controller.reset()  # time went backwards (sim restarted)
+        dt = self.min_period if self.last_time is None or now <= self.last_time else now - self.last_time
+        try:
+            wrench = self.controller.update(
+                state.position, state.velocity, state.rotation, state.angular_velocity, self.setpoint, dt,
+                saturated=self.saturated,
+            )
+            out = rm.wrench_to_msg(wrench, msg.header.stamp, self.body_frame)
+        except (ValueError, rm.MessageError) as exc:
+            self._reject(f'control step: {exc}')
+            return
+        self.last_time = now
+        self.last_wrench = wrench
+        self.wrench_pub.publish(out)
+        self.published += 1
+
+    def _publish_diagnostics(self) -> None:
+        level = DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK
+        if self.setpoint is None:
+            level, message = DiagnosticStatus.WARN, 'waiting for odom'
+        else:
+            message = 'integral frozen (allocator saturated)' if self.saturated else 'tracking'
+        values = {
+            'mode': self.mode.value,
+            'published': str(self.published),
+            'saturated': str(self.saturated),
+            'rejected_messages': str(self.rejected),
+            'last_rejection': self.last_rejection,
+        }
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_name()}: pose control', message=message, hardware_id=self.vehicle.name,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_allocator controller_node --ros-args --params-file FILE``."""
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # ModelError/ConfigError: bad vehicle file or gains
+        rclpy.logging.get_logger('controller_node').fatal(str(exc))
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
