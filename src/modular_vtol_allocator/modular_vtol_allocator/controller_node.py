@@ -15,10 +15,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.node_main import run_node
 from modular_vtol_allocator.control import (
     DEFAULT_GAINS,
     PoseController,
@@ -33,6 +33,9 @@ from modular_vtol_model.config import load_vehicle
 #: allocator is exact to 1e-6 when the wrench is attainable; 1e-4 leaves margin for the
 #: float round trip through the messages.
 SATURATION_TOLERANCE = 1e-4
+
+#: How many recent setpoints are kept to match the allocator's answers by stamp.
+SENT_HISTORY = 64
 
 #: Seconds between two diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
@@ -74,6 +77,7 @@ class ControllerNode(Node):
         self.setpoint: PoseSetpoint | None = None
         self.last_time: float | None = None
         self.last_wrench: np.ndarray | None = None
+        self.sent: dict[float, np.ndarray] = {}  # recent wrench_setpoint by stamp (s), for anti-windup
         self.saturated = False
         self.rejected = 0
         self.last_rejection = ''
@@ -107,8 +111,9 @@ class ControllerNode(Node):
         except rm.MessageError as exc:
             self._reject(f'achieved_wrench: {exc}')
             return
-        if self.last_wrench is not None:
-            self.saturated = bool(np.max(np.abs(achieved - self.last_wrench)) > SATURATION_TOLERANCE)
+        requested = self.sent.get(rm.stamp_to_seconds(msg.header.stamp))
+        if requested is not None:  # the allocator's answer to one of our setpoints
+            self.saturated = bool(np.max(np.abs(achieved - requested)) > SATURATION_TOLERANCE)
 
     def _on_odom(self, msg: Odometry) -> None:
         try:
@@ -139,6 +144,9 @@ class ControllerNode(Node):
             return
         self.last_time = now
         self.last_wrench = wrench
+        self.sent[now] = wrench
+        if len(self.sent) > SENT_HISTORY:
+            del self.sent[next(iter(self.sent))]
         self.wrench_pub.publish(out)
         self.published += 1
 
@@ -166,22 +174,7 @@ class ControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_allocator controller_node --ros-args --params-file FILE``."""
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:  # ModelError/ConfigError: bad vehicle file or gains
-        rclpy.logging.get_logger('controller_node').fatal(str(exc))
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(ControllerNode, 'controller_node', args)
 
 
 if __name__ == '__main__':

@@ -147,7 +147,7 @@ def odometry_to_msg(
         rotation = frames.NED_ENU @ rotation
     if not frd:
         rotation = rotation @ frames.FRD_FLU
-    body_velocity = np.asarray(state.rotation, dtype=float).T @ np.asarray(state.velocity, dtype=float)
+    body_velocity = state.body_velocity()
     linear = body_velocity if frd else frames.frd_to_flu(body_velocity)
     angular = state.angular_velocity if frd else frames.frd_to_flu(state.angular_velocity)
     for name, values in (('position', position), ('velocity', linear), ('rate', angular), ('attitude', rotation)):

@@ -1,33 +1,35 @@
 """The rigid-body state of eq. (9) in the paper's frames, shared by the core and the nodes."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 @dataclass(frozen=True, eq=False)
 class RigidBodyState:
-    """A pose and twist in the paper's frames (eq. 9).
+    """Pose and twist of the centre of mass in the paper's frames (eq. 9).
 
     Attributes:
-        position: (3,) p, world NED (m).
-        velocity: (3,) v = p_dot, world NED (m/s).
-        rotation: (3, 3) R, body FRD -> world NED.
-        angular_velocity: (3,) omega, body FRD (rad/s).
+        position: p, (3,) world NED (m).
+        velocity: v = p_dot, (3,) world NED (m/s).
+        rotation: R, (3, 3) body FRD -> world NED.
+        angular_velocity: omega, (3,) body FRD (rad/s).
     """
 
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    rotation: NDArray[np.float64]
-    angular_velocity: NDArray[np.float64]
+    position: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    rotation: NDArray[np.float64] = field(default_factory=lambda: np.eye(3))
+    angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
-    def at_rest(cls, position: NDArray[np.float64] | None = None) -> RigidBodyState:
-        """Level, not moving, at ``position`` (default the origin)."""
-        p = np.zeros(3) if position is None else np.asarray(position, dtype=float)
-        return cls(position=p, velocity=np.zeros(3), rotation=np.eye(3), angular_velocity=np.zeros(3))
+    def at_rest(cls, position: ArrayLike = (0.0, 0.0, 0.0), yaw: float = 0.0) -> RigidBodyState:
+        """Level (R e3 = e3), yawed by ``yaw`` (rad), at ``position`` (world NED, m), not moving."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return cls(position=np.asarray(position, dtype=float).copy(), rotation=rotation)
 
     def body_velocity(self) -> NDArray[np.float64]:
         """v expressed in the body frame, R^T v (FRD, m/s), (3,)."""

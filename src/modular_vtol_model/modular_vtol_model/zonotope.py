@@ -49,6 +49,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linprog, lsq_linear
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from modular_vtol_model.errors import ModelError
 
@@ -58,12 +60,25 @@ ZERO_GENERATOR_TOLERANCE = 1e-12
 
 #: Two generators are parallel (and merged) when the sine of their angle is below this.
 #: Structurally parallel columns (e.g. every module's thrust column of B_f) agree to
-#: round-off, 1e-15; distinct geometric directions of real vehicles differ by far more.
-PARALLEL_TOLERANCE = 1e-9
+#: round-off, ~1e-16, and the chord test resolves angles to that; merging genuinely
+#: distinct directions this close changes a volume by far less than 1e-9 of it.
+PARALLEL_TOLERANCE = 1e-12
 
-#: A generator lies in a hyperplane when |n.g| <= this * |g| (n unit): the same sine
-#: threshold as :data:`PARALLEL_TOLERANCE`, for the same reason.
-COPLANAR_TOLERANCE = 1e-9
+#: A generator lies in a hyperplane when |n.g| <= this * |g| (n unit). Structurally
+#: coplanar generators (symmetric formations) meet it at round-off; the normals it is
+#: tested against are accurate to ~1e-16 / kappa <= 2e-11 (see :data:`SLIVER_KAPPA`).
+COPLANAR_TOLERANCE = 1e-10
+
+#: Conditioning kappa of a normal built from generators: the size of their (generalised)
+#: cross product over the product of their lengths (the sine of the angle of a pair).
+#: Below this the normal is resolved only to ~1e-11: such a "sliver" pair (two nearly
+#: parallel generators lie in many planes) is no evidence that a plane it shares a
+#: generator with is its own. It joins a plane that holds both its generators, else it
+#: makes a plane with the generators within :data:`SLIVER_ROUNDOFF` / kappa of it.
+SLIVER_KAPPA = 1e-5
+
+#: Round-off allowance of a sliver's normal: ~100 machine epsilons, divided by kappa.
+SLIVER_ROUNDOFF = 2e-14
 
 #: Relative singular-value threshold for the dimension of the affine hull, and for
 #: (r - 1)-subsets of generators that do not span a hyperplane (their generalised cross
@@ -79,8 +94,13 @@ MEMBERSHIP_TOLERANCE = 1e-11
 #: it (e.g. 6-D sets of more than ~60 generators) membership is decided by an LP.
 MAX_FACET_CANDIDATES = 2_000_000
 
-#: Subsets processed per vectorised batch (bounds the memory to ~100 MB).
-_BATCH = 100_000
+#: Facets sampled for the inside distance when the H-representation is too large: the
+#: value is then an upper bound (see :attr:`Zonotope.exact_margin`).
+SAMPLED_FACET_CANDIDATES = 200_000
+
+#: Subsets processed per vectorised batch: the (batch, m) dot products stay below
+#: ~50 MB for m = 256 generators.
+_BATCH = 20_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,9 +210,14 @@ class Zonotope:
 
     # ----- H-representation ---------------------------------------------------------------
     @cached_property
-    def _reduced(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(c_r (r,), G_r (r, m')) in the hull's coordinates ``x = c + basis @ y``."""
-        return np.zeros(self.dimension), self.basis.T @ self.generators
+    def _reduced_generators(self) -> NDArray[np.float64]:
+        """G_r (r, m'): the generators in the hull's coordinates ``x = c + basis @ y``."""
+        return self.basis.T @ self.generators
+
+    @property
+    def exact_margin(self) -> bool:
+        """Whether :meth:`signed_distance` is exact (the H-representation is affordable)."""
+        return self.facet_candidates() <= MAX_FACET_CANDIDATES
 
     def facet_candidates(self) -> int:
         """Number of (r - 1)-subsets of generators an H-representation enumerates."""
@@ -207,7 +232,7 @@ class Zonotope:
             return np.zeros((0, 0)), np.zeros(0)
         if self.facet_candidates() > MAX_FACET_CANDIDATES:
             return None
-        _, g_r = self._reduced
+        g_r = self._reduced_generators
         units = _hyperplane_normals(g_r)
         abs_sum = np.abs(units @ g_r).sum(axis=1)
         normals = np.concatenate([units, -units])
@@ -242,7 +267,9 @@ class Zonotope:
         if reduced is not None:
             normals, offsets = reduced
             return bool(normals.size == 0 or np.max(normals @ y - offsets) <= tol)
-        return _lp_gauge(self._reduced[1], y) >= 1.0 - MEMBERSHIP_TOLERANCE
+        if np.linalg.norm(y) <= tol:  # the centre (the LP would see a zero column)
+            return True
+        return _lp_gauge(self._reduced_generators, y) >= 1.0 - MEMBERSHIP_TOLERANCE
 
     def distance(self, point: ArrayLike) -> float:
         """Euclidean distance from ``point`` to the set (0 inside), by bounded least squares."""
@@ -259,8 +286,9 @@ class Zonotope:
         ``point`` inside the set). Outside: minus the distance to the set. With
         ``relative=False`` a set of dimension below k has no interior, so a point on it
         gets 0; with ``relative=True`` the boundary is the relative one, inside the hull.
-        When the facets are too many (:meth:`hyperplanes` is None) the inside value is
-        the minimum over a deterministic sample of facets: an upper bound.
+        When the facets are too many (:attr:`exact_margin` is False) the inside value is
+        the minimum over the first :data:`SAMPLED_FACET_CANDIDATES` generator subsets'
+        facets: an upper bound. Membership and the outside value stay exact.
         """
         y, off_hull = self._split(point)
         tol = MEMBERSHIP_TOLERANCE * max(self.size, 1.0)
@@ -277,8 +305,8 @@ class Zonotope:
         reduced = self._reduced_hyperplanes
         if reduced is not None:
             return reduced
-        _, g_r = self._reduced
-        units = _hyperplane_normals(g_r, limit=MAX_FACET_CANDIDATES)
+        g_r = self._reduced_generators
+        units = _hyperplane_normals(g_r, limit=SAMPLED_FACET_CANDIDATES)
         abs_sum = np.abs(units @ g_r).sum(axis=1)
         return np.concatenate([units, -units]), np.concatenate([abs_sum, abs_sum])
 
@@ -362,12 +390,19 @@ def _merge_parallel(g: NDArray[np.float64]) -> NDArray[np.float64]:
     if m < 2:
         return g
     units = (g / np.linalg.norm(g, axis=0)).T  # (m, k)
-    # chord lengths |u_i -/+ u_j| resolve small angles to round-off, unlike 1 - cos
-    same = np.linalg.norm(units[:, None, :] - units[None, :, :], axis=2) <= PARALLEL_TOLERANCE
-    opposite = np.linalg.norm(units[:, None, :] + units[None, :, :], axis=2) <= PARALLEL_TOLERANCE
-    parallel = same | opposite | np.eye(m, dtype=bool)
-    if np.count_nonzero(parallel) == m:
+    cosines = units @ units.T
+    # candidates by cosine, decided by the chord |u_i -/+ u_j|, which resolves small
+    # angles to round-off (1 - cos does not)
+    i, j = np.nonzero(np.triu(np.abs(cosines) > 0.5, 1))
+    sign = np.sign(cosines[i, j])
+    chord = units[i] - sign[:, None] * units[j]
+    close = np.einsum('pk,pk->p', chord, chord) <= PARALLEL_TOLERANCE**2
+    if not np.any(close):
         return g
+    parallel = np.eye(m, dtype=bool)
+    opposite = np.zeros((m, m), dtype=bool)
+    parallel[i[close], j[close]] = parallel[j[close], i[close]] = True
+    opposite[i[close], j[close]] = opposite[j[close], i[close]] = sign[close] < 0
     assigned = np.zeros(m, dtype=bool)
     merged = []
     for i in range(m):
@@ -400,6 +435,11 @@ def _subsets(m: int, size: int, limit: int | None = None) -> Iterator[NDArray[np
         yield chunk.reshape(-1, size)
 
 
+def _coplanar_sine(kappa: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Sine below which a generator lies in the hyperplane of a normal of conditioning kappa."""
+    return np.where(kappa < SLIVER_KAPPA, SLIVER_ROUNDOFF / kappa, COPLANAR_TOLERANCE)
+
+
 def _cross_normals(g: NDArray[np.float64], subsets: NDArray[np.int64]) -> NDArray[np.float64]:
     """Generalised cross products of (r - 1)-subsets of the columns of g (r, m): (C, r)."""
     r = g.shape[0]
@@ -425,7 +465,9 @@ def _hyperplane_normals(g: NDArray[np.float64], limit: int | None = None) -> NDA
         norms = np.linalg.norm(normals, axis=1)
         spans = norms > RANK_TOLERANCE * np.prod(lengths[subsets], axis=1)
         units = normals[spans] / norms[spans, None]
-        in_plane = np.abs(units @ g) <= COPLANAR_TOLERANCE * lengths
+        kappa = norms[spans] / np.prod(lengths[subsets[spans]], axis=1)
+        in_plane = np.abs(units @ g) <= _coplanar_sine(kappa)[:, None] * lengths
+        in_plane[np.arange(units.shape[0])[:, None], subsets[spans]] = True  # by construction
         generic = in_plane.sum(axis=1) == r - 1
         found.append(units[generic])
         for row in np.flatnonzero(~generic):
@@ -437,9 +479,7 @@ def _hyperplane_normals(g: NDArray[np.float64], limit: int | None = None) -> NDA
 
 
 def _lp_gauge(g: NDArray[np.float64], y: NDArray[np.float64]) -> float:
-    """max t such that t y is in g[-1, 1]^m (inf for y = 0), by an LP (HiGHS simplex)."""
-    if not np.any(y):
-        return math.inf
+    """max t such that t y is in g[-1, 1]^m, y != 0, by an LP (HiGHS simplex)."""
     r, m = g.shape
     cost = np.zeros(m + 1)
     cost[-1] = -1.0
@@ -502,24 +542,28 @@ def _solid_faces(c: NDArray[np.float64], g: NDArray[np.float64]) -> Faces3D:
     lengths = np.linalg.norm(g, axis=0)
     first, second = np.triu_indices(m, 1)
     cross = np.cross(g[:, first].T, g[:, second].T)
-    units = cross / np.linalg.norm(cross, axis=1)[:, None]
+    cross_norm = np.sqrt(np.einsum('pk,pk->p', cross, cross))
+    units = cross / cross_norm[:, None]
     dots = units @ g  # (P, m)
-    in_plane = np.abs(dots) <= COPLANAR_TOLERANCE * lengths
-    keys = np.packbits(in_plane, axis=1)
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
-    _, planes = np.unique(keys, return_index=True)  # one pair per distinct plane
-    counts = in_plane[planes].sum(axis=1)
+    sines = cross_norm / (lengths[first] * lengths[second])
+    in_plane = np.abs(dots) <= _coplanar_sine(sines)[:, None] * lengths
+    pairs = np.arange(first.size)
+    in_plane[pairs, first] = in_plane[pairs, second] = True  # by construction
+    rep, plane_sets = _coplanar_planes(m, first, second, sines, in_plane)
+    counts = plane_sets.sum(axis=1)
 
     sign_blocks: list[NDArray[np.int8]] = []
     sizes: list[NDArray[np.int64]] = []
     normals: list[NDArray[np.float64]] = []
     weights: list[NDArray[np.float64]] = []  # area * (h - n.c) per facet
+    abs_sums: list[NDArray[np.float64]] = []  # h - n.c = sum_k |n.g_k| per facet
     for s in np.unique(counts):
-        rows = planes[counts == s]
-        members = np.nonzero(in_plane[rows])[1].reshape(rows.size, s)
+        sets = plane_sets[counts == s]
+        rows = rep[counts == s]
+        members = np.nonzero(sets)[1].reshape(rows.size, s)
         poly, area = _polygon_signs(g, members, units[rows])
-        outside = np.where(in_plane[rows], 0, np.sign(dots[rows])).astype(np.int8)
-        abs_sum = np.abs(dots[rows]).sum(axis=1)
+        outside = np.where(sets, 0, np.sign(dots[rows])).astype(np.int8)
+        abs_sum = np.where(sets, 0.0, np.abs(dots[rows])).sum(axis=1)
         for side in (1, -1):
             block = np.repeat((side * outside)[:, None, :], 2 * s, axis=1)  # (B, 2s, m)
             block[np.arange(rows.size)[:, None, None], np.arange(2 * s)[None, :, None], members[:, None, :]] = poly
@@ -527,6 +571,7 @@ def _solid_faces(c: NDArray[np.float64], g: NDArray[np.float64]) -> Faces3D:
             sizes.append(np.full(rows.size, 2 * s))
             normals.append(side * units[rows])
             weights.append(area * abs_sum)
+            abs_sums.append(abs_sum)
     signs = np.concatenate(sign_blocks)
     normal = np.concatenate(normals)
     keys = np.packbits(signs > 0, axis=1)
@@ -534,10 +579,80 @@ def _solid_faces(c: NDArray[np.float64], g: NDArray[np.float64]) -> Faces3D:
     _, first_seen, inverse = np.unique(keys, return_index=True, return_inverse=True)
     vertices = c + signs[first_seen].astype(float) @ g.T
     bounds = np.concatenate([[0], np.cumsum(np.concatenate(sizes))])
-    facets = [inverse[bounds[f]:bounds[f + 1]].astype(np.int64) for f in range(bounds.size - 1)]
-    abs_sums = np.abs(normal @ g).sum(axis=1)
+    facets = np.split(inverse.astype(np.int64), bounds[1:-1])
     volume = float(np.concatenate(weights).sum() / 3.0)
-    return Faces3D(vertices, normal, normal @ c + abs_sums, facets, volume, 3)
+    return Faces3D(vertices, normal, normal @ c + np.concatenate(abs_sums), facets, volume, 3)
+
+
+def _coplanar_planes(
+    m: int, first: NDArray[np.int64], second: NDArray[np.int64], sines: NDArray[np.float64],
+    in_plane: NDArray[np.bool_],
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Distinct planes among the generator pairs.
+
+    ``in_plane[p]`` is the set of generators in the plane of pair p, decided with a
+    tolerance, so nearly coplanar generators can be classified differently from
+    different pairs. Pairs inside one pair's set belong to one plane (connected
+    components, linked through well-conditioned pairs only); a plane's set is the union
+    of its pairs' sets and its normal that of its best-conditioned pair. A sliver pair
+    joins a plane holding both its generators; the other slivers make one plane per
+    distinct set.
+
+    Returns:
+        (defining pair of each plane (Q,), generators in each plane (Q, m)).
+    """
+    n_pairs = first.size
+    counts = in_plane.sum(axis=1)
+    sliver = sines < SLIVER_KAPPA
+    multi = np.flatnonzero((counts > 2) & ~sliver)
+    if multi.size == 0 and not np.any(sliver & (counts > 2)):
+        return np.arange(n_pairs), in_plane
+    multi = multi[np.argsort(-sines[multi], kind='stable')]
+    keys = np.packbits(in_plane[multi], axis=1)
+    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
+    distinct = multi[np.unique(keys, return_index=True)[1]]  # the best pair of each set
+    pair_index = np.full((m, m), -1, dtype=np.int64)
+    pair_index[first, second] = np.arange(n_pairs)
+    heads, tails = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
+    consistent = True  # every pair inside a set sees that same set: the sets are the planes
+    for s in np.unique(counts[distinct]):
+        rows = distinct[counts[distinct] == s]
+        members = np.nonzero(in_plane[rows])[1].reshape(rows.size, s)
+        a, b = np.triu_indices(s, 1)
+        inside = pair_index[members[:, a], members[:, b]]  # (B, s(s-1)/2)
+        same = np.all(in_plane[inside] == in_plane[rows][:, None, :], axis=2)
+        consistent = consistent and bool(np.all(same | sliver[inside]))
+        keep = ~sliver[inside.ravel()]
+        heads.append(np.repeat(rows, a.size)[keep])
+        tails.append(inside.ravel()[keep])
+    head, tail = np.concatenate(heads), np.concatenate(tails)
+    joined = np.unique(np.concatenate([head, tail]))
+    if consistent:
+        cluster_reps, cluster_sets = distinct, in_plane[distinct]
+    else:
+        local = np.searchsorted(joined, np.concatenate([head, tail]))
+        graph = coo_matrix((np.ones(head.size), (local[:head.size], local[head.size:])),
+                           shape=(joined.size, joined.size))
+        _, labels = connected_components(graph, directed=False)
+        order = np.lexsort((-sines[joined], labels))
+        starts = np.flatnonzero(np.r_[True, labels[order][1:] != labels[order][:-1]])
+        cluster_sets = np.maximum.reduceat(in_plane[joined[order]].astype(np.uint8), starts, axis=0).astype(bool)
+        cluster_reps = joined[order[starts]]
+    alone = np.ones(n_pairs, dtype=bool)
+    alone[joined] = False
+    slivers = np.flatnonzero(alone & sliver)
+    if slivers.size and cluster_sets.size:  # a sliver inside a plane's set is part of that facet
+        holds = cluster_sets[:, first[slivers]] & cluster_sets[:, second[slivers]]  # (Q, S)
+        alone[slivers[np.any(holds, axis=0)]] = False
+    # the remaining slivers holding other generators: one plane per distinct set
+    grouped = np.flatnonzero(alone & sliver & (counts > 2))
+    grouped = grouped[np.argsort(-sines[grouped], kind='stable')]
+    keys = np.packbits(in_plane[grouped], axis=1)
+    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
+    sliver_reps = grouped[np.unique(keys, return_index=True)[1]]
+    alone[grouped] = False
+    reps = np.concatenate([np.flatnonzero(alone), cluster_reps, sliver_reps])
+    return reps, np.concatenate([in_plane[alone], cluster_sets, in_plane[sliver_reps]])
 
 
 def _flat_faces(c: NDArray[np.float64], g: NDArray[np.float64], basis: NDArray[np.float64]) -> Faces3D:

@@ -19,6 +19,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import yaml
 from rosbags.interfaces import ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
@@ -104,12 +105,12 @@ def read_summary(path: str | os.PathLike[str]) -> BagSummary:
         count = reader.message_count
         # rosbags reports end_time one ns past the last message.
         start, end = (reader.start_time, reader.end_time - 1) if count else (0, 0)
-        files = tuple(str(f['path']) for f in reader.storage.files) if hasattr(reader.storage, 'files') else ()
+        info = _metadata(bag)
         return BagSummary(
             path=bag,
-            files=files,
+            files=tuple(str(f) for f in info.get('relative_file_paths', [])),
             size_bytes=sum(p.stat().st_size for p in bag.rglob('*') if p.is_file()),
-            storage=_storage_id(bag),
+            storage=str(info.get('storage_identifier', '')),
             ros_distro=reader.ros_distro or '',
             start_ns=start,
             end_ns=end,
@@ -120,9 +121,10 @@ def read_summary(path: str | os.PathLike[str]) -> BagSummary:
         reader.close()
 
 
-def _storage_id(bag: Path) -> str:
-    suffixes = {p.suffix for p in bag.iterdir()}
-    return 'mcap' if '.mcap' in suffixes else 'sqlite3' if '.db3' in suffixes else 'unknown'
+def _metadata(bag: Path) -> dict[str, Any]:
+    """``rosbag2_bagfile_information`` of ``metadata.yaml`` (already validated by rosbags)."""
+    data = yaml.safe_load((bag / 'metadata.yaml').read_text(encoding='utf-8'))
+    return dict(data['rosbag2_bagfile_information'])
 
 
 def _human_size(size: int) -> str:

@@ -83,9 +83,10 @@ def _default_prefixes() -> list[str]:
 
 
 def write_params_file(directory: Path, node_name: str, parameters: Mapping[str, Any]) -> Path:
-    """A ROS 2 parameter file ``{node_name: {ros__parameters: ...}}`` in ``directory``."""
+    """A ROS 2 parameter file for one node, ``{/**: {ros__parameters: ...}}``, in ``directory``
+    (the wildcard matches the node whatever its namespace)."""
     path = directory / f'{node_name}.params.yaml'
-    path.write_text(yaml.safe_dump({node_name: {'ros__parameters': dict(parameters)}}, sort_keys=True))
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': dict(parameters)}}, sort_keys=True))
     return path
 
 
@@ -167,11 +168,16 @@ class Graph:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def start(self) -> None:
-        """Start every node; raises :class:`GraphError` if an executable is missing."""
+    def start(self, names: Iterable[str] | None = None) -> None:
+        """Start the nodes named (all not yet started by default); every executable is
+        located before any process starts, and :class:`GraphError` names a missing one."""
         self.workdir.mkdir(parents=True, exist_ok=True)
+        started = {n.spec.name for n in self.nodes}
+        wanted = None if names is None else set(names)
         commands = []
         for spec in self.specs:
+            if spec.name in started or (wanted is not None and spec.name not in wanted):
+                continue
             executable = find_executable(spec.package, spec.executable)
             params = write_params_file(self.workdir, spec.name, spec.parameters)
             commands.append((spec, [str(executable), *spec.ros_arguments(params, self.namespace)]))

@@ -34,6 +34,12 @@ from modular_vtol_sim.graph import Graph, GraphError, NodeSpec
 #: Wall seconds allowed for the node processes to start and discover each other.
 CONNECT_TIMEOUT = 60.0
 
+#: The node that must start last (it moves the plant on its first command).
+SIM_NODE = 'sim_node'
+
+#: Times the setpoint is published once the controller listens, before the sim starts.
+SETPOINT_REPEATS = 5
+
 #: Wall seconds without a new ``odom`` after which the run is declared stalled.
 STALL_TIMEOUT = 20.0
 
@@ -108,7 +114,7 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
         'mode': mode,
     }
     specs = [
-        NodeSpec('modular_vtol_sim', 'sim_node', 'sim_node', sim),
+        NodeSpec('modular_vtol_sim', 'sim_node', SIM_NODE, sim),
         NodeSpec('modular_vtol_allocator', 'controller_node', 'controller_node', controller),
         NodeSpec('modular_vtol_allocator', 'allocator_node', 'allocator_node', allocator),
     ]
@@ -224,6 +230,31 @@ class RunMonitor:
             return self.summary
 
 
+def _publish_until_connected(
+    graph: Graph, probe: Any, monitor: RunMonitor, expectations: Mapping[str, tuple[int, int]]
+) -> None:
+    """Wait for ``expectations`` (see :meth:`Graph.wait_until_connected`), publishing the
+    setpoint meanwhile; raises :class:`GraphError` after :data:`CONNECT_TIMEOUT`."""
+    deadline = time.monotonic() + CONNECT_TIMEOUT
+    while True:
+        monitor.publish_setpoint()
+        try:
+            graph.wait_until_connected(probe, expectations, 0.5)
+            return
+        except GraphError:
+            if time.monotonic() > deadline:
+                raise
+
+
+def _spin_until_shutdown(executor: Any) -> None:
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+
+
 def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle_time: float = 5.0) -> RunSummary:
     """Run the closed loop for ``options.duration`` simulated seconds; see the module docstring.
 
@@ -240,27 +271,29 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
     save_vehicle(options.vehicle, controlled_vehicle_file)
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '-p', 'use_sim_time:=true'])
+    node = rclpy.create_node('run_monitor', namespace=options.namespace, context=context)
+    monitor = RunMonitor(node, options, settle_time)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True)
+    spinner.start()
     try:
-        node = rclpy.create_node('run_monitor', namespace=options.namespace, context=context)
-        monitor = RunMonitor(node, options, settle_time)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
         specs = node_specs(options, mode, controlled_vehicle_file)
         graph = Graph(specs, options.namespace, workdir, env=dict(os.environ), log=log)
         try:
-            graph.start()
-            deadline = time.monotonic() + CONNECT_TIMEOUT
-            while True:  # publish the setpoint while waiting, so the controller has it
+            # The plant starts moving on its first command, so start it last: once the
+            # controller has the pose setpoint and the allocator listens to the controller.
+            graph.start([spec.name for spec in specs if spec.name != SIM_NODE])
+            _publish_until_connected(graph, node, monitor, {
+                topics.POSE_SETPOINT: (1, 1), topics.WRENCH_SETPOINT: (1, 1),
+            })
+            for _ in range(SETPOINT_REPEATS):
                 monitor.publish_setpoint()
-                try:
-                    graph.wait_until_connected(node, connection_expectations(options.record_dir is not None), 0.5)
-                    break
-                except GraphError:
-                    if time.monotonic() > deadline:
-                        raise
+                time.sleep(0.05)
+            graph.start([SIM_NODE])
+            _publish_until_connected(graph, node, monitor, connection_expectations(options.record_dir is not None))
             log.write(f'[run] graph connected in namespace {options.namespace}; running {options.duration:g} s\n')
+            monitor.last_odom_wall = time.monotonic()
             next_setpoint = 0.0
             while monitor.summary.sim_time < options.duration:
                 graph.check_running()
@@ -277,3 +310,4 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
         return summary
     finally:
         context.try_shutdown()
+        spinner.join(timeout=5.0)

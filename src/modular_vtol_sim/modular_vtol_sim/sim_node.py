@@ -30,6 +30,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.node_main import run_node
 from modular_vtol_model import frames
 from modular_vtol_model.config import load_vehicle
 from modular_vtol_model.errors import ModelError
@@ -38,6 +39,9 @@ from modular_vtol_sim.scenario import load_scenario
 
 #: Wall seconds between two diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
+
+#: Wall seconds to wait for the executor thread at shutdown.
+SHUTDOWN_JOIN_SECONDS = 2.0
 
 
 class SimNode(Node):
@@ -185,7 +189,15 @@ class SimNode(Node):
 
     # ----- the loop -------------------------------------------------------------------------
     def run(self) -> None:
-        """Step and publish until shutdown."""
+        """Step and publish until shutdown (a publish that fails because the context has
+        just been shut down by a signal ends the loop; any other failure propagates)."""
+        try:
+            self._loop()
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
+
+    def _loop(self) -> None:
         period = self.steps_per_publish * self.plant.dt
         wall_start = None
         sim_start = 0.0
@@ -217,6 +229,19 @@ class SimNode(Node):
                     time.sleep(delay)
 
 
+def _spin_and_step(node: SimNode) -> None:
+    """Callbacks on an executor thread, the plant loop on this one."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True)
+    spinner.start()
+    try:
+        node.run()
+    finally:
+        executor.shutdown(timeout_sec=SHUTDOWN_JOIN_SECONDS)
+        spinner.join(timeout=SHUTDOWN_JOIN_SECONDS)
+
+
 def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
     try:
         executor.spin()
@@ -226,25 +251,7 @@ def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_sim sim_node --ros-args --params-file FILE``."""
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = SimNode()
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True).start()
-        node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:  # ModelError/ConfigError: a bad vehicle, scenario or parameter
-        rclpy.logging.get_logger('sim_node').fatal(str(exc))
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(SimNode, 'sim_node', args, spin=_spin_and_step)
 
 
 if __name__ == '__main__':

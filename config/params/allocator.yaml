@@ -1,0 +1,16 @@
+# allocator_node parameters (ROS 2 parameters file). Units: N, N m, rad, s.
+allocator_node:
+  ros__parameters:
+    vehicle_file: config/vehicles/planar3.yaml   # read at start-up (read-only)
+    mode: fa                                     # fa: 6-D wrench (eq. 10); vt: thrust + torques (eq. 11)
+    body_frame: base_link                        # FLU (REP-103); base_link_frd is accepted too
+    priorities: ['tx,ty,tz', 'fx,fy', 'fz']      # most important first (vt: drop fx,fy)
+    wrench_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # W_v per component inside a level (1/N, 1/(N m))
+    input_weights: [0.0, 0.0, 0.0, 0.0]          # W_u per [T, ax, ay, az]; all 0 = 1/range (default)
+    preferred_input: [0.0, 0.0, 0.0, 0.0]        # u_pref [T, ax, ay, az]; T = 0 means hover T_hov
+    thrust_rate_limit: 0.0                       # N/s, 0 = unlimited
+    vane_rate_limit: 0.0                         # rad/s, 0 = unlimited
+    failed_modules: [-1]                         # module indices; -1 = none (ROS arrays cannot be empty)
+    setpoint_timeout: 0.1                        # s without a valid setpoint -> hover output + WARN
+    watchdog_period: 0.01                        # s
+    diagnostics_period: 0.5                      # s

@@ -1,0 +1,29 @@
+# mavlink_bridge parameters (ROS 2 parameter file):
+#   ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file config/params/mavlink_bridge.yaml
+mavlink_bridge:
+  ros__parameters:
+    output_map_file: config/mavlink/planar3_ardupilot.yaml   # actuator -> autopilot output map (required)
+    vehicle_file: config/vehicles/planar3.yaml               # optional: the map must cover its modules
+    link_urls: [""]                  # optional overrides 'LINK=URL', e.g. ['fc=udpin:127.0.0.1:14540']
+    source_system: 255               # our system id; ArduPilot obeys overrides only from MAV_GCS_SYSID
+    source_component: 191            # MAV_COMP_ID_ONBOARD_COMPUTER, as MAVROS
+    heartbeat_period: 1.0            # s (1 Hz, as MAVROS)
+    link_timeout: 3.0                # s without an autopilot heartbeat -> link down -> failsafe
+    ack_timeout: 0.25                # s before a COMMAND_LONG is sent again
+    max_retries: 3                   # resends before giving up on a COMMAND_ACK
+    telemetry_rates:                 # 'MESSAGE=Hz' asked for with MAV_CMD_SET_MESSAGE_INTERVAL
+      - ATTITUDE_QUATERNION=50
+      - LOCAL_POSITION_NED=50
+      - ODOMETRY=50
+      - SERVO_OUTPUT_RAW=10
+      - ACTUATOR_OUTPUT_STATUS=10
+      - SYS_STATUS=1
+    command_timeout: 0.2             # s: older module_commands are stale -> failsafe outputs
+    max_output_rate: 200.0           # Hz per link; keep it above the module_commands rate (it stops floods)
+    failsafe_repeat_period: 0.5      # s between repeated failsafe messages
+    allow_arming: false              # the bridge never arms unless this is true
+    odometry_link: ""                # link whose estimate is published on odom ("" = the first)
+    loop_rate: 100.0                 # Hz: receive, heartbeat, failsafe checks
+    diagnostics_period: 1.0          # s
+    world_frame: odom                # ENU (REP-103); odom_ned for NED
+    body_frame: base_link            # FLU (REP-103); base_link_frd for FRD

@@ -1,0 +1,11 @@
+# mavlink_vehicle parameters (ROS 2 parameter file): the simulator as a MAVLink vehicle.
+#   ros2 run modular_vtol_sim mavlink_vehicle --ros-args --params-file config/params/mavlink_vehicle.yaml
+mavlink_vehicle:
+  ros__parameters:
+    url: udpout:127.0.0.1:14550      # where the ground station listens (or udpin:127.0.0.1:PORT)
+    system_id: 1                     # MAVLink system id of the simulated vehicle
+    state_rate: 30.0                 # Hz of ATTITUDE_QUATERNION, ATTITUDE, LOCAL_POSITION_NED, ODOMETRY
+    loop_rate: 100.0                 # Hz: receive and send
+    diagnostics_period: 1.0          # s
+    world_frame: odom                # frame ids odom is read in: ENU (REP-103), odom_ned for NED
+    body_frame: base_link            # FLU (REP-103), base_link_frd for FRD

@@ -1,0 +1,584 @@
+"""Constrained control allocation FA-CCAP (eq. 10) and VT-CCAP (eq. 11) with proxsuite.
+
+Given a target body wrench ``w* = [fx, fy, fz, tx, ty, tz]`` (FRD, N and N m), find
+stacked module wrenches ``w_bar`` in the box Omega_w_bar (eq. 6) with
+``B w_bar = w*`` on the assigned components (B = B_FA, eq. 10, or B_VT, eq. 11).
+
+The answer is defined in two stages:
+
+1. **What is achieved.** The priority levels of :mod:`.priorities` (default torques,
+   then lateral force, then thrust) are met in order: level k minimises
+   ``||W_v,k (B_k w_bar - w*_k)||^2`` over the box while keeping the levels before it
+   exactly (as equality constraints). If ``w*`` is attainable, every level reaches
+   zero error and the status is ``exact``; otherwise it is ``saturated``. The first
+   level that cannot be met is minimised with the levels below it weighted by
+   :data:`LOWER_LEVEL_WEIGHT` and the preferred input by :data:`PREFERENCE_WEIGHT`
+   (a regularised QP: its error exceeds the level's optimum by at most what those
+   small terms gain), so a shortfall goes where the priorities put it.
+2. **How it is achieved.** For an attainable target, among all ``w_bar`` in the box
+   with ``B w_bar = w*``, the one closest to the preferred input (hover by default) in
+   the weighted norm ``||W_u (u - u_pref)||`` (QCAT's ``Wu``, per unit of the inputs u).
+
+Solution path, cheapest first:
+
+- fast path: the weighted minimum-norm solution about the preferred input (a weighted
+  pseudo-inverse, rank-aware). If it is inside the box and meets ``w*`` it is the
+  answer of both stages (the box is inactive).
+- unless a support-function certificate proves ``w*`` unattainable, stage 2 is tried
+  directly (one QP, few iterations); if it meets ``w*``, done.
+- one weighted least-squares QP over the box decides attainability; attainable ->
+  stage 2; not -> the priority levels (one QP per met level, one for the saturated).
+
+Every QP is a dense proxsuite problem set up once per structure and warm-started
+(:mod:`.box_qp`, which also lists the proxsuite pitfalls handled). Answers are
+clipped to the box and each stage's answer is checked against the previous one
+(:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier answer.
+
+Module inputs: ``u_i = K(T_hov)^-1 w_i = [T, alpha_x, alpha_y, alpha_z]`` (eq. 3).
+
+Call sequence::
+
+    >>> import numpy as np
+    >>> from modular_vtol_model.module import ModuleParams
+    >>> from modular_vtol_model.vehicle import Vehicle
+    >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
+    >>> triangle = Vehicle.from_formation(m, psi=[0, -2 * np.pi / 3, 2 * np.pi / 3], r=[0.7] * 3, h=[0] * 3)
+    >>> alloc = Allocator(triangle, mode='fa')
+    >>> hover = triangle.hover_wrench()                    # [0, 0, -M g, 0, 0, 0]
+    >>> res = alloc.allocate(hover + [0.1, 0.0, 0.0, 0.0, 0.05, 0.0])
+    >>> str(res.status), bool(res.residual <= EXACT_TOLERANCE), res.commands.shape
+    ('exact', True, (3, 4))
+    >>> res = alloc.allocate(hover + [0.0, 0.0, -20.0, 0.0, 0.0, 0.0])   # far beyond T_bar
+    >>> str(res.status), round(float(res.commands[0, 0] - triangle.hover_thrust), 6)
+    ('saturated', 1.2)
+
+Failures: :meth:`Allocator.set_failed_modules` fixes every input of the given
+modules, :meth:`Allocator.set_stuck_actuator` one input; the fixed inputs' wrench is
+subtracted from the target and the other inputs are allocated, so ``status`` of the
+next allocation says whether the target is still attainable.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from modular_vtol_allocator.box_qp import BoxQP
+from modular_vtol_allocator.priorities import (
+    ALLOCATED_COMPONENTS,
+    COMPONENT_NAMES,
+    AllocationMode,
+    levels_for,
+    parse_mode,
+)
+from modular_vtol_allocator.rate_limits import RateLimits, limited_box
+from modular_vtol_model.effectiveness import RANK_RELATIVE_TOLERANCE
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.vehicle import Vehicle
+
+#: Largest residual ||w* - B w_bar|| (N, N m, 2-norm over the assigned components) of
+#: an ``exact`` allocation: the requirement "B w = w* within 1e-6". The QPs solve to
+#: 1e-9 (box_qp.SOLVER_TOLERANCE), so an attainable target lands far below it and an
+#: unattainable one is reported saturated once it is more than 1e-6 outside.
+EXACT_TOLERANCE = 1e-6
+
+#: A wrench component within this distance (N or N m) of a bound counts as at its limit
+#: in :attr:`AllocationResult.at_limit`; a hundred times the solver tolerance.
+ACTIVE_LIMIT_TOLERANCE = 1e-7
+
+#: A later stage must reproduce what earlier stages achieved within this (N, N m, 2-norm),
+#: else its answer is discarded for the earlier one: 100 x the solver tolerance, which
+#: covers clipping a solution that leaves the box by up to 1e-9 per entry for N <= 32.
+STAGE_CONSISTENCY_TOLERANCE = 1e-7
+
+#: Once a priority level cannot be met, the levels below it enter its least-squares
+#: problem with this relative weight and the preferred input with PREFERENCE_WEIGHT
+#: (both relative to W_v^2, W_u^2). The saturated level's squared error then exceeds
+#: its optimum by at most what these terms gain (tested). Measured: with 1e-3 the
+#: level drifted by up to 2e-2 N m when the lower levels' errors were large; with
+#: PREFERENCE_WEIGHT below 1e-6 ProxQP often stalled at N = 16 (ill-conditioned).
+LOWER_LEVEL_WEIGHT = 1e-6
+PREFERENCE_WEIGHT = 1e-6
+
+#: Iteration cap of the direct stage-2 attempt: attainable targets converge in 3-15
+#: iterations (measured at N = 3-16); beyond this the full two-stage path takes over.
+DIRECT_ATTEMPT_ITERATIONS = 25
+
+#: Names of a module's four inputs, in the order of ``u`` and of ``module_commands``.
+ACTUATOR_NAMES = ('thrust', 'vane_x', 'vane_y', 'vane_z')
+ACTUATORS_PER_MODULE = 4
+
+
+class AllocationStatus(StrEnum):
+    """Outcome of one allocation."""
+
+    #: The target is attainable and met within :data:`EXACT_TOLERANCE`.
+    EXACT = 'exact'
+    #: The target is not attainable; the box holds and the shortfall follows the priorities.
+    SATURATED = 'saturated'
+
+
+@dataclass(frozen=True, eq=False)
+class AllocationResult:
+    """One allocation.
+
+    Attributes:
+        status: ``'exact'`` or ``'saturated'`` (:class:`AllocationStatus`, a str).
+        commands: (N, 4) module inputs ``[T (N), alpha_x, alpha_y, alpha_z (rad)]``.
+        module_wrenches: (4N,) w_bar, each ``[T, Fx, Fy, tau_z]`` in its module frame (N, N m).
+        achieved_wrench: (6,) ``B_FA w_bar``, body FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m).
+        target_wrench: (6,) the requested wrench, body FRD (VT mode does not assign fx, fy).
+        residual: 2-norm of target - achieved over the assigned components (N, N m).
+        solve_time: wall time of :meth:`Allocator.allocate` (s).
+        method: ``'pseudo_inverse'`` (fast path, box inactive) or ``'qp'``.
+        at_limit: (N, 4) int8, -1 / +1 where an input is at its lower / upper bound
+            (the rate-limited box when rate limits apply), 0 elsewhere and for fixed inputs.
+    """
+
+    status: AllocationStatus
+    commands: NDArray[np.float64]
+    module_wrenches: NDArray[np.float64]
+    achieved_wrench: NDArray[np.float64]
+    target_wrench: NDArray[np.float64]
+    residual: float
+    solve_time: float
+    method: str
+    at_limit: NDArray[np.int8]
+
+    @property
+    def attainable(self) -> bool:
+        """Whether the target was met (status ``exact``)."""
+        return self.status is AllocationStatus.EXACT
+
+    def active_limits(self) -> list[str]:
+        """Inputs at a bound, e.g. ``['module 0 thrust upper']``."""
+        names = []
+        for i, j in zip(*np.nonzero(self.at_limit)):
+            side = 'upper' if self.at_limit[i, j] > 0 else 'lower'
+            names.append(f'module {i} {ACTUATOR_NAMES[j]} {side}')
+        return names
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (lists and floats)."""
+        return {
+            'status': str(self.status),
+            'commands': self.commands.tolist(),
+            'module_wrenches': self.module_wrenches.tolist(),
+            'achieved_wrench': self.achieved_wrench.tolist(),
+            'target_wrench': self.target_wrench.tolist(),
+            'residual': float(self.residual),
+            'solve_time': float(self.solve_time),
+            'method': self.method,
+            'active_limits': self.active_limits(),
+        }
+
+
+class Allocator:
+    """FA-CCAP / VT-CCAP allocator of one vehicle (see the module docstring).
+
+    Args:
+        vehicle: the vehicle (B_FA, Omega_w_bar, K(T_hov) come from it).
+        mode: ``'fa'`` (eq. 10) or ``'vt'`` (eq. 11).
+        priorities: priority levels (names ``'fx'``..``'tz'``), most important first;
+            default :data:`.priorities.DEFAULT_LEVELS`.
+        wrench_weights: (6,) W_v, weight of each wrench component's error inside its
+            level (1/N, 1/(N m)), > 0; default ones.
+        input_weights: (4,) or (N, 4) W_u per unit of ``[T, alpha_x, alpha_y, alpha_z]``
+            (1/N, 1/rad), > 0; default ``1 / [T_bar, alpha_bar, alpha_bar, alpha_bar]``
+            (every input measured as a fraction of its range).
+        preferred: (4,) or (N, 4) preferred inputs u_pref (N, rad); default hover
+            ``[T_hov, 0, 0, 0]``.
+        rate_limits: thrust / vane rate limits, applied when :meth:`allocate` gets ``dt``.
+
+    Raises:
+        ModelError: a weight not finite and > 0, a preferred input not finite, bad mode
+            or priorities.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        mode: str | AllocationMode = AllocationMode.FA,
+        *,
+        priorities: Sequence[Sequence[str | int]] | None = None,
+        wrench_weights: ArrayLike | None = None,
+        input_weights: ArrayLike | None = None,
+        preferred: ArrayLike | None = None,
+        rate_limits: RateLimits | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.mode = parse_mode(mode)
+        self.levels = levels_for(self.mode, priorities)
+        n = vehicle.n_modules
+        self.n_modules = n
+        module = vehicle.module
+        self._gain = np.tile(np.diag(module.gain(vehicle.hover_thrust)), n)  # (4N,) diag of K(T_hov)
+        self._lower, self._upper = vehicle.wrench_box()
+        self._fa = np.ascontiguousarray(vehicle.fa_matrix)
+        self._rows = np.array(ALLOCATED_COMPONENTS[self.mode])
+        self._b = self._fa[self._rows]  # (m, 4N)
+        self.wrench_weights = _positive(wrench_weights, np.ones(6), (6,), 'wrench_weights')
+        input_default = 1.0 / np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
+        self.input_weights = _per_module(input_weights, input_default, n, 'input_weights', positive=True)
+        hover = self.hover_commands()
+        self.preferred = _per_module(preferred, hover[0], n, 'preferred', positive=False)
+        self.rate_limits = rate_limits if rate_limits is not None else RateLimits()
+        self._fixed: dict[int, float] = {}  # column of w_bar -> fixed wrench value
+        self._failed_modules: tuple[int, ...] = ()
+        self._failed_commands = np.zeros((0, ACTUATORS_PER_MODULE))
+        self._stuck: dict[tuple[int, int], float] = {}
+        self._previous = vehicle.hover_module_wrench()
+        self._build()
+
+    # ----- public API -----------------------------------------------------------------
+    @property
+    def allocated_components(self) -> tuple[str, ...]:
+        """Names of the wrench components this mode assigns."""
+        return tuple(COMPONENT_NAMES[i] for i in self._rows)
+
+    @property
+    def failed_modules(self) -> tuple[int, ...]:
+        """Modules whose inputs are all fixed."""
+        return self._failed_modules
+
+    @property
+    def stuck_actuators(self) -> dict[tuple[int, int], float]:
+        """(module, actuator index) -> fixed input value (N or rad), stuck actuators only."""
+        return dict(self._stuck)
+
+    def fixed_mask(self) -> NDArray[np.bool_]:
+        """(N, 4) True for the inputs the allocator does not move (failed or stuck)."""
+        mask = np.zeros(ACTUATORS_PER_MODULE * self.n_modules, dtype=bool)
+        mask[list(self._fixed)] = True
+        return mask.reshape(self.n_modules, ACTUATORS_PER_MODULE)
+
+    def hover_commands(self) -> NDArray[np.float64]:
+        """(N, 4): every module at ``[T_hov, 0, 0, 0]`` (N, rad)."""
+        commands = np.zeros((self.n_modules, ACTUATORS_PER_MODULE))
+        commands[:, 0] = self.vehicle.hover_thrust
+        return commands
+
+    def last_commands(self) -> NDArray[np.float64]:
+        """(N, 4) the inputs of the last allocation (hover before the first one)."""
+        return (self._previous / self._gain).reshape(self.n_modules, ACTUATORS_PER_MODULE)
+
+    def reset(self, commands: ArrayLike | None = None) -> None:
+        """Forget the last allocation: rate limits start again from ``commands`` (N, 4), default hover."""
+        start = self.hover_commands() if commands is None else _finite_array(commands, (self.n_modules, 4), 'commands')
+        self._previous = start.reshape(-1) * self._gain
+
+    def set_failed_modules(self, modules: Iterable[int], commands: ArrayLike | None = None) -> None:
+        """Declare the set of failed modules (replacing the previous set; empty to clear).
+
+        Each failed module keeps fixed inputs: row k of ``commands`` ((len(modules), 4),
+        N and rad) if given, otherwise its inputs of the last allocation. Stuck
+        actuators set separately stay in force. The next :meth:`allocate` uses the
+        remaining inputs; its ``status`` tells whether the target is still attainable.
+
+        Raises:
+            ModelError: unknown module index, non-finite command, or no free input left.
+        """
+        indices = tuple(int(i) for i in modules)
+        for i in indices:
+            if not 0 <= i < self.n_modules:
+                raise ModelError(f'module index {i} out of range 0..{self.n_modules - 1}')
+        if len(set(indices)) != len(indices):
+            raise ModelError('a module is listed twice as failed')
+        last = self.last_commands()
+        if commands is None:
+            held = np.array([last[i] for i in indices]).reshape(len(indices), ACTUATORS_PER_MODULE)
+        else:
+            held = _finite_array(commands, (len(indices), ACTUATORS_PER_MODULE), 'failed module commands')
+        self._failed_modules = indices
+        self._failed_commands = held
+        self._rebuild_fixed()
+
+    def set_stuck_actuator(self, module: int, actuator: int | str, value: float | None = None) -> None:
+        """Fix one input of one module (``actuator`` 0-3 or a name of :data:`ACTUATOR_NAMES`)
+        at ``value`` (N or rad; default its input of the last allocation)."""
+        i = int(module)
+        if not 0 <= i < self.n_modules:
+            raise ModelError(f'module index {i} out of range 0..{self.n_modules - 1}')
+        j = _actuator_index(actuator)
+        held = float(self.last_commands()[i, j] if value is None else value)
+        if not np.isfinite(held):
+            raise ModelError(f'stuck actuator value must be finite, got {held}')
+        self._stuck[(i, j)] = held
+        self._rebuild_fixed()
+
+    def clear_failures(self) -> None:
+        """No failed modules and no stuck actuators."""
+        self._failed_modules = ()
+        self._stuck.clear()
+        self._rebuild_fixed()
+
+    def allocate(self, wrench: ArrayLike, dt: float | None = None) -> AllocationResult:
+        """Allocate a body wrench (6,) FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m).
+
+        Args:
+            wrench: the target; VT mode ignores fx and fy.
+            dt: time since the previous allocation (s); with rate limits set, the inputs
+                move at most ``rate * dt`` from the previous ones. None: no rate limit.
+
+        Raises:
+            ModelError: wrench not 6 finite numbers, dt not finite and > 0.
+        """
+        start = time.perf_counter()
+        target = np.asarray(wrench, dtype=float)
+        if target.shape != (6,) or not np.isfinite(target).all():
+            raise ModelError(f'wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()!r}')
+        t = target[self._rows]
+        t_free = t - self._fixed_wrench
+        lower, upper = self._bounds(dt)
+        w = self._w0 + self._pinv @ t_free
+        in_range = self._full_rank or bool(np.linalg.norm(self._r0 + self._range_gap @ t_free) <= EXACT_TOLERANCE)
+        if in_range and bool((w >= lower).all()) and bool((w <= upper).all()):
+            method = 'pseudo_inverse'
+        else:
+            w = self._solve(t_free, lower, upper)
+            method = 'qp'
+        if self._free is None:
+            full = w
+        else:
+            full = self._fixed_template.copy()
+            full[self._free] = w
+        self._previous = full
+        achieved = self._fa @ full
+        residual = float(np.linalg.norm(t - achieved[self._rows]))
+        at_limit = np.zeros(full.shape[0], dtype=np.int8)
+        free_limit = np.where(w >= upper - ACTIVE_LIMIT_TOLERANCE, 1, 0) - np.where(w <= lower + ACTIVE_LIMIT_TOLERANCE, 1, 0)
+        if self._free is None:
+            at_limit[:] = free_limit
+        else:
+            at_limit[self._free] = free_limit
+        status = AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED
+        commands = full / self._gain
+        if self._free is not None:
+            commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
+        return AllocationResult(
+            status=status,
+            commands=commands.reshape(self.n_modules, ACTUATORS_PER_MODULE),
+            module_wrenches=full,
+            achieved_wrench=achieved,
+            target_wrench=target.copy(),
+            residual=residual,
+            solve_time=time.perf_counter() - start,
+            method=method,
+            at_limit=at_limit.reshape(self.n_modules, ACTUATORS_PER_MODULE),
+        )
+
+    # ----- internals ------------------------------------------------------------------
+    def _bounds(self, dt: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Box on the free wrench components, rate-limited when ``dt`` is given."""
+        if dt is None or not self.rate_limits.active:
+            if dt is not None and not (np.isfinite(dt) and dt > 0):
+                raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
+            return self._free_lower, self._free_upper
+        if not (np.isfinite(dt) and dt > 0):
+            raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
+        step = np.tile(self.rate_limits.max_input_step(float(dt)), self.n_modules) * self._gain
+        previous = self._previous if self._free is None else self._previous[self._free]
+        if self._free is not None:
+            step = step[self._free]
+        return limited_box(self._free_lower, self._free_upper, previous, step)
+
+    def _solve(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Stages 1 and 2 as QPs, for the free inputs and the target ``t`` (m,) they must make."""
+        b = self._b_free
+        if not self._surely_unattainable(t, lower, upper):
+            # Try stage 2 directly (one QP): it succeeds exactly when t is attainable.
+            direct, solved = self._direct_qp.solve(self._preference_gradient, t, lower, upper)
+            direct = np.clip(direct, lower, upper)
+            if solved and np.linalg.norm(b @ direct - t) <= EXACT_TOLERANCE:
+                return direct
+            # Stage 1, all levels at once: is the target attainable at all?
+            x, _ = self._attainability_qp.solve(-(self._attainability_gradient @ t), None, lower, upper)
+            x = np.clip(x, lower, upper)
+            gap = t - b @ x
+            if np.linalg.norm(gap) <= EXACT_TOLERANCE:
+                # Stage 2: closest to the preferred input among the exact solutions.
+                refined, _ = self._preference_qp.solve(self._preference_gradient, t, lower, upper)
+                refined = np.clip(refined, lower, upper)
+                return refined if np.linalg.norm(b @ refined - t) <= EXACT_TOLERANCE else x
+            self._separating = gap  # normal of a face of B(box) that t lies beyond
+        else:
+            x = np.clip(self._w0 + self._pinv @ t, lower, upper)
+        # Saturated: meet the levels in order; the first level that cannot be met is
+        # minimised, with the levels below it and the preferred input as small terms.
+        for k, rows in enumerate(self._level_rows):
+            met = self._met_rows[k]
+            rhs = t[met] if met.size else None
+            if k + 1 < len(self._level_rows):
+                candidate = self._level_solution(k, t, rhs, lower, upper)
+                if np.linalg.norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
+                    x = candidate
+                    continue
+            final, solved = self._saturated_qps[k].solve(
+                -(self._saturated_gradients[k] @ t) + self._saturated_preference[k], rhs, lower, upper
+            )
+            final = np.clip(final, lower, upper)
+            if solved and self._keeps(final, met, t):
+                return final
+            # The regularised QP did not finish: level k alone (any of its minimisers).
+            fallback = self._level_solution(k, t, rhs, lower, upper)
+            return fallback if self._keeps(fallback, met, t) else x
+        return x
+
+    def _level_solution(
+        self, k: int, t: NDArray[np.float64], rhs: NDArray[np.float64] | None, lower: NDArray[np.float64], upper: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """A minimiser of level k's error over the box, earlier levels held (clipped)."""
+        candidate, _ = self._level_qps[k].solve(-(self._level_gradients[k] @ t), rhs, lower, upper)
+        return np.clip(candidate, lower, upper)
+
+    def _surely_unattainable(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> bool:
+        """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14).
+
+        For a direction eta, every attainable wrench v has ``eta^T (v - B c) <=
+        sum_i |(B^T eta)_i| h_i`` (c, h: centre and half-widths of the box). Tried with
+        eta = t - B c and with the residual of the last saturated allocation (on a smooth
+        trajectory the next target is usually beyond the same face).
+        """
+        centre = (lower + upper) / 2
+        half = (upper - lower) / 2
+        offset = t - self._b_free @ centre
+        for eta in (offset, self._separating):
+            if eta is None:
+                continue
+            size = float(np.sqrt(eta @ eta))
+            if size > 0 and eta @ offset > np.abs(eta @ self._b_free) @ half + EXACT_TOLERANCE * size:
+                return True
+        return False
+
+    def _keeps(self, x: NDArray[np.float64], rows: NDArray[np.int_], t: NDArray[np.float64]) -> bool:
+        """Whether ``x`` still meets the already met components ``rows`` of ``t``."""
+        return rows.size == 0 or bool(np.linalg.norm(self._b_free[rows] @ x - t[rows]) <= STAGE_CONSISTENCY_TOLERANCE)
+
+    def _rebuild_fixed(self) -> None:
+        fixed: dict[int, float] = {}
+        for k, i in enumerate(self._failed_modules):
+            for j in range(ACTUATORS_PER_MODULE):
+                fixed[ACTUATORS_PER_MODULE * i + j] = float(self._failed_commands[k, j])
+        for (i, j), value in self._stuck.items():
+            fixed.setdefault(ACTUATORS_PER_MODULE * i + j, value)
+        if len(fixed) == self._gain.shape[0]:
+            raise ModelError('every input is failed or stuck: nothing left to allocate')
+        self._fixed = {c: v * self._gain[c] for c, v in fixed.items()}
+        self._fixed_columns = np.array(sorted(fixed), dtype=int)
+        self._fixed_inputs = np.array([fixed[c] for c in self._fixed_columns])
+        self._build()
+
+    def _build(self) -> None:
+        """Set up everything that depends on the weights, preferred input and failures."""
+        n_cols = self._gain.shape[0]
+        fixed_cols = np.array(sorted(self._fixed), dtype=int)
+        template = self._previous.copy()
+        template[fixed_cols] = [self._fixed[c] for c in fixed_cols]
+        self._fixed_template = template
+        self._previous = template.copy()
+        if fixed_cols.size:
+            free = np.setdiff1d(np.arange(n_cols), fixed_cols)
+            self._free: NDArray[np.int_] | None = free
+            self._fixed_wrench = self._b[:, fixed_cols] @ template[fixed_cols]
+        else:
+            free = np.arange(n_cols)
+            self._free = None
+            self._fixed_wrench = np.zeros(self._b.shape[0])
+        b = np.ascontiguousarray(self._b[:, free])
+        self._b_free = b
+        self._free_lower = self._lower[free].copy()
+        self._free_upper = self._upper[free].copy()
+        weights = (self.input_weights.reshape(-1) / self._gain)[free]  # W_u per unit of w (eq. 3)
+        preferred = (self.preferred.reshape(-1) * self._gain)[free]
+        m = b.shape[0]
+        # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum norm).
+        scale = 1.0 / weights
+        scaled_pinv = np.linalg.pinv(b * scale, rcond=RANK_RELATIVE_TOLERANCE)
+        self._pinv = scale[:, None] * scaled_pinv
+        self._w0 = preferred - self._pinv @ (b @ preferred)
+        rank = int(np.linalg.matrix_rank(b * scale, tol=None))
+        self._full_rank = rank == m
+        self._r0 = b @ self._w0
+        self._range_gap = b @ self._pinv - np.eye(m)
+        # Stage 2: min ||W_u (w - w_pref)||^2  s.t.  B w = achieved, box.
+        hessian = np.diag(weights**2)
+        self._preference_qp = BoxQP(hessian, b)
+        self._separating: NDArray[np.float64] | None = None
+        # The same problem tried before stage 1 on targets that may be attainable: few
+        # iterations and no retry, since on an unattainable target it cannot finish.
+        self._direct_qp = BoxQP(hessian, b, max_iterations=DIRECT_ATTEMPT_ITERATIONS, retry=False)
+        self._preference_gradient = -(hessian @ preferred)
+        # Stage 1: weighted least squares over the box; all levels at once, then per level.
+        position = {int(c): k for k, c in enumerate(self._rows)}  # wrench component -> row of b
+        level_rows = [np.array([position[c] for c in level]) for level in self.levels]
+        squared = self.wrench_weights[self._rows] ** 2  # W_v^2 on the assigned components (m,)
+        self._level_rows = level_rows
+        self._attainability_qp = BoxQP(b.T @ (squared[:, None] * b))
+        self._attainability_gradient = b.T * squared  # g = -B^T W_v^2 t, as a map of t
+        self._met_rows = []
+        self._level_qps = []
+        self._level_gradients = []
+        self._saturated_qps = []
+        self._saturated_gradients = []
+        self._saturated_preference = []
+        for k, rows in enumerate(level_rows):
+            met = np.concatenate(level_rows[:k]) if k else np.array([], dtype=int)
+            below = np.concatenate(level_rows[k + 1:]) if k + 1 < len(level_rows) else np.array([], dtype=int)
+            self._met_rows.append(met)
+            equality = b[met] if k else None
+            # Level k alone (met levels as equalities).
+            level_weight = np.zeros(m)
+            level_weight[rows] = squared[rows]
+            self._level_qps.append(BoxQP(b.T @ (level_weight[:, None] * b), equality))
+            self._level_gradients.append(b.T * level_weight)
+            # Level k saturated: + LOWER_LEVEL_WEIGHT (levels below) + PREFERENCE_WEIGHT (W_u).
+            saturated_weight = level_weight.copy()
+            saturated_weight[below] = LOWER_LEVEL_WEIGHT * squared[below]
+            preference = PREFERENCE_WEIGHT * weights**2
+            self._saturated_qps.append(BoxQP(b.T @ (saturated_weight[:, None] * b) + np.diag(preference), equality))
+            self._saturated_gradients.append(b.T * saturated_weight)
+            self._saturated_preference.append(-(preference * preferred))
+
+def _positive(value: ArrayLike | None, default: NDArray[np.float64], shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    array = default.copy() if value is None else np.asarray(value, dtype=float)
+    if array.shape != shape:
+        raise ModelError(f'{name} must have shape {shape}, got {array.shape}')
+    if not (np.isfinite(array).all() and (array > 0).all()):
+        raise ModelError(f'{name} must be finite and > 0, got {array.tolist()}')
+    return array
+
+
+def _per_module(value: ArrayLike | None, default: NDArray[np.float64], n: int, name: str, *, positive: bool) -> NDArray[np.float64]:
+    """A (4,) or (N, 4) per-input array broadcast to (N, 4)."""
+    array = np.asarray(default if value is None else value, dtype=float)
+    if array.shape == (ACTUATORS_PER_MODULE,):
+        array = np.tile(array, (n, 1))
+    if array.shape != (n, ACTUATORS_PER_MODULE):
+        raise ModelError(f'{name} must have shape (4,) or ({n}, 4), got {array.shape}')
+    if not np.isfinite(array).all() or (positive and not (array > 0).all()):
+        raise ModelError(f'{name} must be finite{" and > 0" if positive else ""}, got {array.tolist()}')
+    return array.copy()
+
+
+def _finite_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    array = np.asarray(value, dtype=float)
+    if array.shape != shape or not np.isfinite(array).all():
+        raise ModelError(f'{name} must be finite with shape {shape}, got {array.tolist()!r}')
+    return array
+
+
+def _actuator_index(actuator: int | str) -> int:
+    if isinstance(actuator, str):
+        if actuator not in ACTUATOR_NAMES:
+            raise ModelError(f'unknown actuator {actuator!r} (known: {", ".join(ACTUATOR_NAMES)})')
+        return ACTUATOR_NAMES.index(actuator)
+    index = int(actuator)
+    if not 0 <= index < ACTUATORS_PER_MODULE:
+        raise ModelError(f'actuator index must be 0-3, got {actuator!r}')
+    return index
+

@@ -1,0 +1,327 @@
+"""``allocator_node``: wrench setpoints in, module commands out (FA-/VT-CCAP, eqs. 10-11).
+
+Topics (relative names, so they follow the node's namespace):
+
+- sub ``wrench_setpoint`` (geometry_msgs/WrenchStamped): frame ``body_frame`` (FLU,
+  REP-103) or ``body_frame + '_frd'``; any other frame, NaN or Inf is rejected.
+- pub ``module_commands`` (std_msgs/Float64MultiArray): N x [thrust (N), vane_x,
+  vane_y, vane_z (rad)], layout dims ``modules`` / ``thrust,vane_x,vane_y,vane_z``
+  (what ros2_control's forward_command_controller takes).
+- pub ``achieved_wrench`` (geometry_msgs/WrenchStamped) in the frame of the setpoint,
+  stamped with the setpoint's stamp (the watchdog's output: the time it is made).
+- pub ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): status, residual, solve time,
+  active limits, rejected messages, watchdog.
+
+Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` may change at
+run time, each change is validated by building a new allocator first):
+``vehicle_file``, ``mode`` (fa|vt), ``body_frame``, ``priorities`` (string list, e.g.
+``['tx,ty,tz', 'fx,fy', 'fz']``; vt mode drops fx, fy), ``wrench_weights`` (6), ``input_weights`` (4),
+``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
+``vane_rate_limit`` (rad/s, 0 = none), ``failed_modules`` (int list, ``[-1]`` = none;
+failed modules hold their last command), ``setpoint_timeout`` (s), ``watchdog_period`` (s),
+``diagnostics_period`` (s).
+
+Watchdog: with no valid setpoint for ``setpoint_timeout`` the node publishes the
+allocation of the hover wrench (eq. 21, no disturbance) every ``watchdog_period`` and
+reports WARN. Rejected setpoints leave the last good output in place. Nothing
+non-finite is ever published.
+
+Run: ``ros2 run modular_vtol_allocator allocator_node --ros-args --params-file
+config/params/allocator.yaml`` or ``python -m modular_vtol_allocator.allocator_node``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from modular_vtol_allocator.allocation import AllocationResult, Allocator
+from modular_vtol_allocator.diagnostics import make_array, make_status
+from modular_vtol_allocator.priorities import (
+    ALLOCATED_COMPONENTS,
+    COMPONENT_NAMES,
+    DEFAULT_LEVELS,
+    AllocationMode,
+    parse_mode,
+)
+from modular_vtol_allocator.rate_limits import RateLimits
+from modular_vtol_allocator.ros_messages import (
+    BODY_FRAME,
+    MessageError,
+    module_commands_to_msg,
+    wrench_from_msg,
+    wrench_to_msg,
+)
+from modular_vtol_model.config import load_vehicle
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.vehicle import Vehicle
+
+NODE_NAME = 'allocator_node'
+
+#: ROS parameter arrays cannot be empty in a YAML file: ``failed_modules: [-1]`` means none.
+NO_MODULE = -1
+
+#: Parameter defaults (units in the module docstring).
+DEFAULTS: dict[str, Any] = {
+    'vehicle_file': '',
+    'mode': 'fa',
+    'body_frame': BODY_FRAME,
+    'priorities': [','.join(level) for level in DEFAULT_LEVELS[parse_mode('fa')]],
+    'wrench_weights': [1.0] * 6,
+    'input_weights': [0.0] * 4,
+    'preferred_input': [0.0] * 4,
+    'thrust_rate_limit': 0.0,
+    'vane_rate_limit': 0.0,
+    'failed_modules': [NO_MODULE],
+    'setpoint_timeout': 0.1,
+    'watchdog_period': 0.01,
+    'diagnostics_period': 0.5,
+}
+
+_TYPES = {
+    'vehicle_file': Parameter.Type.STRING,
+    'mode': Parameter.Type.STRING,
+    'body_frame': Parameter.Type.STRING,
+    'priorities': Parameter.Type.STRING_ARRAY,
+    'wrench_weights': Parameter.Type.DOUBLE_ARRAY,
+    'input_weights': Parameter.Type.DOUBLE_ARRAY,
+    'preferred_input': Parameter.Type.DOUBLE_ARRAY,
+    'thrust_rate_limit': Parameter.Type.DOUBLE,
+    'vane_rate_limit': Parameter.Type.DOUBLE,
+    'failed_modules': Parameter.Type.INTEGER_ARRAY,
+    'setpoint_timeout': Parameter.Type.DOUBLE,
+    'watchdog_period': Parameter.Type.DOUBLE,
+    'diagnostics_period': Parameter.Type.DOUBLE,
+}
+
+
+def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
+    """The allocator the parameter ``values`` describe; raises ModelError if they are invalid."""
+    input_weights = list(values['input_weights'])
+    preferred = [float(v) for v in values['preferred_input']]
+    if len(preferred) != 4:
+        raise ModelError(f'preferred_input must be 4 numbers [T, ax, ay, az], got {preferred}')
+    if preferred[0] == 0.0:
+        preferred[0] = vehicle.hover_thrust
+    for name in ('thrust_rate_limit', 'vane_rate_limit', 'setpoint_timeout', 'watchdog_period', 'diagnostics_period'):
+        value = float(values[name])
+        if not math.isfinite(value) or value < 0 or (name.endswith('period') or name == 'setpoint_timeout') and value == 0:
+            raise ModelError(f'{name} must be finite and {">" if name.endswith(("period", "timeout")) else ">="} 0, got {value}')
+    limits = RateLimits(
+        thrust=float(values['thrust_rate_limit']) or None,
+        vane=float(values['vane_rate_limit']) or None,
+    )
+    mode = parse_mode(values['mode'])
+    assigned = {COMPONENT_NAMES[i] for i in ALLOCATED_COMPONENTS[mode]}
+    levels = [[c.strip() for c in level.split(',') if c.strip()] for level in values['priorities']]
+    if mode is AllocationMode.VT:  # one priorities list serves both modes: vt drops fx, fy
+        levels = [[c for c in level if c.lower() in assigned] for level in levels]
+        levels = [level for level in levels if level]
+    allocator = Allocator(
+        vehicle,
+        mode,
+        priorities=levels,
+        wrench_weights=values['wrench_weights'],
+        input_weights=None if not any(input_weights) else input_weights,
+        preferred=preferred,
+        rate_limits=limits,
+    )
+    allocator.set_failed_modules(failed_modules(values))
+    return allocator
+
+
+def failed_modules(values: dict[str, Any]) -> list[int]:
+    """The ``failed_modules`` parameter without the :data:`NO_MODULE` placeholder."""
+    return [int(i) for i in values['failed_modules'] if int(i) != NO_MODULE]
+
+
+class AllocatorNode(Node):
+    """The ROS shell around :class:`~modular_vtol_allocator.allocation.Allocator`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, default in DEFAULTS.items():
+            descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name == 'vehicle_file')
+            self.declare_parameter(name, default, descriptor)
+        self._values = {name: self.get_parameter(name).value for name in DEFAULTS}
+        path = self._values['vehicle_file']
+        if not path:
+            raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
+        self.vehicle = load_vehicle(path)
+        self.allocator = build_allocator(self.vehicle, self._values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', 10)
+        self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(WrenchStamped, 'wrench_setpoint', self._on_setpoint, 10)
+        self._last_valid: float | None = None
+        self._last_allocation_time: float | None = None
+        self._last_result: AllocationResult | None = None
+        self._output_frame = self._values['body_frame']
+        self._rejected = 0
+        self._last_rejection = ''
+        self._timeouts = 0
+        self._timed_out = False
+        self._start = self._now()
+        self._watchdog = self.create_timer(self._values['watchdog_period'], self._on_watchdog)
+        self._diagnostics_timer = self.create_timer(self._values['diagnostics_period'], self.publish_diagnostics)
+        self.get_logger().info(
+            f"allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}"
+        )
+
+    # ----- callbacks ----------------------------------------------------------------
+    def _on_setpoint(self, msg: WrenchStamped) -> None:
+        try:
+            wrench = wrench_from_msg(msg, self._values['body_frame'])
+        except MessageError as exc:
+            self._reject(str(exc))
+            return
+        self._last_valid = self._now()
+        self._timed_out = False
+        self._output_frame = msg.header.frame_id
+        self._allocate_and_publish(wrench, msg.header.stamp)
+
+    def _on_watchdog(self) -> None:
+        now = self._now()
+        since = self._start if self._last_valid is None else self._last_valid
+        if now - since <= self._values['setpoint_timeout']:
+            return
+        if not self._timed_out:
+            self._timed_out = True
+            self._timeouts += 1
+            self.get_logger().warn(f"no valid setpoint for {self._values['setpoint_timeout']:g} s: holding hover")
+            self.publish_diagnostics()
+        self._allocate_and_publish(self.vehicle.hover_wrench())
+
+    def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
+        values = dict(self._values)
+        for p in params:
+            if p.name not in DEFAULTS:
+                continue
+            if p.name == 'vehicle_file':
+                return SetParametersResult(successful=False, reason='vehicle_file is read-only')
+            values[p.name] = p.value
+        try:
+            allocator = build_allocator(self.vehicle, values)
+        except (ModelError, ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if self._last_result is not None:
+            allocator.reset(self.allocator.last_commands())
+            if failed_modules(values):
+                allocator.set_failed_modules(failed_modules(values), commands=self._held_commands(values))
+        for name in ('watchdog_period', 'diagnostics_period'):
+            if values[name] != self._values[name]:
+                timer = self._watchdog if name == 'watchdog_period' else self._diagnostics_timer
+                timer.timer_period_ns = int(values[name] * 1e9)
+        self._values = values
+        self.allocator = allocator
+        return SetParametersResult(successful=True)
+
+    # ----- helpers ------------------------------------------------------------------
+    def _held_commands(self, values: dict[str, Any]) -> np.ndarray:
+        last = self.allocator.last_commands()
+        return np.array([last[i] for i in failed_modules(values)]).reshape(-1, 4)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject(self, reason: str) -> None:
+        self._rejected += 1
+        self._last_rejection = reason
+        self.get_logger().warn(f'rejected wrench setpoint: {reason}', throttle_duration_sec=1.0)
+
+    def _allocate_and_publish(self, wrench: np.ndarray, stamp: Any = None) -> None:
+        """Allocate and publish; ``achieved_wrench`` carries ``stamp`` (the setpoint's; now if None)."""
+        now = self._now()
+        dt = None
+        if self._last_allocation_time is not None and now > self._last_allocation_time:
+            dt = now - self._last_allocation_time
+        try:
+            result = self.allocator.allocate(wrench, dt=dt)
+            commands = module_commands_to_msg(result.commands)
+            if stamp is None:
+                stamp = self.get_clock().now().to_msg()
+            achieved = wrench_to_msg(result.achieved_wrench, stamp, self._output_frame)
+        except (ModelError, MessageError) as exc:
+            self._reject(f'allocation failed: {exc}')
+            return
+        self._last_allocation_time = now
+        self._last_result = result
+        self._commands_pub.publish(commands)
+        self._achieved_pub.publish(achieved)
+
+    def publish_diagnostics(self) -> None:
+        """Publish the allocator's DiagnosticStatus on ``/diagnostics``."""
+        result = self._last_result
+        values: dict[str, Any] = {
+            'mode': str(self.allocator.mode),
+            'modules': self.vehicle.n_modules,
+            'failed_modules': ','.join(str(i) for i in self.allocator.failed_modules) or 'none',
+            'rejected_setpoints': self._rejected,
+            'last_rejection': self._last_rejection or 'none',
+            'watchdog_timeouts': self._timeouts,
+        }
+        if result is not None:
+            values.update(
+                status=str(result.status),
+                residual=float(result.residual),
+                solve_time_us=float(result.solve_time * 1e6),
+                method=result.method,
+                active_limits=', '.join(result.active_limits()) or 'none',
+            )
+        if self._timed_out or result is None:
+            level, message = 'warn', f"no valid setpoint for {self._values['setpoint_timeout']:g} s: hover output"
+        elif result.status != 'exact':
+            level, message = 'warn', f'saturated, residual {result.residual:.3g}'
+        else:
+            level, message = 'ok', 'exact'
+        status = make_status(f'{self.get_name()}: allocation', level, message, values, hardware_id=self.vehicle.name)
+        self._diagnostics_pub.publish(make_array([status], self.get_clock().now().to_msg()))
+
+
+def make_executor(context: Any = None) -> Any:
+    """The executor of this node: a SingleThreadedExecutor.
+
+X
+    fired this node's timers (watchdog, diagnostics) when spun from a thread, so it is
+    not used.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor(context=context)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``allocator_node``."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        node = AllocatorNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except ModelError as exc:
+        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

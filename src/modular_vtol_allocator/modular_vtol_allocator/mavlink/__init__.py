@@ -1,0 +1,11 @@
+"""MAVLink bridge to ducted-fan autopilots (pure core, no rclpy).
+
+* :mod:`.output_map`: YAML output maps (actuator -> autopilot output, thrust curve, servo trims).
+* :mod:`.backends`: ``ardupilot_rc_override``, ``ardupilot_set_servo``, ``px4_set_actuator``,
+  ``px4_legacy_actuator_control`` -> pymavlink messages.
+* :mod:`.transport`, :mod:`.link`: UDP/TCP/serial links, heartbeat, liveness, message
+  intervals, COMMAND_ACK retries, malformed/foreign packet filtering.
+* :mod:`.telemetry`: ODOMETRY / ATTITUDE_QUATERNION + LOCAL_POSITION_NED -> RigidBodyState (NED/FRD).
+* :mod:`.bridge`: the whole core with the staleness/failsafe state machine.
+* ``bridge_node.py``: the ROS 2 node ``mavlink_bridge``.
+"""

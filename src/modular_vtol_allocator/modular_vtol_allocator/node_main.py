@@ -1,0 +1,75 @@
+"""The one ``main`` of every node: init, build, spin, and a clean exit on SIGINT/SIGTERM.
+
+Exit status: 0 after a shutdown request, 2 when the node cannot be built from its
+parameters (bad vehicle file, gains, ...: a ``ValueError`` such as ``ConfigError``),
+with one FATAL log line naming the problem.
+
+rclpy's own signal handler shuts the context down (the executor then raises
+``ExternalShutdownException``) and chains to the Python handler that was there before.
+Python's default SIGINT handler raises ``KeyboardInterrupt`` wherever the main thread
+is, also inside rclpy turning a received message into Python, which surfaces as a
+``RuntimeError`` from ``take_message``. So each node installs a Python handler that only
+records the request, and stopping is left to rclpy's shutdown.
+"""
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+#: Exit status of a node whose parameters or files are invalid.
+BAD_CONFIGURATION = 2
+
+#: Signals that stop a node.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _record_stop_request(signum: int, frame: FrameType | None) -> None:
+    """Python-level part of SIGINT/SIGTERM: rclpy's handler has already begun the shutdown."""
+
+
+def run_node(
+    make_node: Callable[[], Node],
+    name: str,
+    args: list[str] | None = None,
+    spin: Callable[[Node], Any] | None = None,
+) -> int:
+    """Run a node until shutdown and return the process exit status.
+
+    Args:
+        make_node: builds the node (after ``rclpy.init``).
+        name: logger name for a configuration error.
+        args: command-line arguments (``--ros-args ...``); ``sys.argv`` when None.
+        spin: how to run it; a single-threaded executor by default.
+    """
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _record_stop_request)
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = make_node()
+        if spin is None:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            executor.spin()
+        else:
+            spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        status = BAD_CONFIGURATION
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # already shut down by the signal handler at the same moment
+            pass
+    return status

@@ -1,0 +1,102 @@
+"""``mavlink_vehicle``: serve the simulated vehicle's ``odom`` as a MAVLink vehicle.
+
+Subscribes ``odom`` (nav_msgs/Odometry; REP-103 ENU ``odom`` / FLU ``base_link``, or
+``_ned``/``_frd`` frame ids) and serves it through
+:class:`~modular_vtol_sim.mavlink_vehicle.VehicleEndpoint` (HEARTBEAT, SYS_STATUS,
+ATTITUDE_QUATERNION, ATTITUDE, LOCAL_POSITION_NED, ODOMETRY) so a ground station, MAVProxy
+or MAVSDK can watch the simulated flight. Publishes ``/diagnostics`` every
+``diagnostics_period``. Parameters: ``config/params/mavlink_vehicle.yaml``.
+"""
+from __future__ import annotations
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.mavlink.transport import LinkError
+from modular_vtol_sim.mavlink_vehicle import DEFAULT_URL, VehicleEndpoint
+
+NODE_NAME = 'mavlink_vehicle'
+
+
+class MavlinkVehicleNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **node_options) -> None:
+        super().__init__(NODE_NAME, **node_options)
+        self.declare_parameter('url', DEFAULT_URL)
+        self.declare_parameter('system_id', 1)
+        self.declare_parameter('state_rate', 30.0)
+        self.declare_parameter('loop_rate', 100.0)
+        self.declare_parameter('diagnostics_period', 1.0)
+        self.declare_parameter('world_frame', rm.WORLD_FRAME)
+        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        system_id = int(value('system_id'))
+        state_rate, loop_rate = float(value('state_rate')), float(value('loop_rate'))
+        if not 1 <= system_id <= 255 or state_rate <= 0 or loop_rate <= 0 or value('diagnostics_period') <= 0:
+            raise ValueError('system_id must be in [1, 255]; state_rate, loop_rate, diagnostics_period > 0')
+        self.world_frame, self.body_frame = value('world_frame'), value('body_frame')
+        self.endpoint = VehicleEndpoint(value('url'), system_id=system_id, state_rate=state_rate)
+        self.last_error = ''
+        qos = QoSProfile(depth=10)
+        self.create_subscription(Odometry, 'odom', self._on_odom, qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self.create_timer(1.0 / loop_rate, self.endpoint.service)
+        self.create_timer(float(value('diagnostics_period')), self._publish_diagnostics)
+        self.get_logger().info(f'serving odom as MAVLink system {system_id} on {value("url")}')
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            state = rm.odometry_from_msg(msg, self.world_frame, self.body_frame)
+        except rm.MessageError as exc:
+            self.endpoint.counters.rejected_states += 1
+            self.last_error = str(exc)
+            self.get_logger().warn(f'odom rejected: {exc}', throttle_duration_sec=1.0)
+            return
+        self.endpoint.update_state(state)
+
+    def _publish_diagnostics(self) -> None:
+        counters = self.endpoint.counters
+        level = DiagnosticStatus.WARN if counters.rejected_states else DiagnosticStatus.OK
+        message = 'odom rejected' if counters.rejected_states else 'serving'
+        values = [KeyValue(key=k, value=str(v)) for k, v in vars(counters).items()]
+        values.append(KeyValue(key='ground stations', value=str(sorted(self.endpoint.ground_stations))))
+        values.append(KeyValue(key='last error', value=self.last_error or '-'))
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: endpoint', message=message,
+                                       hardware_id=NODE_NAME, values=values)]
+        self.diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        self.endpoint.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_sim mavlink_vehicle --ros-args --params-file FILE``."""
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = MavlinkVehicleNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, LinkError) as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        status = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

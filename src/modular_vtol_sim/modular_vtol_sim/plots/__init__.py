@@ -1,0 +1,1 @@
+"""Figures of the command line (matplotlib, Agg backend); imported only inside handlers."""

@@ -1,0 +1,9 @@
+"""Fixtures of the bag tests; puts this directory on sys.path for :mod:`bags_support`."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))

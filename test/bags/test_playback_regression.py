@@ -1,0 +1,134 @@
+"""Playback regression over the whole ROS path (run through scripts/netns-run), with the
+reference bag and node parameters of scripts/make-reference-bag (test/data/README.md):
+
+- its ``wrench_setpoint`` stream, played by ``modular-vtol play`` into a live
+  ``allocator_node``, gives the ``module_commands`` the bag recorded, to 1e-6, as
+  recorded by ``modular-vtol record``;
+- its ``module_commands`` stream, played into a live ``sim_node``, gives the recorded
+  trajectory (``odom`` at the same sim times)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from bags_support import REPO, python_command
+from rosbags.typesys import Stores, get_typestore
+
+from modular_vtol_sim.bag_reader import iter_decoded
+
+pytestmark = pytest.mark.ros
+
+DATA = REPO / 'test' / 'data'
+REFERENCE_BAG = DATA / 'reference_bag'
+ALLOCATOR_PARAMS = DATA / 'reference_allocator.yaml'
+SIM_PARAMS = DATA / 'reference_sim.yaml'
+NAMESPACE = '/vtol'
+SETPOINTS = f'{NAMESPACE}/wrench_setpoint'
+COMMANDS = f'{NAMESPACE}/module_commands'
+ODOM = f'{NAMESPACE}/odom'
+ALLOCATOR_EXE = REPO / '.venv' / 'lib' / 'modular_vtol_allocator' / 'allocator_node'
+SIM_EXE = REPO / '.venv' / 'lib' / 'modular_vtol_sim' / 'sim_node'
+#: The issue's tolerance on replayed commands (N, rad): the allocation is a deterministic
+#: function of the setpoint; only solver round-off may differ.
+COMMAND_TOLERANCE = 1e-6
+#: Replayed commands reach the sim at the recorded wall times, a few ms off the run's, and
+#: the sim applies each from its next 5 ms publish step: position may differ by a few mm.
+TRAJECTORY_TOLERANCE_M = 0.01
+PROCESS_TIMEOUT_S = 60.0
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def commands_of(bag: Path) -> np.ndarray:
+    """module_commands of a bag in receive order, (n, 4 N)."""
+    return np.array([np.asarray(m.data, dtype=float) for _, _, m in iter_decoded(bag, [COMMANDS], TYPESTORE)])
+
+
+def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag: Path, tmp_path: Path,
+                   overrides: dict | None = None) -> int:
+    """Start the node (its parameter file with repository-relative files made absolute),
+    record ``recorded``, play the reference bag's ``played`` into the node; returns the
+    number of messages played."""
+    data = yaml.safe_load(params.read_text())
+    for node in data.values():
+        values = node['ros__parameters']
+        for key in ('vehicle_file', 'scenario_file'):
+            if values.get(key):
+                values[key] = str(REPO / values[key])
+        values.update(overrides or {})
+    params_file = tmp_path / params.name
+    params_file.write_text(yaml.safe_dump(data))
+    name = next(iter(data)).rsplit('/', 1)[-1]
+    env = os.environ.copy()
+    node = subprocess.Popen(
+        [str(node_exe), '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={NAMESPACE}',
+         '--params-file', str(params_file)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+    )
+    recorder = subprocess.Popen(
+        python_command('-m', 'modular_vtol_sim.cli', 'record', '-o', str(bag), recorded),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    try:
+        line = recorder.stdout.readline()
+        assert f'recorder: subscribed {recorded}' in line, line + recorder.stderr.read()
+        player = subprocess.run(
+            python_command('-m', 'modular_vtol_sim.cli', 'play', str(REFERENCE_BAG), '--topics', played,
+                           '--wait-for-subscribers'),
+            capture_output=True, text=True, env=env, timeout=PROCESS_TIMEOUT_S, check=False,
+        )
+        assert player.returncode == 0, player.stderr
+        node.send_signal(signal.SIGINT)
+        node.communicate(timeout=PROCESS_TIMEOUT_S)
+        recorder.send_signal(signal.SIGINT)
+        recorder.communicate(timeout=PROCESS_TIMEOUT_S)
+        assert recorder.returncode == 0
+    finally:
+        for process in (node, recorder):
+            process.kill()
+    return int(player.stdout.rsplit('published', 1)[1].split()[0])
+
+
+def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
+    recorded = commands_of(REFERENCE_BAG)
+    n_setpoints = sum(1 for _ in iter_decoded(REFERENCE_BAG, [SETPOINTS], TYPESTORE))
+    # The run's first setpoints came before the recorder subscribed to them; the last
+    # n_setpoints commands answer the recorded setpoints.
+    assert len(recorded) >= n_setpoints > 100
+    reference = recorded[-n_setpoints:]
+    replay = tmp_path / 'replay'
+    played = replay_through(ALLOCATOR_EXE, ALLOCATOR_PARAMS, SETPOINTS, COMMANDS, replay, tmp_path)
+    assert played == n_setpoints
+    replayed = commands_of(replay)
+    assert replayed.shape == reference.shape
+    error = np.max(np.abs(replayed - reference))
+    assert error < COMMAND_TOLERANCE, f'largest command difference {error:.3g}'
+
+
+def trajectory_of(bag: Path) -> dict[int, np.ndarray]:
+    """odom position (ENU, m) by header stamp (ns of sim time)."""
+    return {
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec:
+            np.array([m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z])
+        for _, _, m in iter_decoded(bag, [ODOM], TYPESTORE)
+    }
+
+
+def test_replayed_commands_give_the_recorded_trajectory(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
+    reference = trajectory_of(REFERENCE_BAG)
+    replay = tmp_path / 'replay'
+    replay_through(SIM_EXE, SIM_PARAMS, COMMANDS, ODOM, replay, tmp_path, {'use_sim_time': True})
+    replayed = trajectory_of(replay)
+    common = sorted(set(reference) & set(replayed))
+    moving = [t for t in common if t > 0]
+    assert len(moving) > 200
+    error = max(float(np.max(np.abs(replayed[t] - reference[t]))) for t in moving)
+    travel = max(float(np.max(np.abs(reference[t] - reference[moving[0]]))) for t in moving)
+    for t in moving[::100]:
+        print('DBG', t / 1e9, replayed[t] - reference[t], reference[t])
+    print(f'trajectory: {len(moving)} common samples, largest position difference {error:.3g} m, travel {travel:.3g} m')
+    assert error < TRAJECTORY_TOLERANCE_M

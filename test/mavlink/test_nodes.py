@@ -1,0 +1,143 @@
+"""The mavlink_bridge and mavlink_vehicle nodes over DDS (run through scripts/netns-run)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from harness import COMMAND_ROW, STATE, Client, expected_pwm, single_link_data
+
+from modular_vtol_model import frames
+
+pytestmark = pytest.mark.ros
+
+SLACK = 1.0  # s on top of a configured timeout: scheduling on 2 shared cores
+BRIDGE_SCRIPT = Path(sys.prefix) / 'lib' / 'modular_vtol_allocator' / 'mavlink_bridge'
+
+
+class GraphProbe:
+    """Publishes module_commands / odom and keeps what comes back."""
+
+    def __init__(self, context) -> None:  # noqa: ANN001
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray
+
+        self.node = Node('tester', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.commands = self.node.create_publisher(Float64MultiArray, 'module_commands', 10)
+        self.odom_out = self.node.create_publisher(Odometry, 'odom_in', 10)
+        self.odom: list = []
+        self.outputs: list = []
+        self.status: dict[str, object] = {}
+        self.node.create_subscription(Odometry, 'odom', self.odom.append, 10)
+        self.node.create_subscription(Float64MultiArray, 'module_outputs', self.outputs.append, 10)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.status.update({s.name: s for s in m.status}), 10
+        )
+
+    def spin(self, seconds: float, publish=None, until=None) -> float:  # noqa: ANN001
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < seconds:
+            if publish is not None:
+                publish()
+            self.executor.spin_once(timeout_sec=0.005)
+            if until is not None and until():
+                return elapsed
+        return elapsed
+
+
+def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from modular_vtol_allocator import ros_messages as rm
+    from modular_vtol_allocator.mavlink.bridge_node import MavlinkBridgeNode
+
+    emulator = emulators(heartbeat_rate=20.0)
+    map_file = tmp_path / 'map.yaml'
+    map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override')))
+    timeout = 0.3
+    node = MavlinkBridgeNode(context=ros_context, parameter_overrides=[
+        Parameter('output_map_file', value=str(map_file)),
+        Parameter('heartbeat_period', value=0.05),
+        Parameter('link_timeout', value=0.5),
+        Parameter('command_timeout', value=timeout),
+        Parameter('diagnostics_period', value=0.1),
+    ])
+    tester = GraphProbe(ros_context)
+    tester.executor.add_node(node)
+    message = rm.module_commands_to_msg(np.array([COMMAND_ROW]))
+    link_status = 'mavlink_bridge: mavlink link fc'
+    try:
+        tester.spin(15.0, lambda: tester.commands.publish(message), until=lambda: bool(
+            emulator.rc_outputs() and tester.odom and tester.outputs
+            and getattr(tester.status.get(link_status), 'level', None) == b'\x00'))
+        outputs = emulator.rc_outputs()
+        ok_status = tester.status.get(link_status)
+        bad = rm.module_commands_to_msg(np.zeros((2, 4)))  # 2 modules for a 1-module map
+        tester.commands.publish(bad)
+        stopped = time.monotonic()
+        tester.spin(timeout + 2 * SLACK, until=lambda: emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
+                    and tester.status[link_status].level == b'\x02')
+        took = time.monotonic() - stopped
+        error_status = tester.status[link_status]
+        commands_status = {kv.key: kv.value for kv in tester.status['mavlink_bridge: mavlink module_commands'].values}
+    finally:
+        tester.executor.shutdown()
+        node.destroy_node()
+        tester.node.destroy_node()
+    assert outputs == dict(enumerate(expected_pwm(COMMAND_ROW), 1))
+    assert ok_status is not None and ok_status.message == 'up, outputs active'
+    odom = tester.odom[-1]
+    assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
+    p = odom.pose.pose.position
+    np.testing.assert_allclose([p.x, p.y, p.z], frames.ned_to_enu(emulator.telemetry.position), atol=1e-6)
+    np.testing.assert_allclose(rm.module_commands_from_msg(tester.outputs[-1], 1)[0], COMMAND_ROW, atol=2e-3)
+    assert emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
+    assert took < timeout + SLACK + 0.2  # + the 0.1 s diagnostics period and one loop period
+    assert 'stale commands' in error_status.message
+    assert commands_status['rejected'] == '1'
+
+
+def test_vehicle_node_serves_odom(ros_context):
+    from rclpy.parameter import Parameter
+
+    from modular_vtol_allocator import ros_messages as rm
+    from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
+    from modular_vtol_sim.mavlink_vehicle_node import MavlinkVehicleNode
+
+    client = Client()
+    node = MavlinkVehicleNode(context=ros_context, parameter_overrides=[
+        Parameter('url', value=f'udpout:127.0.0.1:{client.port}'), Parameter('state_rate', value=50.0),
+    ], cli_args=['--ros-args', '-r', 'odom:=odom_in'])
+    tester = GraphProbe(ros_context)
+    tester.executor.add_node(node)
+    odom = rm.odometry_to_msg(STATE, rm.seconds_to_stamp(0.0))  # ENU/FLU on the topic
+    try:
+        tester.spin(10.0, lambda: (tester.odom_out.publish(odom), client.receive()),
+                    until=lambda: sum(m.get_type() == 'ODOMETRY' for m in client.messages) >= 5)
+    finally:
+        tester.executor.shutdown()
+        node.destroy_node()
+        tester.node.destroy_node()
+        client.close()
+    decoded = TelemetryDecoder().decode([m for m in client.messages if m.get_type() == 'ODOMETRY'][-1], 0.0)
+    np.testing.assert_allclose(decoded.position, STATE.position, atol=1e-6)  # NED again on the MAVLink side
+    np.testing.assert_allclose(decoded.rotation, STATE.rotation, atol=1e-6)
+    np.testing.assert_allclose(decoded.velocity, STATE.velocity, atol=1e-6)
+
+
+def test_bridge_entry_point_rejects_a_bad_map(tmp_path):
+    result = subprocess.run(
+        [str(BRIDGE_SCRIPT), '--ros-args', '-p', f'output_map_file:={tmp_path / "missing.yaml"}'],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert result.returncode == 2
+    assert 'missing.yaml: <file>: no such file' in result.stderr

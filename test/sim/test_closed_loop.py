@@ -1,0 +1,177 @@
+"""Closed loop (controller + allocator + actuators + eq. 9): Section V's hover under disturbances."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from modular_vtol_allocator.control import DEFAULT_GAINS
+from modular_vtol_model import load_vehicle
+from modular_vtol_model.hover import max_disturbance_force
+from modular_vtol_sim.closed_loop import run_closed_loop
+from modular_vtol_sim.scenario import load_scenario, scenario_from_mapping
+
+SCENARIOS = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
+#: Issue 5: planar3 rejects 1 N lateral with attitude within 1 deg.
+LEVEL_ATTITUDE_DEG = 1.0
+#: Position error (m) counted as "holding position" under a steady 1 N push.
+HOLD_TOLERANCE = 0.05
+
+
+def _sample(result, t):
+    return int(np.searchsorted(result.time, t - 1e-9))
+
+
+def test_hover_from_rest_at_the_setpoint_stays_put(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    result = run_closed_loop(vehicle, scenario_from_mapping({'duration': 3.0}))
+    s = result.summary
+    assert s['max_position_error'] < 1e-6 and s['max_attitude_error_deg'] < 1e-4
+    assert s['saturated_fraction'] == 0.0 and not s['diverged']
+
+
+@pytest.mark.parametrize('rate', [200.0, 100.0])
+def test_planar3_rejects_1n_lateral_with_attitude_level(vehicles_dir, rate):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    gains = replace(DEFAULT_GAINS, rate=rate)
+    result = run_closed_loop(vehicle, load_scenario(SCENARIOS / 'lateral_step.yaml'), gains)
+    assert result.summary['controller_rate'] == pytest.approx(rate)
+    s = result.summary
+    assert s['mode'] == 'fa' and not s['diverged'] and s['saturated_fraction'] == 0.0
+    assert s['max_attitude_error_deg'] < LEVEL_ATTITUDE_DEG
+    pushed = result.position[_sample(result, 2.0) : _sample(result, 7.0), 1]
+    assert pushed.max() > 0.02  # the push did move it (east, +y NED) ...
+    at_end_of_push = np.linalg.norm(result.position[_sample(result, 6.99)] - result.setpoint)
+    assert at_end_of_push < HOLD_TOLERANCE  # ... and the integral brought it back
+    # the lateral force came from the vanes: body y force ~ -1 N while level
+    fy = result.true_wrench[_sample(result, 6.99), 1]
+    assert fy == pytest.approx(-1.0, abs=0.05)
+
+
+@pytest.mark.parametrize('rate', [200.0, 100.0])
+def test_planar2_holds_position_by_tilting(vehicles_dir, rate):
+    vehicle = load_vehicle(vehicles_dir / 'planar2.yaml')
+    scenario = scenario_from_mapping(
+        {'duration': 8.0, 'disturbances': [{'type': 'step', 'force': [1.0, 0.0, 0.0], 'start': 1.0}]}
+    )
+    result = run_closed_loop(vehicle, scenario, replace(DEFAULT_GAINS, rate=rate))
+    s = result.summary
+    assert s['mode'] == 'vt' and not s['diverged']
+    k = len(result.time) - 1
+    assert np.linalg.norm(result.position[k] - result.setpoint) < HOLD_TOLERANCE
+    # steady state: thrust tilted so that its horizontal part cancels 1 N: tan(tilt) = 1 / (M g)
+    expected = math.degrees(math.atan(1.0 / (vehicle.total_mass * vehicle.gravity)))
+    assert result.tilt_deg[k] == pytest.approx(expected, abs=0.3)
+    # thrust pointing back against the push (north, +x NED): body z leans to +x
+    assert result.rotation[k][0, 2] > 0
+
+
+def test_beyond_margin_is_reported_not_hidden(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    scenario = load_scenario(SCENARIOS / 'beyond_margin.yaml')
+    assert scenario.disturbances[0].force[1] > max_disturbance_force(vehicle, [0.0, 1.0, 0.0])
+    result = run_closed_loop(vehicle, scenario)
+    s = result.summary
+    assert s['saturated_fraction'] > 0.3
+    start, _ = s['saturated_intervals'][0]
+    assert 2.0 <= start < 3.0  # saturates soon after the push begins
+    assert not result.saturated[: _sample(result, 2.0)].any()
+    assert s['max_position_error'] > 1.0  # it cannot hold: it is blown away, and says so
+    assert s['diverged']
+    assert s['max_attitude_error_deg'] < LEVEL_ATTITUDE_DEG  # FA keeps level even then
+
+
+def test_gusts_are_ridden_out(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    result = run_closed_loop(vehicle, load_scenario(SCENARIOS / 'gusts.yaml'), duration=10.0)
+    s = result.summary
+    assert not s['diverged'] and s['max_position_error'] < 0.2 and s['max_disturbance_force'] > 0.3
+
+
+def test_divergence_never_raises(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'single.yaml')
+    scenario = scenario_from_mapping(
+        {'duration': 5.0, 'disturbances': [{'type': 'constant', 'torque': [5.0, 0.0, 0.0]}]}
+    )
+    result = run_closed_loop(vehicle, scenario)
+    s = result.summary
+    assert s['diverged'] and s['saturated_fraction'] > 0.5
+    assert result.time[-1] < 5.0  # stopped early
+    for key in ('final_position_error', 'max_position_error', 'max_attitude_error_deg', 'saturated_fraction'):
+        assert isinstance(s[key], float)
+
+
+def test_payload_is_carried_by_plant_controller_and_allocator(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    scenario = scenario_from_mapping({'duration': 3.0, 'payload': {'mass': 0.6, 'position': [0.0, 0.0, 0.2]}})
+    result = run_closed_loop(vehicle, scenario)
+    assert result.summary['max_position_error'] < 1e-6
+    thrust = result.commands[0, :, 0]
+    np.testing.assert_allclose(thrust, (vehicle.total_mass + 0.6) * vehicle.gravity / 3, rtol=1e-9)
+
+
+def test_simulate_command_json_plot_and_exit_status(vehicles_dir, tmp_path, capsys):
+    import json
+
+    from modular_vtol_sim.cli import main
+
+    png = tmp_path / 'run.png'
+    status = main(
+        [
+            'simulate', str(vehicles_dir / 'planar3.yaml'), '--duration', '3', '--scenario',
+            str(SCENARIOS / 'lateral_step.yaml'), '--json', '--plot', str(png),
+        ]
+    )  # fmt: skip
+    assert status == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ('final_position_error', 'max_position_error', 'max_attitude_error_deg', 'saturated_fraction', 'diverged'):
+        assert key in summary
+    assert summary['duration'] == pytest.approx(3.0) and summary['max_attitude_error_deg'] < LEVEL_ATTITUDE_DEG
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    # beyond the margin it is blown away: reported, exit status 1
+    status = main(['simulate', str(vehicles_dir / 'planar3.yaml'), '--scenario', str(SCENARIOS / 'beyond_margin.yaml')])
+    text = capsys.readouterr().out
+    assert status == 1 and 'saturated' in text and 'diverged                 YES' in text
+    # user errors: one line, status 2
+    assert main(['simulate', str(vehicles_dir / 'planar3.yaml'), '--scenario', str(tmp_path / 'none.yaml')]) == 2
+    assert 'no such file' in capsys.readouterr().err
+
+
+_NO_ROS_PROGRAM = r'''
+import importlib, importlib.abc, sys
+BLOCKED = ('rclpy', 'rosidl', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'geometry_msgs',
+           'nav_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'matplotlib')
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in BLOCKED:
+            raise ImportError(f'{name} is blocked in this test')
+        return None
+
+sys.meta_path.insert(0, Block())
+for name in ('modular_vtol_sim.dynamics', 'modular_vtol_sim.actuators', 'modular_vtol_sim.disturbances',
+             'modular_vtol_sim.scenario', 'modular_vtol_sim.closed_loop', 'modular_vtol_sim.commands.simulate',
+             'modular_vtol_allocator.control'):
+    importlib.import_module(name)
+from modular_vtol_model import load_vehicle
+from modular_vtol_sim.closed_loop import run_closed_loop
+from modular_vtol_sim.scenario import scenario_from_mapping
+summary = run_closed_loop(load_vehicle(sys.argv[1]), scenario_from_mapping({'duration': 0.5})).summary
+assert not summary['diverged'], summary
+print('ok')
+'''
+
+
+def test_the_headless_loop_needs_no_ros(vehicles_dir):
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, '-c', _NO_ROS_PROGRAM, str(vehicles_dir / 'planar3.yaml')],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith('ok')

@@ -1,0 +1,53 @@
+"""The closed loop as three node processes (sim, controller, allocator) over DDS.
+
+Runs only inside scripts/netns-run (loopback-only network namespace)."""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+
+from modular_vtol_allocator.control import select_mode
+from modular_vtol_model.config import load_vehicle
+from modular_vtol_sim.runner import RunOptions, run_graph
+from modular_vtol_sim.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parents[2]
+PLANAR3 = REPO / 'config' / 'vehicles' / 'planar3.yaml'
+
+SCENARIO = """
+name: graph_hover
+duration: 8.0
+setpoint: {position: [0.0, 0.0, -1.0], yaw: 0.0}
+initial: {position: [0.1, -0.05, -0.95]}     # start 12 cm off the setpoint
+actuators: {thrust_time_constant: 0.02, vane_rate_limit: 10.0}
+"""
+
+
+@pytest.mark.ros
+def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path):
+    scenario_file = tmp_path / 'graph_hover.yaml'
+    scenario_file.write_text(SCENARIO)
+    scenario = load_scenario(scenario_file)
+    vehicle = scenario.vehicle_for(load_vehicle(PLANAR3))
+    options = RunOptions(
+        vehicle_file=PLANAR3,
+        vehicle=vehicle,
+        setpoint=scenario.setpoint,
+        duration=8.0,
+        scenario_file=scenario_file,
+        namespace='/graph_test',
+        real_time_factor=0.0,
+        lockstep=True,
+    )
+    log = io.StringIO()
+    summary = run_graph(options, select_mode(vehicle).value, log=log, settle_time=5.0)
+    output = log.getvalue()
+    for node in ('sim_node', 'controller_node', 'allocator_node'):
+        assert f'[{node}]' in output  # three processes, each with its prefixed log
+        assert summary.exit_codes[node] == 0, output[-3000:]
+    assert summary.sim_time >= 8.0
+    assert summary.max_position_error_after_settle < 0.05, output[-3000:]
+    assert summary.final_position_error < 0.05
+    assert summary.max_attitude_error_deg < 1.0
