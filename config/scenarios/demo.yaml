@@ -3,7 +3,7 @@
 # largest lateral force it can resist level (4.48 N, modular_vtol_model.hover), which
 # saturates the allocator, then recovery.
 name: demo
-duration: 16.0             # s
+duration: 20.0             # s
 setpoint: {position: [0.0, 0.0, -1.0], yaw: 0.0}      # world NED (m), rad
 actuators:
   thrust_time_constant: 0.02   # s, first-order thrust lag
