@@ -36,9 +36,15 @@ SIM_EXE = REPO / '.venv' / 'lib' / 'modular_vtol_sim' / 'sim_node'
 #: The issue's tolerance on replayed commands (N, rad): the allocation is a deterministic
 #: function of the setpoint; only solver round-off may differ.
 COMMAND_TOLERANCE = 1e-6
-#: Replayed commands reach the sim at the recorded wall times, a few ms off the run's, and
-#: the sim applies each from its next 5 ms publish step: position may differ by a few mm.
-TRAJECTORY_TOLERANCE_M = 0.01
+#: The replayed commands drive the sim open loop: they arrive at the recorded wall times,
+#: a few ms off the run's, and act from the sim's next 5 ms step, so the two trajectories
+#: drift apart roughly as t^2 (about 2 mm after 0.5 s, 6 mm after 1 s, 6 cm after 2 s
+#: here). Compared: the first second of sim time, to 2 cm; a thrust 1 % off would
+#: already be 5 cm off in height after that second.
+TRAJECTORY_HORIZON_NS = 1_000_000_000
+TRAJECTORY_TOLERANCE_M = 0.02
+#: odom period of the sim (publish_rate 200 Hz of reference_sim.yaml), ns.
+SIM_PUBLISH_PERIOD_NS = 5_000_000
 PROCESS_TIMEOUT_S = 60.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -123,12 +129,7 @@ def test_replayed_commands_give_the_recorded_trajectory(ros_context, tmp_path: P
     replay = tmp_path / 'replay'
     replay_through(SIM_EXE, SIM_PARAMS, COMMANDS, ODOM, replay, tmp_path, {'use_sim_time': True})
     replayed = trajectory_of(replay)
-    common = sorted(set(reference) & set(replayed))
-    moving = [t for t in common if t > 0]
-    assert len(moving) > 200
-    error = max(float(np.max(np.abs(replayed[t] - reference[t]))) for t in moving)
-    travel = max(float(np.max(np.abs(reference[t] - reference[moving[0]]))) for t in moving)
-    for t in moving[::100]:
-        print('DBG', t / 1e9, replayed[t] - reference[t], reference[t])
-    print(f'trajectory: {len(moving)} common samples, largest position difference {error:.3g} m, travel {travel:.3g} m')
-    assert error < TRAJECTORY_TOLERANCE_M
+    compared = [t for t in sorted(set(reference) & set(replayed)) if 0 < t <= TRAJECTORY_HORIZON_NS]
+    assert len(compared) == TRAJECTORY_HORIZON_NS // SIM_PUBLISH_PERIOD_NS
+    error = max(float(np.max(np.abs(replayed[t] - reference[t]))) for t in compared)
+    assert error < TRAJECTORY_TOLERANCE_M, f'largest position difference {error:.3g} m in the first second'

@@ -4,6 +4,8 @@ Besides the structural summary, reports Phi_f and Phi_tau (eq. 14: volume, verti
 facets, margin of the hover wrench), hover feasibility under a disturbance (eqs. 21-23,
 exact), the joint 6-D margin, disturbance-force limits and the largest balanced
 payload. ``--plots DIR`` draws Phi_f and Phi_tau (the paper's Figures 3-6).
+``--failures`` adds the hover margins after each single module failure and each stuck
+actuator and their worst case, the N-1 margin (:mod:`modular_vtol_model.failures`).
 Exit status 1 when ``--disturbance-force`` or ``--disturbance-torque`` is given and a
 vehicle cannot hover under it.
 """
@@ -33,7 +35,20 @@ def register(subparsers: Any) -> None:
     add_disturbance_arguments(parser)
     parser.add_argument('--json', action='store_true', help='print one JSON object (a list for several files)')
     parser.add_argument('--plots', metavar='DIR', help='write PNGs of Phi_f and Phi_tau to DIR')
+    add_failure_arguments(parser)
     parser.set_defaults(handler=run)
+
+
+def add_failure_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--failures``, ``--failure-value``, ``--failure-pairs``."""
+    from modular_vtol_model.failures import FailureValue
+
+    parser.add_argument('--failures', action='store_true',
+                        help='hover margins after each single module failure and stuck actuator (N-1 margin)')
+    parser.add_argument('--failure-value', choices=[v.value for v in FailureValue], default=FailureValue.THRUST_LOST.value,
+                        help='what a failed input does: thrust_lost (T = 0, module wrench 0) or stuck_at_hover '
+                             '(u = [T_hov, 0, 0, 0]); default thrust_lost')
+    parser.add_argument('--failure-pairs', action='store_true', help='with --failures: also every pair of modules')
 
 
 def add_disturbance_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,6 +92,14 @@ def run(args: argparse.Namespace) -> int:
     inputs = analysis_inputs(args)
     vehicles = [vehicle_from_args(path, args) for path in args.config]
     reports = [full_report(vehicle, inputs) for vehicle in vehicles]
+    if args.failures:
+        from modular_vtol_model.failures import failure_analysis
+
+        for vehicle, report in zip(vehicles, reports):
+            failures = failure_analysis(vehicle, args.failure_value, inputs['disturbance_force'],
+                                        inputs['disturbance_torque'], pairs=args.failure_pairs).as_dict()
+            report['n_minus_1_margin'] = failures['n_minus_1_margin']
+            report['failures'] = failures
     if args.plots:
         from modular_vtol_sim.plots.attainable_plots import plot_vehicle_sets
 
@@ -147,4 +170,24 @@ def format_report(report: dict[str, Any]) -> str:
     ]
     if 'plot' in report:
         lines.append(f"  plot                             {report['plot']}")
+    if 'failures' in report:
+        lines.append(format_failures(report['failures']))
     return '\n'.join(lines)
+
+
+def format_failures(failures: dict[str, Any]) -> str:
+    """The failure table of ``--failures``: one row per case, then the N-1 margin."""
+    yes_no = {True: 'yes', False: 'NO'}
+    header = f"  {'failure':<34} {'hover':>5} {'force N':>9} {'torque N m':>10} {'joint 6-D':>10} {'dim':>3}"
+    rows = [f"  failures ({failures['failure_value']}):", header, '  ' + '-' * (len(header) - 2)]
+    for case in [failures['intact'], *failures['failures']]:
+        rows.append(f"  {case['label']:<34} {yes_no[case['can_hover']]:>5} {case['force_margin']:>+9.4f}"
+                    f" {case['torque_margin']:>+10.4f} {case['wrench_margin']:>+10.4f} {case['wrench_set_dimension']:>3}"
+                    + ('' if case['wrench_margin_exact'] else ' (6-D: upper bound)'))
+    verdict = ('survives every single failure' if failures['survives_every_single_failure']
+               else 'CANNOT hover after some single failure')
+    rows.append(f"  N-1 margin (joint 6-D)           {failures['n_minus_1_margin']:+.4f}"
+                f"  (worst: {failures['n_minus_1_worst']}; {verdict})")
+    if failures['n_minus_2_margin'] is not None:
+        rows.append(f"  N-2 margin (module pairs)        {failures['n_minus_2_margin']:+.4f}")
+    return '\n'.join(rows)
