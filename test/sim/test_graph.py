@@ -10,6 +10,8 @@ import pytest
 
 from modular_vtol_allocator.control import select_mode
 from modular_vtol_model.config import load_vehicle
+from modular_vtol_sim.bag_reader import read_summary
+from modular_vtol_sim.flight_phases import flight_figures, phases_from_windows
 from modular_vtol_sim.runner import RunOptions, run_graph
 from modular_vtol_sim.scenario import load_scenario
 
@@ -38,16 +40,26 @@ def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path)
         duration=8.0,
         scenario_file=scenario_file,
         namespace='/graph_test',
+        record_dir=tmp_path / 'bag',
         real_time_factor=0.0,
         lockstep=True,
     )
     log = io.StringIO()
     summary = run_graph(options, select_mode(vehicle).value, log=log, settle_time=5.0)
     output = log.getvalue()
-    for node in ('sim_node', 'controller_node', 'allocator_node'):
+    for node in ('sim_node', 'controller_node', 'allocator_node', 'recorder_node'):
         assert f'[{node}]' in output  # three processes, each with its prefixed log
         assert summary.exit_codes[node] == 0, output[-3000:]
     assert summary.sim_time >= 8.0
     assert summary.max_position_error_after_settle < 0.05, output[-3000:]
     assert summary.final_position_error < 0.05
     assert summary.max_attitude_error_deg < 1.0
+    # The recorder ran as a fourth process and closed a readable bag on SIGINT; the
+    # per-phase figures from it agree with what the runner saw live.
+    counts = {t.name: t.count for t in read_summary(tmp_path / 'bag').topics}
+    assert counts['/graph_test/odom'] > 1000 and counts['/graph_test/module_commands'] > 1000
+    hover, settled = flight_figures(tmp_path / 'bag', phases_from_windows(8.0, [('settled', 5.0, 8.0)]),
+                                    scenario.setpoint.position)
+    assert hover.max_position_error > 0.1  # it started 12 cm off
+    assert settled.max_position_error < 0.05
+    assert settled.saturated_fraction == 0.0

@@ -37,6 +37,7 @@ Call sequence (the node and the headless loop)::
 >>> import numpy as np
 >>> from modular_vtol_model.module import ModuleParams
 >>> from modular_vtol_model.vehicle import Vehicle
+from modular_vtol_model.yaml_fields import read_yaml_file
 >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 >>> v = Vehicle.from_formation(m, psi=[0, -2 * np.pi / 3, 2 * np.pi / 3], r=[0.7] * 3, h=[0.0] * 3)
 >>> ctrl = PoseController(v, ControlMode.FULLY_ACTUATED, DEFAULT_GAINS)
@@ -59,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.vehicle import Vehicle
+from modular_vtol_model.yaml_fields import read_yaml_file
 
 #: Node name under which config/params/controller.yaml keeps the gains.
 NODE_NAME = 'controller_node'
@@ -234,18 +236,8 @@ def load_controller_gains(path: str | Path) -> ControllerGains:
     Raises:
         ConfigError: missing or unreadable file, bad YAML or a bad parameter.
     """
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except FileNotFoundError:
-        raise ConfigError(source, '<file>', 'no such file') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(source, '<file>', f'cannot read: {exc}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(source, '<yaml>', f'invalid YAML: {getattr(exc, "problem", None) or exc}') from None
-    return gains_from_parameters(data, source)
+    data = read_yaml_file(path)
+    return gains_from_parameters(data, str(path))
 
 
 def _gain_number(value: Any, source: str, name: str, positive: bool = False) -> float:

@@ -25,8 +25,6 @@ Schema (SI units, the paper's frames; see README "Vehicle files")::
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +35,7 @@ from modular_vtol_model.effectiveness import yaw_rotation
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.module import DEFAULT_COP_OFFSET, DEFAULT_DIAMETER, STANDARD_GRAVITY, ModuleParams
 from modular_vtol_model.vehicle import Payload, Vehicle
+from modular_vtol_model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
 
 _TOP_KEYS = {'name', 'gravity', 'module', 'modules', 'payload'}
 _MODULE_REQUIRED = ('mass', 'thrust_range', 'vane_limit', 'k_lift', 'k_lift_yaw')
@@ -54,37 +53,23 @@ def load_vehicle(path: str | Path) -> Vehicle:
             unknown, of the wrong type, non-finite or out of range; or the modules
             violate constraint (5).
     """
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except FileNotFoundError:
-        raise ConfigError(source, '<file>', 'no such file') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(source, '<file>', f'cannot read: {exc}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-        problem = getattr(exc, 'problem', None) or 'syntax error'
-        raise ConfigError(source, '<yaml>', f'invalid YAML{where}: {problem}') from None
-    return vehicle_from_mapping(data, source=source)
+    return vehicle_from_mapping(read_yaml_file(path), source=str(path))
 
 
 def vehicle_from_mapping(data: Any, source: str = '<mapping>') -> Vehicle:
     """Validate an already parsed vehicle description (same schema as the file)."""
-    top = _mapping(data, source, '<root>')
-    _no_unknown(top, _TOP_KEYS, source, '')
+    top = mapping(data, source, '<root>')
+    no_unknown(top, _TOP_KEYS, source, '')
     for key in ('module', 'modules'):
         if key not in top:
             raise ConfigError(source, key, 'missing (required)')
     name = top.get('name', Path(source).stem)
     if not isinstance(name, str):
         raise ConfigError(source, 'name', f'must be a string, got {type(name).__name__}')
-    gravity = _number(top.get('gravity', STANDARD_GRAVITY), source, 'gravity', positive=True)
+    gravity = number(top.get('gravity', STANDARD_GRAVITY), source, 'gravity', positive=True)
     module = _module(top['module'], source)
     positions, yaws = _modules(top['modules'], source)
-    payload = _payload(top['payload'], source) if top.get('payload') is not None else None
+    payload = payload_from_mapping(top['payload'], source) if top.get('payload') is not None else None
     try:
         return Vehicle(module, positions, yaws, payload=payload, gravity=gravity, name=name)
     except ModelError as exc:
@@ -125,48 +110,24 @@ def save_vehicle(vehicle: Vehicle, path: str | Path) -> None:
     Path(path).write_text(yaml.safe_dump(vehicle_to_mapping(vehicle), sort_keys=False), encoding='utf-8')
 
 
-# ----- field validators ---------------------------------------------------------------
-def _mapping(value: Any, source: str, field: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ConfigError(source, field, f'must be a mapping, got {_type_name(value)}')
-    return value
+# ----- sections ------------------------------------------------------------------------
 
 
-def _no_unknown(value: Mapping[str, Any], allowed: set[str], source: str, prefix: str) -> None:
-    for key in value:
-        if key not in allowed:
-            known = ', '.join(sorted(allowed))
-            raise ConfigError(source, f'{prefix}{key}', f'unknown key (known: {known})')
 
 
-def _number(value: Any, source: str, field: str, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, field, f'must be a number, got {_type_name(value)}')
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(source, field, f'must be finite, got {number}')
-    if positive and number <= 0:
-        raise ConfigError(source, field, f'must be > 0, got {number:g}')
-    if non_negative and number < 0:
-        raise ConfigError(source, field, f'must be >= 0, got {number:g}')
-    return number
 
 
-def _vector3(value: Any, source: str, field: str) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise ConfigError(source, field, f'must be a list of 3 numbers, got {_type_name(value)}')
-    return np.array([_number(v, source, f'{field}[{k}]') for k, v in enumerate(value)])
 
 
 def _module(value: Any, source: str) -> ModuleParams:
-    data = _mapping(value, source, 'module')
-    _no_unknown(data, set(_MODULE_REQUIRED) | set(_MODULE_OPTIONAL), source, 'module.')
+    data = mapping(value, source, 'module')
+    no_unknown(data, set(_MODULE_REQUIRED) | set(_MODULE_OPTIONAL), source, 'module.')
     for key in _MODULE_REQUIRED:
         if key not in data:
             raise ConfigError(source, f'module.{key}', 'missing (required)')
-    values = {key: _number(data[key], source, f'module.{key}', positive=True) for key in _MODULE_REQUIRED}
-    cop_offset = _number(data.get('cop_offset', DEFAULT_COP_OFFSET), source, 'module.cop_offset')
-    diameter = _number(data.get('diameter', DEFAULT_DIAMETER), source, 'module.diameter', positive=True)
+    values = {key: number(data[key], source, f'module.{key}', positive=True) for key in _MODULE_REQUIRED}
+    cop_offset = number(data.get('cop_offset', DEFAULT_COP_OFFSET), source, 'module.cop_offset')
+    diameter = number(data.get('diameter', DEFAULT_DIAMETER), source, 'module.diameter', positive=True)
     kwargs: dict[str, Any] = {}
     if 'inertia' in data:
         kwargs['inertia'] = _inertia(data['inertia'], source)
@@ -176,10 +137,10 @@ def _module(value: Any, source: str) -> ModuleParams:
 def _inertia(value: Any, source: str) -> np.ndarray:
     field = 'module.inertia'
     if isinstance(value, (list, tuple)) and len(value) == 3 and all(isinstance(v, (list, tuple)) for v in value):
-        rows = [_vector3(row, source, f'{field}[{k}]') for k, row in enumerate(value)]
+        rows = [vector3(row, source, f'{field}[{k}]') for k, row in enumerate(value)]
         matrix = np.array(rows)
     elif isinstance(value, (list, tuple)) and len(value) == 3:
-        matrix = np.diag(_vector3(value, source, field))
+        matrix = np.diag(vector3(value, source, field))
     else:
         raise ConfigError(source, field, 'must be 3 principal moments or a 3x3 matrix')
     if not np.allclose(matrix, matrix.T, atol=1e-12):
@@ -191,21 +152,21 @@ def _inertia(value: Any, source: str) -> np.ndarray:
 
 def _modules(value: Any, source: str) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(value, list) or not value:
-        raise ConfigError(source, 'modules', f'must be a non-empty list, got {_type_name(value)}')
+        raise ConfigError(source, 'modules', f'must be a non-empty list, got {type_name(value)}')
     positions, yaws = [], []
     for k, entry in enumerate(value):
         field = f'modules[{k}]'
-        item = _mapping(entry, source, field)
+        item = mapping(entry, source, field)
         keys = set(item)
         if keys <= _DEFINITION1_KEYS and keys:
-            psi = _number(item.get('psi', 0.0), source, f'{field}.psi')
-            r = _number(item.get('r', 0.0), source, f'{field}.r', non_negative=True)
-            h = _number(item.get('h', 0.0), source, f'{field}.h')
+            psi = number(item.get('psi', 0.0), source, f'{field}.psi')
+            r = number(item.get('r', 0.0), source, f'{field}.r', non_negative=True)
+            h = number(item.get('h', 0.0), source, f'{field}.h')
             positions.append(-yaw_rotation(psi) @ np.array([r, 0.0, h]))
             yaws.append(psi)
         elif keys <= _POSITION_KEYS and 'position' in keys:
-            positions.append(_vector3(item['position'], source, f'{field}.position'))
-            yaws.append(_number(item.get('yaw', 0.0), source, f'{field}.yaw'))
+            positions.append(vector3(item['position'], source, f'{field}.position'))
+            yaws.append(number(item.get('yaw', 0.0), source, f'{field}.yaw'))
         else:
             unknown = sorted(keys - _DEFINITION1_KEYS - _POSITION_KEYS)
             if unknown:
@@ -214,17 +175,14 @@ def _modules(value: Any, source: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(positions), np.array(yaws)
 
 
-def _payload(value: Any, source: str) -> Payload:
-    data = _mapping(value, source, 'payload')
-    _no_unknown(data, _PAYLOAD_KEYS, source, 'payload.')
+def payload_from_mapping(value: Any, source: str) -> Payload:
+    """A ``payload`` section (vehicle and scenario files): mass (kg, > 0), position (m,
+    structure frame FRD, default the origin)."""
+    data = mapping(value, source, 'payload')
+    no_unknown(data, _PAYLOAD_KEYS, source, 'payload.')
     if 'mass' not in data:
         raise ConfigError(source, 'payload.mass', 'missing (required)')
-    mass = _number(data['mass'], source, 'payload.mass', positive=True)
-    position = _vector3(data.get('position', [0.0, 0.0, 0.0]), source, 'payload.position')
+    mass = number(data['mass'], source, 'payload.mass', positive=True)
+    position = vector3(data.get('position', [0.0, 0.0, 0.0]), source, 'payload.position')
     return Payload(mass=mass, position=position)
 
-
-def _type_name(value: Any) -> str:
-    if value is None:
-        return 'nothing'
-    return {dict: 'a mapping', list: 'a list', str: 'a string', bool: 'a boolean'}.get(type(value), type(value).__name__)

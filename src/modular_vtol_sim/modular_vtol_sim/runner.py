@@ -21,13 +21,13 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-import yaml
 
 from modular_vtol_allocator.control import PoseSetpoint
 from modular_vtol_model.config import save_vehicle
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.state import RigidBodyState
 from modular_vtol_model.vehicle import Vehicle
+from modular_vtol_model.yaml_fields import read_yaml_file
 from modular_vtol_sim import topics
 from modular_vtol_sim.graph import Graph, GraphError, NodeSpec
 
@@ -57,10 +57,7 @@ def load_node_parameters(path: Path) -> dict[str, Any]:
     """The ``ros__parameters`` of the first node in a ROS 2 parameter file ({} if absent)."""
     if not path.is_file():
         return {}
-    try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8')) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), '<yaml>', f'invalid YAML: {exc}') from None
+    data = read_yaml_file(path) or {}
     if not isinstance(data, Mapping) or not data:
         raise ConfigError(str(path), '<root>', 'must map a node name to {ros__parameters: ...}')
     node = next(iter(data.values()))

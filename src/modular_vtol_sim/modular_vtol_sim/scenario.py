@@ -29,18 +29,18 @@ optional)::
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from modular_vtol_allocator.control import AUTO_MODE, ControlMode, PoseSetpoint
+from modular_vtol_model.config import payload_from_mapping
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.vehicle import Payload, Vehicle
+from modular_vtol_model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
 from modular_vtol_sim.actuators import ActuatorOptions
 from modular_vtol_sim.disturbances import (
     ConstantDisturbance,
@@ -66,7 +66,6 @@ _TOP_KEYS = {
 }  # fmt: skip
 _SETPOINT_KEYS = {'position', 'yaw'}
 _INITIAL_KEYS = {'position', 'velocity', 'attitude', 'angular_velocity'}
-_PAYLOAD_KEYS = {'mass', 'position'}
 _ACTUATOR_KEYS = {'thrust_time_constant', 'vane_rate_limit'}
 _GROUND_KEYS = {'enabled', 'height'}
 _WINDOW = {'start', 'end'}
@@ -137,31 +136,19 @@ def load_scenario(path: str | Path) -> Scenario:
         ConfigError: missing/unreadable file, bad YAML, unknown key, wrong type,
             non-finite or out-of-range value.
     """
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except FileNotFoundError:
-        raise ConfigError(source, '<file>', 'no such file') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(source, '<file>', f'cannot read: {exc}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-        raise ConfigError(source, '<yaml>', f"invalid YAML{where}: {getattr(exc, 'problem', None) or 'syntax error'}") from None
-    return scenario_from_mapping({} if data is None else data, source=source, default_name=Path(source).stem)
+    data = read_yaml_file(path)
+    return scenario_from_mapping({} if data is None else data, source=str(path), default_name=Path(path).stem)
 
 
 def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: str = 'scenario') -> Scenario:
     """Validate an already parsed scenario (same schema as the file)."""
-    top = _mapping(data, source, '<root>')
-    _no_unknown(top, _TOP_KEYS, source, '')
+    top = mapping(data, source, '<root>')
+    no_unknown(top, _TOP_KEYS, source, '')
     name = top.get('name', default_name)
     if not isinstance(name, str):
-        raise ConfigError(source, 'name', f'must be a string, got {_type_name(name)}')
-    duration = _number(top.get('duration', DEFAULT_DURATION), source, 'duration', positive=True)
-    time_step = _number(top.get('time_step', DEFAULT_TIME_STEP), source, 'time_step', positive=True)
+        raise ConfigError(source, 'name', f'must be a string, got {type_name(name)}')
+    duration = number(top.get('duration', DEFAULT_DURATION), source, 'duration', positive=True)
+    time_step = number(top.get('time_step', DEFAULT_TIME_STEP), source, 'time_step', positive=True)
     if time_step > duration:
         raise ConfigError(source, 'time_step', f'must not exceed duration ({duration:g} s)')
     mode = top.get('mode', AUTO_MODE)
@@ -169,10 +156,10 @@ def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: st
         raise ConfigError(source, 'mode', f'must be auto, fa or vt, got {mode!r}')
     setpoint = _setpoint(top.get('setpoint', {}), source)
     initial = _initial(top.get('initial', {}), setpoint, source)
-    payload = _payload(top['payload'], source) if top.get('payload') is not None else None
+    payload = payload_from_mapping(top['payload'], source) if top.get('payload') is not None else None
     actuators = _actuators(top.get('actuators', {}), source)
     ground = _ground(top.get('ground'), source)
-    threshold = _number(
+    threshold = number(
         top.get('divergence_threshold', DEFAULT_DIVERGENCE_THRESHOLD), source, 'divergence_threshold', positive=True
     )
     disturbances = _disturbances(top.get('disturbances', []), source)
@@ -185,43 +172,35 @@ def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: st
 
 # ----- sections ------------------------------------------------------------------------
 def _setpoint(value: Any, source: str) -> PoseSetpoint:
-    data = _mapping(value, source, 'setpoint')
-    _no_unknown(data, _SETPOINT_KEYS, source, 'setpoint.')
-    position = _vector3(data.get('position', list(DEFAULT_SETPOINT)), source, 'setpoint.position')
-    yaw = _number(data.get('yaw', 0.0), source, 'setpoint.yaw')
+    data = mapping(value, source, 'setpoint')
+    no_unknown(data, _SETPOINT_KEYS, source, 'setpoint.')
+    position = vector3(data.get('position', list(DEFAULT_SETPOINT)), source, 'setpoint.position')
+    yaw = number(data.get('yaw', 0.0), source, 'setpoint.yaw')
     return PoseSetpoint.level(position, yaw)
 
 
 def _initial(value: Any, setpoint: PoseSetpoint, source: str) -> RigidBodyState:
-    data = _mapping(value, source, 'initial')
-    _no_unknown(data, _INITIAL_KEYS, source, 'initial.')
-    position = _vector3(data['position'], source, 'initial.position') if 'position' in data else setpoint.position.copy()
-    velocity = _vector3(data.get('velocity', [0.0, 0.0, 0.0]), source, 'initial.velocity')
+    data = mapping(value, source, 'initial')
+    no_unknown(data, _INITIAL_KEYS, source, 'initial.')
+    position = vector3(data['position'], source, 'initial.position') if 'position' in data else setpoint.position.copy()
+    velocity = vector3(data.get('velocity', [0.0, 0.0, 0.0]), source, 'initial.velocity')
     if 'attitude' in data:
-        roll, pitch, yaw = _vector3(data['attitude'], source, 'initial.attitude')
+        roll, pitch, yaw = vector3(data['attitude'], source, 'initial.attitude')
         rotation = rotation_from_euler(roll, pitch, yaw)
     else:
         rotation = setpoint.rotation.copy()
-    rates = _vector3(data.get('angular_velocity', [0.0, 0.0, 0.0]), source, 'initial.angular_velocity')
+    rates = vector3(data.get('angular_velocity', [0.0, 0.0, 0.0]), source, 'initial.angular_velocity')
     return RigidBodyState(position=position, velocity=velocity, rotation=rotation, angular_velocity=rates)
 
 
-def _payload(value: Any, source: str) -> Payload:
-    data = _mapping(value, source, 'payload')
-    _no_unknown(data, _PAYLOAD_KEYS, source, 'payload.')
-    if 'mass' not in data:
-        raise ConfigError(source, 'payload.mass', 'missing (required)')
-    mass = _number(data['mass'], source, 'payload.mass', positive=True)
-    position = _vector3(data.get('position', [0.0, 0.0, 0.0]), source, 'payload.position')
-    return Payload(mass=mass, position=position)
 
 
 def _actuators(value: Any, source: str) -> ActuatorOptions:
-    data = _mapping(value, source, 'actuators')
-    _no_unknown(data, _ACTUATOR_KEYS, source, 'actuators.')
-    tau = _number(data.get('thrust_time_constant', 0.0), source, 'actuators.thrust_time_constant', non_negative=True)
+    data = mapping(value, source, 'actuators')
+    no_unknown(data, _ACTUATOR_KEYS, source, 'actuators.')
+    tau = number(data.get('thrust_time_constant', 0.0), source, 'actuators.thrust_time_constant', non_negative=True)
     rate = data.get('vane_rate_limit')
-    limit = math.inf if rate is None else _number(rate, source, 'actuators.vane_rate_limit', positive=True)
+    limit = math.inf if rate is None else number(rate, source, 'actuators.vane_rate_limit', positive=True)
     return ActuatorOptions(thrust_time_constant=tau, vane_rate_limit=limit)
 
 
@@ -230,12 +209,12 @@ def _ground(value: Any, source: str) -> GroundPlane | None:
         return None
     if value is True:
         return GroundPlane()
-    data = _mapping(value, source, 'ground')
-    _no_unknown(data, _GROUND_KEYS, source, 'ground.')
+    data = mapping(value, source, 'ground')
+    no_unknown(data, _GROUND_KEYS, source, 'ground.')
     enabled = data.get('enabled', True)
     if not isinstance(enabled, bool):
-        raise ConfigError(source, 'ground.enabled', f'must be true or false, got {_type_name(enabled)}')
-    height = _number(data.get('height', 0.0), source, 'ground.height')
+        raise ConfigError(source, 'ground.enabled', f'must be true or false, got {type_name(enabled)}')
+    height = number(data.get('height', 0.0), source, 'ground.height')
     return GroundPlane(height) if enabled else None
 
 
@@ -243,26 +222,26 @@ def _disturbances(value: Any, source: str) -> tuple[Disturbance, ...]:
     if value is None:
         return ()
     if not isinstance(value, list):
-        raise ConfigError(source, 'disturbances', f'must be a list, got {_type_name(value)}')
+        raise ConfigError(source, 'disturbances', f'must be a list, got {type_name(value)}')
     return tuple(_disturbance(entry, source, f'disturbances[{k}]') for k, entry in enumerate(value))
 
 
 def _disturbance(value: Any, source: str, where: str) -> Disturbance:
-    data = _mapping(value, source, where)
+    data = mapping(value, source, where)
     kind = data.get('type')
     if kind not in _DISTURBANCE_KEYS:
         known = ', '.join(sorted(_DISTURBANCE_KEYS))
         raise ConfigError(source, f'{where}.type', f'must be one of {known}, got {kind!r}')
-    _no_unknown(data, _DISTURBANCE_KEYS[kind] | {'type'}, source, f'{where}.')
+    no_unknown(data, _DISTURBANCE_KEYS[kind] | {'type'}, source, f'{where}.')
 
     def vec(key: str) -> tuple[float, float, float]:
-        v = _vector3(data.get(key, [0.0, 0.0, 0.0]), source, f'{where}.{key}')
+        v = vector3(data.get(key, [0.0, 0.0, 0.0]), source, f'{where}.{key}')
         return (float(v[0]), float(v[1]), float(v[2]))
 
     window: dict[str, float] = {}
     if kind != 'constant':
-        start = _number(data.get('start', 0.0), source, f'{where}.start', non_negative=True)
-        end = math.inf if data.get('end') is None else _number(data['end'], source, f'{where}.end')
+        start = number(data.get('start', 0.0), source, f'{where}.start', non_negative=True)
+        end = math.inf if data.get('end') is None else number(data['end'], source, f'{where}.end')
         if not end > start:
             raise ConfigError(source, f'{where}.end', f'must be after start ({start:g} s), got {end:g}')
         window = {'start': start, 'end': end}
@@ -273,14 +252,14 @@ def _disturbance(value: Any, source: str, where: str) -> Disturbance:
     if kind == 'sinusoid':
         if 'frequency' not in data:
             raise ConfigError(source, f'{where}.frequency', 'missing (required for a sinusoid)')
-        frequency = _number(data['frequency'], source, f'{where}.frequency', positive=True)
-        phase = _number(data.get('phase', 0.0), source, f'{where}.phase')
+        frequency = number(data['frequency'], source, f'{where}.frequency', positive=True)
+        phase = number(data.get('phase', 0.0), source, f'{where}.phase')
         return SinusoidDisturbance(force=vec('force'), torque=vec('torque'), frequency=frequency, phase=phase, **window)
     stds = {key: vec(key) for key in ('force_std', 'torque_std')}
     for key, std in stds.items():
         if min(std) < 0:
             raise ConfigError(source, f'{where}.{key}', 'must be >= 0 on every axis')
-    corner = _number(data.get('corner_frequency', 0.5), source, f'{where}.corner_frequency', positive=True)
+    corner = number(data.get('corner_frequency', 0.5), source, f'{where}.corner_frequency', positive=True)
     seed = data.get('seed', 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(source, f'{where}.seed', f'must be an integer >= 0, got {seed!r}')
@@ -288,41 +267,3 @@ def _disturbance(value: Any, source: str, where: str) -> Disturbance:
         force_mean=vec('force_mean'), torque_mean=vec('torque_mean'), corner_frequency=corner, seed=seed,
         **stds, **window,
     )  # fmt: skip
-
-
-# ----- field validators ------------------------------------------------------------------
-def _mapping(value: Any, source: str, where: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ConfigError(source, where, f'must be a mapping, got {_type_name(value)}')
-    return value
-
-
-def _no_unknown(value: Mapping[str, Any], allowed: set[str], source: str, prefix: str) -> None:
-    for key in value:
-        if key not in allowed:
-            raise ConfigError(source, f'{prefix}{key}', f"unknown key (known: {', '.join(sorted(allowed))})")
-
-
-def _number(value: Any, source: str, where: str, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, where, f'must be a number, got {_type_name(value)}')
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(source, where, f'must be finite, got {number}')
-    if positive and number <= 0:
-        raise ConfigError(source, where, f'must be > 0, got {number:g}')
-    if non_negative and number < 0:
-        raise ConfigError(source, where, f'must be >= 0, got {number:g}')
-    return number
-
-
-def _vector3(value: Any, source: str, where: str) -> NDArray[np.float64]:
-    if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise ConfigError(source, where, f'must be a list of 3 numbers, got {_type_name(value)}')
-    return np.array([_number(v, source, f'{where}[{k}]') for k, v in enumerate(value)])
-
-
-def _type_name(value: Any) -> str:
-    if value is None:
-        return 'nothing'
-    return {dict: 'a mapping', list: 'a list', str: 'a string', bool: 'a boolean'}.get(type(value), type(value).__name__)

@@ -43,7 +43,6 @@ Schema (see ``config/mavlink/planar3_ardupilot.yaml``)::
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
@@ -51,10 +50,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.yaml_fields import mapping, no_unknown, number, read_yaml_file
 
 #: Actuator names in the order of a module command row.
 ACTUATORS = ('thrust', 'vane_x', 'vane_y', 'vane_z')
@@ -246,26 +245,14 @@ def load_output_map(path: str | Path, n_modules: int | None = None) -> OutputMap
         ConfigError: unreadable file, bad YAML, an unknown/missing/out-of-range field,
             an actuator mapped twice or not at all, or an output used twice on a link.
     """
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except FileNotFoundError:
-        raise ConfigError(source, '<file>', 'no such file') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(source, '<file>', f'cannot read: {exc}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
-        raise ConfigError(source, '<yaml>', f'invalid YAML{where}') from None
-    return output_map_from_mapping(data, source=source, n_modules=n_modules)
+    data = read_yaml_file(path)
+    return output_map_from_mapping(data, source=str(path), n_modules=n_modules)
 
 
 def output_map_from_mapping(data: Any, source: str = '<mapping>', n_modules: int | None = None) -> OutputMap:
     """Validate an already parsed output map (same schema as the file)."""
-    top = _mapping(data, source, '<root>')
-    _known(top, _TOP_KEYS, source, '')
+    top = mapping(data, source, '<root>')
+    no_unknown(top, _TOP_KEYS, source, '')
     for key in ('modules', 'thrust', 'vane', 'links'):
         if key not in top:
             raise ConfigError(source, key, 'missing (required)')
@@ -292,15 +279,15 @@ def output_map_from_mapping(data: Any, source: str = '<mapping>', n_modules: int
 
 
 def _thrust_defaults(value: Any, source: str) -> dict[str, Any]:
-    data = _mapping(value, source, 'thrust')
-    _known(data, _THRUST_KEYS, source, 'thrust.')
+    data = mapping(value, source, 'thrust')
+    no_unknown(data, _THRUST_KEYS, source, 'thrust.')
     for key in _THRUST_KEYS:
         if key not in data:
             raise ConfigError(source, f'thrust.{key}', 'missing (required)')
     curve = data['curve']
     if not isinstance(curve, list) or len(curve) != 3:
         raise ConfigError(source, 'thrust.curve', 'must be [c0, c1, c2] (N): T(u) = c0 + c1 u + c2 u^2')
-    c0, c1, c2 = (_number(c, source, f'thrust.curve[{k}]') for k, c in enumerate(curve))
+    c0, c1, c2 = (number(c, source, f'thrust.curve[{k}]') for k, c in enumerate(curve))
     # T'(u) = c1 + 2 c2 u is linear in u, so it is >= 0 on [0, 1] iff it is at both ends.
     if c1 < 0 or c1 + 2 * c2 < 0 or c1 + c2 <= 0:
         raise ConfigError(source, 'thrust.curve', 'must increase over u in [0, 1] (c1 >= 0, c1 + 2 c2 >= 0, T(1) > T(0))')
@@ -308,8 +295,8 @@ def _thrust_defaults(value: Any, source: str) -> dict[str, Any]:
 
 
 def _vane_defaults(value: Any, source: str) -> dict[str, Any]:
-    data = _mapping(value, source, 'vane')
-    _known(data, _VANE_KEYS, source, 'vane.')
+    data = mapping(value, source, 'vane')
+    no_unknown(data, _VANE_KEYS, source, 'vane.')
     for key in _VANE_KEYS:
         if key not in data:
             raise ConfigError(source, f'vane.{key}', 'missing (required)')
@@ -319,9 +306,9 @@ def _vane_defaults(value: Any, source: str) -> dict[str, Any]:
 def _vane_fields(data: Mapping[str, Any], source: str, prefix: str, limits: dict[str, float]) -> dict[str, Any]:
     fields = dict(limits)
     if 'angle_range' in data:
-        fields['angle_range'] = _number(data['angle_range'], source, f'{prefix}.angle_range', positive=True)
+        fields['angle_range'] = number(data['angle_range'], source, f'{prefix}.angle_range', positive=True)
     if 'pwm_range' in data:
-        fields['pwm_range'] = _number(data['pwm_range'], source, f'{prefix}.pwm_range', positive=True)
+        fields['pwm_range'] = number(data['pwm_range'], source, f'{prefix}.pwm_range', positive=True)
     if 'pwm_trim' in data:
         fields['pwm_trim'] = _pwm(data['pwm_trim'], source, f'{prefix}.pwm_trim')
     if 'direction' in data:
@@ -345,8 +332,8 @@ def _link(
     entry: Any, index: int, n_modules: int, thrust: dict[str, Any], vane: dict[str, Any], source: str
 ) -> LinkSpec:
     prefix = f'links[{index}]'
-    data = _mapping(entry, source, prefix)
-    _known(data, _LINK_KEYS, source, prefix + '.')
+    data = mapping(entry, source, prefix)
+    no_unknown(data, _LINK_KEYS, source, prefix + '.')
     for key in ('name', 'url', 'backend', 'target_system', 'channels'):
         if key not in data:
             raise ConfigError(source, f'{prefix}.{key}', 'missing (required)')
@@ -362,7 +349,7 @@ def _link(
     target_component = _integer(data.get('target_component', 1), source, f'{prefix}.target_component', 0, 255)
     group = _integer(data.get('group', 0), source, f'{prefix}.group', 0, 3)
     low, high = CHANNEL_RANGES[backend]
-    channels = _mapping(data['channels'], source, f'{prefix}.channels')
+    channels = mapping(data['channels'], source, f'{prefix}.channels')
     overrides = _overrides(data.get('overrides', []), source, prefix)
     outputs: list[OutputSpec] = []
     for module, row in channels.items():
@@ -374,17 +361,17 @@ def _link(
         for actuator, channel in enumerate(row):
             if channel is None:
                 continue
-            number = _integer(channel, source, f'{field}[{actuator}]', low, high)
+            output = _integer(channel, source, f'{field}[{actuator}]', low, high)
             fields = dict(thrust if actuator == THRUST else vane)
             change = overrides.get((module, actuator), {})
             if actuator == THRUST:
                 fields.update(_pwm_pair(change, source, f'{prefix}.overrides', fields))
             else:
                 fields.update(_vane_fields(change, source, f'{prefix}.overrides', _pwm_pair(change, source, f'{prefix}.overrides', fields)))
-            output = OutputSpec(module=module, actuator=actuator, channel=number, **fields)
-            if not output.is_thrust and not output.pwm_min <= output.pwm_trim <= output.pwm_max:
-                raise ConfigError(source, field, f'{ACTUATORS[actuator]}: pwm_trim {output.pwm_trim:g} outside [pwm_min, pwm_max]')
-            outputs.append(output)
+            spec = OutputSpec(module=module, actuator=actuator, channel=output, **fields)
+            if not spec.is_thrust and not spec.pwm_min <= spec.pwm_trim <= spec.pwm_max:
+                raise ConfigError(source, field, f'{ACTUATORS[actuator]}: pwm_trim {spec.pwm_trim:g} outside [pwm_min, pwm_max]')
+            outputs.append(spec)
     used = [o.channel for o in outputs]
     duplicates = sorted({c for c in used if used.count(c) > 1})
     if duplicates:
@@ -406,8 +393,8 @@ def _overrides(value: Any, source: str, prefix: str) -> dict[tuple[int, int], Ma
     allowed = _VANE_KEYS | {'module', 'actuator'}
     result: dict[tuple[int, int], Mapping[str, Any]] = {}
     for k, entry in enumerate(value):
-        item = _mapping(entry, source, f'{field}[{k}]')
-        _known(item, allowed, source, f'{field}[{k}].')
+        item = mapping(entry, source, f'{field}[{k}]')
+        no_unknown(item, allowed, source, f'{field}[{k}].')
         module = _integer(item.get('module'), source, f'{field}[{k}].module', 0, 1000)
         actuator = item.get('actuator')
         if actuator not in ACTUATORS:
@@ -443,34 +430,17 @@ def _enum(kind: type[Enum], value: Any, source: str, field: str) -> Any:
         raise ConfigError(source, field, f'unknown value {value!r} (known: {known})') from None
 
 
-def _mapping(value: Any, source: str, field: str) -> Mapping[Any, Any]:
-    if not isinstance(value, Mapping):
-        raise ConfigError(source, field, f'must be a mapping, got {type(value).__name__}')
-    return value
 
 
-def _known(value: Mapping[str, Any], allowed: set[str], source: str, prefix: str) -> None:
-    for key in value:
-        if key not in allowed:
-            raise ConfigError(source, f'{prefix}{key}', f'unknown key (known: {", ".join(sorted(allowed))})')
 
 
-def _number(value: Any, source: str, field: str, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, field, f'must be a number, got {type(value).__name__}')
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(source, field, f'must be finite, got {number}')
-    if positive and number <= 0:
-        raise ConfigError(source, field, f'must be > 0, got {number:g}')
-    return number
 
 
 def _pwm(value: Any, source: str, field: str) -> float:
-    number = _number(value, source, field)
-    if not PWM_LIMITS[0] <= number <= PWM_LIMITS[1]:
-        raise ConfigError(source, field, f'must be in [{PWM_LIMITS[0]:g}, {PWM_LIMITS[1]:g}] us, got {number:g}')
-    return number
+    pwm = number(value, source, field)
+    if not PWM_LIMITS[0] <= pwm <= PWM_LIMITS[1]:
+        raise ConfigError(source, field, f'must be in [{PWM_LIMITS[0]:g}, {PWM_LIMITS[1]:g}] us, got {pwm:g}')
+    return pwm
 
 
 def _integer(value: Any, source: str, field: str, low: int, high: int) -> int:
