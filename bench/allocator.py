@@ -28,7 +28,6 @@ Solvers, per wrench:
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -117,12 +116,12 @@ def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.
     empty = np.zeros((0, n))
 
     def solve_daqp(t):
-        x, _, flag, _ = daqp.solve(h, peer_linear(p, t), empty, upper.copy(), lower.copy())
+        x, _, _, _ = daqp.solve(h, peer_linear(p, t), empty, upper.copy(), lower.copy())
         return np.asarray(x)
 
     solver = osqp.OSQP()
     solver.setup(sparse.csc_matrix(np.triu(h)), peer_linear(p, p['b'] @ p['hover']), sparse.identity(n, format='csc'),
-                 lower, upper, eps_abs=1e-9, eps_rel=0.0, max_iter=4000, polishing=True, verbose=False, warm_starting=True)
+                 lower, upper, eps_abs=1e-9, eps_rel=0.0, max_iter=4000, polishing=False, verbose=False, warm_starting=True)
 
     def solve_osqp(t):
         solver.update(q=peer_linear(p, t))

@@ -31,6 +31,7 @@ config/params/allocator.yaml`` or ``python -m modular_vtol_allocator.allocator_n
 """
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from collections.abc import Sequence
@@ -306,9 +307,9 @@ def main(args: list[str] | None = None) -> int:
     """Entry point of ``allocator_node``."""
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
+    executor = make_executor()
     try:
         node = AllocatorNode()
-        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except ModelError as exc:
@@ -316,10 +317,19 @@ def main(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # Ctrl-C shuts the context down under a running callback (its publish then
+        # fails); that is a normal shutdown. Anything else is a bug and is raised.
+        if rclpy.ok():
+            raise
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # Free the proxsuite solvers before the interpreter exits (nanobind warns otherwise).
+        node = executor = None
+        gc.collect()
     return 0
 
 

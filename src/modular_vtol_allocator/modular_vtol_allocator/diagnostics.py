@@ -9,7 +9,7 @@ Two functions, no state::
     'no setpoint'
 
 Levels are given by name (``'ok'``, ``'warn'``, ``'error'``, ``'stale'``); values are
-formatted with ``str`` (floats with ``repr`` precision via ``format(v, '.6g')``).
+formatted with ``str``, floats with six significant digits.
 """
 from __future__ import annotations
 
