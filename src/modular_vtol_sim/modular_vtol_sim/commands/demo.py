@@ -99,5 +99,7 @@ def run(args: argparse.Namespace) -> int:
                    else 'beyond the margin: allocator saturated, reported' if not inside
                    else 'inside the margin but saturated')
         print(f'{f.phase.name}: {verdict}')
-    print(f'\nbag: {bag}\nplot: {plot}')
+    print(f'final position error {summary.final_position_error:.3f} m at t = {summary.sim_time:.2f} s; '
+          f'node exit codes {summary.exit_codes}')
+    print(f'bag: {bag}\nplot: {plot}')
     return 0
