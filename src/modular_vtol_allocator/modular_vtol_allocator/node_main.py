@@ -1,8 +1,9 @@
 """The one ``main`` of every node: init, build, spin, and a clean exit on SIGINT/SIGTERM.
 
 Exit status: 0 after a shutdown request, 2 when the node cannot be built from its
-parameters (bad vehicle file, gains, ...: a ``ValueError`` such as ``ConfigError``),
-with one FATAL log line naming the problem.
+parameters (bad vehicle file, gains, ...: a ``ValueError`` such as ``ConfigError``, or a
+parameter of the wrong type, e.g. ``0`` where a float is declared), with one FATAL log
+line naming the problem.
 
 rclpy's own signal handler shuts the context down (the executor then raises
 ``ExternalShutdownException``) and chains to the Python handler that was there before.
@@ -19,6 +20,7 @@ from types import FrameType
 from typing import Any
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -62,7 +64,7 @@ def run_node(
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
+    except (ValueError, ParameterException) as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         status = BAD_CONFIGURATION
     finally:
