@@ -1,4 +1,5 @@
-"""``modular-vtol analyze --failures``: the failure table, the N-1 margin in JSON, the allocator's view."""
+"""``modular-vtol analyze --failures`` (the failure table, the N-1 margin in JSON, the allocator's view)
+and ``modular-vtol design`` (the vehicle file it writes, its report)."""
 from __future__ import annotations
 
 import dataclasses
@@ -73,3 +74,33 @@ def test_bad_failure_value_is_a_user_error(vehicles_dir, capsys) -> None:
         main(['analyze', str(vehicles_dir / 'planar3.yaml'), '--failures', '--failure-value', 'melted'])
     assert exc.value.code == 2
     assert 'invalid choice' in capsys.readouterr().err
+
+
+def test_design_writes_a_loadable_vehicle_and_compares_it(tmp_path, capsys) -> None:
+    out = tmp_path / 'best.yaml'
+    argv = ['design', '--modules', '3', '--keep-planar', '--population', '8', '--generations', '3', '--seed', '2',
+            '-o', str(out), '--json']
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    vehicle = load_vehicle(out)
+    assert vehicle.n_modules == 3 and np.allclose(vehicle.positions[:, 2], 0.0)
+    assert vehicle.min_module_spacing() >= vehicle.module.diameter
+    assert report['design']['objective_value'] >= report['ring']['objective_value'] - 1e-12
+    assert report['design']['wrench_margin'] == pytest.approx(report['design']['objective_value'])
+    assert report['stack']['in_design_space'] is False
+    first = out.read_text()
+    assert main(argv[:-1]) == 0  # text report, same seed: same file
+    text = capsys.readouterr().out
+    assert out.read_text() == first
+    assert 'ring' in text and 'stack' in text and 'design' in text
+
+
+def test_design_user_errors(tmp_path, capsys) -> None:
+    out = str(tmp_path / 'x.yaml')
+    assert main(['design', '--modules', '0', '-o', out]) == 2
+    assert '--modules must be >= 1' in capsys.readouterr().err
+    assert main(['design', '--modules', '3', '--payload-position', '0', '0', '0.1', '-o', out]) == 2
+    assert 'needs --payload-mass' in capsys.readouterr().err
+    assert main(['design', '--modules', '12', '--radius', '0.3', '--keep-planar', '--population', '5',
+                 '--generations', '1', '-o', out]) == 2
+    assert 'minimum spacing' in capsys.readouterr().err

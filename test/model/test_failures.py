@@ -94,7 +94,8 @@ def test_stuck_at_hover_keeps_the_triangle_hovering_on_a_flat_set(vehicles_dir) 
     assert case.wrench_margin == 0.0 and case.wrench_margin_relative > 0
     # ... so a small pitch torque, which the intact triangle resists, is beyond it
     push = failure_margins(vehicle, case.failure, disturbance_torque=[0.0, 0.1, 0.0])
-    assert not push.feasible and not attainable_with_failure(vehicle, case.failure, vehicle.hover_wrench([0, 0, 0], [0, 0.1, 0]))
+    assert not push.feasible
+    assert not attainable_with_failure(vehicle, case.failure, vehicle.hover_wrench([0, 0, 0], [0, 0.1, 0]))
     assert failure_margins(vehicle, Failure(), disturbance_torque=[0.0, 0.1, 0.0]).feasible
 
 
@@ -161,3 +162,11 @@ def test_bad_failure_arguments_are_refused(vehicles_dir) -> None:
         Failure(modules=(3,)).fixed_inputs(vehicle)
     with pytest.raises(ModelError, match='out of range'):
         Failure(actuator=(0, 4)).fixed_inputs(vehicle)
+    with pytest.raises(ModelError, match='listed twice'):
+        Failure(modules=(1, 1))
+    with pytest.raises(ModelError, match='unknown failure value'):
+        Failure(modules=(1,), value='melted')
+    # a value given by name is the same failure as the enum member
+    named = Failure(modules=(0,), value='thrust_lost').fixed_inputs(vehicle)
+    assert named == Failure(modules=(0,), value=FailureValue.THRUST_LOST).fixed_inputs(vehicle)
+    assert set(named.values()) == {0.0}

@@ -93,6 +93,16 @@ class Failure:
     actuator: tuple[int, int] | None = None
     value: FailureValue = FailureValue.THRUST_LOST
 
+    def __post_init__(self) -> None:
+        modules = tuple(int(i) for i in self.modules)
+        if len(set(modules)) != len(modules):
+            raise ModelError(f'a module is listed twice as failed: {modules}')
+        object.__setattr__(self, 'modules', modules)
+        if self.actuator is not None:
+            i, j = self.actuator
+            object.__setattr__(self, 'actuator', (int(i), int(j)))
+        object.__setattr__(self, 'value', parse_failure_value(self.value))
+
     @property
     def label(self) -> str:
         """E.g. ``'module 1 thrust lost'``, ``'module 0 vane_y stuck at hover'``."""
@@ -142,17 +152,18 @@ class Failure:
         values = np.array([fixed[c] for c in columns]) * gain[columns] if columns.size else np.zeros(0)
         return columns, values
 
-    def allocator_commands(self, vehicle: Vehicle) -> tuple[tuple[int, ...], NDArray[np.float64], list[tuple[int, int, float]]]:
+    def allocator_commands(
+        self, vehicle: Vehicle
+    ) -> tuple[tuple[int, ...], NDArray[np.float64], list[tuple[int, int, float]]]:
         """Arguments for the allocator's failure mode: ``(modules, commands (k, 4),
         [(module, actuator, value), ...])`` for ``set_failed_modules(modules, commands)``
         and ``set_stuck_actuator(module, actuator, value)``; inputs in N and rad."""
         fixed = self.fixed_inputs(vehicle)
-        whole = sorted({c // INPUTS_PER_MODULE for c in fixed
-                        if all(INPUTS_PER_MODULE * (c // INPUTS_PER_MODULE) + k in fixed for k in range(INPUTS_PER_MODULE))})
-        commands = np.array([[fixed[INPUTS_PER_MODULE * i + k] for k in range(INPUTS_PER_MODULE)] for i in whole])
-        stuck = [(c // INPUTS_PER_MODULE, c % INPUTS_PER_MODULE, v) for c, v in sorted(fixed.items())
-                 if c // INPUTS_PER_MODULE not in whole]
-        return tuple(whole), commands.reshape(len(whole), INPUTS_PER_MODULE), stuck
+        per = INPUTS_PER_MODULE
+        whole = sorted({c // per for c in fixed if all(per * (c // per) + k in fixed for k in range(per))})
+        commands = np.array([[fixed[per * i + k] for k in range(per)] for i in whole]).reshape(len(whole), per)
+        stuck = [(c // per, c % per, v) for c, v in sorted(fixed.items()) if c // per not in whole]
+        return tuple(whole), commands, stuck
 
 
 def box_with_fixed(
@@ -213,7 +224,8 @@ class FailureMargins:
         return {
             'label': f.label,
             'modules': list(f.modules),
-            'actuator': None if f.actuator is None else {'module': f.actuator[0], 'input': ACTUATOR_NAMES[f.actuator[1]]},
+            'actuator': (None if f.actuator is None
+                         else {'module': f.actuator[0], 'input': ACTUATOR_NAMES[f.actuator[1]]}),
             'value': str(f.value),
             'can_hover': self.feasible,
             'force_margin': self.force_margin + 0.0,

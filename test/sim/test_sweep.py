@@ -1,0 +1,196 @@
+"""Robustness sweeps: same seed, same results with 1 and 2 workers; draws depend on (seed, k) only;
+failures reach the allocator; CSV, plot and the ``sweep`` command."""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+
+import csv
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from modular_vtol_model import load_vehicle
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.failures import Failure
+from modular_vtol_sim.cli import main
+from modular_vtol_sim.disturbances import StepDisturbance
+from modular_vtol_sim.scenario import Scenario
+from modular_vtol_sim.sweep import (
+    CSV_COLUMNS,
+    SweepSpec,
+    make_tasks,
+    run_sweep,
+    run_task,
+    summarise_sweep,
+    write_csv,
+)
+
+#: Short runs: 2 s of simulated time each (the machine has 2 shared cores).
+SPEC = SweepSpec(runs=4, seed=11, duration=2.0, gust_std=(0.1, 0.6), failure_fraction=0.5)
+
+#: Columns drawn from (seed, k) alone, before any simulation.
+DRAWN = ('run', 'seed', 'gust_seed', 'gust_std', 'payload_mass', 'payload_x', 'payload_y', 'payload_z', 'failure')
+
+
+@dataclass
+class Allocation:
+    status: str
+    commands: np.ndarray
+    achieved_wrench: np.ndarray
+    residual: float
+
+
+class ClippedPseudoInverse:
+    """A deterministic stand-in allocator: least squares on the free inputs, clipped to the box."""
+
+    def __init__(self, vehicle, failure: Failure | None) -> None:
+        self.fa = vehicle.fa_matrix
+        self.lower, self.upper = vehicle.wrench_box()
+        self.gain = np.tile(np.diag(vehicle.module.gain(vehicle.hover_thrust)), vehicle.n_modules)
+        self.fixed = np.zeros(self.lower.size)
+        self.free = np.ones(self.lower.size, dtype=bool)
+        if failure is not None:
+            columns, values = failure.fixed_wrench(vehicle)
+            self.free[columns] = False
+            self.fixed[columns] = values
+        self.pinv = np.linalg.pinv(self.fa[:, self.free])
+
+    def allocate(self, wrench):
+        w = self.fixed.copy()
+        w[self.free] = np.clip(self.pinv @ (wrench - self.fa @ self.fixed), self.lower[self.free], self.upper[self.free])
+        achieved = self.fa @ w
+        residual = float(np.linalg.norm(wrench - achieved))
+        return Allocation('exact' if residual <= 1e-6 else 'saturated', (w / self.gain).reshape(-1, 4), achieved, residual)
+
+
+def deterministic_allocator(vehicle, mode: str, failure: Failure | None) -> ClippedPseudoInverse:
+    return ClippedPseudoInverse(vehicle, failure)
+
+
+class InlineExecutor:
+    """Not a concurrent.futures executor: only ``submit`` and ``result()``, like a cluster client."""
+
+    class _Done:
+        def __init__(self, value) -> None:
+            self.value = value
+
+        def result(self):
+            return self.value
+
+    def submit(self, fn, *args):
+        return self._Done(fn(*args))
+
+
+@pytest.fixture
+def planar3(vehicles_dir):
+    return load_vehicle(vehicles_dir / 'planar3.yaml')
+
+
+def test_same_seed_identical_rows_with_one_and_two_workers(planar3) -> None:
+    """With a deterministic allocator every column is bit-identical, for any worker count."""
+    scenario = Scenario(name='hover')
+    fork = multiprocessing.get_context('fork')  # the stand-in lives in this test module
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=fork) as pool:
+        one = run_sweep(planar3, scenario, SPEC, executor=pool, allocator_factory=deterministic_allocator)
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=fork) as pool:
+        two = run_sweep(planar3, scenario, SPEC, executor=pool, allocator_factory=deterministic_allocator)
+    assert one == two
+    assert [r['run'] for r in one] == list(range(SPEC.runs))
+    assert {r['failure'] for r in one} != {'none'} and len({r['gust_seed'] for r in one}) == SPEC.runs
+
+
+def test_project_allocator_identical_rows_with_one_and_two_workers(planar3) -> None:
+    """The project's allocator too: every run has a process of its own, so every column,
+    metrics included, is bit-identical for 1 and 2 workers."""
+    scenario = Scenario(name='hover')
+    one = run_sweep(planar3, scenario, SPEC, workers=1)
+    two = run_sweep(planar3, scenario, SPEC, workers=2)
+    assert one == two
+    assert {r['failure'] for r in one} != {'none'}
+
+
+def test_draws_depend_on_seed_and_run_index_only(planar3) -> None:
+    scenario = Scenario(name='hover')
+    few = make_tasks(planar3, scenario, SweepSpec(runs=3, seed=5))
+    many = make_tasks(planar3, scenario, SweepSpec(runs=6, seed=5))
+    other = make_tasks(planar3, scenario, SweepSpec(runs=3, seed=6))
+    def key(task):
+        payload = task.scenario.payload
+        return task.gust_seed, task.gust_std, task.failure, None if payload is None else payload.mass
+
+    assert [key(t) for t in few] == [key(t) for t in many[:3]]
+    assert [key(t) for t in few] != [key(t) for t in other]
+    for task in many:  # the scenario keeps its own disturbances and gains one gust
+        assert len(task.scenario.disturbances) == len(scenario.disturbances) + 1
+
+
+def test_failures_reach_the_allocator_and_the_plant(planar3) -> None:
+    """A module stuck at hover: the commands the plant gets for it stay at [T_hov, 0, 0, 0]."""
+    spec = SweepSpec(runs=3, seed=2, duration=1.0, failure_fraction=1.0, payload_mass=(0.0, 0.0))
+    tasks = make_tasks(planar3, Scenario(name='hover'), spec)
+    assert all(t.failure is not None for t in tasks)
+    from modular_vtol_sim.closed_loop import run_closed_loop
+    from modular_vtol_sim.sweep import project_allocator
+
+    failure = Failure(modules=(1,), value='stuck_at_hover')
+    allocator = project_allocator(planar3, 'fa', failure)
+    push = Scenario(name='push', duration=1.0, disturbances=(StepDisturbance(force=(0.0, 0.5, 0.0)),))
+    result = run_closed_loop(planar3, push, allocator=allocator)
+    held = result.commands[:-1, 1]
+    assert np.allclose(held, [planar3.hover_thrust, 0.0, 0.0, 0.0])
+    assert not np.allclose(result.commands[:-1, 0], [planar3.hover_thrust, 0.0, 0.0, 0.0])
+    row = run_task(tasks[0])
+    assert row['failure'] == tasks[0].failure.label
+
+
+def test_any_executor_with_submit_and_result(planar3) -> None:
+    spec = SweepSpec(runs=2, seed=3, duration=1.0)
+    inline = run_sweep(planar3, Scenario(name='hover'), spec, executor=InlineExecutor(),
+                       allocator_factory=deterministic_allocator)
+    with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('fork')) as pool:
+        local = run_sweep(planar3, Scenario(name='hover'), spec, executor=pool, allocator_factory=deterministic_allocator)
+    assert inline == local
+
+
+def test_spec_refuses_what_cannot_be_simulated() -> None:
+    with pytest.raises(ModelError, match='cannot be simulated'):
+        SweepSpec(runs=2, failure_value='thrust_lost')
+    with pytest.raises(ModelError, match='runs must be'):
+        SweepSpec(runs=0)
+    with pytest.raises(ModelError, match='failure fraction'):
+        SweepSpec(runs=2, failure_fraction=1.5)
+
+
+def test_csv_and_summary(tmp_path) -> None:
+    rows = [
+        {**{k: 0 for k in CSV_COLUMNS}, 'run': 0, 'failure': 'none', 'final_error': 0.1, 'max_error': 0.2,
+         'success': True, 'diverged': False},
+        {**{k: 0 for k in CSV_COLUMNS}, 'run': 1, 'failure': 'module 0 stuck at hover', 'final_error': 0.5,
+         'max_error': 0.9, 'success': False, 'diverged': False},
+    ]
+    path = tmp_path / 'runs.csv'
+    write_csv(rows, path)
+    with open(path, newline='') as stream:
+        back = list(csv.DictReader(stream))
+    assert list(back[0]) == list(CSV_COLUMNS) and back[1]['failure'] == 'module 0 stuck at hover'
+    summary = summarise_sweep(rows)
+    assert summary['success_rate'] == 0.5 and summary['success_rate_intact'] == 1.0
+    assert summary['success_rate_failed'] == 0.0 and summary['max_error_max'] == 0.9
+
+
+def test_sweep_command_writes_csv_and_plot(vehicles_dir, tmp_path, capsys) -> None:
+    out_csv, out_png = tmp_path / 'sweep.csv', tmp_path / 'sweep.png'
+    status = main(['sweep', str(vehicles_dir / 'planar3.yaml'), '--runs', '3', '--workers', '2', '--duration', '1.5',
+                   '--seed', '4', '--csv', str(out_csv), '--plot', str(out_png), '--json'])
+    summary = json.loads(capsys.readouterr().out)
+    assert status == 0 and summary['runs'] == 3
+    with open(out_csv, newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [int(r['run']) for r in rows] == [0, 1, 2]
+    assert summary['success_rate'] == sum(r['success'] == 'True' for r in rows) / 3
+    assert out_png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert main(['sweep', str(vehicles_dir / 'planar3.yaml'), '--runs', '2', '--workers', '0']) == 2
+    assert '--workers must be >= 1' in capsys.readouterr().err
