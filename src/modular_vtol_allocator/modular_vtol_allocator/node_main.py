@@ -40,6 +40,7 @@ def run_node(
     name: str,
     args: list[str] | None = None,
     spin: Callable[[Node], Any] | None = None,
+    configuration_errors: tuple[type[Exception], ...] = (),
 ) -> int:
     """Run a node until shutdown and return the process exit status.
 
@@ -48,6 +49,8 @@ def run_node(
         name: logger name for a configuration error.
         args: command-line arguments (``--ros-args ...``); ``sys.argv`` when None.
         spin: how to run it; a single-threaded executor by default.
+        configuration_errors: further exceptions that mean "cannot start with this
+            configuration" (e.g. a MAVLink port already in use), reported like a bad file.
     """
     for signum in STOP_SIGNALS:
         signal.signal(signum, _record_stop_request)
@@ -64,7 +67,7 @@ def run_node(
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException) as exc:
+    except (ValueError, ParameterException, *configuration_errors) as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         status = BAD_CONFIGURATION
     finally:

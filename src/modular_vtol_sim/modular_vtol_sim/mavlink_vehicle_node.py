@@ -12,11 +12,11 @@ from __future__ import annotations
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.node_main import run_node
 from modular_vtol_allocator.mavlink.transport import LinkError
 from modular_vtol_sim.mavlink_vehicle import DEFAULT_URL, VehicleEndpoint
 
@@ -80,22 +80,7 @@ class MavlinkVehicleNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_sim mavlink_vehicle --ros-args --params-file FILE``."""
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = MavlinkVehicleNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, LinkError) as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(MavlinkVehicleNode, NODE_NAME, args, configuration_errors=(LinkError,))
 
 
 if __name__ == '__main__':

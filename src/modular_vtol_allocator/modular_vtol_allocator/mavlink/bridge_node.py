@@ -19,12 +19,12 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.node_main import run_node
 from modular_vtol_allocator.mavlink.bridge import BridgeSettings, Feedback, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import DEFAULT_TELEMETRY_RATES, LinkSettings
 from modular_vtol_allocator.mavlink.output_map import ACTUATORS, load_output_map
@@ -171,22 +171,7 @@ def _pairs(entries: list[str], name: str) -> dict[str, str]:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file FILE``."""
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = MavlinkBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, LinkError) as exc:  # ConfigError, bad parameter, port in use
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node(MavlinkBridgeNode, NODE_NAME, args, configuration_errors=(LinkError,))
 
 
 if __name__ == '__main__':
