@@ -9,7 +9,6 @@ or MAVSDK can watch the simulated flight. Publishes ``/diagnostics`` every
 """
 from __future__ import annotations
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rclpy.node import Node

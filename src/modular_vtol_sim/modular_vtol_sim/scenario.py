@@ -33,8 +33,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
 
 from modular_vtol_allocator.control import AUTO_MODE, ControlMode, PoseSetpoint
 from modular_vtol_model.config import payload_from_mapping
