@@ -93,3 +93,24 @@ def test_bad_commands_raise_and_keep_the_previous(planar3, bad):
 def test_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ActuatorOptions(**kwargs)
+
+
+def test_fixed_inputs_hold_a_stopped_fan_whatever_is_commanded():
+    from modular_vtol_model.generate import PROTOTYPE_MODULE, ring
+
+    vehicle = ring(PROTOTYPE_MODULE, 3, 0.7)
+    model = ActuatorModel(vehicle)
+    model.fix_inputs({4: 0.0, 5: 0.0, 6: 0.0, 7: 0.0})  # module 1 stopped
+    commands = np.tile([vehicle.hover_thrust + 1.0, 0.3, -0.3, 0.2], (3, 1))
+    model.set_commands(commands)
+    model.advance(1e-3)
+    wrenches = model.module_wrenches().reshape(3, 4)
+    np.testing.assert_array_equal(model.inputs[1], [0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(wrenches[1], [0.0, 0.0, 0.0, 0.0])  # no thrust, so no vane force (eq. 2)
+    assert wrenches[0][0] == pytest.approx(vehicle.hover_thrust + 1.0)
+    with pytest.raises(ValueError, match='fixed input 12'):
+        model.fix_inputs({12: 0.0})
+    model.fix_inputs({})
+    model.set_commands(commands)
+    model.advance(1e-3)
+    assert model.inputs[1][0] == pytest.approx(vehicle.hover_thrust + 1.0)

@@ -155,9 +155,21 @@ def test_any_executor_with_submit_and_result(planar3) -> None:
     assert inline == local
 
 
-def test_spec_refuses_what_cannot_be_simulated() -> None:
-    with pytest.raises(ModelError, match='cannot be simulated'):
-        SweepSpec(runs=2, failure_value='thrust_lost')
+def test_stopped_fan_reaches_the_plant_and_planar3_cannot_hover(planar3) -> None:
+    """A stopped fan (T = 0, vanes silent): two of planar3's fans give at most 31.8 N
+    against its 44.1 N weight, so a run with a thrust lost falls; a lost vane (held at 0)
+    and intact runs hover. Seed 3 draws one of each."""
+    spec = SweepSpec(runs=4, seed=3, duration=2.0, failure_fraction=0.5, failure_value='thrust_lost',
+                     payload_mass=(0.0, 0.0), gust_std=(0.0, 0.0))
+    rows = run_sweep(planar3, Scenario(name='hover'), spec, executor=InlineExecutor())
+    assert [r['failure'] for r in rows] == ['module 2 thrust lost', 'none', 'module 1 vane_z lost', 'none']
+    for row in rows:
+        fan_stopped = 'thrust' in row['failure']
+        assert row['success'] == (not fan_stopped), row
+        assert (row['max_error'] > 1.0) == fan_stopped, row  # falls at about g / 3
+
+
+def test_spec_refuses_bad_values() -> None:
     with pytest.raises(ModelError, match='runs must be'):
         SweepSpec(runs=0)
     with pytest.raises(ModelError, match='failure fraction'):

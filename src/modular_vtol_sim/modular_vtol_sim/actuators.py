@@ -26,6 +26,7 @@ hold; exact for an instantaneous actuator, an O(dt) lag otherwise).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,7 @@ class ActuatorModel:
         self._initial = None if initial_inputs is None else self._checked(initial_inputs)
         self._lag_dt = math.nan
         self._lag_gain = 1.0
+        self._fixed: dict[int, float] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -129,7 +131,30 @@ class ActuatorModel:
         target = np.clip(u, self.lower, self.upper)
         self.clipped = bool(np.any(target != u))
         self._target = target.reshape(-1).tolist()
+        for index, value in self._fixed.items():
+            self._target[index] = value
         self._settled = self._target == self._u
+
+    def fix_inputs(self, fixed: Mapping[int, float]) -> None:
+        """Failed actuators: entry ``4 i + j`` of u (module i, input j) stays at its value
+        whatever is commanded, at once and outside the box if need be (a stopped fan has
+        T = 0, and then its vanes give no force either: eq. 2 with the actual thrust).
+        Replaces any previous set; ``{}`` repairs everything.
+
+        Raises:
+            ValueError: an index outside 0..4N-1 or a non-finite value.
+        """
+        checked = {}
+        for index, value in fixed.items():
+            if not (0 <= int(index) < INPUTS_PER_MODULE * self.n_modules) or not math.isfinite(value):
+                raise ValueError(f'fixed input {index}: {value} is not a finite value of an input 0..{4 * self.n_modules - 1}')
+            checked[int(index)] = float(value)
+        self._fixed = checked
+        for index, value in checked.items():
+            self._u[index] = value
+            self._target[index] = value
+        self._settled = self._target == self._u
+        self._wrench = self._evaluate()
 
     def advance(self, dt: float) -> tuple[float, ...]:
         """Move the actual inputs over ``dt`` (s); return ``[f_c; tau_c]`` body FRD (N, N m), 6 floats."""

@@ -23,6 +23,7 @@ A run never raises for divergence: it stops, and ``summary['diverged']`` says so
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -115,6 +116,7 @@ def run_closed_loop(
     gains: ControllerGains = DEFAULT_GAINS,
     allocator: Allocator | None = None,
     duration: float | None = None,
+    failed_inputs: Mapping[int, float] | None = None,
 ) -> SimulationResult:
     """Simulate ``scenario`` for ``vehicle`` (its payload applied) in closed loop.
 
@@ -124,6 +126,8 @@ def run_closed_loop(
         gains: controller gains; ``gains.rate`` is the controller and allocator rate.
         allocator: an allocator for the payload-carrying vehicle; the project's by default.
         duration: overrides ``scenario.duration`` (s).
+        failed_inputs: entries ``4 i + j`` of the plant's inputs held at a value from t = 0
+            (a failure; see :meth:`ActuatorModel.fix_inputs`). Tell the allocator too.
 
     Raises:
         ModelError: the vehicle supports neither control mode (or not the one asked).
@@ -134,6 +138,8 @@ def run_closed_loop(
     controller = PoseController(loaded, mode, gains)
     alloc = allocator if allocator is not None else default_allocator(loaded, mode)
     plant = scenario.make_plant(vehicle)
+    if failed_inputs:
+        plant.actuators.fix_inputs(failed_inputs)
     run_time = scenario.duration if duration is None else float(duration)
     steps_per_tick = max(1, int(round(1.0 / (gains.rate * plant.dt))))
     tick = steps_per_tick * plant.dt

@@ -25,10 +25,9 @@ What a run draws (:class:`SweepSpec`):
   payload (a draw of 0 kg keeps the scenario's own, if any);
 * with probability ``failure_fraction``, one single failure of
   :func:`modular_vtol_model.failures.single_failures` (a module or one actuator) from
-  t = 0, given to the allocator (``set_failed_modules`` / ``set_stuck_actuator``),
-  whose fixed commands the plant then receives. Only ``stuck_at_hover`` is simulated:
-  the plant clips commands to the input box of eq. (4), which is centred at T_hov, so
-  a stopped fan (``thrust_lost``) cannot be represented without a plant change.
+  t = 0, given to the allocator (``set_failed_modules`` / ``set_stuck_actuator``) and
+  to the plant (the failed inputs held at their value, T = 0 for a stopped fan, whatever
+  is commanded: :meth:`~modular_vtol_sim.actuators.ActuatorModel.fix_inputs`).
 
 A run succeeds when it did not diverge and its final position error is at most
 ``success_error`` (m).
@@ -66,8 +65,6 @@ CSV_COLUMNS = (
     'final_error', 'max_error', 'max_attitude_deg', 'saturated_fraction', 'diverged', 'success',
 )
 
-#: Failure values the plant can represent (see the module docstring).
-SIMULATED_FAILURE_VALUES = (FailureValue.STUCK_AT_HOVER,)
 
 #: Corner frequency of the drawn gusts (Hz): the scenario files' turbulence.
 GUST_CORNER_FREQUENCY = 0.5
@@ -115,11 +112,7 @@ class SweepSpec:
             raise ModelError(f'payload offset must be >= 0, got {self.payload_offset}')
         if not 0.0 <= self.failure_fraction <= 1.0:
             raise ModelError(f'failure fraction must be in [0, 1], got {self.failure_fraction}')
-        value = parse_failure_value(self.failure_value)
-        if value not in SIMULATED_FAILURE_VALUES:
-            raise ModelError(f'failure value {value} cannot be simulated: the plant clips thrust to the box of '
-                             f'eq. (4) around T_hov (use stuck_at_hover)')
-        object.__setattr__(self, 'failure_value', value)
+        object.__setattr__(self, 'failure_value', parse_failure_value(self.failure_value))
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ModelError(f'duration must be > 0, got {self.duration}')
         if not (math.isfinite(self.success_error) and self.success_error > 0):
@@ -213,8 +206,9 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     requested = task.scenario.mode if task.scenario.mode != AUTO_MODE else task.gains.mode
     factory = project_allocator if task.allocator_factory is None else task.allocator_factory
     allocator = factory(loaded, select_mode(loaded, requested).value, task.failure)
+    failed = None if task.failure is None else task.failure.fixed_inputs(loaded)
     summary = run_closed_loop(task.vehicle, task.scenario, task.gains, allocator=allocator,
-                              duration=task.duration).summary
+                              duration=task.duration, failed_inputs=failed).summary
     payload = task.scenario.payload
     where = np.zeros(3) if payload is None else payload.position
     success = (not summary['diverged']) and summary['final_position_error'] <= task.success_error
