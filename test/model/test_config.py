@@ -112,3 +112,14 @@ def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match='no such file') as info:
         load_vehicle(tmp_path / 'nope.yaml')
     assert info.value.field == '<file>'
+
+
+def test_max_thrust_is_optional_positive_and_round_trips(tmp_path, vehicles_dir):
+    limited = load_vehicle(vehicles_dir / 'planar3_max_thrust.yaml')
+    assert limited.module.max_thrust == 16.0
+    save_vehicle(limited, tmp_path / 'copy.yaml')
+    assert load_vehicle(tmp_path / 'copy.yaml').module.max_thrust == 16.0
+    path = _write(tmp_path, _with('module.max_thrust', -3.0))
+    with pytest.raises(ConfigError, match='must be > 0') as info:
+        load_vehicle(path)
+    assert info.value.field == 'module.max_thrust'

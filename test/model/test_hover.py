@@ -160,3 +160,19 @@ def test_bad_arguments_are_rejected(vehicles_dir) -> None:
         hover_feasibility(vehicle, [np.inf, 0, 0])
     with pytest.raises(ModelError, match='search limit must be > 0'):
         max_balanced_payload(vehicle, search_limit=-1.0)
+
+
+def test_max_thrust_caps_the_box_and_bounds_the_balanced_payload(vehicles_dir):
+    """With an absolute fan limit the payload's weight uses up thrust: hover holds up to
+    N T_max / g - M (all fans at T_max), and the thrust range above T_hov shrinks."""
+    from modular_vtol_model.config import load_vehicle
+    from modular_vtol_model.hover import max_balanced_payload
+
+    limited = load_vehicle(vehicles_dir / 'planar3_max_thrust.yaml')
+    t_max = limited.module.max_thrust
+    lower, upper = limited.module_input_box()
+    assert upper[0] == pytest.approx(min(limited.hover_thrust + 1.2, t_max))
+    expected = limited.n_modules * t_max / limited.gravity - limited.total_mass
+    limit = max_balanced_payload(limited)
+    assert limit.mass == pytest.approx(expected, abs=2e-3 * limit.search_limit)
+    assert max_balanced_payload(load_vehicle(vehicles_dir / 'planar3.yaml')).mass is None

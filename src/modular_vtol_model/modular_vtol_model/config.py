@@ -16,6 +16,7 @@ Schema (SI units, the paper's frames; see README "Vehicle files")::
       cop_offset: 0.1                   # d, m (optional, default 0.1)
       inertia: [0.03, 0.03, 0.02]       # kg m^2, diagonal or 3x3 (optional)
       diameter: 0.4                     # m (optional)
+      max_thrust: 16.0                  # N, absolute fan limit (optional; none in the paper)
     modules:                            # one entry per module, either form:
       - {psi: 0.0, r: 0.7, h: 0.0}      #   Definition 1 (rad, m, m)
       - {position: [0, 0, -0.7], yaw: 0.0}   # structure frame FRD (m), rad
@@ -39,7 +40,7 @@ from modular_vtol_model.yaml_fields import mapping, no_unknown, number, read_yam
 
 _TOP_KEYS = {'name', 'gravity', 'module', 'modules', 'payload'}
 _MODULE_REQUIRED = ('mass', 'thrust_range', 'vane_limit', 'k_lift', 'k_lift_yaw')
-_MODULE_OPTIONAL = ('cop_offset', 'inertia', 'diameter')
+_MODULE_OPTIONAL = ('cop_offset', 'inertia', 'diameter', 'max_thrust')
 _DEFINITION1_KEYS = {'psi', 'r', 'h'}
 _POSITION_KEYS = {'position', 'yaw'}
 _PAYLOAD_KEYS = {'mass', 'position'}
@@ -91,6 +92,7 @@ def vehicle_to_mapping(vehicle: Vehicle) -> dict[str, Any]:
             'cop_offset': m.cop_offset,
             'inertia': np.asarray(m.inertia).tolist(),
             'diameter': m.diameter,
+            **({} if m.max_thrust is None else {'max_thrust': m.max_thrust}),
         },
         'modules': [
             {'position': [round(float(c), 12) for c in p], 'yaw': round(float(y), 12)}
@@ -131,6 +133,8 @@ def _module(value: Any, source: str) -> ModuleParams:
     kwargs: dict[str, Any] = {}
     if 'inertia' in data:
         kwargs['inertia'] = _inertia(data['inertia'], source)
+    if data.get('max_thrust') is not None:
+        kwargs['max_thrust'] = number(data['max_thrust'], source, 'module.max_thrust', positive=True)
     return ModuleParams(cop_offset=cop_offset, diameter=diameter, **values, **kwargs)
 
 

@@ -39,6 +39,11 @@ class ModuleParams:
         cop_offset: d (m), centre of pressure below the module's centre of mass.
         inertia: (3, 3) inertia about the module's centre of mass, module frame (kg m^2).
         diameter: outer diameter (m), the minimum centre-to-centre spacing of modules.
+        max_thrust: optional absolute thrust limit of the fan (N). The paper's box is
+            centred at the loaded T_hov, so a payload's weight never uses up thrust; a
+            real fan saturates, and with ``max_thrust`` the thrust range becomes
+            ``[T_hov - T_bar, min(T_hov + T_bar, max_thrust)]`` (empty above it: the
+            range collapses to ``max_thrust``, below T_hov, so hover is infeasible).
     """
 
     mass: float
@@ -49,16 +54,28 @@ class ModuleParams:
     cop_offset: float = DEFAULT_COP_OFFSET
     inertia: NDArray[np.float64] = field(default_factory=_default_inertia)
     diameter: float = DEFAULT_DIAMETER
+    max_thrust: float | None = None
 
     def gain(self, thrust: float) -> NDArray[np.float64]:
         """K(T) = diag(1, kL T, kL T, kL' T), the map from u to w (eq. 3), shape (4, 4)."""
         return np.diag([1.0, self.k_lift * thrust, self.k_lift * thrust, self.k_lift_yaw * thrust])
 
     def input_box(self, hover_thrust: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Bounds of u: Omega_T_bar x Omega_alpha_bar^3 around ``T_hov`` (eq. 4), each (4,)."""
+        """Bounds of u: Omega_T_bar x Omega_alpha_bar^3 around ``T_hov`` (eq. 4), thrust
+        capped at ``max_thrust`` when given, each (4,).
+
+        >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204,
+        ...                  k_lift_yaw=0.082, max_thrust=15.0)
+        >>> [b[0] for b in m.input_box(14.5)], [b[0] for b in m.input_box(16.0)]
+        ([13.3, 15.0], [15.0, 15.0])
+        """
         half = np.array([self.thrust_range, self.vane_limit, self.vane_limit, self.vane_limit])
         centre = np.array([hover_thrust, 0.0, 0.0, 0.0])
-        return centre - half, centre + half
+        lower, upper = centre - half, centre + half
+        if self.max_thrust is not None:
+            upper[0] = min(upper[0], self.max_thrust)
+            lower[0] = min(lower[0], upper[0])
+        return lower, upper
 
     def wrench_box(self, hover_thrust: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Omega_w, the image of the input box through K(T_hov) (eq. 4), each (4,).
