@@ -37,7 +37,6 @@ Call sequence (the node and the headless loop)::
 >>> import numpy as np
 >>> from modular_vtol_model.module import ModuleParams
 >>> from modular_vtol_model.vehicle import Vehicle
-from modular_vtol_model.yaml_fields import read_yaml_file
 >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 >>> v = Vehicle.from_formation(m, psi=[0, -2 * np.pi / 3, 2 * np.pi / 3], r=[0.7] * 3, h=[0.0] * 3)
 >>> ctrl = PoseController(v, ControlMode.FULLY_ACTUATED, DEFAULT_GAINS)

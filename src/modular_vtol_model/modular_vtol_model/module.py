@@ -42,8 +42,8 @@ class ModuleParams:
         max_thrust: optional absolute thrust limit of the fan (N). The paper's box is
             centred at the loaded T_hov, so a payload's weight never uses up thrust; a
             real fan saturates, and with ``max_thrust`` the thrust range becomes
-            ``[T_hov - T_bar, min(T_hov + T_bar, max_thrust)]`` (empty above it: the
-            range collapses to ``max_thrust``, below T_hov, so hover is infeasible).
+            ``[T_hov - T_bar, min(T_hov + T_bar, max_thrust)]``; when T_hov exceeds
+            ``max_thrust`` the whole range lies below T_hov and hover is infeasible.
     """
 
     mass: float
@@ -66,8 +66,8 @@ class ModuleParams:
 
         >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204,
         ...                  k_lift_yaw=0.082, max_thrust=15.0)
-        >>> [b[0] for b in m.input_box(14.5)], [b[0] for b in m.input_box(16.0)]
-        ([13.3, 15.0], [15.0, 15.0])
+        >>> [float(b[0]) for b in m.input_box(14.5)], [float(b[0]) for b in m.input_box(16.0)]
+        ([13.3, 15.0], [14.8, 15.0])
         """
         half = np.array([self.thrust_range, self.vane_limit, self.vane_limit, self.vane_limit])
         centre = np.array([hover_thrust, 0.0, 0.0, 0.0])
