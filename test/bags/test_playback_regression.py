@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,8 @@ TRAJECTORY_TOLERANCE_M = 0.02
 #: odom period of the sim (publish_rate 200 Hz of reference_sim.yaml), ns.
 SIM_PUBLISH_PERIOD_NS = 5_000_000
 PROCESS_TIMEOUT_S = 60.0
+#: Seconds allowed, once both endpoints are on the graph, for DDS to match them.
+MATCH_SETTLE_S = 1.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -55,7 +58,7 @@ def commands_of(bag: Path) -> np.ndarray:
 
 
 def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag: Path, tmp_path: Path,
-                   overrides: dict | None = None) -> int:
+                   context, overrides: dict | None = None) -> int:
     """Start the node (its parameter file with repository-relative files made absolute),
     record ``recorded``, play the reference bag's ``played`` into the node; returns the
     number of messages played."""
@@ -82,6 +85,7 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
     try:
         line = recorder.stdout.readline()
         assert f'recorder: subscribed {recorded}' in line, line + recorder.stderr.read()
+        wait_until_matched(context, recorded)
         player = subprocess.run(
             python_command('-m', 'modular_vtol_sim.cli', 'play', str(REFERENCE_BAG), '--topics', played,
                            '--wait-for-subscribers'),
@@ -99,6 +103,29 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
     return int(player.stdout.rsplit('published', 1)[1].split()[0])
 
 
+def wait_until_matched(context, topic: str) -> None:
+    """Wait until the node's publisher and the recorder's subscription on ``topic`` see
+    each other: the recorder's line says it subscribed, not that DDS matched the two
+    endpoints, and on a loaded machine discovery can take a few hundred ms, during which
+    the first answers would be lost."""
+    import rclpy
+
+    probe = rclpy.create_node('replay_probe', context=context)
+    try:
+        deadline = time.monotonic() + PROCESS_TIMEOUT_S
+        while time.monotonic() < deadline:
+            pubs = probe.get_publishers_info_by_topic(topic)
+            subs = probe.get_subscriptions_info_by_topic(topic)
+            if pubs and subs:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError(f'{topic}: no publisher and subscriber after {PROCESS_TIMEOUT_S:g} s')
+        time.sleep(MATCH_SETTLE_S)
+    finally:
+        probe.destroy_node()
+
+
 def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
     recorded = commands_of(REFERENCE_BAG)
     n_setpoints = sum(1 for _ in iter_decoded(REFERENCE_BAG, [SETPOINTS], TYPESTORE))
@@ -107,7 +134,7 @@ def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Pa
     assert len(recorded) >= n_setpoints > 100
     reference = recorded[-n_setpoints:]
     replay = tmp_path / 'replay'
-    played = replay_through(ALLOCATOR_EXE, ALLOCATOR_PARAMS, SETPOINTS, COMMANDS, replay, tmp_path)
+    played = replay_through(ALLOCATOR_EXE, ALLOCATOR_PARAMS, SETPOINTS, COMMANDS, replay, tmp_path, ros_context)
     assert played == n_setpoints
     replayed = commands_of(replay)
     assert replayed.shape == reference.shape
@@ -127,7 +154,7 @@ def trajectory_of(bag: Path) -> dict[int, np.ndarray]:
 def test_replayed_commands_give_the_recorded_trajectory(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
     reference = trajectory_of(REFERENCE_BAG)
     replay = tmp_path / 'replay'
-    replay_through(SIM_EXE, SIM_PARAMS, COMMANDS, ODOM, replay, tmp_path, {'use_sim_time': True})
+    replay_through(SIM_EXE, SIM_PARAMS, COMMANDS, ODOM, replay, tmp_path, ros_context, {'use_sim_time': True})
     replayed = trajectory_of(replay)
     compared = [t for t in sorted(set(reference) & set(replayed)) if 0 < t <= TRAJECTORY_HORIZON_NS]
     assert len(compared) == TRAJECTORY_HORIZON_NS // SIM_PUBLISH_PERIOD_NS
