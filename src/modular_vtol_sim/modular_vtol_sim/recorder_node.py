@@ -29,6 +29,7 @@ import importlib
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -119,10 +120,12 @@ class RecorderNode(Node):
         self._stamp_clock = Clock(clock_type=ClockType.SYSTEM_TIME)
 
     def start(self, bag: BagWriter) -> None:
-        """Begin discovering and recording into ``bag``."""
+        """Begin recording into ``bag``; :func:`record` calls :meth:`discover` every
+        :data:`DISCOVERY_PERIOD_S` from its spin loop (no timer: rclpy 7.1's
+        EventsExecutor has been seen not to fire timers, which would leave the recorder
+        subscribed to nothing)."""
         self.bag = bag
         self.discover()
-        self.create_timer(DISCOVERY_PERIOD_S, self.discover)
 
     @property
     def received_count(self) -> int:
@@ -214,8 +217,12 @@ def record(defaults: RecordSettings, *, namespace: str = '/', ros_args: Sequence
         node.start(bag)
         executor = make_executor(settings.executor, context)
         executor.add_node(node)
+        next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
         while not stop.is_set() and context.ok():
-            executor.spin_once(timeout_sec=STOP_POLL_S)
+            if time.monotonic() >= next_discovery:
+                node.discover()
+                next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
+            executor.spin_once(timeout_sec=min(STOP_POLL_S, DISCOVERY_PERIOD_S))
     except ExternalShutdownException:
         pass
     finally:
