@@ -4,7 +4,7 @@ Usage (from the repository root)::
 
     .venv/bin/python bench/allocator.py                     # allocation table
     .venv/bin/python bench/allocator.py --sizes 3 16 --samples 500
-    scripts/netns-run .venv/bin/python bench/allocator.py --node   # + node latency (DDS)
+    scripts/netns-run .venv/bin/python bench/allocator.py --node   # + node latency (DDS), both executors
 
 Vehicles: N modules of the Section V-A prototype on a ring (r = 0.7 m, radius grows
 with N to respect the module diameter, h alternating +-0.1 m so rank B_FA = 6 for N >= 3).
@@ -203,22 +203,24 @@ def print_allocation_table(sizes: list[int], samples: int) -> None:
 
 
 # ----- node latency -------------------------------------------------------------------
-def node_latency(seconds: float, separate_process: bool) -> None:
+def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> None:
     """Publish setpoints at 1 kHz; latency = arrival of achieved_wrench (stamped with the
-    setpoint's stamp, published right after module_commands) - setpoint stamp."""
+    setpoint's stamp, published right after module_commands) - setpoint stamp.
+
+    The probe (and, in-process, the node) is spun on the main thread by one executor of
+    ``allocator_node.make_executor`` (``executor_kind``), as ``allocator_node`` spins itself.
+    """
     import os
     import signal
     import subprocess
-    import threading
 
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator.allocator_node import AllocatorNode
+    from modular_vtol_allocator.allocator_node import SPIN_POLL_S, AllocatorNode, make_executor
     from modular_vtol_model import load_vehicle
 
     if os.environ.get('MODULAR_VTOL_NETNS') != '1':
@@ -228,18 +230,16 @@ def node_latency(seconds: float, separate_process: bool) -> None:
     context = rclpy.Context()
     rclpy.init(context=context)
     process = None
-    executors = []
+    executor = make_executor(executor_kind, context)
     try:
         if separate_process:
             process = subprocess.Popen(
-                ['.venv/lib/modular_vtol_allocator/allocator_node', '--ros-args', '--params-file', 'config/params/allocator.yaml'],
+                ['.venv/lib/modular_vtol_allocator/allocator_node', '--ros-args', '--params-file', 'config/params/allocator.yaml',
+                 '-p', f'executor:={executor_kind}'],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         else:
             node = AllocatorNode(context=context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, vehicle_file)])
-            node_executor = SingleThreadedExecutor(context=context)
-            node_executor.add_node(node)
-            executors.append(node_executor)
-            threading.Thread(target=node_executor.spin, daemon=True).start()
+            executor.add_node(node)
         probe = Node('latency_probe', context=context)
         latencies: list[float] = []
         commands = [0]
@@ -267,28 +267,31 @@ def node_latency(seconds: float, separate_process: bool) -> None:
             publisher.publish(msg)
             sent[0] += 1
 
-        probe_executor = SingleThreadedExecutor(context=context)
-        probe_executor.add_node(probe)
-        executors.append(probe_executor)
-        threading.Thread(target=probe_executor.spin, daemon=True).start()
-        time.sleep(3.0)  # discovery
+        executor.add_node(probe)
+
+        def spin_for(duration: float) -> None:
+            end = time.monotonic() + duration
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=SPIN_POLL_S)
+
+        spin_for(3.0)  # discovery
         latencies.clear()
         sent[0] = 0
         timer = probe.create_timer(1e-3, send)
-        time.sleep(seconds)
+        spin_for(seconds)
         timer.cancel()
-        time.sleep(0.2)
+        spin_for(0.2)
         rate = sent[0] / seconds
         lat = np.array(latencies) * 1e6
         where = 'separate processes' if separate_process else 'in-process'
         if lat.size:
-            print(f'node ({where}): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered, '
+            print(f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered, '
                   f'latency median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us, max {lat.max():.0f} us')
         else:
-            print(f'node ({where}): no answers')
+            print(f'node ({where}, {executor_kind} executor): no answers')
+        sys.stdout.flush()
     finally:
-        for ex in executors:
-            ex.shutdown()
+        executor.shutdown()
         if process is not None:
             process.send_signal(signal.SIGINT)
             process.wait(timeout=10)
@@ -302,12 +305,15 @@ def main() -> int:
     parser.add_argument('--node', action='store_true', help='also measure the node at 1 kHz (needs scripts/netns-run)')
     parser.add_argument('--node-only', action='store_true', help='only the node measurement')
     parser.add_argument('--seconds', type=float, default=10.0, help='node measurement duration')
+    parser.add_argument('--executor', nargs='+', default=['events', 'single'], choices=['events', 'single'],
+                        help='executors to measure the node with (allocator_node parameter executor)')
     args = parser.parse_args()
     if not args.node_only:
         print_allocation_table(args.sizes, args.samples)
     if args.node or args.node_only:
-        node_latency(args.seconds, separate_process=False)
-        node_latency(args.seconds, separate_process=True)
+        for kind in args.executor:
+            node_latency(args.seconds, separate_process=False, executor_kind=kind)
+            node_latency(args.seconds, separate_process=True, executor_kind=kind)
     return 0
 
 

@@ -231,3 +231,14 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
         thread.join(timeout=5)
         probe.node.destroy_node()
     assert process.returncode == 0, output.decode(errors='replace')[-2000:]
+
+
+def test_unknown_executor_is_a_configuration_error(ros_context) -> None:
+    """The read-only ``executor`` parameter is checked at start-up: exit status 2, one FATAL line."""
+    process = subprocess.run(
+        [str(EXECUTABLE), '--ros-args', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}', '-p', 'executor:=multi'],
+        cwd=REPO, capture_output=True, env=os.environ.copy(), timeout=3 * WAIT,
+    )
+    output = (process.stdout + process.stderr).decode(errors='replace')
+    assert process.returncode == 2, output[-2000:]
+    assert 'executor must be one of events, single' in output

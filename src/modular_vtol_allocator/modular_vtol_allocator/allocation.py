@@ -22,15 +22,20 @@ The answer is defined in two stages:
 Solution path, cheapest first:
 
 - fast path: the weighted minimum-norm solution about the preferred input (a weighted
-  pseudo-inverse, rank-aware). If it is inside the box and meets ``w*`` it is the
-  answer of both stages (the box is inactive).
+  pseudo-inverse, rank-aware, precomputed as ``w = w_0 + P t`` once per weights,
+  preferred input and failure set). If it is inside the box and meets ``w*`` it is the
+  answer of both stages (the box is inactive); ``at_limit`` is then computed only
+  when read.
 - unless a support-function certificate proves ``w*`` unattainable, stage 2 is tried
   directly (one QP, few iterations); if it meets ``w*``, done.
 - one weighted least-squares QP over the box decides attainability; attainable ->
   stage 2; not -> the priority levels (one QP per met level, one for the saturated).
 
 Every QP is a dense proxsuite problem set up once per structure and warm-started
-(:mod:`.box_qp`, which also lists the proxsuite pitfalls handled). Answers are
+(:mod:`.box_qp`, which also lists the proxsuite pitfalls handled). The stage-2 QPs
+(diagonal Hessian) first try box_qp's KKT-checked active-set step from the previous
+solution's active bounds, which answers most attainable targets without a ProxQP
+iteration; whatever it cannot certify ProxQP solves. Answers are
 clipped to the box and each stage's answer is checked against the previous one
 (:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier answer.
 
@@ -59,10 +64,12 @@ next allocation says whether the target is still attainable.
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -137,7 +144,11 @@ class AllocationResult:
         solve_time: wall time of :meth:`Allocator.allocate` (s).
         method: ``'pseudo_inverse'`` (fast path, box inactive) or ``'qp'``.
         at_limit: (N, 4) int8, -1 / +1 where an input is at its lower / upper bound
-            (the rate-limited box when rate limits apply), 0 elsewhere and for fixed inputs.
+            (the rate-limited box when rate limits apply), 0 elsewhere and for fixed
+            inputs; computed on first access from ``box`` (the allocation loop does not
+            need it).
+        box: (lower, upper, free) the bounds (4N,) the free inputs had (N, N m) and the
+            indices of the free entries of w_bar (None: all free); what ``at_limit`` uses.
     """
 
     status: AllocationStatus
@@ -148,7 +159,21 @@ class AllocationResult:
     residual: float
     solve_time: float
     method: str
-    at_limit: NDArray[np.int8]
+    box: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int_] | None] = field(repr=False)
+
+    @cached_property
+    def at_limit(self) -> NDArray[np.int8]:
+        """(N, 4) int8: -1 / +1 at the lower / upper bound, 0 elsewhere (see the class docstring)."""
+        lower, upper, free = self.box
+        full = self.module_wrenches
+        w = full if free is None else full[free]
+        free_limit = (w >= upper - ACTIVE_LIMIT_TOLERANCE).astype(np.int8) - (w <= lower + ACTIVE_LIMIT_TOLERANCE)
+        at_limit = np.zeros(full.shape[0], dtype=np.int8)
+        if free is None:
+            at_limit[:] = free_limit
+        else:
+            at_limit[free] = free_limit
+        return at_limit.reshape(self.commands.shape)
 
     @property
     def attainable(self) -> bool:
@@ -222,6 +247,9 @@ class Allocator:
         self._fa = np.ascontiguousarray(vehicle.fa_matrix)
         self._rows = np.array(ALLOCATED_COMPONENTS[self.mode])
         self._b = self._fa[self._rows]  # (m, 4N)
+        first, last = int(self._rows[0]), int(self._rows[-1])
+        contiguous = np.array_equal(self._rows, np.arange(first, last + 1))
+        self._target_index = slice(first, last + 1) if contiguous else self._rows  # a view, not a copy
         self.wrench_weights = _positive(wrench_weights, np.ones(6), (6,), 'wrench_weights')
         input_default = 1.0 / np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
         self.input_weights = _per_module(input_weights, input_default, n, 'input_weights', positive=True)
@@ -329,58 +357,53 @@ class Allocator:
             ModelError: wrench not 6 finite numbers, dt not finite and > 0.
         """
         start = time.perf_counter()
-        target = np.asarray(wrench, dtype=float)
+        target = np.array(wrench, dtype=float)
         if target.shape != (6,) or not np.isfinite(target).all():
             raise ModelError(f'wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()!r}')
-        t = target[self._rows]
-        t_free = t - self._fixed_wrench
-        lower, upper = self._bounds(dt)
-        w = self._w0 + self._pinv @ t_free
-        in_range = self._full_rank or bool(np.linalg.norm(self._r0 + self._range_gap @ t_free) <= EXACT_TOLERANCE)
-        if in_range and bool((w >= lower).all()) and bool((w <= upper).all()):
+        t = target[self._target_index]
+        if dt is None:
+            lower, upper = self._free_lower, self._free_upper
+        else:
+            lower, upper = self._bounds(dt)
+        # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
+        w = self._w0 + self._pinv @ t
+        in_range = self._full_rank or bool(_norm(self._r0 + self._range_gap @ t) <= EXACT_TOLERANCE)
+        if in_range and (w >= lower).all() and (w <= upper).all():
             method = 'pseudo_inverse'
         else:
-            w = self._solve(t_free, lower, upper)
+            w = self._solve(t - self._fixed_wrench, lower, upper)
             method = 'qp'
         if self._free is None:
             full = w
+            commands = full / self._gain
         else:
             full = self._fixed_template.copy()
             full[self._free] = w
+            commands = full / self._gain
+            commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
         achieved = self._fa @ full
-        residual = float(np.linalg.norm(t - achieved[self._rows]))
-        at_limit = np.zeros(full.shape[0], dtype=np.int8)
-        free_limit = np.where(w >= upper - ACTIVE_LIMIT_TOLERANCE, 1, 0) - np.where(w <= lower + ACTIVE_LIMIT_TOLERANCE, 1, 0)
-        if self._free is None:
-            at_limit[:] = free_limit
-        else:
-            at_limit[self._free] = free_limit
-        status = AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED
-        commands = full / self._gain
-        if self._free is not None:
-            commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
+        error = t - achieved[self._target_index]
+        residual = math.sqrt(error @ error)
         return AllocationResult(
-            status=status,
+            status=AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED,
             commands=commands.reshape(self.n_modules, ACTUATORS_PER_MODULE),
             module_wrenches=full,
             achieved_wrench=achieved,
-            target_wrench=target.copy(),
+            target_wrench=target,
             residual=residual,
             solve_time=time.perf_counter() - start,
             method=method,
-            at_limit=at_limit.reshape(self.n_modules, ACTUATORS_PER_MODULE),
+            box=(lower, upper, self._free),
         )
 
     # ----- internals ------------------------------------------------------------------
-    def _bounds(self, dt: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box on the free wrench components, rate-limited when ``dt`` is given."""
-        if dt is None or not self.rate_limits.active:
-            if dt is not None and not (np.isfinite(dt) and dt > 0):
-                raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
-            return self._free_lower, self._free_upper
         if not (np.isfinite(dt) and dt > 0):
             raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
+        if not self.rate_limits.active:
+            return self._free_lower, self._free_upper
         step = np.tile(self.rate_limits.max_input_step(float(dt)), self.n_modules) * self._gain
         previous = self._previous if self._free is None else self._previous[self._free]
         if self._free is not None:
@@ -393,21 +416,21 @@ class Allocator:
         if not self._surely_unattainable(t, lower, upper):
             # Try stage 2 directly (one QP): it succeeds exactly when t is attainable.
             direct, solved = self._direct_qp.solve(self._preference_gradient, t, lower, upper)
-            direct = np.clip(direct, lower, upper)
-            if solved and np.linalg.norm(b @ direct - t) <= EXACT_TOLERANCE:
+            direct = _clip(direct, lower, upper)
+            if solved and _norm(b @ direct - t) <= EXACT_TOLERANCE:
                 return direct
             # Stage 1, all levels at once: is the target attainable at all?
             x, _ = self._attainability_qp.solve(-(self._attainability_gradient @ t), None, lower, upper)
-            x = np.clip(x, lower, upper)
+            x = _clip(x, lower, upper)
             gap = t - b @ x
-            if np.linalg.norm(gap) <= EXACT_TOLERANCE:
+            if _norm(gap) <= EXACT_TOLERANCE:
                 # Stage 2: closest to the preferred input among the exact solutions.
                 refined, _ = self._preference_qp.solve(self._preference_gradient, t, lower, upper)
-                refined = np.clip(refined, lower, upper)
-                return refined if np.linalg.norm(b @ refined - t) <= EXACT_TOLERANCE else x
+                refined = _clip(refined, lower, upper)
+                return refined if _norm(b @ refined - t) <= EXACT_TOLERANCE else x
             self._separating = gap  # normal of a face of B(box) that t lies beyond
         else:
-            x = np.clip(self._w0 + self._pinv @ t, lower, upper)
+            x = _clip(self._w0 + self._pinv @ (t + self._fixed_wrench), lower, upper)  # the fast path's w, clipped
         # Saturated: meet the levels in order; the first level that cannot be met is
         # minimised, with the levels below it and the preferred input as small terms.
         for k, rows in enumerate(self._level_rows):
@@ -415,13 +438,13 @@ class Allocator:
             rhs = t[met] if met.size else None
             if k + 1 < len(self._level_rows):
                 candidate = self._level_solution(k, t, rhs, lower, upper)
-                if np.linalg.norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
+                if _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
                     x = candidate
                     continue
             final, solved = self._saturated_qps[k].solve(
                 -(self._saturated_gradients[k] @ t) + self._saturated_preference[k], rhs, lower, upper
             )
-            final = np.clip(final, lower, upper)
+            final = _clip(final, lower, upper)
             if solved and self._keeps(final, met, t):
                 return final
             # The regularised QP did not finish: level k alone (any of its minimisers).
@@ -434,7 +457,7 @@ class Allocator:
     ) -> NDArray[np.float64]:
         """A minimiser of level k's error over the box, earlier levels held (clipped)."""
         candidate, _ = self._level_qps[k].solve(-(self._level_gradients[k] @ t), rhs, lower, upper)
-        return np.clip(candidate, lower, upper)
+        return _clip(candidate, lower, upper)
 
     def _surely_unattainable(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> bool:
         """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14).
@@ -444,20 +467,22 @@ class Allocator:
         eta = t - B c and with the residual of the last saturated allocation (on a smooth
         trajectory the next target is usually beyond the same face).
         """
-        centre = (lower + upper) / 2
-        half = (upper - lower) / 2
-        offset = t - self._b_free @ centre
+        if lower is self._free_lower and upper is self._free_upper:
+            centre_wrench, half = self._box_centre_wrench, self._box_half
+        else:
+            centre_wrench, half = self._b_free @ ((lower + upper) / 2), (upper - lower) / 2
+        offset = t - centre_wrench
         for eta in (offset, self._separating):
             if eta is None:
                 continue
-            size = float(np.sqrt(eta @ eta))
+            size = math.sqrt(eta @ eta)
             if size > 0 and eta @ offset > np.abs(eta @ self._b_free) @ half + EXACT_TOLERANCE * size:
                 return True
         return False
 
     def _keeps(self, x: NDArray[np.float64], rows: NDArray[np.int_], t: NDArray[np.float64]) -> bool:
         """Whether ``x`` still meets the already met components ``rows`` of ``t``."""
-        return rows.size == 0 or bool(np.linalg.norm(self._b_free[rows] @ x - t[rows]) <= STAGE_CONSISTENCY_TOLERANCE)
+        return rows.size == 0 or bool(_norm(self._b_free[rows] @ x - t[rows]) <= STAGE_CONSISTENCY_TOLERANCE)
 
     def _rebuild_fixed(self) -> None:
         fixed: dict[int, float] = {}
@@ -493,18 +518,22 @@ class Allocator:
         self._b_free = b
         self._free_lower = self._lower[free].copy()
         self._free_upper = self._upper[free].copy()
+        self._box_half = (self._free_upper - self._free_lower) / 2  # of the box without rate limits
+        self._box_centre_wrench = b @ ((self._free_lower + self._free_upper) / 2)
         weights = (self.input_weights.reshape(-1) / self._gain)[free]  # W_u per unit of w (eq. 3)
         preferred = (self.preferred.reshape(-1) * self._gain)[free]
         m = b.shape[0]
         # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum norm).
         scale = 1.0 / weights
         scaled_pinv = np.linalg.pinv(b * scale, rcond=RANK_RELATIVE_TOLERANCE)
+        # Precomputed once per weights / preferred input / failure set, as maps of the
+        # assigned target t itself: w = w_0 + P t with w_0 = w_pref - P (B w_pref + fixed wrench).
         self._pinv = scale[:, None] * scaled_pinv
-        self._w0 = preferred - self._pinv @ (b @ preferred)
+        self._w0 = preferred - self._pinv @ (b @ preferred + self._fixed_wrench)
         rank = int(np.linalg.matrix_rank(b * scale, tol=None))
         self._full_rank = rank == m
-        self._r0 = b @ self._w0
         self._range_gap = b @ self._pinv - np.eye(m)
+        self._r0 = b @ self._w0 + self._fixed_wrench  # B w - (t - fixed wrench) = r_0 + range_gap t
         # Stage 2: min ||W_u (w - w_pref)||^2  s.t.  B w = achieved, box.
         hessian = np.diag(weights**2)
         self._preference_qp = BoxQP(hessian, b)
@@ -543,6 +572,17 @@ class Allocator:
             self._saturated_qps.append(BoxQP(b.T @ (saturated_weight[:, None] * b) + np.diag(preference), equality))
             self._saturated_gradients.append(b.T * saturated_weight)
             self._saturated_preference.append(-(preference * preferred))
+
+def _clip(x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``x`` clipped into ``[lower, upper]`` in place (np.clip costs 3 us on these sizes, this 1 us)."""
+    np.maximum(x, lower, out=x)
+    return np.minimum(x, upper, out=x)
+
+
+def _norm(v: NDArray[np.float64]) -> float:
+    """Euclidean norm of a vector (np.linalg.norm has 2 us of overhead on 6 entries)."""
+    return math.sqrt(v @ v)
+
 
 def _positive(value: ArrayLike | None, default: NDArray[np.float64], shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
     array = default.copy() if value is None else np.asarray(value, dtype=float)

@@ -12,14 +12,15 @@ Topics (relative names, so they follow the node's namespace):
 - pub ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): status, residual, solve time,
   active limits, rejected messages, watchdog.
 
-Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` may change at
-run time, each change is validated by building a new allocator first):
+Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` and ``executor``
+may change at run time, each change is validated by building a new allocator first):
 ``vehicle_file``, ``mode`` (fa|vt), ``body_frame``, ``priorities`` (string list, e.g.
 ``['tx,ty,tz', 'fx,fy', 'fz']``; vt mode drops fx, fy), ``wrench_weights`` (6), ``input_weights`` (4),
 ``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
 ``vane_rate_limit`` (rad/s, 0 = none), ``failed_modules`` (int list, ``[-1]`` = none;
 failed modules hold their last command), ``setpoint_timeout`` (s), ``watchdog_period`` (s),
-``diagnostics_period`` (s).
+``diagnostics_period`` (s), ``executor`` (``events``: rclpy's EventsExecutor, the
+default, lowest latency; ``single``: SingleThreadedExecutor, the fallback).
 
 Watchdog: with no valid setpoint for ``setpoint_timeout`` the node publishes the
 allocation of the hover wrench (eq. 21, no disturbance) every ``watchdog_period`` and
@@ -38,17 +39,17 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator.allocation import AllocationResult, Allocator
 from modular_vtol_allocator.diagnostics import make_array, make_status
+from modular_vtol_allocator.node_main import run_node
 from modular_vtol_allocator.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -73,6 +74,18 @@ NODE_NAME = 'allocator_node'
 #: ROS parameter arrays cannot be empty in a YAML file: ``failed_modules: [-1]`` means none.
 NO_MODULE = -1
 
+#: Parameters fixed at start-up.
+READ_ONLY = ('vehicle_file', 'executor')
+
+#: Values of the read-only ``executor`` parameter (see :func:`make_executor`).
+EXECUTORS = ('events', 'single')
+
+#: Longest wait of one ``EventsExecutor.spin_once`` (s). Its ``spin()`` (rclpy 7.1.5)
+#: busy-waits at 100 % of a core as soon as the node has a timer and does not return
+#: when the context shuts down (measured: SIGINT ignored); a ``spin_once`` loop uses
+#: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
+SPIN_POLL_S = 0.1
+
 #: Parameter defaults (units in the module docstring).
 DEFAULTS: dict[str, Any] = {
     'vehicle_file': '',
@@ -88,6 +101,7 @@ DEFAULTS: dict[str, Any] = {
     'setpoint_timeout': 0.1,
     'watchdog_period': 0.01,
     'diagnostics_period': 0.5,
+    'executor': 'events',
 }
 
 _TYPES = {
@@ -104,6 +118,7 @@ _TYPES = {
     'setpoint_timeout': Parameter.Type.DOUBLE,
     'watchdog_period': Parameter.Type.DOUBLE,
     'diagnostics_period': Parameter.Type.DOUBLE,
+    'executor': Parameter.Type.STRING,
 }
 
 
@@ -153,12 +168,14 @@ class AllocatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, default in DEFAULTS.items():
-            descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name == 'vehicle_file')
+            descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name in READ_ONLY)
             self.declare_parameter(name, default, descriptor)
         self._values = {name: self.get_parameter(name).value for name in DEFAULTS}
         path = self._values['vehicle_file']
         if not path:
             raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
+        if self._values['executor'] not in EXECUTORS:
+            raise ModelError(f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}")
         self.vehicle = load_vehicle(path)
         self.allocator = build_allocator(self.vehicle, self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -188,10 +205,11 @@ class AllocatorNode(Node):
         except MessageError as exc:
             self._reject(str(exc))
             return
-        self._last_valid = self._now()
+        now = self._now()
+        self._last_valid = now
         self._timed_out = False
         self._output_frame = msg.header.frame_id
-        self._allocate_and_publish(wrench, msg.header.stamp)
+        self._allocate_and_publish(wrench, now, msg.header.stamp)
 
     def _on_watchdog(self) -> None:
         now = self._now()
@@ -203,15 +221,15 @@ class AllocatorNode(Node):
             self._timeouts += 1
             self.get_logger().warn(f"no valid setpoint for {self._values['setpoint_timeout']:g} s: holding hover")
             self.publish_diagnostics()
-        self._allocate_and_publish(self.vehicle.hover_wrench())
+        self._allocate_and_publish(self.vehicle.hover_wrench(), now)
 
     def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
         values = dict(self._values)
         for p in params:
             if p.name not in DEFAULTS:
                 continue
-            if p.name == 'vehicle_file':
-                return SetParametersResult(successful=False, reason='vehicle_file is read-only')
+            if p.name in READ_ONLY:
+                return SetParametersResult(successful=False, reason=f'{p.name} is read-only')
             values[p.name] = p.value
         try:
             allocator = build_allocator(self.vehicle, values)
@@ -242,9 +260,9 @@ class AllocatorNode(Node):
         self._last_rejection = reason
         self.get_logger().warn(f'rejected wrench setpoint: {reason}', throttle_duration_sec=1.0)
 
-    def _allocate_and_publish(self, wrench: np.ndarray, stamp: Any = None) -> None:
-        """Allocate and publish; ``achieved_wrench`` carries ``stamp`` (the setpoint's; now if None)."""
-        now = self._now()
+    def _allocate_and_publish(self, wrench: np.ndarray, now: float, stamp: Any = None) -> None:
+        """Allocate and publish at time ``now`` (s, node clock); ``achieved_wrench`` carries
+        ``stamp`` (the setpoint's; the current time if None)."""
         dt = None
         if self._last_allocation_time is not None and now > self._last_allocation_time:
             dt = now - self._last_allocation_time
@@ -291,46 +309,44 @@ class AllocatorNode(Node):
         self._diagnostics_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 
 
-def make_executor(context: Any = None) -> Any:
-    """The executor of this node: a SingleThreadedExecutor.
+def make_executor(kind: str, context: Any = None) -> Any:
+    """An executor of :data:`EXECUTORS`: ``events`` (rclpy.experimental.EventsExecutor) or
+    ``single`` (rclpy.executors.SingleThreadedExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
 
-X
-    fired this node's timers (watchdog, diagnostics) when spun from a thread, so it is
-    not used.
-    """
-    from rclpy.executors import SingleThreadedExecutor
-
+        return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
 
 
-def main(args: list[str] | None = None) -> int:
-    """Entry point of ``allocator_node``."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    executor = make_executor()
+def spin(node: AllocatorNode) -> None:
+    """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
+    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
+    (see :data:`SPIN_POLL_S`)."""
+    kind = node.get_parameter('executor').value
+    executor = make_executor(kind, node.context)
+    executor.add_node(node)
     try:
-        node = AllocatorNode()
-        executor.add_node(node)
-        executor.spin()
-    except ModelError as exc:
-        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if kind == 'events':
+            while node.context.ok():
+                executor.spin_once(timeout_sec=SPIN_POLL_S)
+        else:
+            executor.spin()
     except Exception:
-        # Ctrl-C shuts the context down under a running callback (its publish then
-        # fails); that is a normal shutdown. Anything else is a bug and is raised.
-        if rclpy.ok():
+        # SIGINT/SIGTERM shut the context down under a running callback (its publish
+        # then fails): a normal shutdown. Anything else is a bug and is raised.
+        if node.context.ok():
             raise
     finally:
         executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # Free the proxsuite solvers before the interpreter exits (nanobind warns otherwise).
-        node = executor = None
-        gc.collect()
-    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
+    status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
+    # Free the proxsuite solvers before the interpreter exits (nanobind warns otherwise).
+    gc.collect()
+    return status
 
 
 if __name__ == '__main__':

@@ -10,7 +10,8 @@ rclpy's own signal handler shuts the context down (the executor then raises
 Python's default SIGINT handler raises ``KeyboardInterrupt`` wherever the main thread
 is, also inside rclpy turning a received message into Python, which surfaces as a
 ``RuntimeError`` from ``take_message``. So each node installs a Python handler that only
-records the request, and stopping is left to rclpy's shutdown.
+records the request, and stopping is left to rclpy's shutdown. A callback that fails
+because the context was shut down under it is part of stopping too.
 """
 from __future__ import annotations
 
@@ -70,6 +71,11 @@ def run_node(
     except (ValueError, ParameterException, *configuration_errors) as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         status = BAD_CONFIGURATION
+    except Exception:
+        # A callback still publishing when the signal handler has just shut the context
+        # down fails with "publisher's context is invalid": part of stopping.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
