@@ -80,6 +80,7 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
             emulator.rc_outputs() and tester.odom and tester.outputs
             and getattr(tester.status.get(link_status), 'level', None) == b'\x00'))
         outputs = emulator.rc_outputs()
+        active_feedback = tester.outputs[-1]  # before the failsafe below changes the outputs
         ok_status = tester.status.get(link_status)
         bad = rm.module_commands_to_msg(np.zeros((2, 4)))  # 2 modules for a 1-module map
         tester.commands.publish(bad)
@@ -99,7 +100,7 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
     p = odom.pose.pose.position
     np.testing.assert_allclose([p.x, p.y, p.z], frames.ned_to_enu(emulator.telemetry.position), atol=1e-6)
-    np.testing.assert_allclose(rm.module_commands_from_msg(tester.outputs[-1], 1)[0], COMMAND_ROW, atol=2e-3)
+    np.testing.assert_allclose(rm.module_commands_from_msg(active_feedback, 1)[0], COMMAND_ROW, atol=2e-3)
     assert emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
     assert took < timeout + SLACK + 0.2  # + the 0.1 s diagnostics period and one loop period
     assert 'stale commands' in error_status.message
