@@ -160,12 +160,13 @@ _PARAMETERS = {
 _VECTOR_FIELDS = {'position_kp', 'position_ki', 'position_kd', 'integral_limit', 'attitude_kp', 'attitude_kd'}
 
 
-def _flatten(data: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+def flatten_parameters(data: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Nested parameters as rclpy names them: ``{'position': {'kp': x}}`` -> ``{'position.kp': x}``."""
     flat: dict[str, Any] = {}
     for key, value in data.items():
         name = f'{prefix}{key}'
         if isinstance(value, Mapping):
-            flat.update(_flatten(value, f'{name}.'))
+            flat.update(flatten_parameters(value, f'{name}.'))
         else:
             flat[name] = value
     return flat
@@ -195,7 +196,7 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
     if not isinstance(data, Mapping):
         raise ConfigError(source, ROS_PARAMETERS, 'must be a mapping')
     values: dict[str, Any] = {}
-    for name, value in _flatten(data).items():
+    for name, value in flatten_parameters(data).items():
         if name == 'use_sim_time':  # a standard ROS parameter, not a gain
             continue
         if name not in _PARAMETERS:

@@ -22,6 +22,7 @@ from modular_vtol_allocator.control import (
     DEFAULT_GAINS,
     PoseController,
     PoseSetpoint,
+    flatten_parameters,
     gains_from_parameters,
     gains_to_parameters,
     select_mode,
@@ -41,18 +42,8 @@ DIAGNOSTICS_PERIOD = 1.0
 
 
 def _flat_gain_defaults() -> dict[str, object]:
-    params = gains_to_parameters(DEFAULT_GAINS)
-    flat: dict[str, object] = {}
-
-    def walk(node: dict, prefix: str) -> None:
-        for key, value in node.items():
-            if isinstance(value, dict):
-                walk(value, f'{prefix}{key}.')
-            else:
-                flat[f'{prefix}{key}'] = value
-
-    walk(next(iter(params.values()))['ros__parameters'], '')
-    return flat
+    """The gain parameters with their defaults, under the dotted names rclpy uses."""
+    return flatten_parameters(next(iter(gains_to_parameters(DEFAULT_GAINS).values()))['ros__parameters'])
 
 
 class ControllerNode(Node):

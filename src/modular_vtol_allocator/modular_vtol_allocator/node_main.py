@@ -84,3 +84,11 @@ def run_node(
         except Exception:  # already shut down by the signal handler at the same moment
             pass
     return status
+
+
+def spin_until_shutdown(executor: Any) -> None:
+    """``executor.spin()`` for a background thread: returns when the context shuts down."""
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass

@@ -22,7 +22,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from modular_vtol_allocator.control import PoseSetpoint
+from modular_vtol_allocator.control import PoseSetpoint, rotation_angle
 from modular_vtol_model.config import save_vehicle
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.state import RigidBodyState
@@ -196,8 +196,7 @@ class RunMonitor:
             return
         t = self._rm.stamp_to_seconds(msg.header.stamp)
         error = float(np.linalg.norm(state.position - self.setpoint))
-        relative = self.setpoint_rotation.T @ state.rotation
-        angle = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(relative) - 1.0) / 2.0))))
+        angle = math.degrees(rotation_angle(state.rotation, self.setpoint_rotation))
         with self._lock:
             s = self.summary
             s.sim_time, s.samples = t, s.samples + 1
@@ -243,15 +242,6 @@ def _publish_until_connected(
                 raise
 
 
-def _spin_until_shutdown(executor: Any) -> None:
-    from rclpy.executors import ExternalShutdownException
-
-    try:
-        executor.spin()
-    except ExternalShutdownException:
-        pass
-
-
 def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle_time: float = 5.0) -> RunSummary:
     """Run the closed loop for ``options.duration`` simulated seconds; see the module docstring.
 
@@ -261,6 +251,8 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
+    from modular_vtol_allocator.node_main import spin_until_shutdown
 
     log = log or sys.stdout
     workdir = Path(tempfile.mkdtemp(prefix='modular-vtol-run-'))
@@ -272,7 +264,7 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
     monitor = RunMonitor(node, options, settle_time)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
     spinner.start()
     try:
         specs = node_specs(options, mode, controlled_vehicle_file)

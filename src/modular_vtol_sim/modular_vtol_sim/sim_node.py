@@ -23,14 +23,14 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator import ros_messages as rm
-from modular_vtol_allocator.node_main import run_node
+from modular_vtol_allocator.node_main import run_node, spin_until_shutdown
 from modular_vtol_model import frames
 from modular_vtol_model.config import load_vehicle
 from modular_vtol_model.errors import ModelError
@@ -233,7 +233,7 @@ def _spin_and_step(node: SimNode) -> None:
     """Callbacks on an executor thread, the plant loop on this one."""
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
-    spinner = threading.Thread(target=_spin_until_shutdown, args=(executor,), daemon=True)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
     spinner.start()
     try:
         node.run()
@@ -241,12 +241,6 @@ def _spin_and_step(node: SimNode) -> None:
         executor.shutdown(timeout_sec=SHUTDOWN_JOIN_SECONDS)
         spinner.join(timeout=SHUTDOWN_JOIN_SECONDS)
 
-
-def _spin_until_shutdown(executor: SingleThreadedExecutor) -> None:
-    try:
-        executor.spin()
-    except ExternalShutdownException:
-        pass
 
 
 def main(args: list[str] | None = None) -> int:
