@@ -84,3 +84,21 @@ def test_pose_round_trip_and_zero_quaternion():
     msg.pose.orientation.x = msg.pose.orientation.y = msg.pose.orientation.z = 0.0
     with pytest.raises(rm.MessageError, match='quaternion'):
         rm.pose_from_msg(msg)
+
+
+def test_messages_filled_in_place_match_new_ones():
+    """A node reuses one message per topic: filling ``out`` gives what a new message has,
+    including a layout that follows a change of N."""
+    reused = rm.module_commands_to_msg(np.zeros((2, 4)))
+    for n in (3, 3, 1):
+        commands = np.arange(4.0 * n).reshape(n, 4) - 1.5
+        filled = rm.module_commands_to_msg(commands, out=reused)
+        assert filled is reused
+        fresh = rm.module_commands_to_msg(commands)
+        assert list(filled.data) == list(fresh.data) == commands.reshape(-1).tolist()
+        assert [(d.label, d.size, d.stride) for d in filled.layout.dim] == [(d.label, d.size, d.stride) for d in fresh.layout.dim]
+    wrench_msg = rm.wrench_to_msg(np.zeros(6), STAMP, 'base_link')
+    frd = np.array([1.0, -2.0, 3.0, 0.1, -0.2, 0.3])
+    filled = rm.wrench_to_msg(frd, STAMP, 'base_link', out=wrench_msg)
+    assert filled is wrench_msg and filled == rm.wrench_to_msg(frd, STAMP, 'base_link')
+

@@ -25,19 +25,25 @@ Solution path, cheapest first:
   pseudo-inverse, rank-aware, precomputed as ``w = w_0 + P t`` once per weights,
   preferred input and failure set). If it is inside the box and meets ``w*`` it is the
   answer of both stages (the box is inactive); ``at_limit`` is then computed only
-  when read.
-- unless a support-function certificate proves ``w*`` unattainable, stage 2 is tried
-  directly (one QP, few iterations); if it meets ``w*``, done.
-- one weighted least-squares QP over the box decides attainability; attainable ->
-  stage 2; not -> the priority levels (one QP per met level, one for the saturated).
+  when read. While the box stays active (the last answer was exact with inputs at a
+  bound) the active-set step below is tried before it.
+- the KKT-certified active-set step of :mod:`.active_set` on stage 2 written as a
+  diagonal QP (``min ||W_u (w - w_pref)||^2``, ``B w = t``, box), warm-started from the
+  last active set: an answer is returned only with its optimality conditions checked.
+- for a target a support-function certificate proves unattainable (or when stage 2
+  fails), the same step on the priority level that saturated last time, returned only
+  with a certificate, built from the step's multipliers, that this level cannot be met
+  while the levels before it are: a smooth path along the boundary costs one step.
+- otherwise ProxQP (dense, set up once per structure, warm-started; :mod:`.box_qp`,
+  which also lists the proxsuite pitfalls handled): stage 2 directly, then one
+  weighted least-squares QP over the box that decides attainability, then the priority
+  levels (each "levels 0..k met" test and each saturated level tries the step first,
+  with the previous levels' answer as a feasible start).
 
-Every QP is a dense proxsuite problem set up once per structure and warm-started
-(:mod:`.box_qp`, which also lists the proxsuite pitfalls handled). The stage-2 QPs
-(diagonal Hessian) first try box_qp's KKT-checked active-set step from the previous
-solution's active bounds, which answers most attainable targets without a ProxQP
-iteration; whatever it cannot certify ProxQP solves. Answers are
-clipped to the box and each stage's answer is checked against the previous one
-(:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier answer.
+Every answer is clipped to the box and each stage's answer is checked against the
+previous one (:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier
+answer. The step and ProxQP solve the same strictly convex problems, so either gives
+the same optimum (tested against quadprog).
 
 Module inputs: ``u_i = K(T_hov)^-1 w_i = [T, alpha_x, alpha_y, alpha_z]`` (eq. 3).
 
@@ -69,12 +75,12 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator.active_set import DiagonalQP
 from modular_vtol_allocator.box_qp import BoxQP
 from modular_vtol_allocator.priorities import (
     ALLOCATED_COMPONENTS,
@@ -130,7 +136,7 @@ class AllocationStatus(StrEnum):
     SATURATED = 'saturated'
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class AllocationResult:
     """One allocation.
 
@@ -145,8 +151,7 @@ class AllocationResult:
         method: ``'pseudo_inverse'`` (fast path, box inactive) or ``'qp'``.
         at_limit: (N, 4) int8, -1 / +1 where an input is at its lower / upper bound
             (the rate-limited box when rate limits apply), 0 elsewhere and for fixed
-            inputs; computed on first access from ``box`` (the allocation loop does not
-            need it).
+            inputs; computed on access from ``box`` (the allocation loop does not need it).
         box: (lower, upper, free) the bounds (4N,) the free inputs had (N, N m) and the
             indices of the free entries of w_bar (None: all free); what ``at_limit`` uses.
     """
@@ -161,7 +166,7 @@ class AllocationResult:
     method: str
     box: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int_] | None] = field(repr=False)
 
-    @cached_property
+    @property
     def at_limit(self) -> NDArray[np.int8]:
         """(N, 4) int8: -1 / +1 at the lower / upper bound, 0 elsewhere (see the class docstring)."""
         lower, upper, free = self.box
@@ -183,8 +188,9 @@ class AllocationResult:
     def active_limits(self) -> list[str]:
         """Inputs at a bound, e.g. ``['module 0 thrust upper']``."""
         names = []
-        for i, j in zip(*np.nonzero(self.at_limit)):
-            side = 'upper' if self.at_limit[i, j] > 0 else 'lower'
+        at_limit = self.at_limit
+        for i, j in zip(*np.nonzero(at_limit)):
+            side = 'upper' if at_limit[i, j] > 0 else 'lower'
             names.append(f'module {i} {ACTUATOR_NAMES[j]} {side}')
         return names
 
@@ -250,6 +256,7 @@ class Allocator:
         first, last = int(self._rows[0]), int(self._rows[-1])
         contiguous = np.array_equal(self._rows, np.arange(first, last + 1))
         self._target_index = slice(first, last + 1) if contiguous else self._rows  # a view, not a copy
+        self._assigns_all = self._rows.shape[0] == 6
         self.wrench_weights = _positive(wrench_weights, np.ones(6), (6,), 'wrench_weights')
         input_default = 1.0 / np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
         self.input_weights = _per_module(input_weights, input_default, n, 'input_weights', positive=True)
@@ -360,19 +367,26 @@ class Allocator:
         target = np.array(wrench, dtype=float)
         if target.shape != (6,) or not np.isfinite(target).all():
             raise ModelError(f'wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()!r}')
-        t = target[self._target_index]
-        if dt is None:
+        t = target if self._assigns_all else target[self._target_index]
+        if dt is None or not self.rate_limits.active:
+            if dt is not None:
+                _check_dt(dt)
             lower, upper = self._free_lower, self._free_upper
         else:
             lower, upper = self._bounds(dt)
-        # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
-        w = self._w0 + self._pinv @ t
-        in_range = self._full_rank or bool(_norm(self._r0 + self._range_gap @ t) <= EXACT_TOLERANCE)
-        if in_range and (w >= lower).all() and (w <= upper).all():
-            method = 'pseudo_inverse'
+        stepped = self._box_active_step(t - self._fixed_wrench, lower, upper) if self._box_was_active else None
+        if stepped is not None:
+            w, method = stepped, 'qp'
         else:
-            w = self._solve(t - self._fixed_wrench, lower, upper)
-            method = 'qp'
+            # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
+            w = self._w0 + self._pinv @ t
+            in_range = self._full_rank or bool(_norm(self._r0 + self._range_gap @ t) <= EXACT_TOLERANCE)
+            if in_range and (w >= lower).all() and (w <= upper).all():
+                method = 'pseudo_inverse'
+                self._box_was_active = False
+            else:
+                w = self._solve(t - self._fixed_wrench, lower, upper)
+                method = 'qp'
         if self._free is None:
             full = w
             commands = full / self._gain
@@ -399,25 +413,50 @@ class Allocator:
 
     # ----- internals ------------------------------------------------------------------
     def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Box on the free wrench components, rate-limited when ``dt`` is given."""
-        if not (np.isfinite(dt) and dt > 0):
-            raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
-        if not self.rate_limits.active:
-            return self._free_lower, self._free_upper
+        """Box on the free wrench components, limited by the rates over ``dt``."""
+        _check_dt(dt)
         step = np.tile(self.rate_limits.max_input_step(float(dt)), self.n_modules) * self._gain
         previous = self._previous if self._free is None else self._previous[self._free]
         if self._free is not None:
             step = step[self._free]
         return limited_box(self._free_lower, self._free_upper, previous, step)
 
+    def _box_active_step(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Stage 2 by the active-set step alone, tried first while the box stays active
+        (the last answer was exact with inputs at a bound): on a smooth path that skips
+        the fast path and the certificates. None if it does not give an exact answer."""
+        w = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
+        if w is None or _norm(self._b_free @ w - t) > EXACT_TOLERANCE:
+            self._box_was_active = False
+            return None
+        self._box_was_active = bool(self._prefix_steps[-1].active_bounds())
+        return w
+
     def _solve(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Stages 1 and 2 as QPs, for the free inputs and the target ``t`` (m,) they must make."""
+        """Stages 1 and 2 for the free inputs and the target ``t`` (m,) they must make.
+
+        Cheapest first: the active-set step on stage 2 (attainable targets), the
+        certified saturated step of the level that saturated last time (a smooth path
+        of unattainable targets), then ProxQP's stage 2 and stage 1, then the levels.
+        """
         b = self._b_free
-        if not self._surely_unattainable(t, lower, upper):
-            # Try stage 2 directly (one QP): it succeeds exactly when t is attainable.
+        box = self._box_geometry(lower, upper)
+        unattainable = self._surely_unattainable(t, box)
+        if not unattainable:
+            stepped = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
+            if stepped is not None and _norm(b @ stepped - t) <= EXACT_TOLERANCE:
+                self._box_was_active = True
+                return stepped
+        if self._last_saturated_level is not None:
+            saturated = self._certified_saturated_step(self._last_saturated_level, t, lower, upper, box)
+            if saturated is not None:
+                return saturated
+        if not unattainable:
+            # Stage 2 directly (one QP): it succeeds exactly when t is attainable.
             direct, solved = self._direct_qp.solve(self._preference_gradient, t, lower, upper)
             direct = _clip(direct, lower, upper)
             if solved and _norm(b @ direct - t) <= EXACT_TOLERANCE:
+                self._seed_prefix_step(direct, lower, upper)
                 return direct
             # Stage 1, all levels at once: is the target attainable at all?
             x, _ = self._attainability_qp.solve(-(self._attainability_gradient @ t), None, lower, upper)
@@ -427,29 +466,130 @@ class Allocator:
                 # Stage 2: closest to the preferred input among the exact solutions.
                 refined, _ = self._preference_qp.solve(self._preference_gradient, t, lower, upper)
                 refined = _clip(refined, lower, upper)
-                return refined if _norm(b @ refined - t) <= EXACT_TOLERANCE else x
+                if _norm(b @ refined - t) > EXACT_TOLERANCE:
+                    return x
+                self._seed_prefix_step(refined, lower, upper)
+                return refined
             self._separating = gap  # normal of a face of B(box) that t lies beyond
         else:
             x = _clip(self._w0 + self._pinv @ (t + self._fixed_wrench), lower, upper)  # the fast path's w, clipped
-        # Saturated: meet the levels in order; the first level that cannot be met is
-        # minimised, with the levels below it and the preferred input as small terms.
+        return self._meet_levels(t, lower, upper, box, x)
+
+    def _meet_levels(
+        self,
+        t: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        box: tuple[NDArray[np.float64], NDArray[np.float64]],
+        x: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """Saturated ``t``: meet the levels in order; the first one that cannot be met is
+        minimised, with the levels below it and the preferred input as small terms.
+        ``x`` is returned if no stage gives a consistent answer."""
+        b = self._b_free
         for k, rows in enumerate(self._level_rows):
             met = self._met_rows[k]
             rhs = t[met] if met.size else None
             if k + 1 < len(self._level_rows):
+                candidate = self._prefix_step(k, t, lower, upper)
+                if candidate is not None and _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
+                    x = candidate
+                    continue
+                saturated = self._certified_saturated_step(k, t, lower, upper, box, feasible=x)
+                if saturated is not None:
+                    return saturated
                 candidate = self._level_solution(k, t, rhs, lower, upper)
                 if _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
                     x = candidate
                     continue
+            self._last_saturated_level = k
+            stepped = self._saturated_step(k, t, lower, upper, feasible=x)
+            if stepped is not None and self._keeps(stepped[0], met, t):
+                return stepped[0]
             final, solved = self._saturated_qps[k].solve(
                 -(self._saturated_gradients[k] @ t) + self._saturated_preference[k], rhs, lower, upper
             )
             final = _clip(final, lower, upper)
             if solved and self._keeps(final, met, t):
+                self._saturated_steps[k].seed(final, lower, upper)  # the step's next warm start
                 return final
             # The regularised QP did not finish: level k alone (any of its minimisers).
             fallback = self._level_solution(k, t, rhs, lower, upper)
             return fallback if self._keeps(fallback, met, t) else x
+        return x
+
+    def _prefix_step(
+        self, k: int, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """Active-set step on ``min ||W_u (w - w_pref)||^2`` with levels 0..k as equalities
+        (k = last: stage 2); None if it certifies no optimum (e.g. the levels cannot be met)."""
+        step = self._prefix_steps[k]
+        if step is None:
+            return None
+        rhs = self._prefix_bases[k] @ t[self._prefix_rows[k]]
+        solved = step.solve(rhs, lower, upper)
+        return None if solved is None else _clip(solved[0], lower, upper)
+
+    def _seed_prefix_step(self, x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
+        """Warm-start stage 2's active-set step from ProxQP's answer ``x``."""
+        step = self._prefix_steps[-1]
+        if step is not None:
+            step.seed(x, lower, upper)
+
+    def _saturated_step(
+        self,
+        k: int,
+        t: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        feasible: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Active-set step on level k's regularised QP (soft rows, see :meth:`_build_steps`):
+        (w, row multipliers) or None. ``feasible``: a point in the box meeting levels 0..k-1."""
+        met = self._met_rows[k]
+        soft = self._rest_root_weights[k] * t[self._rest_rows[k]]
+        rhs = np.concatenate((self._prefix_bases[k - 1] @ t[met], soft)) if met.size else soft
+        step = self._saturated_steps[k]
+        solved = step.solve(rhs, lower, upper, feasible)
+        if solved is None:
+            return None
+        return _clip(solved[0], lower, upper), solved[1]
+
+    def _certified_saturated_step(
+        self,
+        k: int,
+        t: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        box: tuple[NDArray[np.float64], NDArray[np.float64]],
+        feasible: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.float64] | None:
+        """Level k's saturated answer, returned only with a certificate that level k cannot
+        be met while the levels before it are (so the cascade would end at level k too).
+
+        The certificate is the direction eta = -[basis^T y_met, S_k^1/2 y_k] of the step's
+        multipliers on the met and level-k rows (:meth:`_proves_unattainable`): at level
+        k's optimum ``B_J^T eta`` is the box multiplier up to the small terms, so t_J lies
+        beyond the zonotope by about ``||S_k^1/2 (t_k - B_k w)||^2 / PREFERENCE_WEIGHT``.
+        """
+        stepped = self._saturated_step(k, t, lower, upper, feasible)
+        if stepped is None:
+            return None
+        x, multipliers = stepped
+        met, rows = self._met_rows[k], self._level_rows[k]
+        if not self._keeps(x, met, t):
+            return None
+        eta = np.zeros(t.shape[0])
+        hard = 0
+        if met.size:
+            basis = self._prefix_bases[k - 1]
+            hard = basis.shape[0]
+            eta[met] = -(basis.T @ multipliers[:hard])
+        eta[rows] = -self._rest_root_weights[k][: rows.shape[0]] * multipliers[hard: hard + rows.shape[0]]
+        if not self._proves_unattainable(eta, t, box):
+            return None
+        self._separating = eta
+        self._last_saturated_level = k
         return x
 
     def _level_solution(
@@ -459,26 +599,28 @@ class Allocator:
         candidate, _ = self._level_qps[k].solve(-(self._level_gradients[k] @ t), rhs, lower, upper)
         return _clip(candidate, lower, upper)
 
-    def _surely_unattainable(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> bool:
-        """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14).
-
-        For a direction eta, every attainable wrench v has ``eta^T (v - B c) <=
-        sum_i |(B^T eta)_i| h_i`` (c, h: centre and half-widths of the box). Tried with
-        eta = t - B c and with the residual of the last saturated allocation (on a smooth
-        trajectory the next target is usually beyond the same face).
-        """
+    def _box_geometry(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(B c, h): the wrench of the box centre c and the box half-widths h."""
         if lower is self._free_lower and upper is self._free_upper:
-            centre_wrench, half = self._box_centre_wrench, self._box_half
-        else:
-            centre_wrench, half = self._b_free @ ((lower + upper) / 2), (upper - lower) / 2
-        offset = t - centre_wrench
-        for eta in (offset, self._separating):
-            if eta is None:
-                continue
-            size = math.sqrt(eta @ eta)
-            if size > 0 and eta @ offset > np.abs(eta @ self._b_free) @ half + EXACT_TOLERANCE * size:
-                return True
-        return False
+            return self._box_centre_wrench, self._box_half
+        return self._b_free @ ((lower + upper) / 2), (upper - lower) / 2
+
+    def _surely_unattainable(self, t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]) -> bool:
+        """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14), tried
+        with eta = t - B c and with the last certificate found (on a smooth trajectory the
+        next target is usually beyond the same face)."""
+        if self._proves_unattainable(t - box[0], t, box):
+            return True
+        return self._separating is not None and self._proves_unattainable(self._separating, t, box)
+
+    def _proves_unattainable(
+        self, eta: NDArray[np.float64], t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]
+    ) -> bool:
+        """Whether direction eta separates ``t`` from B(box): every attainable v has
+        ``eta^T (v - B c) <= sum_i |(B^T eta)_i| h_i``; t must exceed that by EXACT_TOLERANCE |eta|."""
+        size = math.sqrt(eta @ eta)
+        centre_wrench, half = box
+        return size > 0 and eta @ (t - centre_wrench) > np.abs(eta @ self._b_free) @ half + EXACT_TOLERANCE * size
 
     def _keeps(self, x: NDArray[np.float64], rows: NDArray[np.int_], t: NDArray[np.float64]) -> bool:
         """Whether ``x`` still meets the already met components ``rows`` of ``t``."""
@@ -572,6 +714,58 @@ class Allocator:
             self._saturated_qps.append(BoxQP(b.T @ (saturated_weight[:, None] * b) + np.diag(preference), equality))
             self._saturated_gradients.append(b.T * saturated_weight)
             self._saturated_preference.append(-(preference * preferred))
+        self._build_steps(b, weights, preferred, level_rows, squared)
+
+    def _build_steps(
+        self,
+        b: NDArray[np.float64],
+        weights: NDArray[np.float64],
+        preferred: NDArray[np.float64],
+        level_rows: list[NDArray[np.int_]],
+        squared: NDArray[np.float64],
+    ) -> None:
+        """The diagonal QPs of the active-set step (:mod:`.active_set`), all with
+        ``D = W_u^2`` and ``p = w_pref``.
+
+        Prefix k: ``min ||W_u (w - w_pref)||^2`` s.t. levels 0..k met, the rows of
+        B_{0..k} reduced to an orthonormal basis of their span (rank-deficient B at
+        N <= 2). Saturated level k: the regularised QP above divided by
+        PREFERENCE_WEIGHT, the met levels as equalities and level k and the levels
+        below as soft rows ``S^1/2 (B_rest w - t_rest)`` of softness PREFERENCE_WEIGHT.
+        """
+        self._squared_weights = squared
+        self._last_saturated_level: int | None = None
+        self._box_was_active = False
+        diagonal = weights**2
+        self._prefix_rows, self._prefix_bases, self._prefix_steps = [], [], []
+        for k in range(len(level_rows)):
+            rows = np.concatenate(level_rows[: k + 1])
+            basis = _row_basis(b[rows])
+            self._prefix_rows.append(rows)
+            self._prefix_bases.append(basis)
+            self._prefix_steps.append(DiagonalQP(diagonal, preferred, basis @ b[rows]) if basis.shape[0] else None)
+        self._rest_rows, self._rest_root_weights, self._saturated_steps = [], [], []
+        for k in range(len(level_rows)):
+            rest = np.concatenate(level_rows[k:])
+            root = np.sqrt(np.concatenate([squared[level_rows[k]]] + [LOWER_LEVEL_WEIGHT * squared[r] for r in level_rows[k + 1:]]))
+            met_rows = self._prefix_bases[k - 1] @ b[self._met_rows[k]] if k else np.zeros((0, b.shape[1]))
+            softness = np.concatenate((np.zeros(met_rows.shape[0]), np.full(rest.shape[0], PREFERENCE_WEIGHT)))
+            self._rest_rows.append(rest)
+            self._rest_root_weights.append(root)
+            self._saturated_steps.append(DiagonalQP(diagonal, preferred, np.vstack((met_rows, root[:, None] * b[rest])), softness))
+
+def _check_dt(dt: float) -> None:
+    if not (math.isfinite(dt) and dt > 0):
+        raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
+
+
+def _row_basis(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(r, rows) orthonormal basis Q of the span of ``matrix``'s rows (r = its rank), so
+    ``Q matrix`` has independent rows and ``Q matrix w = Q t`` keeps the equations' content."""
+    u, singular, _ = np.linalg.svd(matrix, full_matrices=False)
+    rank = int(np.sum(singular > RANK_RELATIVE_TOLERANCE * singular[0])) if singular.size and singular[0] > 0 else 0
+    return np.ascontiguousarray(u[:, :rank].T)
+
 
 def _clip(x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
     """``x`` clipped into ``[lower, upper]`` in place (np.clip costs 3 us on these sizes, this 1 us)."""

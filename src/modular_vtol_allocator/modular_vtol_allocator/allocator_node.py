@@ -180,6 +180,8 @@ class AllocatorNode(Node):
         self.allocator = build_allocator(self.vehicle, self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', 10)
+        self._commands_msg = Float64MultiArray()  # filled and published per allocation
+        self._achieved_msg = WrenchStamped()
         self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(WrenchStamped, 'wrench_setpoint', self._on_setpoint, 10)
@@ -268,10 +270,10 @@ class AllocatorNode(Node):
             dt = now - self._last_allocation_time
         try:
             result = self.allocator.allocate(wrench, dt=dt)
-            commands = module_commands_to_msg(result.commands)
+            commands = module_commands_to_msg(result.commands, out=self._commands_msg)
             if stamp is None:
                 stamp = self.get_clock().now().to_msg()
-            achieved = wrench_to_msg(result.achieved_wrench, stamp, self._output_frame)
+            achieved = wrench_to_msg(result.achieved_wrench, stamp, self._output_frame, out=self._achieved_msg)
         except (ModelError, MessageError) as exc:
             self._reject(f'allocation failed: {exc}')
             return

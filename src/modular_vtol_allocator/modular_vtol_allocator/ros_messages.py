@@ -10,7 +10,9 @@ States are :class:`modular_vtol_model.state.RigidBodyState` (re-exported here).
 """
 from __future__ import annotations
 
+import array
 import math
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -55,7 +57,7 @@ def seconds_to_stamp(seconds: float) -> Time:
 
 
 def _finite(values: NDArray[np.float64], what: str) -> NDArray[np.float64]:
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise MessageError(f'{what} contains NaN or Inf')
     return values
 
@@ -92,33 +94,42 @@ def wrench_from_msg(msg: WrenchStamped, body_frame: str = BODY_FRAME) -> NDArray
     return np.concatenate([frames.flu_to_frd(wrench[:3]), frames.flu_to_frd(wrench[3:])])
 
 
-def wrench_to_msg(wrench_frd: NDArray[np.float64], stamp: Time, frame_id: str = BODY_FRAME) -> WrenchStamped:
-    """WrenchStamped in ``frame_id`` (FLU unless it ends in ``_frd``) from an FRD wrench."""
+def wrench_to_msg(
+    wrench_frd: NDArray[np.float64], stamp: Time, frame_id: str = BODY_FRAME, out: WrenchStamped | None = None
+) -> WrenchStamped:
+    """WrenchStamped in ``frame_id`` (FLU unless it ends in ``_frd``) from an FRD wrench.
+
+    ``out``: a message to fill and return instead of a new one (a node publishing at
+    1 kHz reuses one; publishing copies it, and building a message costs ~30 us).
+    """
     w = _finite(np.asarray(wrench_frd, dtype=float), 'wrench')
     if not frames.is_frd_frame(frame_id):
         w = np.concatenate([frames.frd_to_flu(w[:3]), frames.frd_to_flu(w[3:])])
-    msg = WrenchStamped()
+    msg = WrenchStamped() if out is None else out
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in w[:3])
-    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in w[3:])
+    force, torque = msg.wrench.force, msg.wrench.torque
+    force.x, force.y, force.z, torque.x, torque.y, torque.z = w.tolist()
     return msg
 
 
 # ----- module commands --------------------------------------------------------------------
-def module_commands_to_msg(commands: NDArray[np.float64]) -> Float64MultiArray:
+def module_commands_to_msg(commands: NDArray[np.float64], out: Float64MultiArray | None = None) -> Float64MultiArray:
     """``module_commands``: (N, 4) rows [T (N), alpha_x, alpha_y, alpha_z (rad)], row-major,
-    layout dims [modules N][thrust, vane_x, vane_y, vane_z]."""
+    layout dims [modules N][thrust, vane_x, vane_y, vane_z]; ``out``: a message to fill
+    (as in :func:`wrench_to_msg`)."""
     c = _finite(np.asarray(commands, dtype=float), 'module commands')
     if c.ndim != 2 or c.shape[1] != ACTUATORS_PER_MODULE:
         raise MessageError(f'module commands must have shape (N, 4), got {c.shape}')
-    msg = Float64MultiArray()
+    msg = Float64MultiArray() if out is None else out
     n = c.shape[0]
-    msg.layout.dim = [
-        MultiArrayDimension(label=MODULES_LABEL, size=n, stride=n * ACTUATORS_PER_MODULE),
-        MultiArrayDimension(label=ACTUATORS_LABEL, size=ACTUATORS_PER_MODULE, stride=ACTUATORS_PER_MODULE),
-    ]
-    msg.data = c.reshape(-1).tolist()
+    dims = msg.layout.dim
+    if len(dims) != 2 or dims[0].size != n:
+        msg.layout.dim = [
+            MultiArrayDimension(label=MODULES_LABEL, size=n, stride=n * ACTUATORS_PER_MODULE),
+            MultiArrayDimension(label=ACTUATORS_LABEL, size=ACTUATORS_PER_MODULE, stride=ACTUATORS_PER_MODULE),
+        ]
+    msg.data = array.array('d', np.ascontiguousarray(c).tobytes())
     return msg
 
 
