@@ -147,20 +147,41 @@ def timed(fn, arg):
     return out, time.perf_counter() - start
 
 
-def bench_size(n: int, samples: int) -> list[tuple]:
-    """Rows (solver, median us, p99 us, max error, max attainable wrench error) for one N."""
+def bench_size(n: int, samples: int, repeats: int) -> list[tuple]:
+    """Rows (solver, median us, p99 us, max error, max attainable wrench error) for one N.
+
+    Every solver runs the whole path ``repeats`` times (ours with a fresh allocator each
+    time, so its warm starts replay alike); a wrench's time is its fastest run, which
+    removes most of this virtual machine's scheduling noise from the comparison.
+    """
     sys.path.insert(0, 'test/allocator')
     from allocator_reference import least_squares_error, preferred_solution
 
     vehicle = ring(n)
     targets, scale = wrench_path(vehicle, samples)
     p = peer_problem(vehicle)
-    alloc = Allocator(vehicle, 'fa')
-    rows = []
-    times, errors, wrench_errors = [], [0.0], [0.0]
-    for t, s in zip(targets, scale):
-        res = alloc.allocate(t)
-        times.append(res.solve_time)
+    peers = make_peers(p)
+    references = [peers['quadprog'](t) for t in targets]
+    # Repeats interleaved across solvers: a slow spell of the machine hits all of them.
+    ours_runs: list[list[float]] = []
+    peer_runs: dict[str, list[list[float]]] = {name: [] for name in peers}
+    peer_errors: dict[str, list[float]] = {name: [] for name in peers}
+    peer_wrench_errors: dict[str, list[float]] = {name: [0.0] for name in peers}
+    for _ in range(repeats):
+        alloc = Allocator(vehicle, 'fa')
+        results = [alloc.allocate(t) for t in targets]
+        ours_runs.append([res.solve_time for res in results])
+        for name, fn in peers.items():
+            run = []
+            for t, s, reference in zip(targets, scale, references):
+                x, elapsed = timed(fn, t)
+                run.append(elapsed)
+                peer_errors[name].append(float(np.abs(x - reference).max()))
+                if s < 1 - 1e-3:
+                    peer_wrench_errors[name].append(float(np.linalg.norm(p['b'] @ x - t)))
+            peer_runs[name].append(run)
+    errors, wrench_errors = [0.0], [0.0]
+    for t, s, res in zip(targets, scale, results):
         if s < 1 - 1e-3:
             reference = preferred_solution(p['b'], t, p['lower'], p['upper'], p['wu'], p['hover'])
             errors.append(float(np.abs(res.module_wrenches - reference).max()))
@@ -169,34 +190,32 @@ def bench_size(n: int, samples: int) -> list[tuple]:
             top = [3, 4, 5]
             best = least_squares_error(p['b'][top], t[top], p['lower'], p['upper'])
             errors.append(max(0.0, float(np.linalg.norm(res.achieved_wrench[top] - t[top])) - best))
-    rows.append(('ours', *_stats(times), max(errors), max(wrench_errors)))
-    peers = make_peers(p)
-    references = [peers['quadprog'](t) for t in targets]
-    for name, fn in peers.items():
-        times, errors, wrench_errors = [], [], [0.0]
-        for t, s, reference in zip(targets, scale, references):
-            x, elapsed = timed(fn, t)
-            times.append(elapsed)
-            errors.append(float(np.abs(x - reference).max()))
-            if s < 1 - 1e-3:
-                wrench_errors.append(float(np.linalg.norm(p['b'] @ x - t)))
-        rows.append((name, *_stats(times), max(errors), max(wrench_errors)))
+    times = np.min(ours_runs, axis=0)
+    inside = scale < 1
+    rows = [
+        ('ours', *_stats(times), max(errors), max(wrench_errors)),
+        ('  attainable', *_stats(times[inside]), float('nan'), float('nan')),
+        ('  saturated', *_stats(times[~inside]), float('nan'), float('nan')),
+    ]
+    for name in peers:
+        rows.append((name, *_stats(np.min(peer_runs[name], axis=0)), max(peer_errors[name]), max(peer_wrench_errors[name])))
     return rows
 
 
-def _stats(times: list[float]) -> tuple[float, float]:
+def _stats(times: NDArray[np.float64]) -> tuple[float, float]:
     micros = np.array(times) * 1e6
     return float(np.median(micros)), float(np.percentile(micros, 99))
 
 
-def print_allocation_table(sizes: list[int], samples: int) -> None:
-    print(f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary')
-    print(f"{'N':>3} {'solver':<11} {'median us':>10} {'p99 us':>10} {'max err':>10} {'max |Bw-t| (attainable)':>25}")
+def print_allocation_table(sizes: list[int], samples: int, repeats: int) -> None:
+    print(f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, fastest of {repeats} runs per wrench')
+    print(f"{'N':>3} {'solver':<13} {'median us':>8} {'p99 us':>10} {'max err':>10} {'max |Bw-t| (attainable)':>25}")
     for n in sizes:
-        rows = bench_size(n, samples)
+        rows = bench_size(n, samples, repeats)
         ours = rows[0][1]
         for name, median, p99, err, werr in rows:
-            print(f'{n:>3} {name:<11} {median:10.1f} {p99:10.1f} {err:10.2e} {werr:25.2e}')
+            errors = '' if np.isnan(err) else f' {err:10.2e} {werr:25.2e}'
+            print(f'{n:>3} {name:<13} {median:8.1f} {p99:10.1f}{errors}')
         lsq = next(r for r in rows if r[0] == 'lsq_linear')[1]
         print(f'{n:>3} speed-up vs lsq_linear (median): {lsq / ours:.1f}x')
         sys.stdout.flush()
@@ -204,8 +223,9 @@ def print_allocation_table(sizes: list[int], samples: int) -> None:
 
 # ----- node latency -------------------------------------------------------------------
 def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> None:
-    """Publish setpoints at 1 kHz; latency = arrival of achieved_wrench (stamped with the
-    setpoint's stamp, published right after module_commands) - setpoint stamp.
+    """Publish setpoints at 1 kHz; latency = arrival of module_commands - setpoint stamp
+    (matched through achieved_wrench, which carries the setpoint's stamp and is published
+    right after module_commands), and the same for achieved_wrench.
 
     The probe (and, in-process, the node) is spun on the main thread by one executor of
     ``allocator_node.make_executor`` (``executor_kind``), as ``allocator_node`` spins itself.
@@ -241,17 +261,26 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
             node = AllocatorNode(context=context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, vehicle_file)])
             executor.add_node(node)
         probe = Node('latency_probe', context=context)
-        latencies: list[float] = []
-        commands = [0]
+        latencies: list[float] = []  # setpoint -> achieved_wrench
+        command_latencies: list[float] = []  # setpoint -> module_commands
+        commands_arrival = [0.0]
         clock = probe.get_clock()
 
+        def on_commands(msg: Float64MultiArray) -> None:
+            commands_arrival[0] = clock.now().nanoseconds * 1e-9
+
         def on_achieved(msg: WrenchStamped) -> None:
+            # module_commands of the same allocation is published just before achieved_wrench,
+            # which carries the setpoint's stamp: the last commands arrival is that allocation's.
+            now = clock.now().nanoseconds * 1e-9
             sent = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             if sent > 0 and msg.header.frame_id == 'base_link_frd':
-                latencies.append(clock.now().nanoseconds * 1e-9 - sent)
+                latencies.append(now - sent)
+                if commands_arrival[0] >= sent:
+                    command_latencies.append(commands_arrival[0] - sent)
 
+        probe.create_subscription(Float64MultiArray, 'module_commands', on_commands, 100)
         probe.create_subscription(WrenchStamped, 'achieved_wrench', on_achieved, 100)
-        probe.create_subscription(Float64MultiArray, 'module_commands', lambda m: commands.__setitem__(0, commands[0] + 1), 100)
         publisher = probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
         target = vehicle.hover_wrench()
         sent = [0]
@@ -276,6 +305,7 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
 
         spin_for(3.0)  # discovery
         latencies.clear()
+        command_latencies.clear()
         sent[0] = 0
         timer = probe.create_timer(1e-3, send)
         spin_for(seconds)
@@ -283,10 +313,12 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
         spin_for(0.2)
         rate = sent[0] / seconds
         lat = np.array(latencies) * 1e6
+        to_commands = np.array(command_latencies) * 1e6
         where = 'separate processes' if separate_process else 'in-process'
-        if lat.size:
-            print(f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered, '
-                  f'latency median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us, max {lat.max():.0f} us')
+        if lat.size and to_commands.size:
+            print(f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered; '
+                  f'setpoint -> module_commands median {np.median(to_commands):.0f} us, p99 {np.percentile(to_commands, 99):.0f} us, '
+                  f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us')
         else:
             print(f'node ({where}, {executor_kind} executor): no answers')
         sys.stdout.flush()
@@ -302,6 +334,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--sizes', type=int, nargs='+', default=[1, 2, 3, 8, 16, 32])
     parser.add_argument('--samples', type=int, default=2000)
+    parser.add_argument('--repeats', type=int, default=3, help='runs of the path per solver; a wrench counts its fastest')
     parser.add_argument('--node', action='store_true', help='also measure the node at 1 kHz (needs scripts/netns-run)')
     parser.add_argument('--node-only', action='store_true', help='only the node measurement')
     parser.add_argument('--seconds', type=float, default=10.0, help='node measurement duration')
@@ -309,7 +342,7 @@ def main() -> int:
                         help='executors to measure the node with (allocator_node parameter executor)')
     args = parser.parse_args()
     if not args.node_only:
-        print_allocation_table(args.sizes, args.samples)
+        print_allocation_table(args.sizes, args.samples, args.repeats)
     if args.node or args.node_only:
         for kind in args.executor:
             node_latency(args.seconds, separate_process=False, executor_kind=kind)

@@ -374,7 +374,8 @@ class Allocator:
             lower, upper = self._free_lower, self._free_upper
         else:
             lower, upper = self._bounds(dt)
-        stepped = self._box_active_step(t - self._fixed_wrench, lower, upper) if self._box_was_active else None
+        free_t = t if self._free is None else t - self._fixed_wrench  # what the free inputs must make
+        stepped = self._box_active_step(free_t, lower, upper) if self._box_was_active else None
         if stepped is not None:
             w, method = stepped, 'qp'
         else:
@@ -385,7 +386,7 @@ class Allocator:
                 method = 'pseudo_inverse'
                 self._box_was_active = False
             else:
-                w = self._solve(t - self._fixed_wrench, lower, upper)
+                w = self._solve(free_t, lower, upper)
                 method = 'qp'
         if self._free is None:
             full = w
@@ -526,7 +527,8 @@ class Allocator:
         step = self._prefix_steps[k]
         if step is None:
             return None
-        rhs = self._prefix_bases[k] @ t[self._prefix_rows[k]]
+        rows = self._prefix_rows[k]
+        rhs = t if rows is None else self._prefix_bases[k] @ t[rows]
         solved = step.solve(rhs, lower, upper)
         return None if solved is None else _clip(solved[0], lower, upper)
 
@@ -698,7 +700,7 @@ class Allocator:
         self._saturated_gradients = []
         self._saturated_preference = []
         for k, rows in enumerate(level_rows):
-            met = np.concatenate(level_rows[:k]) if k else np.array([], dtype=int)
+            met = np.sort(np.concatenate(level_rows[:k])) if k else np.array([], dtype=int)
             below = np.concatenate(level_rows[k + 1:]) if k + 1 < len(level_rows) else np.array([], dtype=int)
             self._met_rows.append(met)
             equality = b[met] if k else None
@@ -739,9 +741,10 @@ class Allocator:
         diagonal = weights**2
         self._prefix_rows, self._prefix_bases, self._prefix_steps = [], [], []
         for k in range(len(level_rows)):
-            rows = np.concatenate(level_rows[: k + 1])
+            rows = np.sort(np.concatenate(level_rows[: k + 1]))
             basis = _row_basis(b[rows])
-            self._prefix_rows.append(rows)
+            everything = rows.shape[0] == b.shape[0] and basis.shape[0] == rows.shape[0]  # b = t itself
+            self._prefix_rows.append(None if everything else rows)
             self._prefix_bases.append(basis)
             self._prefix_steps.append(DiagonalQP(diagonal, preferred, basis @ b[rows]) if basis.shape[0] else None)
         self._rest_rows, self._rest_root_weights, self._saturated_steps = [], [], []
@@ -760,10 +763,13 @@ def _check_dt(dt: float) -> None:
 
 
 def _row_basis(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(r, rows) orthonormal basis Q of the span of ``matrix``'s rows (r = its rank), so
-    ``Q matrix`` has independent rows and ``Q matrix w = Q t`` keeps the equations' content."""
+    """(r, rows) Q with ``Q matrix`` of independent rows spanning ``matrix``'s (r = its
+    rank), so ``Q matrix w = Q t`` keeps the equations' content: the identity when the rows
+    are independent, else an orthonormal basis of their span (from the SVD)."""
     u, singular, _ = np.linalg.svd(matrix, full_matrices=False)
     rank = int(np.sum(singular > RANK_RELATIVE_TOLERANCE * singular[0])) if singular.size and singular[0] > 0 else 0
+    if rank == matrix.shape[0]:
+        return np.eye(rank)
     return np.ascontiguousarray(u[:, :rank].T)
 
 

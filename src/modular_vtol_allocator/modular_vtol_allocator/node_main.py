@@ -15,6 +15,7 @@ because the context was shut down under it is part of stopping too.
 """
 from __future__ import annotations
 
+import gc
 import signal
 from collections.abc import Callable
 from types import FrameType
@@ -60,6 +61,9 @@ def run_node(
     status = 0
     try:
         node = make_node()
+        # Start-up made every long-lived object (modules, messages, solvers): freeze them
+        # so the collector's full passes scan only what the callbacks allocate since.
+        gc.freeze()
         if spin is None:
             executor = SingleThreadedExecutor()
             executor.add_node(node)
