@@ -73,9 +73,10 @@ CONSISTENCY_MARGIN = 10.0
 
 #: Iterations of the primal phase (each adds or frees one bound, ~15 us). From a point
 #: with few active bounds to a saturated optimum with most inputs at a bound it would
-#: need about one per input, which at N >= 8 costs as much as the ProxQP solve it
-#: replaces: the phase is for finishing what the batch phase nearly found.
-PRIMAL_ITERATIONS = 24
+#: need about one per input, which at N >= 16 costs more than the ProxQP solve it
+#: replaces (measured: it then finished 4 of 153 times): the phase is for finishing what
+#: the batch phase nearly found, as at N <= 8.
+PRIMAL_ITERATIONS = 8
 
 
 class DiagonalQP:
