@@ -82,6 +82,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_allocator.active_set import DiagonalQP
 from modular_vtol_allocator.box_qp import BoxQP
+from modular_vtol_allocator.kernels import NOT_FINITE, NOT_IN_BOX, minimum_norm_allocation
 from modular_vtol_allocator.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -365,41 +366,50 @@ class Allocator:
         """
         start = time.perf_counter()
         target = np.array(wrench, dtype=float)
-        if target.shape != (6,) or not np.isfinite(target).all():
+        if target.shape != (6,):
             raise ModelError(f'wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()!r}')
-        t = target if self._assigns_all else target[self._target_index]
         if dt is None or not self.rate_limits.active:
             if dt is not None:
                 _check_dt(dt)
             lower, upper = self._free_lower, self._free_upper
         else:
             lower, upper = self._bounds(dt)
+        full = self._fixed_template.copy()
+        commands = np.empty_like(full)
+        achieved = np.empty(6)
+        t = target if self._assigns_all else target[self._target_index]
         free_t = t if self._free is None else t - self._fixed_wrench  # what the free inputs must make
-        stepped = self._box_active_step(free_t, lower, upper) if self._box_was_active else None
-        if stepped is not None:
-            w, method = stepped, 'qp'
-        else:
+        w = None
+        if self._box_was_active:
+            if not np.isfinite(target).all():
+                raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+            w = self._box_active_step(free_t, lower, upper)
+        residual = NOT_IN_BOX
+        if w is None:
             # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
-            w = self._w0 + self._pinv @ t
-            in_range = self._full_rank or bool(_norm(self._r0 + self._range_gap @ t) <= EXACT_TOLERANCE)
-            if in_range and (w >= lower).all() and (w <= upper).all():
-                method = 'pseudo_inverse'
-                self._box_was_active = False
-            else:
-                w = self._solve(free_t, lower, upper)
-                method = 'qp'
-        if self._free is None:
-            full = w
-            commands = full / self._gain
+            residual = minimum_norm_allocation(
+                target, self._rows, self._w0, self._pinv, self._range_gap, self._r0, lower, upper,
+                self._free_index, self._gain, self._fa, EXACT_TOLERANCE, full, commands, achieved,
+            )
+            if residual == NOT_FINITE:
+                raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+        if residual >= 0:
+            method = 'pseudo_inverse'
         else:
-            full = self._fixed_template.copy()
-            full[self._free] = w
-            commands = full / self._gain
+            if w is None:
+                w = self._solve(free_t, lower, upper)
+            method = 'qp'
+            if self._free is None:
+                full = w
+            else:
+                full[self._free] = w
+            np.divide(full, self._gain, out=commands)
+            np.matmul(self._fa, full, out=achieved)
+            error = t - achieved[self._target_index]
+            residual = math.sqrt(error @ error)
+        if self._free is not None:
             commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
-        achieved = self._fa @ full
-        error = t - achieved[self._target_index]
-        residual = math.sqrt(error @ error)
         return AllocationResult(
             status=AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED,
             commands=commands.reshape(self.n_modules, ACTUATORS_PER_MODULE),
@@ -675,9 +685,11 @@ class Allocator:
         self._pinv = scale[:, None] * scaled_pinv
         self._w0 = preferred - self._pinv @ (b @ preferred + self._fixed_wrench)
         rank = int(np.linalg.matrix_rank(b * scale, tol=None))
-        self._full_rank = rank == m
-        self._range_gap = b @ self._pinv - np.eye(m)
-        self._r0 = b @ self._w0 + self._fixed_wrench  # B w - (t - fixed wrench) = r_0 + range_gap t
+        # B w - t = r_0 + range_gap t; the fast path checks it only when B lacks full row
+        # rank (0 rows: no check).
+        self._range_gap = b @ self._pinv - np.eye(m) if rank < m else np.zeros((0, m))
+        self._free_index = free.astype(np.int64)
+        self._r0 = b @ self._w0 + self._fixed_wrench
         # Stage 2: min ||W_u (w - w_pref)||^2  s.t.  B w = achieved, box.
         hessian = np.diag(weights**2)
         self._preference_qp = BoxQP(hessian, b)
