@@ -15,6 +15,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- From PyPI (no rosdep key on Jazzy): proxsuite, pymavlink; see requirements.txt -->
 

@@ -46,9 +46,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dposv
-
 from modular_vtol_allocator.box_qp import SOLVER_TOLERANCE
+from modular_vtol_allocator.kernels import batch_phase, face_optimum
 
 #: Largest violation of a bound, of a multiplier sign and of the rows a certified answer
 #: may have: the ProxQP solves' tolerance, so both paths answer alike.
@@ -103,11 +102,9 @@ class DiagonalQP:
         self._inverse = 1.0 / diagonal
         self._point = np.asarray(point, dtype=float)
         self._rows = np.ascontiguousarray(rows, dtype=float)
-        self._rows_t = np.ascontiguousarray(self._rows.T)
         m = self._rows.shape[0]
-        softness = np.zeros(m) if softness is None else np.asarray(softness, dtype=float)
-        self._ridge = np.diag(softness)
-        self._hard = softness == 0
+        self._softness = np.zeros(m) if softness is None else np.ascontiguousarray(softness, dtype=float)
+        self._hard = self._softness == 0
         #: (n,) int8 bounds active at the last certified solution: -1 lower, +1 upper, 0 free.
         self._active = np.zeros(diagonal.shape[0], dtype=np.int8)
         self._solves = 0
@@ -153,27 +150,15 @@ class DiagonalQP:
         tolerance: float = KKT_TOLERANCE,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
         """(x, y, A^T y): the optimum with the variables of ``state`` fixed at their bounds
-        and the rest free (box ignored); None if the rows cannot hold to ``tolerance`` with them fixed."""
-        a = self._rows
-        free = state == 0
-        start = np.where(free, self._point, np.where(state > 0, upper, lower))  # v = [p_S, x_F]
-        inverse = self._inverse * free
-        residual = a @ start - rhs
-        schur = (a * inverse) @ self._rows_t + self._ridge
-        _, y, info = dposv(schur, residual)
-        if info != 0:
-            # The fixed variables leave the hard rows dependent: any solution of the
-            # system gives a KKT point if it is consistent; if not, none exists.
-            y = np.linalg.lstsq(schur, residual, rcond=None)[0]
-        gap = residual - schur @ y  # = b - (A x - C y)
-        if np.abs(gap).max() > KKT_TOLERANCE:
-            # One refinement: the soft rows' multipliers are ~1/softness times their
-            # errors, so round-off in y reaches this residual at ~1e-9.
-            y = y + np.linalg.lstsq(schur, gap, rcond=None)[0]
-            if np.abs(residual - schur @ y).max() > tolerance:
-                return None
-        pull = self._rows_t @ y
-        return start - inverse * pull, y, pull
+        and the rest free (box ignored); None if the rows cannot hold to ``tolerance`` with
+        them fixed (:func:`.kernels.face_optimum`)."""
+        n, m = self._diagonal.shape[0], self._rows.shape[0]
+        x, y, pull = np.empty(n), np.empty(m), np.empty(n)
+        if not face_optimum(
+            state, self._point, self._inverse, self._rows, self._softness, rhs, lower, upper, KKT_TOLERANCE, tolerance, x, y, pull
+        ):
+            return None
+        return x, y, pull
 
     def _wrong_signs(self, state: NDArray[np.int8], x: NDArray[np.float64], pull: NDArray[np.float64]) -> NDArray[np.float64]:
         """> 0 where a fixed variable's multiplier has the wrong sign (0 on free ones)."""
@@ -183,37 +168,15 @@ class DiagonalQP:
         self, rhs: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """From the last active set, move every violating variable at once (a primal-dual
-        active-set iteration); if the hard rows become inconsistent, only the largest change
-        (or, on the first iteration, everything free)."""
+        active-set iteration, :func:`.kernels.batch_phase`)."""
         state = self._active.copy()
-        single = None  # the previous state with only its largest violation changed
-        for _ in range(BATCH_ITERATIONS):
-            face = self._face(state, rhs, lower, upper)
-            if face is None:
-                if single is not None:
-                    state, single = single, None
-                elif state.any():
-                    state = np.zeros_like(state)  # the last active set does not fit this b: start cold
-                else:
-                    return None
-                continue
-            x, y, pull = face
-            wrong_sign = self._wrong_signs(state, x, pull)
-            above = x - upper
-            below = lower - x
-            worst = max(above.max(), below.max(), wrong_sign.max())
-            if worst <= KKT_TOLERANCE:
-                return self._accept(state, x, y)
-            if not np.isfinite(worst):
-                return None
-            changes = np.stack((above, below, wrong_sign))
-            kind, index = np.unravel_index(np.argmax(changes), changes.shape)
-            single = state.copy()
-            single[index] = (1, -1, 0)[kind]
-            state[above > KKT_TOLERANCE] = 1
-            state[below > KKT_TOLERANCE] = -1
-            state[wrong_sign > KKT_TOLERANCE] = 0
-        return None
+        x, y = np.empty(self._diagonal.shape[0]), np.empty(self._rows.shape[0])
+        if not batch_phase(
+            state, self._point, self._diagonal, self._inverse, self._rows, self._softness, rhs, lower, upper,
+            KKT_TOLERANCE, BATCH_ITERATIONS, x, y,
+        ):
+            return None
+        return self._accept(state, x, y)
 
     def _primal_phase(
         self, feasible: NDArray[np.float64], rhs: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
@@ -246,7 +209,7 @@ class DiagonalQP:
             wrong_sign = self._wrong_signs(state, x, pull)
             worst = int(np.argmax(wrong_sign))
             if wrong_sign[worst] <= KKT_TOLERANCE:
-                if max((x - upper).max(), (lower - x).max()) > KKT_TOLERANCE:
+                if not np.isfinite(x).all() or max((x - upper).max(), (lower - x).max()) > KKT_TOLERANCE:
                     return None
                 return self._accept(state, x, y)
             state[worst] = 0
@@ -254,8 +217,6 @@ class DiagonalQP:
 
     def _accept(
         self, state: NDArray[np.int8], x: NDArray[np.float64], y: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        if not np.isfinite(x).all():
-            return None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         self._active = state
         return x, y

@@ -396,17 +396,10 @@ class Allocator:
         if residual >= 0:
             method = 'pseudo_inverse'
         else:
-            if w is None:
-                w = self._solve(free_t, lower, upper)
             method = 'qp'
-            if self._free is None:
-                full = w
-            else:
-                full[self._free] = w
-            np.divide(full, self._gain, out=commands)
-            np.matmul(self._fa, full, out=achieved)
-            error = t - achieved[self._target_index]
-            residual = math.sqrt(error @ error)
+            residual = self._finish(w, t, full, commands, achieved) if w is not None else math.inf
+            if residual > EXACT_TOLERANCE:  # no step answer, or not an exact one: the full path
+                residual = self._finish(self._solve(free_t, lower, upper), t, full, commands, achieved)
         if self._free is not None:
             commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
@@ -423,6 +416,20 @@ class Allocator:
         )
 
     # ----- internals ------------------------------------------------------------------
+    def _finish(
+        self, w: NDArray[np.float64], t: NDArray[np.float64], full: NDArray[np.float64], commands: NDArray[np.float64], achieved: NDArray[np.float64]
+    ) -> float:
+        """Write the free inputs ``w`` into ``full`` and the commands and achieved wrench they
+        give; returns the residual on the assigned components."""
+        if self._free is None:
+            full[:] = w
+        else:
+            full[self._free] = w
+        np.divide(full, self._gain, out=commands)
+        np.matmul(self._fa, full, out=achieved)
+        error = t - achieved[self._target_index]
+        return math.sqrt(error @ error)
+
     def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box on the free wrench components, limited by the rates over ``dt``."""
         _check_dt(dt)
@@ -435,12 +442,10 @@ class Allocator:
     def _box_active_step(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Stage 2 by the active-set step alone, tried first while the box stays active
         (the last answer was exact with inputs at a bound): on a smooth path that skips
-        the fast path and the certificates. None if it does not give an exact answer."""
+        the fast path and the certificates. None if it certifies no optimum; the caller
+        checks that the answer is exact."""
         w = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
-        if w is None or _norm(self._b_free @ w - t) > EXACT_TOLERANCE:
-            self._box_was_active = False
-            return None
-        self._box_was_active = bool(self._prefix_steps[-1].active_bounds())
+        self._box_was_active = w is not None and bool(self._prefix_steps[-1].active_bounds())
         return w
 
     def _solve(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -2,9 +2,14 @@
 
 At N <= 8 an allocation is a few dozen numpy calls on arrays of 12-32 entries, each
 costing ~0.5-1 us of interpreter and dispatch overhead here, more than the arithmetic.
-:func:`minimum_norm_allocation` does the whole fast path in one compiled call (measured
-at N = 3: 1.6 us against 7 us as numpy calls). The functions are compiled on first use
-and cached next to this file (``cache=True``; ~1 s once per machine and version).
+The kernels do the allocator's inner loops in one compiled call each:
+:func:`minimum_norm_allocation` the fast path (measured at N = 3: 2.5 us per allocation
+against 7 us as numpy calls), :func:`face_optimum` and :func:`batch_phase` the
+active-set step of :mod:`.active_set` (its iteration is ~1 us instead of ~20 us).
+
+They are compiled when this module is imported (explicit signatures) and cached next
+to it (``cache=True``): ~7 s once per machine and version, then ~0.1 s.
+``scripts/setup-venv`` imports it once so that no node pays the compilation on start.
 """
 from __future__ import annotations
 
@@ -19,7 +24,11 @@ NOT_IN_BOX = -1.0
 NOT_FINITE = -2.0
 
 
-@njit(cache=True)
+@njit(
+    'float64(float64[:], int64[:], float64[:], float64[:, :], float64[:, :], float64[:], float64[:], float64[:],'
+    ' int64[:], float64[:], float64[:, :], float64, float64[:], float64[:], float64[:])',
+    cache=True,
+)
 def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
     target: NDArray[np.float64],
     rows: NDArray[np.int64],
@@ -83,3 +92,179 @@ def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
         error = target[rows[k]] - achieved[rows[k]]
         squared += error * error
     return math.sqrt(squared)
+
+
+@njit('boolean(float64[:, :], float64[:], float64[:])', cache=True)
+def _cholesky_solve(matrix: NDArray[np.float64], rhs: NDArray[np.float64], out: NDArray[np.float64]) -> bool:
+    """Solve ``matrix out = rhs`` for a small symmetric positive definite matrix; False if it is not."""
+    m = matrix.shape[0]
+    factor = np.zeros((m, m))
+    for j in range(m):
+        pivot = matrix[j, j]
+        for k in range(j):
+            pivot -= factor[j, k] * factor[j, k]
+        if not pivot > 0.0:  # also NaN
+            return False
+        factor[j, j] = math.sqrt(pivot)
+        for i in range(j + 1, m):
+            value = matrix[i, j]
+            for k in range(j):
+                value -= factor[i, k] * factor[j, k]
+            factor[i, j] = value / factor[j, j]
+    forward = np.empty(m)
+    for i in range(m):
+        value = rhs[i]
+        for k in range(i):
+            value -= factor[i, k] * forward[k]
+        forward[i] = value / factor[i, i]
+    for i in range(m - 1, -1, -1):
+        value = forward[i]
+        for k in range(i + 1, m):
+            value -= factor[k, i] * out[k]
+        out[i] = value / factor[i, i]
+    return True
+
+
+@njit('float64[:](float64[:, :], float64[:], float64[:])', cache=True)
+def _row_gap(schur: NDArray[np.float64], y: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``residual - schur y`` = b - (A x - C y): how far the rows are from holding."""
+    m = residual.shape[0]
+    gap = np.empty(m)
+    for r in range(m):
+        value = residual[r]
+        for s in range(m):
+            value -= schur[r, s] * y[s]
+        gap[r] = value
+    return gap
+
+
+@njit(
+    'boolean(int8[:], float64[:], float64[:], float64[:, :], float64[:], float64[:], float64[:], float64[:],'
+    ' float64, float64, float64[:], float64[:], float64[:])',
+    cache=True,
+)
+def face_optimum(  # noqa: PLR0913
+    state: NDArray[np.int8],
+    point: NDArray[np.float64],
+    inverse_diagonal: NDArray[np.float64],
+    rows: NDArray[np.float64],
+    softness: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    refine_above: float,
+    tolerance: float,
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    pull: NDArray[np.float64],
+) -> bool:
+    """The optimum of :class:`.active_set.DiagonalQP`'s problem on one face (the variables
+    with ``state`` != 0 fixed at their bounds, the box otherwise ignored), into x, y and
+    ``pull = A^T y``: ``(A_S D_S^-1 A_S^T + C) y = A v - b``, ``x = v - D_S^-1 A^T y``.
+
+    A singular system (the fixed variables leave the hard rows dependent) is solved in
+    the least-squares sense; if the rows' residual exceeds ``refine_above``, y is refined
+    once. False if it still exceeds ``tolerance`` (the rows cannot hold on this face).
+    """
+    m, n = rows.shape
+    start = np.empty(n)
+    inverse = np.empty(n)
+    for i in range(n):
+        if state[i] == 0:
+            start[i] = point[i]
+            inverse[i] = inverse_diagonal[i]
+        else:
+            start[i] = upper[i] if state[i] > 0 else lower[i]
+            inverse[i] = 0.0
+    residual = np.empty(m)
+    schur = np.empty((m, m))
+    for r in range(m):
+        value = -rhs[r]
+        for i in range(n):
+            value += rows[r, i] * start[i]
+        residual[r] = value
+        for s in range(r + 1):
+            total = 0.0
+            for i in range(n):
+                total += rows[r, i] * inverse[i] * rows[s, i]
+            schur[r, s] = total
+            schur[s, r] = total
+        schur[r, r] += softness[r]
+    if not _cholesky_solve(schur, residual, y):
+        y[:] = np.linalg.lstsq(schur, residual)[0]
+    gap = _row_gap(schur, y, residual)
+    if np.abs(gap).max() > refine_above:
+        y += np.linalg.lstsq(schur, gap)[0]
+        if np.abs(_row_gap(schur, y, residual)).max() > tolerance:
+            return False
+    for i in range(n):
+        total = 0.0
+        for r in range(m):
+            total += rows[r, i] * y[r]
+        pull[i] = total
+        x[i] = start[i] - inverse[i] * total
+    return True
+
+
+@njit(
+    'boolean(int8[:], float64[:], float64[:], float64[:], float64[:, :], float64[:], float64[:], float64[:],'
+    ' float64[:], float64, int64, float64[:], float64[:])',
+    cache=True,
+)
+def batch_phase(  # noqa: PLR0913
+    state: NDArray[np.int8],
+    point: NDArray[np.float64],
+    diagonal: NDArray[np.float64],
+    inverse_diagonal: NDArray[np.float64],
+    rows: NDArray[np.float64],
+    softness: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    tolerance: float,
+    iterations: int,
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+) -> bool:
+    """The batch phase of :class:`.active_set.DiagonalQP` from the active set ``state``:
+    every free variable that crosses a bound is fixed there and every wrongly signed fixed
+    one freed at once; if a face cannot hold the rows, the previous face with only its
+    largest violation changed (or, first, everything free). True with the optimum in x, y
+    and its active set in ``state``; False (``state`` unchanged) if none is certified."""
+    n = state.shape[0]
+    current = state.copy()
+    single = np.empty(n, dtype=np.int8)
+    have_single = False
+    pull = np.empty(n)
+    for _ in range(iterations):
+        if not face_optimum(current, point, inverse_diagonal, rows, softness, rhs, lower, upper, tolerance, tolerance, x, y, pull):
+            if have_single:
+                current[:] = single
+                have_single = False
+                continue
+            if np.any(current != 0):
+                current[:] = 0  # the last active set does not fit this b: start cold
+                continue
+            return False
+        worst, worst_kind, worst_index = -np.inf, 0, 0
+        for i in range(n):
+            if not math.isfinite(x[i]):
+                return False
+            violations = (x[i] - upper[i], lower[i] - x[i], current[i] * (diagonal[i] * (x[i] - point[i]) + pull[i]))
+            for kind in range(3):
+                if violations[kind] > worst:
+                    worst, worst_kind, worst_index = violations[kind], kind, i
+        if worst <= tolerance:
+            state[:] = current
+            return True
+        single[:] = current
+        single[worst_index] = (1, -1, 0)[worst_kind]
+        have_single = True
+        for i in range(n):
+            if x[i] - upper[i] > tolerance:
+                current[i] = 1
+            elif lower[i] - x[i] > tolerance:
+                current[i] = -1
+            elif current[i] * (diagonal[i] * (x[i] - point[i]) + pull[i]) > tolerance:
+                current[i] = 0
+    return False
