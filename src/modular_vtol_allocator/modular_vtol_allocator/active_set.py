@@ -28,6 +28,8 @@ once, at most :data:`BATCH_ITERATIONS` times: on a smooth sequence of targets th
 active set changes little and this takes one or two solves. When it does not settle
 and the caller has a feasible point, the primal phase (the classical primal active-set
 method) walks from it, one bound at a time, every iterate feasible.
+The face solve and the batch phase are compiled (:mod:`.kernels`); the primal phase,
+rarely needed, loops in Python over the compiled face solve.
 An answer is returned only when it passes the tests above and ``A x - C y = b`` to
 :data:`KKT_TOLERANCE`; stationarity holds by construction for whatever ``y`` the
 solve gave, so an ill-conditioned active set can make the step fail but not return a

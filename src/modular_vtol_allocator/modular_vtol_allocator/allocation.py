@@ -25,8 +25,9 @@ Solution path, cheapest first:
   pseudo-inverse, rank-aware, precomputed as ``w = w_0 + P t`` once per weights,
   preferred input and failure set). If it is inside the box and meets ``w*`` it is the
   answer of both stages (the box is inactive); ``at_limit`` is then computed only
-  when read. While the box stays active (the last answer was exact with inputs at a
-  bound) the active-set step below is tried before it.
+  when read. It runs as one compiled call (:func:`.kernels.minimum_norm_allocation`).
+  While the box stays active (the last answer was exact with inputs at a bound) the
+  active-set step below is tried before it.
 - the KKT-certified active-set step of :mod:`.active_set` on stage 2 written as a
   diagonal QP (``min ||W_u (w - w_pref)||^2``, ``B w = t``, box), warm-started from the
   last active set: an answer is returned only with its optimality conditions checked.

@@ -49,7 +49,7 @@ from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator.allocation import AllocationResult, Allocator
 from modular_vtol_allocator.diagnostics import make_array, make_status
-from modular_vtol_allocator.node_main import run_node
+from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -179,11 +179,11 @@ class AllocatorNode(Node):
         self.vehicle = load_vehicle(path)
         self.allocator = build_allocator(self.vehicle, self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', 10)
+        self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation
         self._achieved_msg = WrenchStamped()
-        self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', PUBLISHER_DEPTH)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
         self.create_subscription(WrenchStamped, 'wrench_setpoint', self._on_setpoint, 10)
         self._last_valid: float | None = None
         self._last_allocation_time: float | None = None

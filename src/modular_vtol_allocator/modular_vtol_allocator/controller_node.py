@@ -17,7 +17,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from modular_vtol_allocator import ros_messages as rm
-from modular_vtol_allocator.node_main import run_node
+from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.control import (
     DEFAULT_GAINS,
     PoseController,
@@ -72,8 +72,8 @@ class ControllerNode(Node):
         self.rejected = 0
         self.last_rejection = ''
         self.published = 0
-        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', PUBLISHER_DEPTH)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
         self.create_subscription(Odometry, 'odom', self._on_odom, 10)
         self.create_subscription(PoseStamped, 'pose_setpoint', self._on_setpoint, 10)
         self.create_subscription(WrenchStamped, 'achieved_wrench', self._on_achieved, 10)

@@ -26,6 +26,12 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+#: History depth of the nodes' publishers: a reliable reader that falls behind (the
+#: recorder, while a lockstep run goes faster than real time) loses nothing until it is
+#: this many messages late (0.1 s at 1 kHz). With depth 10 a recorder once missed 60 %
+#: of a lockstep run's odom on a loaded machine.
+PUBLISHER_DEPTH = 100
+
 #: Exit status of a node whose parameters or files are invalid.
 BAD_CONFIGURATION = 2
 

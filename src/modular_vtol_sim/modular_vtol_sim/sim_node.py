@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator import ros_messages as rm
-from modular_vtol_allocator.node_main import run_node, spin_until_shutdown
+from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
 from modular_vtol_model import frames
 from modular_vtol_model.config import load_vehicle
 from modular_vtol_model.errors import ModelError
@@ -85,7 +85,7 @@ class SimNode(Node):
         self.last_rejection = ''
         self.lockstep_timeouts = 0
 
-        qos = QoSProfile(depth=10)
+        qos = QoSProfile(depth=PUBLISHER_DEPTH)
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
         self.true_pub = self.create_publisher(WrenchStamped, 'true_wrench', qos)
         self.dist_pub = self.create_publisher(WrenchStamped, 'disturbance_wrench', qos)
