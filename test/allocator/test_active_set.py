@@ -6,7 +6,7 @@ import pytest
 import quadprog
 
 from modular_vtol_allocator import active_set
-from modular_vtol_allocator.active_set import MIN_SUCCESS_RATE, RETRY_PERIOD, DiagonalQP
+from modular_vtol_allocator.active_set import DiagonalQP
 from modular_vtol_allocator.allocation import EXACT_TOLERANCE, LOWER_LEVEL_WEIGHT, PREFERENCE_WEIGHT, Allocator
 from modular_vtol_allocator.box_qp import SOLVER_TOLERANCE
 from modular_vtol_model.module import ModuleParams
@@ -82,22 +82,6 @@ def test_primal_phase_finishes_from_a_feasible_point() -> None:
     found = qp.solve(rhs, lower, upper, feasible=feasible)
     assert found is not None
     np.testing.assert_allclose(found[0], _reference(diagonal, point, rows, softness, rhs, lower, upper), atol=1e-7)
-
-
-def test_a_step_that_keeps_failing_is_tried_only_now_and_then() -> None:
-    rng = np.random.default_rng(2)
-    diagonal, point, rows, softness, lower, upper = _problem(rng, 10, 4, 0)
-    qp = DiagonalQP(diagonal, point, rows, softness)
-    impossible = rows @ np.full(10, 5.0)  # outside the box
-    while qp._success_rate >= MIN_SUCCESS_RATE:
-        assert qp.solve(impossible, lower, upper) is None
-    feasible_rhs = rows @ rng.uniform(-0.5, 0.5, 10)
-    answers = [qp.solve(feasible_rhs, lower, upper) is not None for _ in range(RETRY_PERIOD)]
-    first = answers.index(True)  # the retry: up to RETRY_PERIOD - 1 solves skipped before it
-    assert first >= 1 and not any(answers[:first])
-    while qp._success_rate < MIN_SUCCESS_RATE:
-        qp.solve(feasible_rhs, lower, upper)
-    assert qp.solve(feasible_rhs, lower, upper) is not None
 
 
 def _ring(n: int) -> Vehicle:

@@ -35,8 +35,7 @@ An answer is returned only when it passes the tests above and ``A x - C y = b`` 
 solve gave, so an ill-conditioned active set can make the step fail but not return a
 wrong point. For a strictly convex QP the KKT point is the unique optimum, the same
 point ProxQP converges to; a step that certifies none returns None and the caller
-solves with ProxQP (:mod:`.box_qp`). A step that keeps failing on a structure
-(:data:`MIN_SUCCESS_RATE`) is then tried only now and then.
+solves with ProxQP (:mod:`.box_qp`).
 
 >>> import numpy as np
 >>> qp = DiagonalQP(np.ones(2), np.zeros(2), np.array([[1.0, 1.0]]))
@@ -57,26 +56,18 @@ KKT_TOLERANCE = SOLVER_TOLERANCE
 
 #: Iterations of the batch phase before giving up. On the allocator's smooth target
 #: paths of attainable wrenches one or two suffice (measured: 99 % within 3 at N = 16);
-#: a batch phase still changing after this is usually cycling.
+#: a batch phase still changing after this is usually cycling (20 gave the same
+#: medians and p99 at N = 3-32).
 BATCH_ITERATIONS = 6
-
-#: A step whose running success rate (memory SUCCESS_MEMORY per solve) is below
-#: MIN_SUCCESS_RATE is attempted only every RETRY_PERIOD-th solve: a failed attempt costs
-#: up to ~0.4 ms before ProxQP solves anyway (measured at N = 16 on saturated targets,
-#: where most inputs sit at a bound and the batch phase rarely settles).
-MIN_SUCCESS_RATE = 0.25
-SUCCESS_MEMORY = 0.1
-RETRY_PERIOD = 8
 
 #: The primal phase accepts a face as consistent to this many times the hard-row
 #: residual of its starting point (which the caller computed to its own tolerance).
 CONSISTENCY_MARGIN = 10.0
 
-#: Iterations of the primal phase (each adds or frees one bound, ~15 us). From a point
-#: with few active bounds to a saturated optimum with most inputs at a bound it would
-#: need about one per input, which at N >= 16 costs more than the ProxQP solve it
-#: replaces (measured: it then finished 4 of 153 times): the phase is for finishing what
-#: the batch phase nearly found, as at N <= 8.
+#: Iterations of the primal phase (each adds or frees one bound). From a point with few
+#: active bounds to a saturated optimum with most inputs at a bound it would need about
+#: one per input (measured at N = 16 with 24: it finished 4 of 153 times): the phase is
+#: for finishing what the batch phase nearly found, as at N <= 8.
 PRIMAL_ITERATIONS = 8
 
 
@@ -109,9 +100,6 @@ class DiagonalQP:
         self._hard = self._softness == 0
         #: (n,) int8 bounds active at the last certified solution: -1 lower, +1 upper, 0 free.
         self._active = np.zeros(diagonal.shape[0], dtype=np.int8)
-        self._solves = 0
-        #: Running fraction of attempted solves that certified an optimum.
-        self._success_rate = 1.0
 
     def solve(
         self,
@@ -125,13 +113,9 @@ class DiagonalQP:
         ``feasible``: a point in the box meeting the hard rows, if the caller has one;
         it lets the primal phase finish what the batch phase could not.
         """
-        self._solves += 1
-        if self._success_rate < MIN_SUCCESS_RATE and self._solves % RETRY_PERIOD:
-            return None  # it has been failing here: leave this one to ProxQP
         found = self._batch_phase(rhs, lower, upper)
         if found is None and feasible is not None:
             found = self._primal_phase(feasible, rhs, lower, upper)
-        self._success_rate += SUCCESS_MEMORY * ((found is not None) - self._success_rate)
         return found
 
     def active_bounds(self) -> int:
