@@ -376,15 +376,13 @@ class Allocator:
         else:
             lower, upper = self._bounds(dt)
         full = self._fixed_template.copy()
-        commands = np.empty_like(full)
+        commands = np.empty((self.n_modules, ACTUATORS_PER_MODULE))
         achieved = np.empty(6)
-        t = target if self._assigns_all else target[self._target_index]
-        free_t = t if self._free is None else t - self._fixed_wrench  # what the free inputs must make
         w = None
         if self._box_was_active:
             if not np.isfinite(target).all():
                 raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
-            w = self._box_active_step(free_t, lower, upper)
+            w = self._box_active_step(self._free_target(target), lower, upper)
         residual = NOT_IN_BOX
         if w is None:
             # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
@@ -398,15 +396,16 @@ class Allocator:
             method = 'pseudo_inverse'
         else:
             method = 'qp'
-            residual = self._finish(w, t, full, commands, achieved) if w is not None else math.inf
+            residual = self._finish(w, target, full, commands, achieved) if w is not None else math.inf
             if residual > EXACT_TOLERANCE:  # no step answer, or not an exact one: the full path
-                residual = self._finish(self._solve(free_t, lower, upper), t, full, commands, achieved)
+                w = self._solve(self._free_target(target), lower, upper)
+                residual = self._finish(w, target, full, commands, achieved)
         if self._free is not None:
-            commands[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
+            commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
         return AllocationResult(
             status=AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED,
-            commands=commands.reshape(self.n_modules, ACTUATORS_PER_MODULE),
+            commands=commands,
             module_wrenches=full,
             achieved_wrench=achieved,
             target_wrench=target,
@@ -417,18 +416,24 @@ class Allocator:
         )
 
     # ----- internals ------------------------------------------------------------------
+    def _free_target(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
+        """t (m,): the assigned components of ``target`` the free inputs must make (the
+        fixed inputs' wrench taken off)."""
+        t = target if self._assigns_all else target[self._target_index]
+        return t if self._free is None else t - self._fixed_wrench
+
     def _finish(
-        self, w: NDArray[np.float64], t: NDArray[np.float64], full: NDArray[np.float64], commands: NDArray[np.float64], achieved: NDArray[np.float64]
+        self, w: NDArray[np.float64], target: NDArray[np.float64], full: NDArray[np.float64], commands: NDArray[np.float64], achieved: NDArray[np.float64]
     ) -> float:
-        """Write the free inputs ``w`` into ``full`` and the commands and achieved wrench they
-        give; returns the residual on the assigned components."""
+        """Write the free inputs ``w`` into ``full`` and the commands (N, 4) and achieved
+        wrench they give; returns the residual on the assigned components."""
         if self._free is None:
             full[:] = w
         else:
             full[self._free] = w
-        np.divide(full, self._gain, out=commands)
+        np.divide(full, self._gain, out=commands.reshape(-1))
         np.matmul(self._fa, full, out=achieved)
-        error = t - achieved[self._target_index]
+        error = target[self._target_index] - achieved[self._target_index]
         return math.sqrt(error @ error)
 
     def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

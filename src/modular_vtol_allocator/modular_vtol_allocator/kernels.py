@@ -26,7 +26,7 @@ NOT_FINITE = -2.0
 
 @njit(
     'float64(float64[:], int64[:], float64[:], float64[:, :], float64[:, :], float64[:], float64[:], float64[:],'
-    ' int64[:], float64[:], float64[:, :], float64, float64[:], float64[:], float64[:])',
+    ' int64[:], float64[:], float64[:, :], float64, float64[:], float64[:, :], float64[:])',
     cache=True,
 )
 def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
@@ -51,8 +51,8 @@ def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
     ``target`` (6,) is the body wrench, ``rows`` the components the mode assigns (t =
     target[rows]); for a rank-deficient B, ``r0 + range_gap t`` (m,) is ``B w - t`` and
     its norm must stay within ``tolerance`` (``range_gap`` has 0 rows for full row rank). ``full`` (4N) enters holding the fixed inputs' wrenches and leaves
-    with w in its ``free`` entries; ``commands`` (4N) gets ``full / gain`` (the caller
-    restores the fixed inputs' exact values), ``achieved`` (6) ``B_FA full``.
+    with w in its ``free`` entries; ``commands`` (N, 4) gets ``full / gain`` row by row
+    (the caller restores the fixed inputs' exact values), ``achieved`` (6) ``B_FA full``.
 
     Returns the residual ``||t - achieved[rows]||``, or NOT_IN_BOX (nothing is written
     to ``full``), or NOT_FINITE when the target has NaN or Inf.
@@ -80,8 +80,9 @@ def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
         w[i] = value
     for i in range(n_free):
         full[free[i]] = w[i]
+    per_module = commands.shape[1]
     for c in range(full.shape[0]):
-        commands[c] = full[c] / gain[c]
+        commands[c // per_module, c % per_module] = full[c] / gain[c]
     for r in range(achieved.shape[0]):
         total = 0.0
         for c in range(full.shape[0]):
