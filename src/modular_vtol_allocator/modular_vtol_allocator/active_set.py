@@ -6,11 +6,12 @@ fixed at construction::
     min 1/2 (x - p)^T D (x - p) + sum_{c_i > 0} (a_i x - b_i)^2 / (2 c_i)
     s.t. a_i x = b_i where c_i = 0,   l <= x <= u
 
-Every QP the allocator solves on its way to an answer has this form: stage 2 and the
-"levels 0..k are met" tests are ``min ||W_u (w - w_pref)||^2`` with the met rows as
-equalities (c = 0), and a saturated level's regularised least-squares problem is the
-same with the saturated level and the levels below it as soft rows
-(:meth:`modular_vtol_allocator.allocation.Allocator._build_steps`).
+The QPs whose answers the allocator returns have this form: stage 2 and the "levels
+0..k are met" tests are ``min ||W_u (w - w_pref)||^2`` with the met rows as equalities
+(c = 0), and a saturated level's regularised least-squares problem is the same with the
+saturated level and the levels below it as soft rows
+(:meth:`modular_vtol_allocator.allocation.Allocator._build_steps`). Only the singular
+least-squares QPs of stage 1 (any minimiser will do) are left to ProxQP alone.
 
 :meth:`DiagonalQP.solve` starts from the bounds that were active at the previous
 solution. With the variables at a bound (F) fixed and the rest (S) free, the KKT
@@ -47,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+
 from modular_vtol_allocator.box_qp import SOLVER_TOLERANCE
 from modular_vtol_allocator.kernels import batch_phase, face_optimum
 
