@@ -29,7 +29,7 @@ NOT_FINITE = -2.0
     ' int64[:], float64[:], float64[:, :], float64, float64[:], float64[:, :], float64[:])',
     cache=True,
 )
-def minimum_norm_allocation(  # noqa: PLR0913 - the arrays of one allocation
+def minimum_norm_allocation(
     target: NDArray[np.float64],
     rows: NDArray[np.int64],
     w0: NDArray[np.float64],
@@ -144,7 +144,7 @@ def _row_gap(schur: NDArray[np.float64], y: NDArray[np.float64], residual: NDArr
     ' float64, float64, float64[:], float64[:], float64[:])',
     cache=True,
 )
-def face_optimum(  # noqa: PLR0913
+def face_optimum(
     state: NDArray[np.int8],
     point: NDArray[np.float64],
     inverse_diagonal: NDArray[np.float64],
@@ -212,7 +212,7 @@ def face_optimum(  # noqa: PLR0913
     ' float64[:], float64, int64, float64[:], float64[:])',
     cache=True,
 )
-def batch_phase(  # noqa: PLR0913
+def batch_phase(
     state: NDArray[np.int8],
     point: NDArray[np.float64],
     diagonal: NDArray[np.float64],
