@@ -379,10 +379,11 @@ class Allocator:
         commands = np.empty((self.n_modules, ACTUATORS_PER_MODULE))
         achieved = np.empty(6)
         w = None
-        if self._box_was_active:
+        stage_two_tried = self._box_was_active
+        if stage_two_tried:  # the box stayed active: the step first, skipping the fast path
             if not np.isfinite(target).all():
                 raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
-            w = self._box_active_step(self._free_target(target), lower, upper)
+            w = self._stage_two_step(self._free_target(target), lower, upper)
         residual = NOT_IN_BOX
         if w is None:
             # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
@@ -396,10 +397,9 @@ class Allocator:
             method = 'pseudo_inverse'
         else:
             method = 'qp'
-            residual = self._finish(w, target, full, commands, achieved) if w is not None else math.inf
-            if residual > EXACT_TOLERANCE:  # no step answer, or not an exact one: the full path
-                w = self._solve(self._free_target(target), lower, upper)
-                residual = self._finish(w, target, full, commands, achieved)
+            if w is None:
+                w = self._solve(self._free_target(target), lower, upper, stage_two_tried)
+            residual = self._finish(w, target, full, commands, achieved)
         if self._free is not None:
             commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
@@ -445,29 +445,33 @@ class Allocator:
             step = step[self._free]
         return limited_box(self._free_lower, self._free_upper, previous, step)
 
-    def _box_active_step(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64] | None:
-        """Stage 2 by the active-set step alone, tried first while the box stays active
-        (the last answer was exact with inputs at a bound): on a smooth path that skips
-        the fast path and the certificates. None if it certifies no optimum; the caller
-        checks that the answer is exact."""
+    def _stage_two_step(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Stage 2 by the active-set step: the exact answer closest to the preferred input,
+        or None. The step's certificate holds the rows of B to 1e-9, which makes the answer
+        exact; only a rank-deficient B needs the check that t lies in its range. Records
+        whether the box is active, so that the next allocation tries this first."""
         w = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
+        if w is not None and self._prefix_rows[-1] is not None and _norm(self._b_free @ w - t) > EXACT_TOLERANCE:
+            w = None
         self._box_was_active = w is not None and bool(self._prefix_steps[-1].active_bounds())
         return w
 
-    def _solve(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _solve(
+        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], stage_two_tried: bool = False
+    ) -> NDArray[np.float64]:
         """Stages 1 and 2 for the free inputs and the target ``t`` (m,) they must make.
 
-        Cheapest first: the active-set step on stage 2 (attainable targets), the
-        certified saturated step of the level that saturated last time (a smooth path
-        of unattainable targets), then ProxQP's stage 2 and stage 1, then the levels.
+        Cheapest first: the active-set step on stage 2 (attainable targets; skipped if
+        ``stage_two_tried``, from the same warm start it would fail again), the certified
+        saturated step of the level that saturated last time (a smooth path of
+        unattainable targets), then ProxQP's stage 2 and stage 1, then the levels.
         """
         b = self._b_free
         box = self._box_geometry(lower, upper)
         unattainable = self._surely_unattainable(t, box)
-        if not unattainable:
-            stepped = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
-            if stepped is not None and _norm(b @ stepped - t) <= EXACT_TOLERANCE:
-                self._box_was_active = True
+        if not (unattainable or stage_two_tried):
+            stepped = self._stage_two_step(t, lower, upper)
+            if stepped is not None:
                 return stepped
         if self._last_saturated_level is not None:
             saturated = self._certified_saturated_step(self._last_saturated_level, t, lower, upper, box)

@@ -165,7 +165,8 @@ def face_optimum(
 
     A singular system (the fixed variables leave the hard rows dependent) is solved in
     the least-squares sense; if the rows' residual exceeds ``refine_above``, y is refined
-    once. False if it still exceeds ``tolerance`` (the rows cannot hold on this face).
+    once. False if it still exceeds ``tolerance``, or if ``A x - C y = b`` computed on x
+    misses by more (the rows cannot hold on this face).
     """
     m, n = rows.shape
     start = np.empty(n)
@@ -204,6 +205,14 @@ def face_optimum(
             total += rows[r, i] * y[r]
         pull[i] = total
         x[i] = start[i] - inverse[i] * total
+    # The rows checked on x itself: with an ill-conditioned face (huge y) the identity
+    # above holds while A x, computed, misses b (measured: a single module in vt mode).
+    for r in range(m):
+        value = -rhs[r] - softness[r] * y[r]
+        for i in range(n):
+            value += rows[r, i] * x[i]
+        if abs(value) > tolerance:
+            return False
     return True
 
 
