@@ -19,6 +19,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+#: :func:`face_optimum` checks the hard rows on x itself to this many times its
+#: tolerance (1e-7 for the allocator: 10 times below its 1e-6 exactness bound).
+ROW_CHECK_ALLOWANCE = 100.0
+
 #: Return codes of :func:`minimum_norm_allocation` besides a residual (>= 0).
 NOT_IN_BOX = -1.0
 NOT_FINITE = -2.0
@@ -165,8 +169,9 @@ def face_optimum(
 
     A singular system (the fixed variables leave the hard rows dependent) is solved in
     the least-squares sense; if the rows' residual exceeds ``refine_above``, y is refined
-    once. False if it still exceeds ``tolerance``, or if ``A x - C y = b`` computed on x
-    misses by more (the rows cannot hold on this face).
+    once. False if it still exceeds ``tolerance``, or if ``A x = b`` computed on x misses
+    a hard row by more than ROW_CHECK_ALLOWANCE times that (the rows cannot hold on this
+    face).
     """
     m, n = rows.shape
     start = np.empty(n)
@@ -205,13 +210,17 @@ def face_optimum(
             total += rows[r, i] * y[r]
         pull[i] = total
         x[i] = start[i] - inverse[i] * total
-    # The rows checked on x itself: with an ill-conditioned face (huge y) the identity
-    # above holds while A x, computed, misses b (measured: a single module in vt mode).
+    # The hard rows checked on x itself: with an ill-conditioned face the identity above
+    # holds while A x, computed, misses b (measured: by 1e-2 for a single module in vt
+    # mode). The allowance covers the round-off of x when y is large (the soft rows' y is
+    # ~1/c times their error: ~1e-9 in A x).
     for r in range(m):
-        value = -rhs[r] - softness[r] * y[r]
+        if softness[r] > 0.0:
+            continue
+        value = -rhs[r]
         for i in range(n):
             value += rows[r, i] * x[i]
-        if abs(value) > tolerance:
+        if abs(value) > ROW_CHECK_ALLOWANCE * tolerance:
             return False
     return True
 
