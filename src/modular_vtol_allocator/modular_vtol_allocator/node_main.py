@@ -17,11 +17,15 @@ from __future__ import annotations
 
 import gc
 import signal
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
 import rclpy
+from rclpy.context import Context
+from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -103,3 +107,25 @@ def spin_until_shutdown(executor: Any) -> None:
         executor.spin()
     except ExternalShutdownException:
         pass
+
+
+@contextmanager
+def stoppable_context(ros_args: Sequence[str] | None = None) -> Iterator[tuple[Context, threading.Event]]:
+    """A private rclpy context without rclpy's signal handlers, and an event SIGINT and
+    SIGTERM set, for nodes that finish their own work when asked to stop (the recorder
+    closes its bag, the player reports its count). On exit the context shuts down and
+    the previous signal handlers come back."""
+    stop = threading.Event()
+
+    def request_stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {signum: signal.signal(signum, request_stop) for signum in STOP_SIGNALS}
+    context = Context()
+    rclpy.init(args=list(ros_args or []), context=context, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context, stop
+    finally:
+        context.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

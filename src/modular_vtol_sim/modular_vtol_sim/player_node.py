@@ -12,23 +12,20 @@ On exit: ``player: published N messages``.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from types import FrameType
 from typing import Any
 
-import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
+from modular_vtol_allocator.node_main import stoppable_context
 from modular_vtol_sim.bag_reader import (
     NS_PER_S, BagReadError, BagSummary, TopicSummary, iter_messages, playback_offset_s, read_summary,
 )
@@ -174,37 +171,27 @@ def play(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int
     except BagReadError as exc:
         raise CommandError(str(exc)) from None
     topics = played_topics(summary, args.topics, args.clock is not None)
-    stop = threading.Event()
-
-    def request_stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.Context()
-    rclpy.init(args=list(ros_args or []), context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node: PlayerNode | None = None
-    try:
-        node = PlayerNode(topics, publish_clock=args.clock is not None, context=context)
-        if args.wait_for_subscribers:
-            _wait_for_subscribers(node, stop)
-        clock_period = None if args.clock is None else 1.0 / args.clock
-        names = [t.name for t in topics]
-        while not stop.is_set():
-            play_once(node, args, names, stop, clock_period)
-            if not args.loop:
-                break
-        if not node.wait_for_acks(ACK_TIMEOUT_S):
-            node.get_logger().warning(f'some messages not acknowledged within {ACK_TIMEOUT_S:g} s')
-    except BagReadError as exc:
-        raise CommandError(str(exc)) from None
-    finally:
-        published = node.published if node is not None else 0
-        if node is not None:
-            node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        print(f'player: published {published} messages', flush=True)
+    with stoppable_context(ros_args) as (context, stop):
+        node: PlayerNode | None = None
+        try:
+            node = PlayerNode(topics, publish_clock=args.clock is not None, context=context)
+            if args.wait_for_subscribers:
+                _wait_for_subscribers(node, stop)
+            clock_period = None if args.clock is None else 1.0 / args.clock
+            names = [t.name for t in topics]
+            while not stop.is_set():
+                play_once(node, args, names, stop, clock_period)
+                if not args.loop:
+                    break
+            if not node.wait_for_acks(ACK_TIMEOUT_S):
+                node.get_logger().warning(f'some messages not acknowledged within {ACK_TIMEOUT_S:g} s')
+        except BagReadError as exc:
+            raise CommandError(str(exc)) from None
+        finally:
+            published = node.published if node is not None else 0
+            if node is not None:
+                node.destroy_node()
+            print(f'player: published {published} messages', flush=True)
     return 0
 
 

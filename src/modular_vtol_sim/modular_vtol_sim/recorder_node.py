@@ -26,25 +26,21 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 
+from modular_vtol_allocator.node_main import stoppable_context
 from modular_vtol_sim.bag_writer import BagWriteError, BagWriter, StorageFormat, qos_time
 from modular_vtol_sim.commands import CommandError
 from modular_vtol_sim.commands.record import RecordSettings, add_arguments
@@ -195,46 +191,36 @@ def make_executor(kind: str, context: Any) -> Any:
 def record(defaults: RecordSettings, *, namespace: str = '/', ros_args: Sequence[str] | None = None) -> int:
     """Record until SIGINT/SIGTERM with ``defaults`` overridden by ROS parameters;
     returns the exit status. See the module docstring for what is printed."""
-    stop = threading.Event()
-
-    def request_stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.Context()
-    rclpy.init(args=list(ros_args or []), context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node: RecorderNode | None = None
-    bag: BagWriter | None = None
-    try:
-        node = RecorderNode(defaults, namespace=namespace, context=context)
-        settings = node.settings
-        settings.check()
+    with stoppable_context(ros_args) as (context, stop):
+        node: RecorderNode | None = None
+        bag: BagWriter | None = None
         try:
-            bag = BagWriter(settings.output, storage=StorageFormat(settings.storage), compress=settings.compress,
-                            split=settings.split_policy())
-        except BagWriteError as exc:
-            raise CommandError(str(exc)) from None
-        node.start(bag)
-        executor = make_executor(settings.executor, context)
-        executor.add_node(node)
-        next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
-        while not stop.is_set() and context.ok():
-            if time.monotonic() >= next_discovery:
-                node.discover()
-                next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
-            executor.spin_once(timeout_sec=min(STOP_POLL_S, DISCOVERY_PERIOD_S))
-    except ExternalShutdownException:
-        pass
-    finally:
-        if bag is not None:
-            bag.close()
-            received = node.received_count if node is not None else 0
-            print(f'recorder: received {received} messages, wrote {bag.message_count} to {bag.path}', flush=True)
-        if node is not None:
-            node.destroy_node()
-        context.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            node = RecorderNode(defaults, namespace=namespace, context=context)
+            settings = node.settings
+            settings.check()
+            try:
+                bag = BagWriter(settings.output, storage=StorageFormat(settings.storage), compress=settings.compress,
+                                split=settings.split_policy())
+            except BagWriteError as exc:
+                raise CommandError(str(exc)) from None
+            node.start(bag)
+            executor = make_executor(settings.executor, context)
+            executor.add_node(node)
+            next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
+            while not stop.is_set() and context.ok():
+                if time.monotonic() >= next_discovery:
+                    node.discover()
+                    next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
+                executor.spin_once(timeout_sec=min(STOP_POLL_S, DISCOVERY_PERIOD_S))
+        except ExternalShutdownException:
+            pass
+        finally:
+            if bag is not None:
+                bag.close()
+                received = node.received_count if node is not None else 0
+                print(f'recorder: received {received} messages, wrote {bag.message_count} to {bag.path}', flush=True)
+            if node is not None:
+                node.destroy_node()
     return 0
 
 
