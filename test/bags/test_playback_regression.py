@@ -49,6 +49,10 @@ SIM_PUBLISH_PERIOD_NS = 5_000_000
 PROCESS_TIMEOUT_S = 60.0
 #: Seconds allowed, once both endpoints are on the graph, for DDS to match them.
 MATCH_SETTLE_S = 1.0
+#: Seconds between the player's exit and stopping the node: the player's acks say its
+#: last messages reached the node's reader, not that the node answered them and the
+#: recorder got the answers (a fresh-clone run once recorded 315 of 320 commands).
+DRAIN_S = 1.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -92,6 +96,7 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
             capture_output=True, text=True, env=env, timeout=PROCESS_TIMEOUT_S, check=False,
         )
         assert player.returncode == 0, player.stderr
+        time.sleep(DRAIN_S)
         node.send_signal(signal.SIGINT)
         node.communicate(timeout=PROCESS_TIMEOUT_S)
         recorder.send_signal(signal.SIGINT)
