@@ -1,5 +1,5 @@
 # allocator_node parameters (ROS 2 parameters file). Units: N, N m, rad, s.
-allocator_node:
+/**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
     vehicle_file: config/vehicles/planar3.yaml   # read at start-up (read-only)
     mode: fa                                     # fa: 6-D wrench (eq. 10); vt: thrust + torques (eq. 11)

@@ -2,7 +2,7 @@
 # Read by controller_node and by `modular-vtol simulate` (control.load_controller_gains).
 # Gains are mass- and inertia-normalised: position gains give an acceleration (m/s^2),
 # attitude gains an angular acceleration (rad/s^2), so they suit every shipped vehicle.
-controller_node:
+/**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
     rate: 200.0                     # Hz, controller and allocator rate (plant steps at 1 kHz)
     mode: auto                      # auto (fa if rank B_FA = 6, else vt) | fa | vt

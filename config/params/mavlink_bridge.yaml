@@ -1,6 +1,6 @@
 # mavlink_bridge parameters (ROS 2 parameter file):
 #   ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file config/params/mavlink_bridge.yaml
-mavlink_bridge:
+/**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
     output_map_file: config/mavlink/planar3_ardupilot.yaml   # actuator -> autopilot output map (required)
     vehicle_file: config/vehicles/planar3.yaml               # optional: the map must cover its modules

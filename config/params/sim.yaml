@@ -1,6 +1,6 @@
 # sim_node parameters (ROS 2 parameter file). `modular-vtol run` adds vehicle_file,
 # scenario_file, real_time_factor, lockstep and use_sim_time.
-sim_node:
+/**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
     vehicle_file: ""            # path of a vehicle YAML (required)
     scenario_file: ""           # optional scenario YAML (disturbances, payload, initial state)

@@ -64,6 +64,9 @@ from modular_vtol_model.yaml_fields import read_yaml_file
 NODE_NAME = 'controller_node'
 #: ROS 2 parameter-file key between the node name and the parameters.
 ROS_PARAMETERS = 'ros__parameters'
+#: Keys of a parameter file that address the controller: its name, and the ROS 2
+#: wildcards that match it under any namespace (``/**``, which the shipped file uses).
+NODE_KEYS = (NODE_NAME, '/**', f'/**/{NODE_NAME}')
 
 #: Below this |F_world| (N) the desired thrust direction is undefined (free fall is
 #: asked for): the vt mode then keeps the body z axis vertical. 1e-9 N is far below
@@ -175,7 +178,8 @@ def flatten_parameters(data: Mapping[str, Any], prefix: str = '') -> dict[str, A
 def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>') -> ControllerGains:
     """Gains from a parameter mapping, missing ones at their defaults.
 
-    Accepts the whole parameter file (``{controller_node: {ros__parameters: {...}}}``),
+    Accepts the whole parameter file (``{/**: {ros__parameters: {...}}}``, or the node's
+    name instead of ``/**``),
     the ``ros__parameters`` mapping itself, nested (``position: {kp: [...]}``) or with
     dotted names (``position.kp``) as ``rclpy`` returns them. A vector gain may be one
     number (all axes) or three.
@@ -186,10 +190,11 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
     """
     if not isinstance(data, Mapping):
         raise ConfigError(source, '<root>', 'must be a mapping')
-    if NODE_NAME in data:
-        node = data[NODE_NAME]
+    node_key = next((key for key in NODE_KEYS if key in data), None)
+    if node_key is not None:
+        node = data[node_key]
         if not isinstance(node, Mapping) or ROS_PARAMETERS not in node:
-            raise ConfigError(source, NODE_NAME, f'must hold a {ROS_PARAMETERS} mapping')
+            raise ConfigError(source, node_key, f'must hold a {ROS_PARAMETERS} mapping')
         data = node[ROS_PARAMETERS]
     elif ROS_PARAMETERS in data:
         data = data[ROS_PARAMETERS]
