@@ -10,13 +10,15 @@ import pytest
 
 from modular_vtol_allocator.control import select_mode
 from modular_vtol_model.config import load_vehicle
-from modular_vtol_sim.bag_reader import read_summary
+from modular_vtol_allocator.ros_messages import stamp_to_seconds
+from modular_vtol_sim.bag_reader import iter_decoded, read_summary
 from modular_vtol_sim.flight_phases import flight_figures, phases_from_windows
-from modular_vtol_sim.runner import RunOptions, run_graph
+from modular_vtol_sim.runner import RunOptions, load_node_parameters, run_graph
 from modular_vtol_sim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 PLANAR3 = REPO / 'config' / 'vehicles' / 'planar3.yaml'
+SIM_PARAMETERS = load_node_parameters(REPO / 'config' / 'params' / 'sim.yaml')
 
 SCENARIO = """
 name: graph_hover
@@ -51,6 +53,7 @@ def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path)
         assert f'[{node}]' in output  # three processes, each with its prefixed log
         assert summary.exit_codes[node] == 0, output[-3000:]
     assert 'leaked' not in output  # the nodes free their proxsuite solvers at exit (nanobind reports leaks)
+    assert 'FATAL' not in output and 'Traceback' not in output, output[-3000:]  # a clean stop of every node
     assert summary.sim_time >= 8.0
     assert summary.max_position_error_after_settle < 0.05, output[-3000:]
     assert summary.final_position_error < 0.05
@@ -59,6 +62,15 @@ def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path)
     # per-phase figures from it agree with what the runner saw live.
     counts = {t.name: t.count for t in read_summary(tmp_path / 'bag').topics}
     assert counts['/graph_test/odom'] > 1000 and counts['/graph_test/module_commands'] > 1000
+    # The whole flight is in the bag: the recorder subscribed before the plant's first
+    # step (the first odom is the initial state, stamped before one time step), and
+    # no publish period of the flight is missing up to its end.
+    stamps = [stamp_to_seconds(msg.header.stamp) for _, _, msg in iter_decoded(tmp_path / 'bag', ['/graph_test/odom'])]
+    assert stamps[0] < SIM_PARAMETERS['time_step']
+    publish_period = 1.0 / SIM_PARAMETERS['publish_rate']
+    flight = sorted(set(stamps))
+    assert max(later - earlier for earlier, later in zip(flight, flight[1:])) < 1.5 * publish_period
+    assert flight[-1] >= 8.0
     hover, settled = flight_figures(tmp_path / 'bag', phases_from_windows(8.0, [('settled', 5.0, 8.0)]),
                                     scenario.setpoint.position)
     assert hover.max_position_error > 0.1  # it started 12 cm off

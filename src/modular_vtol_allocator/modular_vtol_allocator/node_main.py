@@ -16,8 +16,10 @@ because the context was shut down under it is part of stopping too.
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
@@ -41,6 +43,51 @@ BAD_CONFIGURATION = 2
 
 #: Signals that stop a node.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+#: Environment variable naming the inherited fd of the runner's pipe (see the module docstring).
+PARENT_PIPE_ENV = 'MODULAR_VTOL_PARENT_PIPE_FD'
+
+#: Seconds an orphaned node gets to stop on its own SIGTERM before it SIGKILLs itself:
+#: the runner's own grace per signal (``graph.STOP_GRACE_SECONDS``).
+ORPHAN_STOP_GRACE_S = 5.0
+
+
+class StopRequest(threading.Event):
+    """Set by a stop signal; :attr:`signum` is the first signal that set it (None if unset)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: int | None = None
+
+    def request(self, signum: int) -> None:
+        """Record ``signum`` (the first one is kept) and set the event."""
+        if self.signum is None:
+            self.signum = signum
+        self.set()
+
+
+def watch_parent() -> None:
+    """Stop this process when the runner that started it is gone (see the module
+    docstring); does nothing unless :data:`PARENT_PIPE_ENV` names an open fd. The
+    variable is removed so processes this node starts do not inherit the watch."""
+    value = os.environ.pop(PARENT_PIPE_ENV, '')
+    try:
+        fd = int(value)
+        os.fstat(fd)
+    except (ValueError, OSError):
+        return
+
+    def stop_when_orphaned() -> None:
+        try:
+            while os.read(fd, 1):  # the runner never writes; only end of file matters
+                pass
+        except OSError:
+            pass
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(ORPHAN_STOP_GRACE_S)  # the process normally exits meanwhile, ending this thread
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=stop_when_orphaned, name='parent-watch', daemon=True).start()
 
 
 def _record_stop_request(signum: int, frame: FrameType | None) -> None:
@@ -67,6 +114,7 @@ def run_node(
     for signum in STOP_SIGNALS:
         signal.signal(signum, _record_stop_request)
     rclpy.init(args=args)
+    watch_parent()
     node = None
     status = 0
     try:
@@ -102,27 +150,39 @@ def run_node(
 
 
 def spin_until_shutdown(executor: Any) -> None:
-    """``executor.spin()`` for a background thread: returns when the context shuts down."""
+    """``executor.spin()`` for a background thread: returns when the context shuts down,
+    also when a callback fails because the context was shut down under it (which would
+    otherwise end the thread with a traceback on stderr)."""
     try:
         executor.spin()
     except ExternalShutdownException:
         pass
+    except Exception:
+        if executor.context.ok():
+            raise
 
 
 @contextmanager
-def stoppable_context(ros_args: Sequence[str] | None = None) -> Iterator[tuple[Context, threading.Event]]:
-    """A private rclpy context without rclpy's signal handlers, and an event SIGINT and
-    SIGTERM set, for nodes that finish their own work when asked to stop (the recorder
-    closes its bag, the player reports its count). On exit the context shuts down and
-    the previous signal handlers come back."""
-    stop = threading.Event()
+def stoppable_context(
+    ros_args: Sequence[str] | None = None, signals: Sequence[int] = STOP_SIGNALS
+) -> Iterator[tuple[Context, StopRequest]]:
+    """A private rclpy context without rclpy's signal handlers, and a :class:`StopRequest`
+    that ``signals`` (SIGINT and SIGTERM by default) set, for programs that finish their
+    own work when asked to stop (the recorder closes its bag, the player reports its
+    count, the graph runner stops its nodes). Handlers can only be installed on the main
+    thread; elsewhere the request is only set by the caller. The parent watch of
+    :func:`watch_parent` starts here too. On exit the context shuts down and the previous
+    signal handlers come back."""
+    stop = StopRequest()
 
     def request_stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+        stop.request(signum)
 
-    previous = {signum: signal.signal(signum, request_stop) for signum in STOP_SIGNALS}
+    on_main_thread = threading.current_thread() is threading.main_thread()
+    previous = {signum: signal.signal(signum, request_stop) for signum in signals} if on_main_thread else {}
     context = Context()
     rclpy.init(args=list(ros_args or []), context=context, signal_handler_options=SignalHandlerOptions.NO)
+    watch_parent()
     try:
         yield context, stop
     finally:

@@ -7,31 +7,100 @@ and remappings on its ``--ros-args``. Output lines are prefixed with the node na
 Stopping sends SIGINT to every node (rclpy shuts down cleanly on it), then SIGTERM,
 then SIGKILL to what is left after the grace periods.
 
+No node outlives the graph's process, even one killed with SIGKILL: each node is
+spawned with the parent-death signal SIGTERM (Linux ``PR_SET_PDEATHSIG``), from one
+long-lived spawner thread because the kernel sends it when the *thread* that forked
+exits, and inherits the read end of a pipe whose write end only this process holds,
+on which :func:`modular_vtol_allocator.node_main.watch_parent` sees end of file when
+this process is gone (also where the parent-death signal is unavailable).
+
 >>> spec = NodeSpec('modular_vtol_allocator', 'allocator_node', 'allocator')
 >>> spec.ros_arguments(Path('/tmp/p.yaml'), '/vtol')
 ['--ros-args', '-r', '__node:=allocator', '-r', '__ns:=/vtol', '--params-file', '/tmp/p.yaml']
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from modular_vtol_allocator.node_main import StopRequest
 
 import yaml
 
 #: Seconds a node gets to exit after SIGINT, then after SIGTERM, before the next signal.
 STOP_GRACE_SECONDS = 5.0
 
+#: Seconds between two looks at the graph or the processes while waiting.
+POLL_SECONDS = 0.05
+
+#: ``prctl`` option that sets the signal a process gets when its parent thread exits.
+PR_SET_PDEATHSIG = 1
+
+#: The parent-death signal of every node: their normal stop (the recorder closes its bag).
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+
 
 class GraphError(RuntimeError):
     """A node could not be found or started, exited early, or the graph did not connect."""
+
+
+#: A process stopped by signal N exits with this plus N, as shells report it.
+SIGNAL_EXIT_BASE = 128
+
+
+class GraphInterrupted(Exception):
+    """A stop signal reached the graph's process; :attr:`signum` says which."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f'stopped by {signal.Signals(signum).name}')
+        self.signum = signum
+
+    @property
+    def exit_status(self) -> int:
+        """128 + the signal number (130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP)."""
+        return SIGNAL_EXIT_BASE + self.signum
+
+
+def describe_exit(returncode: int) -> str:
+    """How a process ended, from its ``Popen.returncode``.
+
+    >>> describe_exit(0), describe_exit(3), describe_exit(-9)
+    ('exited with status 0', 'exited with status 3', 'was killed by SIGKILL')
+    """
+    if returncode < 0:
+        return f'was killed by {signal.Signals(-returncode).name}'
+    return f'exited with status {returncode}'
+
+
+def _parent_death_hook(parent_pid: int) -> Callable[[], None] | None:
+    """The ``preexec_fn`` that sets :data:`PARENT_DEATH_SIGNAL` in a forked child, or None
+    where ``prctl`` is unavailable (not Linux). libc is resolved here, in the parent, so
+    the child only makes the call. If the parent died between fork and ``prctl`` (the
+    child was re-parented already) the child exits at once."""
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+    def set_parent_death_signal() -> None:
+        prctl(PR_SET_PDEATHSIG, int(PARENT_DEATH_SIGNAL), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(SIGNAL_EXIT_BASE + int(PARENT_DEATH_SIGNAL))
+
+    return set_parent_death_signal
 
 
 @dataclass(frozen=True)
@@ -91,20 +160,31 @@ def write_params_file(directory: Path, node_name: str, parameters: Mapping[str, 
 
 
 class NodeProcess:
-    """A running node: its process and the thread that prefixes its output."""
+    """A running node: its process and the thread that prefixes its output.
 
-    def __init__(self, spec: NodeSpec, command: list[str], env: Mapping[str, str], log: IO[str]) -> None:
+    Args:
+        parent_pipe_fd: read end of the graph's parent pipe, inherited by the node under
+            the number given in its environment (see the module docstring).
+    """
+
+    def __init__(
+        self, spec: NodeSpec, command: list[str], env: Mapping[str, str], log: IO[str], parent_pipe_fd: int
+    ) -> None:
+        from modular_vtol_allocator.node_main import PARENT_PIPE_ENV
+
         self.spec = spec
         self.command = command
         self.process = subprocess.Popen(
             command,
-            env=dict(env),
+            env={**env, PARENT_PIPE_ENV: str(parent_pipe_fd)},
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
             start_new_session=True,  # Ctrl-C in the terminal reaches the runner only
+            pass_fds=(parent_pipe_fd,),
+            preexec_fn=_parent_death_hook(os.getpid()),
         )
         self._log = log
         self._log_lock = threading.Lock()
@@ -117,6 +197,11 @@ class NodeProcess:
             with self._log_lock:
                 self._log.write(f'[{self.spec.name}] {line.rstrip()}\n')
                 self._log.flush()
+
+    @property
+    def pid(self) -> int:
+        """Process id."""
+        return self.process.pid
 
     @property
     def returncode(self) -> int | None:
@@ -140,8 +225,11 @@ class Graph:
     """Processes of a node graph; a context manager that always stops them::
 
         with Graph(specs, namespace='/vtol', workdir=run_dir) as graph:
-            graph.wait_until_connected(probe, {'odom': (1, 1)}, timeout=20)
+            graph.wait_for(lambda: graph.connection_gaps(probe, {'odom': (1, 1)}), timeout=20)
             ...  # watch the run
+
+    Set :attr:`stop_request` (a :class:`~modular_vtol_allocator.node_main.StopRequest`)
+    to end every wait with :class:`GraphInterrupted` once it is set.
     """
 
     def __init__(
@@ -160,6 +248,9 @@ class Graph:
         self.env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
         self.log = log or sys.stdout
         self.nodes: list[NodeProcess] = []
+        self.stop_request: StopRequest | None = None
+        self._spawner: ThreadPoolExecutor | None = None
+        self._parent_pipe: tuple[int, int] | None = None
 
     def __enter__(self) -> Graph:
         self.start()
@@ -170,7 +261,9 @@ class Graph:
 
     def start(self, names: Iterable[str] | None = None) -> None:
         """Start the nodes named (all not yet started by default); every executable is
-        located before any process starts, and :class:`GraphError` names a missing one."""
+        located before any process starts, and :class:`GraphError` names a missing one.
+        The processes are forked by the graph's spawner thread, which lives until
+        :meth:`stop` (see the module docstring)."""
         self.workdir.mkdir(parents=True, exist_ok=True)
         started = {n.spec.name for n in self.nodes}
         wanted = None if names is None else set(names)
@@ -181,53 +274,112 @@ class Graph:
             executable = find_executable(spec.package, spec.executable)
             params = write_params_file(self.workdir, spec.name, spec.parameters)
             commands.append((spec, [str(executable), *spec.ros_arguments(params, self.namespace)]))
+        if self._spawner is None:
+            self._spawner = ThreadPoolExecutor(max_workers=1, thread_name_prefix='graph-spawner')
+            self._parent_pipe = os.pipe()  # both ends close-on-exec; only the read end is passed on
+        read_end = self._parent_pipe[0]  # type: ignore[index]
         for spec, command in commands:
-            self.nodes.append(NodeProcess(spec, command, self.env, self.log))
+            spawn = self._spawner.submit(NodeProcess, spec, command, self.env, self.log, read_end)
+            self.nodes.append(spawn.result())
 
     def exited(self) -> list[NodeProcess]:
         """Nodes that have stopped on their own."""
         return [n for n in self.nodes if n.returncode is not None]
 
     def check_running(self) -> None:
-        """Raise :class:`GraphError` naming any node that exited."""
+        """Raise :class:`GraphInterrupted` once :attr:`stop_request` is set, and
+        :class:`GraphError` in one line naming each node that ended and how."""
+        if self.stop_request is not None and self.stop_request.is_set():
+            raise GraphInterrupted(self.stop_request.signum or signal.SIGTERM)
         gone = self.exited()
         if gone:
-            names = ', '.join(f'{n.spec.name} (exit {n.returncode})' for n in gone)
-            raise GraphError(f'node(s) exited: {names}')
+            names = '; '.join(f'{n.spec.name} (pid {n.pid}) {describe_exit(n.returncode or 0)}' for n in gone)
+            raise GraphError(f'node ended during the run: {names}')
 
-    def wait_until_connected(
-        self, probe: Any, expectations: Mapping[str, tuple[int, int]], timeout: float
-    ) -> None:
-        """Wait until each topic has at least (publishers, subscribers) matched, as seen by
-        ``probe`` (an rclpy node in the same domain); raises :class:`GraphError` on timeout."""
+    def wait_for(self, missing: Callable[[], str], timeout: float) -> None:
+        """Poll until ``missing()`` returns '' (it describes what is still missing),
+        checking the nodes meanwhile (:meth:`check_running`); raises :class:`GraphError`
+        with that description after ``timeout`` seconds."""
         deadline = time.monotonic() + timeout
-        missing: dict[str, tuple[int, int]] = {}
-        while time.monotonic() < deadline:
+        while True:
             self.check_running()
-            missing = {}
-            for topic, (pubs, subs) in expectations.items():
-                name = topic if topic.startswith('/') else f'{self.namespace.rstrip("/")}/{topic}'
-                seen = (probe.count_publishers(name), probe.count_subscribers(name))
-                if seen[0] < pubs or seen[1] < subs:
-                    missing[name] = seen
-            if not missing:
+            detail = missing()
+            if not detail:
                 return
-            time.sleep(0.05)
-        detail = ', '.join(f'{t} has {p} pub / {s} sub' for t, (p, s) in missing.items())
-        raise GraphError(f'graph not connected after {timeout:g} s: {detail}')
+            if time.monotonic() >= deadline:
+                raise GraphError(f'graph not connected after {timeout:g} s: {detail}')
+            time.sleep(POLL_SECONDS)
 
-    def stop(self) -> dict[str, int | None]:
-        """SIGINT, then SIGTERM, then SIGKILL; returns each node's exit status."""
-        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            running = [n for n in self.nodes if n.returncode is None]
-            if not running:
-                break
-            for node in running:
-                node.signal(signum)
-            deadline = time.monotonic() + STOP_GRACE_SECONDS
-            while time.monotonic() < deadline and any(n.returncode is None for n in running):
-                time.sleep(0.02)
+    def resolve(self, topic: str) -> str:
+        """The absolute name of ``topic`` in the graph's namespace."""
+        return topic if topic.startswith('/') else f'{self.namespace.rstrip("/")}/{topic}'
+
+    def connection_gaps(self, probe: Any, expectations: Mapping[str, tuple[int, int]]) -> str:
+        """'' once each topic has at least (publishers, subscribers), as ``probe`` (an
+        rclpy node in the same domain) sees the graph; else what is short, for
+        :meth:`wait_for`."""
+        short = []
+        for topic, (pubs, subs) in expectations.items():
+            name = self.resolve(topic)
+            seen = (probe.count_publishers(name), probe.count_subscribers(name))
+            if seen[0] < pubs or seen[1] < subs:
+                short.append(f'{name} has {seen[0]} pub / {seen[1]} sub')
+        return ', '.join(short)
+
+    def subscription_gaps(self, probe: Any, subscriber: str, publishers: Mapping[str, Iterable[str]]) -> str:
+        """'' once, as ``probe`` sees the graph, each topic of ``publishers`` is published
+        by every node named there and node ``subscriber`` is among its subscribers (node
+        names in this graph's namespace unless absolute); else what is missing."""
+        def names(endpoints: Iterable[Any]) -> set[str]:
+            return {self.resolve_node(e.node_namespace, e.node_name) for e in endpoints}
+
+        short = []
+        for topic, publisher_names in publishers.items():
+            name = self.resolve(topic)
+            needed = {self.resolve(n) for n in publisher_names} - names(probe.get_publishers_info_by_topic(name))
+            if needed:
+                short.append(f'{name} not yet published by {", ".join(sorted(needed))}')
+            elif self.resolve(subscriber) not in names(probe.get_subscriptions_info_by_topic(name)):
+                short.append(f'{name} not yet subscribed by {subscriber}')
+        return ', '.join(short)
+
+    @staticmethod
+    def resolve_node(namespace: str, name: str) -> str:
+        """The fully qualified name of a node (``/ns/name``)."""
+        return f'{namespace.rstrip("/")}/{name}'
+
+    def stop(self, first: Iterable[str] = ()) -> dict[str, int | None]:
+        """SIGINT, then SIGTERM, then SIGKILL to the nodes named in ``first``, then the
+        same to the others; returns each node's exit status. Stopping the source of the
+        traffic first (the sim) leaves the others idle when their turn comes, so none is
+        inside a callback when its context shuts down. The spawner thread and the
+        parent pipe go last, once every node has exited."""
+        leading = set(first)
+        for group in ([n for n in self.nodes if n.spec.name in leading],
+                      [n for n in self.nodes if n.spec.name not in leading]):
+            _stop_processes(group)
         for node in self.nodes:
             node.process.wait()
             node.join_output(1.0)
+        if self._spawner is not None:
+            self._spawner.shutdown()
+            self._spawner = None
+        if self._parent_pipe is not None:
+            for fd in self._parent_pipe:
+                os.close(fd)
+            self._parent_pipe = None
         return {n.spec.name: n.returncode for n in self.nodes}
+
+
+def _stop_processes(nodes: list[NodeProcess]) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL, each after :data:`STOP_GRACE_SECONDS`, to
+    whichever of ``nodes`` still runs."""
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        running = [n for n in nodes if n.returncode is None]
+        if not running:
+            return
+        for node in running:
+            node.signal(signum)
+        deadline = time.monotonic() + STOP_GRACE_SECONDS
+        while time.monotonic() < deadline and any(n.returncode is None for n in running):
+            time.sleep(0.02)

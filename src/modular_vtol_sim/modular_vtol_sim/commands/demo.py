@@ -1,10 +1,14 @@
 """``modular-vtol demo``: the main job. planar3 hovers, rejects a lateral push inside its
 margin with attitude level, then meets one beyond its margin (saturation, reported),
-as separate node processes over DDS, recorded to a bag, plotted and summarised."""
+as separate node processes over DDS, recorded to a bag, plotted and summarised.
+
+Exit status as ``modular-vtol run``: 128 + N when signal N stops the flight (130 for
+SIGINT), with every node stopped and the bag closed; no plot or table then."""
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from modular_vtol_sim.commands import CommandError
     from modular_vtol_sim.commands.bag import extract_series, plot_series
     from modular_vtol_sim.flight_phases import flight_figures, phases_from_windows
-    from modular_vtol_sim.graph import GraphError
+    from modular_vtol_sim.graph import GraphError, GraphInterrupted
     from modular_vtol_sim.runner import RunOptions, run_graph
     from modular_vtol_sim.scenario import load_scenario
 
@@ -62,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         summary = run_graph(options, mode)
+    except GraphInterrupted as exc:
+        print(f'modular-vtol demo: {exc}; every node stopped, bag {bag} closed', file=sys.stderr)
+        return exc.exit_status
     except GraphError as exc:
         raise CommandError(str(exc)) from None
     plot = args.output / 'demo.png'

@@ -1,9 +1,17 @@
 """``modular-vtol run CONFIG``: the closed loop as separate node processes (sim, controller,
-allocator, optionally the recorder), the way ``ros2 launch`` would start them."""
+allocator, optionally the recorder), the way ``ros2 launch`` would start them.
+
+Exit status: 0 after the flight, 2 on a bad file or argument or when a node ends
+during the run (one line naming it and how it ended), 128 + N when signal N stops the
+run: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP. In every case all
+nodes are stopped first (SIGINT, so the recorder closes its bag) and the temporary
+folder is gone; no node outlives the runner, even a SIGKILLed one.
+"""
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +22,12 @@ from modular_vtol_sim.commands import CommandError
 
 def register(subparsers: Any) -> None:
     """Add the ``run`` subcommand."""
-    parser = subparsers.add_parser('run', help='run sim, controller and allocator nodes as a ROS 2 graph')
+    parser = subparsers.add_parser(
+        'run', help='run sim, controller and allocator nodes as a ROS 2 graph',
+        description='Run sim, controller and allocator (and the recorder) as node processes. Exit status: 0 done, '
+                    '2 bad input or a node ended, 128 + N on signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), '
+                    'always with every node stopped and the bag closed.',
+    )
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
     parser.add_argument('--duration', type=float, metavar='S', help="simulated seconds (default: the scenario's, or 10)")
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, payload)')
@@ -32,7 +45,7 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Start the graph, run it, stop it, print the summary."""
     from modular_vtol_allocator.control import select_mode
-    from modular_vtol_sim.graph import GraphError
+    from modular_vtol_sim.graph import GraphError, GraphInterrupted
     from modular_vtol_sim.runner import RunOptions, run_graph
     from modular_vtol_sim.scenario import Scenario, load_scenario
 
@@ -62,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
         options.params_dir = args.params_dir
     try:
         summary = run_graph(options, mode)
+    except GraphInterrupted as exc:
+        print(f'modular-vtol run: {exc}; every node stopped', file=sys.stderr)
+        return exc.exit_status
     except GraphError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
