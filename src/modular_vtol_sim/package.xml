@@ -21,7 +21,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- From PyPI (no rosdep key on Jazzy): rosbags; see requirements.txt -->
+  <!-- From PyPI (no rosdep key on Jazzy): rosbags, mcap; see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -13,6 +13,7 @@ Call sequence::
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import yaml
+from backports.zstd import ZstdError
 from rosbags.interfaces import ConnectionExtRosbag2, Qos
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
@@ -27,6 +29,13 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 NS_PER_S = 1_000_000_000
+#: What rosbags can raise on a damaged storage file besides its ReaderError
+#: (truncated or corrupt records, undecodable compressed chunks).
+DAMAGED_STORAGE_ERRORS: tuple[type[Exception], ...] = (
+    ReaderError, OSError, ValueError, struct.error, EOFError, ZstdError,
+)
+#: Appended to errors of a bag that ``modular-vtol bag reindex`` may repair.
+REINDEX_HINT = 'if its recorder was killed or ran out of space, run: modular-vtol bag reindex'
 
 
 class BagReadError(Exception):
@@ -82,12 +91,14 @@ class BagMessage(NamedTuple):
 def _open(path: str | os.PathLike[str]) -> Reader:
     bag = Path(path)
     if not (bag / 'metadata.yaml').is_file():
-        raise BagReadError(f'{bag}: not a rosbag2 directory (no metadata.yaml)')
+        has_storage = any(any(bag.glob(pattern)) for pattern in ('*.mcap', '*.db3', '.writing/*/*'))
+        hint = f'; {REINDEX_HINT} {bag}' if has_storage else ''
+        raise BagReadError(f'{bag}: not a rosbag2 directory (no metadata.yaml){hint}')
     try:
         reader = Reader(bag)
         reader.open()
-    except (ReaderError, OSError) as exc:
-        raise BagReadError(f'{bag}: {exc}') from None
+    except DAMAGED_STORAGE_ERRORS as exc:
+        raise BagReadError(f'{bag}: {exc}; {REINDEX_HINT} {bag}') from None
     return reader
 
 
@@ -189,8 +200,8 @@ def iter_messages(
         try:
             for connection, timestamp, data in reader.messages(connections=connections, start=start):
                 yield BagMessage(connection.topic, connection.msgtype, timestamp, bytes(data))
-        except ReaderError as exc:
-            raise BagReadError(f'{path}: {exc}') from None
+        except DAMAGED_STORAGE_ERRORS as exc:
+            raise BagReadError(f'{path}: {exc}; {REINDEX_HINT} {path}') from None
     finally:
         reader.close()
 

@@ -14,8 +14,16 @@ options of ``modular-vtol record``) or from ROS parameters of the same names
 ``modular-vtol run --record DIR`` writes; a parameter overrides the command line.
 
 SIGINT and SIGTERM stop the spin loop between callbacks; the bag is then closed, so
-its message count equals the number of messages received. On exit the node prints
-one line on stdout::
+its message count equals the number of messages received. Received messages reach
+the file at least every ``flush_interval_s`` (see
+:mod:`modular_vtol_sim.commands.record`): after SIGKILL the bag holds all but about
+that much of the last messages and opens as it is (or after ``modular-vtol bag
+reindex``). When the storage fails (no space left on device) the node stops, the bag
+closed with what was flushed, prints one error line naming the bag and the cause,
+and exits with status 2. Subscription callbacks run behind the node's
+:class:`~modular_vtol_allocator.callback_guard.CallbackGuard`: an exception is
+logged (rate-limited) and counted, and recording goes on (the node publishes no
+diagnostics). On exit the node prints one line on stdout::
 
     recorder: received 1234 messages, wrote 1234 to BAG
 
@@ -40,8 +48,9 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 
+from modular_vtol_allocator.callback_guard import CallbackGuard
 from modular_vtol_allocator.node_main import stoppable_context
-from modular_vtol_sim.bag_writer import BagWriteError, BagWriter, StorageFormat, qos_time
+from modular_vtol_sim.bag_writer import BagStorageError, BagWriteError, BagWriter, StorageFormat, qos_time
 from modular_vtol_sim.commands import CommandError
 from modular_vtol_sim.commands.record import RecordSettings, add_arguments
 from modular_vtol_sim.topics import resolve
@@ -95,9 +104,10 @@ class RecorderNode(Node):
     The settings are ROS parameters named as the fields of
     :class:`~modular_vtol_sim.commands.record.RecordSettings` (``output``, ``topics``,
     ``all``, ``storage``, ``compress``, ``split_size_mb``, ``split_duration_s``,
-    ``queue_depth``, ``executor``), declared with ``defaults`` as default values, so a
-    parameter file (as ``modular-vtol run`` gives) sets them. Call :meth:`start` with
-    the open bag; the caller closes it.
+    ``flush_interval_s``, ``queue_depth``, ``executor``), declared with ``defaults`` as
+    default values, so a parameter file (as ``modular-vtol run`` gives) sets them. Call
+    :meth:`start` with the open bag; the caller closes it. ``storage_failure`` is set
+    when the bag's storage failed; the caller then stops.
     """
 
     def __init__(self, defaults: RecordSettings, *, namespace: str = '/', context: Any = None) -> None:
@@ -107,6 +117,8 @@ class RecorderNode(Node):
         values['topics'] = tuple(t for t in values['topics'] if t)
         self.settings = RecordSettings(**values)
         self.bag: BagWriter | None = None
+        self.storage_failure: BagStorageError | None = None
+        self.guard = CallbackGuard.for_node(self)
         self.received: dict[str, int] = {}
         self._wanted = {resolve(t, self.get_namespace()) for t in self.settings.topics}
         self._recording: dict[str, Any] = {}
@@ -146,12 +158,15 @@ class RecorderNode(Node):
             try:
                 msg_class = message_class(types[0])
                 handle = self.bag.add_topic(name, types[0], [offered_qos(p) for p in publishers])
+            except BagStorageError as exc:
+                self.storage_failure = exc
+                return
             except (ImportError, AttributeError, ValueError, BagWriteError) as exc:
                 self._reject(name, f'type {types[0]}: {exc}')
                 continue
             self.received[name] = 0
             self._recording[name] = self.create_subscription(
-                msg_class, name, self._writer_for(name, handle),
+                msg_class, name, self.guard.wrap(self._writer_for(name, handle)),
                 subscription_qos(publishers, self.settings.queue_depth), raw=True,
             )
             print(f'recorder: subscribed {name} {types[0]}', flush=True)
@@ -166,8 +181,13 @@ class RecorderNode(Node):
         received = self.received
 
         def on_message(data: bytes) -> None:
+            if self.storage_failure is not None:
+                return
             received[name] += 1
-            write(handle, now().nanoseconds, data)
+            try:
+                write(handle, now().nanoseconds, data)
+            except BagStorageError as exc:
+                self.storage_failure = exc
 
         return on_message
 
@@ -194,33 +214,43 @@ def record(defaults: RecordSettings, *, namespace: str = '/', ros_args: Sequence
     with stoppable_context(ros_args) as (context, stop):
         node: RecorderNode | None = None
         bag: BagWriter | None = None
+        failure: BagStorageError | None = None
         try:
             node = RecorderNode(defaults, namespace=namespace, context=context)
             settings = node.settings
             settings.check()
             try:
                 bag = BagWriter(settings.output, storage=StorageFormat(settings.storage), compress=settings.compress,
-                                split=settings.split_policy())
+                                split=settings.split_policy(), flush_interval_s=settings.flush_interval_s)
             except BagWriteError as exc:
                 raise CommandError(str(exc)) from None
             node.start(bag)
             executor = make_executor(settings.executor, context)
             executor.add_node(node)
             next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
-            while not stop.is_set() and context.ok():
+            while not stop.is_set() and context.ok() and node.storage_failure is None:
                 if time.monotonic() >= next_discovery:
                     node.discover()
                     next_discovery = time.monotonic() + DISCOVERY_PERIOD_S
                 executor.spin_once(timeout_sec=min(STOP_POLL_S, DISCOVERY_PERIOD_S))
+                bag.flush_if_due()
         except ExternalShutdownException:
             pass
+        except BagStorageError as exc:
+            failure = exc
         finally:
             if bag is not None:
-                bag.close()
+                try:
+                    bag.close()
+                except BagStorageError as exc:
+                    failure = exc
                 received = node.received_count if node is not None else 0
                 print(f'recorder: received {received} messages, wrote {bag.message_count} to {bag.path}', flush=True)
             if node is not None:
+                failure = failure or node.storage_failure
                 node.destroy_node()
+    if failure is not None:
+        raise CommandError(str(failure))
     return 0
 
 

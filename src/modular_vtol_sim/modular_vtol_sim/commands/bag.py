@@ -1,6 +1,13 @@
-"""``modular-vtol bag info DIR`` and ``modular-vtol bag plot DIR -o OUT.png``.
+"""``modular-vtol bag info DIR``, ``modular-vtol bag plot DIR -o OUT.png`` and
+``modular-vtol bag reindex DIR``.
 
-``info`` prints what ``ros2 bag info`` prints. ``plot`` draws time series of the
+``info`` prints what ``ros2 bag info`` prints. ``reindex`` (the counterpart of
+``ros2 bag reindex``) repairs a bag whose recorder was killed or ran out of disk
+space: it moves storage files left in the staging directory into the bag (sqlite3:
+rolled back to the last commit by its journal), rewrites an mcap without summary with
+every complete record and a summary, and rebuilds ``metadata.yaml`` from the storage
+files (:mod:`modular_vtol_sim.bag_repair`). Exit 0 with one line of what it did, 2
+with one line when the directory holds no storage file or a file cannot be repaired. ``plot`` draws time series of the
 topics present: position and attitude (roll, pitch, yaw; ZYX of the FLU body in ENU)
 from ``odom``, module commands (thrust and vane angles), allocator saturation from
 ``/diagnostics`` and ``disturbance_wrench``. Each topic is found by its last name
@@ -28,7 +35,7 @@ SATURATION_KEYS = ('status', 'saturated')
 
 
 def register(subparsers: Any) -> None:
-    """Add ``bag info`` and ``bag plot``."""
+    """Add ``bag info``, ``bag plot`` and ``bag reindex``."""
     parser = subparsers.add_parser('bag', help='inspect or plot a rosbag2 bag')
     sub = parser.add_subparsers(dest='bag_command', metavar='ACTION', required=True)
     info = sub.add_parser('info', help='topics, types, counts, duration and size (like ros2 bag info)')
@@ -38,6 +45,16 @@ def register(subparsers: Any) -> None:
     plot.add_argument('bag', metavar='DIR', help='rosbag2 directory')
     plot.add_argument('-o', '--output', required=True, metavar='OUT', help='PNG file to write')
     plot.set_defaults(handler=run_plot)
+    reindex = sub.add_parser(
+        'reindex', help='repair a bag after a crash or a full disk and rebuild metadata.yaml (like ros2 bag reindex)',
+        description='Repair a bag whose recorder was killed or ran out of disk space: move storage files left in '
+                    'the staging directory into the bag (sqlite3: rolled back to its last commit), rewrite an mcap '
+                    'without summary with every complete record plus a summary and index (written beside it and '
+                    'renamed, so a failed repair changes nothing), and rebuild metadata.yaml from the storage files. '
+                    'A sound bag keeps its storage files unchanged. Exit 0 on success, 2 with one line otherwise.',
+    )
+    reindex.add_argument('bag', metavar='DIR', help='rosbag2 directory (holding .mcap or .db3 files)')
+    reindex.set_defaults(handler=run_reindex)
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -48,6 +65,21 @@ def run_info(args: argparse.Namespace) -> int:
         print(format_info(read_summary(args.bag)))
     except BagReadError as exc:
         raise CommandError(str(exc)) from None
+    return 0
+
+
+def run_reindex(args: argparse.Namespace) -> int:
+    """Repair the bag and print one line of what was done."""
+    from modular_vtol_sim.bag_repair import BagRepairError, reindex
+
+    try:
+        report = reindex(args.bag)
+    except BagRepairError as exc:
+        raise CommandError(str(exc)) from None
+    changes = [f'{label} {", ".join(names)}' for label, names in
+               (('recovered', report.recovered), ('repaired', report.repaired)) if names]
+    print(f'reindexed {report.path}: {report.message_count} messages in {len(report.files)} {report.storage.value} '
+          f'file(s){"; " + "; ".join(changes) if changes else ""}')
     return 0
 
 

@@ -3,6 +3,15 @@
 Default topics: the project's (:data:`modular_vtol_sim.topics.PROJECT_TOPICS`),
 relative ones in ``--namespace``. Stops on SIGINT or SIGTERM with the bag closed.
 The same options are those of ``ros2 run modular_vtol_sim recorder_node``.
+
+``--flush-interval S`` (parameter ``flush_interval_s``, default
+:data:`~modular_vtol_sim.bag_writer.DEFAULT_FLUSH_INTERVAL_S`) is the longest time
+received messages stay in memory: if the recorder is killed (SIGKILL, power loss of
+the process) the bag loses at most about that much of its last messages, and stays
+readable (``modular-vtol bag reindex DIR`` if a kill fell inside a write). A shorter
+interval writes more often, in smaller pieces (with ``--compress``, a little less
+compression); a longer one the reverse. A full disk stops the recorder with one
+error line naming the bag and exit status 2, the bag closed with what was flushed.
 """
 from __future__ import annotations
 
@@ -12,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from modular_vtol_sim.bag_writer import SplitPolicy, StorageFormat
+from modular_vtol_sim.bag_writer import DEFAULT_FLUSH_INTERVAL_S, SplitPolicy, StorageFormat
 from modular_vtol_sim.commands import CommandError
 from modular_vtol_sim.topics import PROJECT_TOPICS
 
@@ -42,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser, output_required: bool = True)
     parser.add_argument('--split-duration', type=float, default=0.0, metavar='S',
                         help='start a new file after S seconds (0: never)')
     parser.add_argument(
+        '--flush-interval', type=float, default=DEFAULT_FLUSH_INTERVAL_S, metavar='S',
+        help=f'write received messages to the file at least every S seconds: a killed recorder loses at most '
+             f'about S of its last messages (default {DEFAULT_FLUSH_INTERVAL_S:g}; shorter: more, smaller writes)',
+    )
+    parser.add_argument(
         '--queue-depth', type=int, default=DEFAULT_QUEUE_DEPTH, metavar='N',
         help=f'subscription queue depth (default {DEFAULT_QUEUE_DEPTH})',
     )
@@ -58,6 +72,8 @@ class RecordSettings:
     Attributes:
         split_size_mb: MB of serialized messages per file, 0 for no size split.
         split_duration_s: seconds per file, 0 for no time split.
+        flush_interval_s: longest time messages stay in memory before they are
+            written (s, > 0): what a crash can lose.
     """
 
     output: str
@@ -67,6 +83,7 @@ class RecordSettings:
     compress: bool = False
     split_size_mb: float = 0.0
     split_duration_s: float = 0.0
+    flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S
     queue_depth: int = DEFAULT_QUEUE_DEPTH
     executor: str = 'events'
 
@@ -76,7 +93,8 @@ class RecordSettings:
         return cls(
             output=args.output or '', topics=tuple(args.topics) or PROJECT_TOPICS, all=args.all,
             storage=args.storage, compress=args.compress, split_size_mb=args.split_size,
-            split_duration_s=args.split_duration, queue_depth=args.queue_depth, executor=args.executor,
+            split_duration_s=args.split_duration, flush_interval_s=args.flush_interval,
+            queue_depth=args.queue_depth, executor=args.executor,
         )
 
     def check(self) -> None:
@@ -88,6 +106,8 @@ class RecordSettings:
         for name, value in (('split size', self.split_size_mb), ('split duration', self.split_duration_s)):
             if not (math.isfinite(value) and value >= 0):
                 raise CommandError(f'{name} must be >= 0 (0: no split), got {value:g}')
+        if not (math.isfinite(self.flush_interval_s) and self.flush_interval_s > 0):
+            raise CommandError(f'flush interval must be > 0 s, got {self.flush_interval_s:g}')
         if self.queue_depth < 1:
             raise CommandError(f'queue depth must be >= 1, got {self.queue_depth}')
         if self.storage not in {f.value for f in StorageFormat}:
