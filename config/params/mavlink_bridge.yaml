@@ -18,11 +18,23 @@
       - SERVO_OUTPUT_RAW=10
       - ACTUATOR_OUTPUT_STATUS=10
       - SYS_STATUS=1
+    # Failsafe (release or neutral outputs, per link in the output map) on: stale
+    # module_commands, link loss, and a clean stop (SIGINT/SIGTERM, sent before the links close).
     command_timeout: 0.2             # s: older module_commands are stale -> failsafe outputs
     max_output_rate: 200.0           # Hz per link; keep it above the module_commands rate (it stops floods)
     failsafe_repeat_period: 0.5      # s between repeated failsafe messages
     allow_arming: false              # the bridge never arms unless this is true
     odometry_link: ""                # link whose estimate is published on odom ("" = the first)
+    # Each link hears and obeys only its autopilot: target_system / target_component of the
+    # output map (defaults 1 / 1; component 0 = any component of that system) at one address:
+    # the udpout destination, or for udpin the first address it spoke from (then locked until
+    # the bridge restarts). Other senders are ignored and counted (foreign_messages,
+    # foreign_senders; impostor_messages and WARN when they claim the autopilot's ids).
+    # Telemetry beyond these bounds (or not finite, or a quaternion whose norm is off 1 by
+    # more than 1 %) is never published on odom: counted, WARN on /diagnostics.
+    max_position: 1000.0             # m from the autopilot's local origin
+    max_speed: 50.0                  # m/s
+    max_angular_rate: 35.0           # rad/s (2000 deg/s)
     loop_rate: 100.0                 # Hz: receive, heartbeat, failsafe checks
     diagnostics_period: 1.0          # s
     world_frame: odom                # ENU (REP-103); odom_ned for NED

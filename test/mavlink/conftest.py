@@ -10,22 +10,14 @@ import pytest
 # --import-mode=importlib, which does not put test folders on sys.path).
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from autopilot_emulator import AutopilotEmulator  # noqa: E402
+from harness import started_emulators  # noqa: E402
 
 
 @pytest.fixture
 def emulators():
     """Factory of started emulators, all stopped at the end of the test."""
-    started: list[AutopilotEmulator] = []
-
-    def make(**kwargs) -> AutopilotEmulator:
-        emulator = AutopilotEmulator(**kwargs).start()
-        started.append(emulator)
-        return emulator
-
-    yield make
-    for emulator in started:
-        emulator.stop()
+    with started_emulators() as make:
+        yield make
 
 
 MAVPROXY = Path(sys.executable).with_name('mavproxy.py')

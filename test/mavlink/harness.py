@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
+from autopilot_emulator import UINT16_MAX, AutopilotEmulator
 from modular_vtol_allocator.mavlink.bridge import BridgeSettings, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import LinkSettings
 from modular_vtol_allocator.mavlink.output_map import OutputMap, output_map_from_mapping
@@ -26,6 +28,49 @@ COMMAND_ROW = [6.0, 0.2, -0.1, 0.05]
 
 THRUST = {'curve': [0.0, 0.0, 24.0], 'pwm_min': 1100, 'pwm_max': 1900}
 VANE = {'angle_range': 0.4, 'pwm_trim': 1500, 'pwm_range': 400, 'pwm_min': 1000, 'pwm_max': 2000, 'direction': 1}
+
+
+@contextmanager
+def started_emulators() -> Iterator[Callable[..., AutopilotEmulator]]:
+    """A factory of started emulators (keyword arguments of :class:`AutopilotEmulator`),
+    all stopped on exit."""
+    started: list[AutopilotEmulator] = []
+
+    def make(**kwargs: Any) -> AutopilotEmulator:
+        emulator = AutopilotEmulator(**kwargs).start()
+        started.append(emulator)
+        return emulator
+
+    try:
+        yield make
+    finally:
+        for emulator in started:
+            emulator.stop()
+
+
+def is_release(values: tuple[int, ...], channels: int) -> bool:
+    """Whether an RC_CHANNELS_OVERRIDE releases channels 1..``channels`` (MAVLink common.xml:
+    0 on channels 1-8, UINT16_MAX - 1 on 9-18)."""
+    return all(v == (0 if ch <= 8 else UINT16_MAX - 1) for ch, v in enumerate(values[:channels], start=1))
+
+
+def first_release_after(emulator: AutopilotEmulator, since: float, channels: int) -> float | None:
+    """Arrival time at the emulator of the first release override after ``since``."""
+    with emulator.lock:
+        log = list(emulator.override_log)
+    return next((t for t, values in log if t > since and is_release(values, channels)), None)
+
+
+def wait_for(condition: Callable[[], bool], timeout: float, action: Callable[[], Any] | None = None) -> bool:
+    """Poll ``condition`` every 10 ms (doing ``action`` first) for up to ``timeout`` s; its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if action is not None:
+            action()
+        if condition():
+            return True
+        time.sleep(0.01)
+    return condition()
 
 
 def free_port() -> int:
@@ -119,14 +164,17 @@ STATE = RigidBodyState(
 
 
 class Client:
-    """A bare ground station: a UDP socket on 127.0.0.1 and a MAVLink parser."""
+    """A bare ground station: a UDP socket on 127.0.0.1 and a MAVLink parser.
 
-    def __init__(self, port: int = 0) -> None:
+    It answers whoever sent to it last; set :attr:`peer` to speak first.
+    """
+
+    def __init__(self, port: int = 0, system_id: int = 255) -> None:
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.bind((LOOPBACK, port))
         self.socket.settimeout(0.005)
-        self.mav = mavlink2.MAVLink(self, 255, 190)
-        self.peer = None
+        self.mav = mavlink2.MAVLink(self, system_id, 190)
+        self.peer: tuple[str, int] | None = None
         self.messages: list = []
 
     @property
@@ -143,6 +191,19 @@ class Client:
             return
         self.messages += mavlink2.MAVLink(None).parse_buffer(data) or []
 
+    def drain(self) -> None:
+        """Read every datagram waiting, without blocking."""
+        self.socket.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, self.peer = self.socket.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    return
+                self.messages += mavlink2.MAVLink(None).parse_buffer(data) or []
+        finally:
+            self.socket.settimeout(0.005)
+
     def kinds(self) -> dict[str, int]:
         counts: dict[str, int] = {}
         for m in self.messages:
@@ -151,3 +212,39 @@ class Client:
 
     def close(self) -> None:
         self.socket.close()
+
+
+class GraphProbe:
+    """A ROS node (in ``namespace``) that publishes module_commands / odom and keeps
+    what comes back: odom, module_outputs and the latest status of each diagnostic name."""
+
+    def __init__(self, context, namespace: str | None = None) -> None:  # noqa: ANN001
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray
+
+        self.node = Node('tester', namespace=namespace, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.commands = self.node.create_publisher(Float64MultiArray, 'module_commands', 10)
+        self.odom_out = self.node.create_publisher(Odometry, 'odom_in', 10)
+        self.odom: list = []
+        self.outputs: list = []
+        self.status: dict[str, object] = {}
+        self.node.create_subscription(Odometry, 'odom', self.odom.append, 10)
+        self.node.create_subscription(Float64MultiArray, 'module_outputs', self.outputs.append, 10)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: self.status.update({s.name: s for s in m.status}), 10
+        )
+
+    def spin(self, seconds: float, publish=None, until=None) -> float:  # noqa: ANN001
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < seconds:
+            if publish is not None:
+                publish()
+            self.executor.spin_once(timeout_sec=0.005)
+            if until is not None and until():
+                return elapsed
+        return elapsed

@@ -111,7 +111,7 @@ def test_core_counts_every_packet():
     counters = link.counters
     kinds = [kind for _, kind in packets]
     assert counters.datagrams == PACKETS
-    assert counters.foreign == kinds.count('foreign')
+    assert counters.foreign_messages == kinds.count('foreign')
     assert counters.accepted == kinds.count('target')
     assert counters.malformed == kinds.count('malformed')
     assert bridge.outputs['fc'].rejected_telemetry > 0
@@ -142,7 +142,7 @@ def test_udp_flood_while_flying(emulators):
         drive(bridge, 0.3, commands)
         overrides_before = emulator.counters.overrides
         drive(bridge, 0.5, commands)
-        received = link.counters.malformed + link.counters.foreign
+        received = link.counters.malformed + link.counters.foreign_messages
     finally:
         fuzzer.close()
         bridge.close()

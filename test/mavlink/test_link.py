@@ -89,7 +89,7 @@ def test_foreign_and_malformed_are_counted_not_accepted():
                         (b'\x00\x01garbage', 'x'), (good, 'ap')]
     accepted = link.poll(0.0)
     assert [m.get_type() for m in accepted] == ['HEARTBEAT']
-    assert (link.counters.foreign, link.counters.accepted, link.counters.datagrams) == (2, 1, 5)
+    assert (link.counters.foreign_messages, link.counters.accepted, link.counters.datagrams) == (2, 1, 5)
     assert link.counters.malformed == 2
 
 

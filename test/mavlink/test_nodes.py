@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from harness import COMMAND_ROW, STATE, Client, expected_pwm, single_link_data
+from harness import COMMAND_ROW, STATE, Client, GraphProbe, expected_pwm, single_link_data
 
 from modular_vtol_model import frames
 
@@ -17,41 +17,6 @@ pytestmark = pytest.mark.ros
 
 SLACK = 1.0  # s on top of a configured timeout: scheduling on 2 shared cores
 BRIDGE_SCRIPT = Path(sys.prefix) / 'lib' / 'modular_vtol_allocator' / 'mavlink_bridge'
-
-
-class GraphProbe:
-    """Publishes module_commands / odom and keeps what comes back."""
-
-    def __init__(self, context) -> None:  # noqa: ANN001
-        from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from std_msgs.msg import Float64MultiArray
-
-        self.node = Node('tester', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.commands = self.node.create_publisher(Float64MultiArray, 'module_commands', 10)
-        self.odom_out = self.node.create_publisher(Odometry, 'odom_in', 10)
-        self.odom: list = []
-        self.outputs: list = []
-        self.status: dict[str, object] = {}
-        self.node.create_subscription(Odometry, 'odom', self.odom.append, 10)
-        self.node.create_subscription(Float64MultiArray, 'module_outputs', self.outputs.append, 10)
-        self.node.create_subscription(
-            DiagnosticArray, '/diagnostics', lambda m: self.status.update({s.name: s for s in m.status}), 10
-        )
-
-    def spin(self, seconds: float, publish=None, until=None) -> float:  # noqa: ANN001
-        start = time.monotonic()
-        while (elapsed := time.monotonic() - start) < seconds:
-            if publish is not None:
-                publish()
-            self.executor.spin_once(timeout_sec=0.005)
-            if until is not None and until():
-                return elapsed
-        return elapsed
 
 
 def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):

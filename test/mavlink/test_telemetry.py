@@ -96,3 +96,36 @@ def test_odometry_message_round_trip():
     back = TelemetryDecoder().decode(odometry_message(state, 0), now=0.0)
     for name in ('position', 'velocity', 'rotation', 'angular_velocity'):
         np.testing.assert_allclose(getattr(back, name), getattr(state, name), atol=1e-12)
+
+
+@pytest.mark.parametrize(('field', 'inside', 'beyond'), [
+    ('position', [999.0, 0.0, 0.0], [600.0, 600.0, 600.0]),  # |p| 999 m vs 1039 m; limit 1000 m
+    ('velocity', [0.0, 49.0, 0.0], [30.0, 30.0, 30.0]),      # |v| 49 m/s vs 52 m/s; limit 50 m/s
+    ('rates', [0.0, 0.0, 34.0], [21.0, 21.0, 21.0]),         # |w| 34 rad/s vs 36.4 rad/s; limit 35 rad/s
+])
+def test_plausibility_limits_of_the_documented_defaults(field, inside, beyond):
+    """Default limits 1000 m, 50 m/s, 35 rad/s (norms): a state just inside becomes a state, one beyond does not."""
+    def odometry(values):
+        parts = {'position': [1.0, 2.0, -3.0], 'velocity': [0.0, 0.0, 0.0], 'rates': [0.0, 0.0, 0.0], field: values}
+        return mavlink2.MAVLink_odometry_message(
+            0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_NED, *parts['position'], [1.0, 0.0, 0.0, 0.0],
+            *parts['velocity'], *parts['rates'], UNKNOWN, UNKNOWN,
+        )
+    assert TelemetryDecoder().decode(odometry(inside), now=0.0) is not None
+    with pytest.raises(TelemetryError, match='beyond the plausible'):
+        TelemetryDecoder().decode(odometry(beyond), now=0.0)
+
+
+@pytest.mark.parametrize(('q', 'plausible'), [
+    ([0.995, 0.0, 0.0, 0.0], True),   # norm 0.995: float rounding of a unit quaternion is far smaller
+    ([0.98, 0.0, 0.0, 0.0], False),   # norm 0.98: 2 % off
+    ([0.0, 0.0, 0.0, 0.0], False),
+])
+def test_quaternions_must_have_unit_norm(q, plausible):
+    attitude = mavlink2.MAVLink_attitude_quaternion_message(0, *q, 0.0, 0.0, 0.0, [0.0] * 4)
+    decoder = TelemetryDecoder()
+    if plausible:
+        assert decoder.decode(attitude, now=0.0) is None  # accepted (no position yet, so no state)
+    else:
+        with pytest.raises(TelemetryError, match='norm'):
+            decoder.decode(attitude, now=0.0)

@@ -14,9 +14,12 @@ from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
 from modular_vtol_model.state import RigidBodyState
 from modular_vtol_sim.mavlink_vehicle import VehicleEndpoint, euler_zyx
 
-def serve(endpoint, client, seconds, until=None):
+def serve(endpoint, client, seconds, until=None, state=None):
+    """Service the endpoint (feeding it ``state`` each turn, as a running simulation would)."""
     start = time.monotonic()
     while time.monotonic() - start < seconds:
+        if state is not None:
+            endpoint.update_state(state)
         endpoint.service()
         client.receive()
         if until is not None and until():
@@ -43,8 +46,7 @@ def test_endpoint_serves_the_state_to_a_client():
         assert set(client.kinds()) == {'HEARTBEAT', 'SYS_STATUS'}
         heartbeat = client.messages[0]
         assert heartbeat.get_srcSystem() == 3 and not heartbeat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        endpoint.update_state(STATE)
-        serve(endpoint, client, 2.0, until=lambda: client.kinds().get('ATTITUDE_QUATERNION', 0) >= 20)
+        serve(endpoint, client, 2.0, until=lambda: client.kinds().get('ATTITUDE_QUATERNION', 0) >= 20, state=STATE)
         check_state(client.messages)
         attitude = [m for m in client.messages if m.get_type() == 'ATTITUDE'][-1]
         assert (attitude.roll, attitude.pitch, attitude.yaw) == pytest.approx((-0.1, 0.05, 0.7), abs=1e-6)
@@ -52,7 +54,7 @@ def test_endpoint_serves_the_state_to_a_client():
         client.mav.send(mavlink2.MAVLink_command_long_message(
             3, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 2e5, 0, 0, 0, 0, 0))
         client.messages.clear()
-        serve(endpoint, client, 1.0)
+        serve(endpoint, client, 1.0, state=STATE)
         acks = [m for m in client.messages if m.get_type() == 'COMMAND_ACK']
         assert [(a.command, a.result) for a in acks] == [(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_ACCEPTED)]
         assert 3 <= client.kinds()['ATTITUDE_QUATERNION'] <= 7
@@ -62,7 +64,7 @@ def test_endpoint_serves_the_state_to_a_client():
         client.close()
 
 
-def test_endpoint_rejects_non_finite_states_and_takes_no_commands():
+def test_endpoint_rejects_non_finite_states_and_arms_only_with_a_state():
     client = Client()
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{client.port}')
     bad = RigidBodyState(STATE.position * math.nan, STATE.velocity, STATE.rotation, STATE.angular_velocity)
@@ -73,7 +75,8 @@ def test_endpoint_rejects_non_finite_states_and_takes_no_commands():
             1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         serve(endpoint, client, 0.3, until=lambda: 'COMMAND_ACK' in client.kinds())
         ack = [m for m in client.messages if m.get_type() == 'COMMAND_ACK'][0]
-        assert ack.result == mavlink2.MAV_RESULT_UNSUPPORTED
+        assert ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED  # no state: no arming
+        assert not endpoint.armed
         assert 'ATTITUDE_QUATERNION' not in client.kinds()
     finally:
         endpoint.close()
@@ -91,10 +94,9 @@ def test_mavproxy_watches_the_simulated_vehicle(mavproxy):
     master = free_port()
     process = mavproxy(f'udpin:127.0.0.1:{master}', f'udpout:127.0.0.1:{client.port}')
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{master}', state_rate=20.0)
-    endpoint.update_state(STATE)
     try:
         serve(endpoint, client, 30.0, until=lambda: client.kinds().get('ATTITUDE_QUATERNION', 0) >= 10
-              and 'ODOMETRY' in client.kinds() and (255, 230) in endpoint.ground_stations)
+              and 'ODOMETRY' in client.kinds() and (255, 230) in endpoint.ground_stations, state=STATE)
     finally:
         endpoint.close()
         client.close()
@@ -118,12 +120,12 @@ def test_mavsdk_reads_the_simulated_vehicle():
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     assert int(mavsdk.add_any_connection(f'udpin://127.0.0.1:{port}')) == 0  # ConnectionResult.SUCCESS
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{port}', state_rate=30.0)
-    endpoint.update_state(STATE)
     running = threading.Event()
     running.set()
 
     def serve_forever():
         while running.is_set():
+            endpoint.update_state(STATE)
             endpoint.service()
             time.sleep(0.005)
 

@@ -146,7 +146,7 @@ class LegacyActuatorControlBackend:
 
 OutputBackend = RcOverrideBackend | SetServoBackend | SetActuatorBackend | LegacyActuatorControlBackend
 
-_BACKENDS = {
+_BACKENDS: dict[Backend, type[OutputBackend]] = {
     Backend.ARDUPILOT_RC_OVERRIDE: RcOverrideBackend,
     Backend.ARDUPILOT_SET_SERVO: SetServoBackend,
     Backend.PX4_SET_ACTUATOR: SetActuatorBackend,

@@ -21,6 +21,15 @@ Output modes per link:
   repeated every ``failsafe_repeat_period``; the link reports ERROR. A fresh command on an
   up link returns to ``active``.
 
+Stopping: :meth:`MavlinkBridge.shutdown` sends the failsafe messages on every link that
+was ever driven (not idle), then closes the links, so a clean stop never leaves the
+autopilot holding the last outputs (ArduPilot would keep an override for
+RC_OVERRIDE_TIME). :meth:`close` alone closes without a word (a crash, as tests need).
+
+Trust: each link listens only to its autopilot (ids and address, see :mod:`.link`);
+telemetry outside :class:`TelemetryLimits` or not finite never becomes a state. Either
+kind of anomaly keeps the link's report at WARN for :data:`ANOMALY_HOLD_S`.
+
 Arming: the bridge never sends MAV_CMD_COMPONENT_ARM_DISARM unless ``allow_arming`` is
 set; then it asks once per link-up, when the link first goes active.
 """
@@ -39,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from modular_vtol_allocator.mavlink.backends import OutputBackend, make_backend
 from modular_vtol_allocator.mavlink.link import AutopilotLink, LinkSettings, LinkState
 from modular_vtol_allocator.mavlink.output_map import ACTUATORS, Backend, OutputMap
-from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder, TelemetryError
+from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder, TelemetryError, TelemetryLimits
 from modular_vtol_allocator.mavlink.transport import Transport
 from modular_vtol_model.state import RigidBodyState
 
@@ -47,6 +56,9 @@ from modular_vtol_model.state import RigidBodyState
 OK, WARN, ERROR = 0, 1, 2
 #: Clock readings are float seconds: 1 us absorbs their rounding in the rate limit and repeats.
 CLOCK_ROUNDING = 1e-6
+#: A rejected telemetry message or an impostor of the autopilot keeps the link at WARN
+#: this long (s): long enough for a 1 Hz diagnostics reader to see a single event.
+ANOMALY_HOLD_S = 5.0
 
 
 class OutputMode(str, Enum):
@@ -64,6 +76,7 @@ class BridgeSettings:
     failsafe_repeat_period: float = 0.5  # s between repeated failsafe messages
     allow_arming: bool = False
     odometry_link: str = ''  # link whose estimate becomes the odometry ('' = the first)
+    telemetry_limits: TelemetryLimits = field(default_factory=TelemetryLimits)
 
 
 @dataclass(frozen=True)
@@ -115,6 +128,8 @@ class _Output:
     arm_requested: bool = False
     decoder: TelemetryDecoder = field(default_factory=TelemetryDecoder)
     rejected_telemetry: int = 0
+    last_rejected_telemetry: float | None = None
+    last_telemetry_error: str = ''
 
 
 class MavlinkBridge:
@@ -140,7 +155,8 @@ class MavlinkBridge:
             for spec in output_map.links:
                 transport = (transports or {}).get(spec.name)
                 link = AutopilotLink(spec, link_settings, start, transport=transport)
-                self.outputs[spec.name] = _Output(link, make_backend(spec))
+                decoder = TelemetryDecoder(self.settings.telemetry_limits)
+                self.outputs[spec.name] = _Output(link, make_backend(spec), decoder=decoder)
         except Exception:
             self.close()
             raise
@@ -152,6 +168,7 @@ class MavlinkBridge:
         self.last_command_time: float | None = None
         self.rejected_commands = 0
         self.last_command_error = ''
+        self._closed = False
 
     def link(self, name: str) -> AutopilotLink:
         return self.outputs[name].link
@@ -254,7 +271,8 @@ class MavlinkBridge:
                     decoded = output.decoder.decode(msg, now)
                 except TelemetryError as exc:
                     output.rejected_telemetry += 1
-                    link.last_error = f'telemetry: {exc}'
+                    output.last_rejected_telemetry = now
+                    output.last_telemetry_error = f'{kind}: {exc}'
                     continue
                 if decoded is not None and name == self.odometry_link:
                     state = decoded
@@ -296,6 +314,8 @@ class MavlinkBridge:
                 level, message = ERROR, f'link down: {link.last_error}'
             elif output.mode is OutputMode.FAILSAFE:
                 level, message = ERROR, f'failsafe ({link.spec.failsafe.value} outputs): {output.failsafe_reason}'
+            elif anomalies := self._recent_anomalies(output, now):
+                level, message = WARN, f'up, outputs {output.mode.value}; {anomalies}'
             else:
                 level, message = OK, f'up, outputs {output.mode.value}'
             values = [
@@ -307,6 +327,7 @@ class MavlinkBridge:
                 ('autopilot armed', str(link.autopilot_armed)),
                 ('failsafe entries', str(output.failsafe_count)),
                 ('rejected telemetry', str(output.rejected_telemetry)),
+                ('last rejected telemetry', output.last_telemetry_error or '-'),
                 ('pending acks', str(len(link.acks.pending))),
                 ('last error', link.last_error or '-'),
             ]
@@ -327,6 +348,34 @@ class MavlinkBridge:
         )
         return reports
 
+    @staticmethod
+    def _recent_anomalies(output: _Output, now: float) -> str:
+        """'' or what made the link suspicious within :data:`ANOMALY_HOLD_S`."""
+        recent = lambda t: t is not None and now - t <= ANOMALY_HOLD_S  # noqa: E731
+        found = []
+        if recent(output.last_rejected_telemetry):
+            found.append(f'telemetry rejected ({output.last_telemetry_error})')
+        if recent(output.link.last_impostor):
+            found.append(f'{output.link.counters.impostor_messages} messages of an impostor ignored')
+        return '; '.join(found)
+
+    def shutdown(self, now: float | None = None) -> list[str]:
+        """Send the failsafe on every link that was driven, then close all links.
+
+        Returns the names of the links told. Safe to call twice (the second does nothing).
+        """
+        now = time.monotonic() if now is None else now
+        told = []
+        if not self._closed:
+            for name, output in self.outputs.items():
+                if output.mode is not OutputMode.IDLE:
+                    self._send_failsafe(output, now)
+                    told.append(name)
+        self.close()
+        return told
+
     def close(self) -> None:
+        """Close the links without sending anything."""
+        self._closed = True
         for output in self.outputs.values():
             output.link.close()

@@ -9,29 +9,48 @@ from the autopilot of ``odometry_link``; ``actuator_feedback`` (Float64MultiArra
 per SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS, layout label ``LINK:KIND:FIRST_OUTPUT``);
 ``module_outputs`` ((N, 4) like ``module_commands``, the outputs the autopilots report,
 when every actuator is reported, i.e. ArduPilot links); ``/diagnostics`` (one status per
-link and one for the command stream) every ``diagnostics_period``.
+link, one for the command stream and one for the node's callbacks) every
+``diagnostics_period``.
+
+Each link obeys and hears only its autopilot: the output map's ``target_system`` /
+``target_component`` (defaults 1 / 1; component 0 takes any component of the system)
+at the address first heard from (udpin) or configured (udpout). Telemetry that is not
+finite or beyond ``max_position`` / ``max_speed`` / ``max_angular_rate`` never reaches
+``odom``. Every callback runs under a :class:`CallbackGuard` (ERROR on ``/diagnostics``
+while a failure is recent).
+
+Stopping: SIGINT/SIGTERM shut rclpy down, then ``run_node`` destroys the node, and
+:meth:`MavlinkBridgeNode.destroy_node` sends the failsafe on every driven link before it
+closes them. The links are this node's own sockets, so the messages leave although the
+rclpy context is already gone.
 
 Parameters: see ``config/params/mavlink_bridge.yaml``.
 """
 from __future__ import annotations
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import rclpy.logging
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.callback_guard import CallbackGuard
+from modular_vtol_allocator.diagnostics import make_array, make_status
 from modular_vtol_allocator.node_main import run_node
-from modular_vtol_allocator.mavlink.bridge import BridgeSettings, Feedback, MavlinkBridge
+from modular_vtol_allocator.mavlink.bridge import ERROR, OK, WARN, BridgeSettings, Feedback, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import DEFAULT_TELEMETRY_RATES, LinkSettings
 from modular_vtol_allocator.mavlink.output_map import ACTUATORS, load_output_map
+from modular_vtol_allocator.mavlink.telemetry import TelemetryLimits
 from modular_vtol_allocator.mavlink.transport import LinkError
 from modular_vtol_model.config import load_vehicle
 
 NODE_NAME = 'mavlink_bridge'
-_LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+#: Bridge report levels -> diagnostics level names.
+_LEVEL_NAMES = {OK: 'ok', WARN: 'warn', ERROR: 'error'}
+_DEFAULT_LIMITS = TelemetryLimits()
 
 
 class MavlinkBridgeNode(Node):
@@ -55,6 +74,9 @@ class MavlinkBridgeNode(Node):
         declare('failsafe_repeat_period', 0.5)
         declare('allow_arming', False)
         declare('odometry_link', '')
+        declare('max_position', _DEFAULT_LIMITS.max_position)
+        declare('max_speed', _DEFAULT_LIMITS.max_speed)
+        declare('max_angular_rate', _DEFAULT_LIMITS.max_angular_rate)
         declare('loop_rate', 100.0)
         declare('diagnostics_period', 1.0)
         declare('world_frame', rm.WORLD_FRAME)
@@ -84,6 +106,11 @@ class MavlinkBridgeNode(Node):
             failsafe_repeat_period=float(value('failsafe_repeat_period')),
             allow_arming=bool(value('allow_arming')),
             odometry_link=value('odometry_link'),
+            telemetry_limits=TelemetryLimits(
+                max_position=float(value('max_position')),
+                max_speed=float(value('max_speed')),
+                max_angular_rate=float(value('max_angular_rate')),
+            ),
         )
         loop_rate = float(value('loop_rate'))
         diagnostics_period = float(value('diagnostics_period'))
@@ -94,15 +121,16 @@ class MavlinkBridgeNode(Node):
         self.n_modules = output_map.n_modules
         self.bridge = MavlinkBridge(output_map, settings, link_settings)
         self._outputs: dict[tuple[int, int], float] = {}
+        self.guard = CallbackGuard.for_node(self)
 
         qos = QoSProfile(depth=10)
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
         self.feedback_pub = self.create_publisher(Float64MultiArray, 'actuator_feedback', qos)
         self.outputs_pub = self.create_publisher(Float64MultiArray, 'module_outputs', qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
-        self.create_subscription(Float64MultiArray, 'module_commands', self._on_commands, qos)
-        self.create_timer(1.0 / loop_rate, self._step)
-        self.create_timer(diagnostics_period, self._publish_diagnostics)
+        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.create_timer(1.0 / loop_rate, self.guard.wrap(self._step))
+        self.create_timer(diagnostics_period, self.guard.wrap(self._publish_diagnostics))
         for spec in output_map.links:
             self.get_logger().info(f'link {spec.name}: {spec.url} ({spec.backend.value}, target {spec.target_system})')
 
@@ -141,17 +169,25 @@ class MavlinkBridgeNode(Node):
             self.outputs_pub.publish(rm.module_commands_to_msg(outputs))
 
     def _publish_diagnostics(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        for report in self.bridge.reports():
-            msg.status.append(DiagnosticStatus(
-                level=_LEVELS[report.level], name=f'{NODE_NAME}: {report.name}', message=report.message,
-                hardware_id=NODE_NAME, values=[KeyValue(key=k, value=v) for k, v in report.values],
-            ))
-        self.diag_pub.publish(msg)
+        statuses = [
+            make_status(f'{NODE_NAME}: {report.name}', _LEVEL_NAMES[report.level], report.message,
+                        dict(report.values), hardware_id=NODE_NAME)
+            for report in self.bridge.reports()
+        ]
+        failing = self.guard.recent()
+        statuses.append(make_status(
+            f'{NODE_NAME}: callbacks', 'error' if failing else 'ok',
+            f'callback failed: {self.guard.last_failure}' if failing else 'running',
+            self.guard.status_values(), hardware_id=NODE_NAME,
+        ))
+        self.diag_pub.publish(make_array(statuses, self.get_clock().now().to_msg()))
 
     def destroy_node(self) -> None:
-        self.bridge.close()
+        """Failsafe on every driven link, then close them (the node's stop path)."""
+        told = self.bridge.shutdown()
+        if told:
+            # Not the node's logger: its /rosout publisher is gone once the context is.
+            rclpy.logging.get_logger(NODE_NAME).info(f"stopping: failsafe sent on link(s) {', '.join(told)}")
         super().destroy_node()
 
 

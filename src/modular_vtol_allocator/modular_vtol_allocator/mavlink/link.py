@@ -16,9 +16,16 @@ On every transition to UP the link asks for its telemetry with
 MAV_CMD_SET_MESSAGE_INTERVAL (acknowledged, retried).
 
 Filtering: every datagram is parsed on its own (robust parsing); one with bad CRC,
-truncated or unknown bytes counts once as ``malformed``; messages of other systems or components, or
-from another address than the udpout destination, count as ``foreign``; both are
-dropped. Nothing raises out of :meth:`poll`.
+truncated or unknown bytes counts once as ``malformed``. The link talks to one
+autopilot: the configured ``target_system``/``target_component`` of its spec (component
+0: any component of that system) at one address (the udpout destination, or the first
+address a udpin link heard it from, then locked; see :mod:`.transport`). Every other
+message counts as ``foreign_messages`` (``foreign_senders``: distinct (address, system,
+component) sources) and is dropped before anything reads it: its heartbeat keeps no
+link up, its telemetry becomes no state, its COMMAND_ACK confirms nothing. A message
+that claims the autopilot's ids from another address also counts as
+``impostor_messages`` (:attr:`AutopilotLink.last_impostor` is its time): a spoofer or a
+second autopilot with the same id. Nothing raises out of :meth:`poll`.
 """
 from __future__ import annotations
 
@@ -38,6 +45,10 @@ from modular_vtol_allocator.mavlink.transport import LinkError, Transport, UdpTr
 ONBOARD_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 #: ArduPilot's MAV_GCS_SYSID default; overrides from any other system id are ignored.
 DEFAULT_SOURCE_SYSTEM = 255
+
+#: Distinct foreign senders remembered for ``foreign_senders``: a flood of forged source
+#: ids cannot grow memory past this (the count then stays at the cap).
+MAX_TRACKED_SENDERS = 1024
 
 #: Telemetry asked for on link-up (Hz).
 DEFAULT_TELEMETRY_RATES: Mapping[str, float] = {
@@ -74,7 +85,9 @@ class LinkCounters:
     datagrams: int = 0
     accepted: int = 0
     malformed: int = 0
-    foreign: int = 0
+    foreign_messages: int = 0
+    foreign_senders: int = 0
+    impostor_messages: int = 0
     sent: int = 0
     send_errors: int = 0
     acks_accepted: int = 0
@@ -196,6 +209,8 @@ class AutopilotLink:
         self.last_heartbeat: float | None = None
         self.autopilot_armed = False
         self.last_error = ''
+        self.last_impostor: float | None = None
+        self._foreign_senders: set[tuple[Any, int, int]] = set()
         self._next_heartbeat = start
         self._interval_ids = self._message_ids(settings.telemetry_rates)
 
@@ -244,13 +259,11 @@ class AutopilotLink:
 
     def _accept(self, msg: Any, address: Any, now: float) -> bool:
         kind = msg.get_type()
+        system, component = msg.get_srcSystem(), msg.get_srcComponent()
         target_component = self.spec.target_component
-        if (
-            msg.get_srcSystem() != self.spec.target_system
-            or (target_component != 0 and msg.get_srcComponent() != target_component)
-            or not self.transport.accepts_peer(address)
-        ):
-            self.counters.foreign += 1
+        claims_autopilot = system == self.spec.target_system and target_component in (0, component)
+        if not claims_autopilot or not self.transport.accepts_peer(address):
+            self._count_foreign(address, system, component, claims_autopilot, now)
             return False
         self.transport.adopt_peer(address)
         self.counters.accepted += 1
@@ -261,6 +274,16 @@ class AutopilotLink:
         elif kind == 'COMMAND_ACK' and msg.target_system in (0, self.settings.source_system):
             self.acks.acknowledge(msg.command, msg.result)
         return True
+
+    def _count_foreign(self, address: Any, system: int, component: int, claims_autopilot: bool, now: float) -> None:
+        self.counters.foreign_messages += 1
+        if len(self._foreign_senders) < MAX_TRACKED_SENDERS:
+            self._foreign_senders.add((address, system, component))
+            self.counters.foreign_senders = len(self._foreign_senders)
+        if claims_autopilot:
+            self.counters.impostor_messages += 1
+            self.last_impostor = now
+            self.last_error = f'ignored {system}/{component} at {address}: not the locked autopilot address'
 
     # ----- sending ------------------------------------------------------------------------
     def send(self, message: Any, now: float, ack_key: tuple[int, ...] | None = None) -> bool:
@@ -289,10 +312,10 @@ class AutopilotLink:
             )
         previous = self.state
         if self.last_heartbeat is not None:
-            alive = now - self.last_heartbeat <= self.settings.link_timeout
-            self.state = LinkState.UP if alive else LinkState.DOWN
-        if self.state is LinkState.DOWN and previous is not LinkState.DOWN:
-            self.last_error = f'no heartbeat for {now - self.last_heartbeat:.1f} s'
+            silent_for = now - self.last_heartbeat
+            self.state = LinkState.UP if silent_for <= self.settings.link_timeout else LinkState.DOWN
+            if self.state is LinkState.DOWN and previous is not LinkState.DOWN:
+                self.last_error = f'no heartbeat for {silent_for:.1f} s'
         if self.state is LinkState.UP and previous is not LinkState.UP:
             self._request_intervals(now)
         for item in self.acks.due(now):

@@ -13,7 +13,12 @@ to ENU/FLU through ``ros_messages.odometry_to_msg``). What does change:
   once a position younger than :data:`POSITION_MAX_AGE` has arrived.
   ``repr_offset_q`` is a display rotation and is ignored.
 
-Rejected messages (NaN, zero quaternion, unknown frame) raise :class:`TelemetryError`.
+Rejected messages (NaN, zero quaternion, unknown frame) raise :class:`TelemetryError`,
+and so do implausible ones (:class:`TelemetryLimits`): a position farther than
+``max_position`` from the local origin, a speed above ``max_speed``, an angular rate
+above ``max_angular_rate``, or a quaternion whose norm is off 1 by more than
+:data:`QUATERNION_NORM_TOLERANCE` (an estimator sends unit quaternions; a far-off norm
+is corruption or forgery, not rounding). Such a message never becomes a state.
 
 >>> decoder = TelemetryDecoder()
 >>> msg = mavlink2.MAVLink_odometry_message(0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
@@ -25,6 +30,8 @@ Rejected messages (NaN, zero quaternion, unknown frame) raise :class:`TelemetryE
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -38,6 +45,11 @@ POSITION_MAX_AGE = 0.2
 WORLD_FRAMES = (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_FRD)
 BODY_FRAMES = (mavlink2.MAV_FRAME_BODY_FRD,)
 
+#: Largest | |q| - 1 | of a plausible quaternion: float32 transport rounds a unit
+#: quaternion's norm to ~1e-7 and estimators renormalise every step, so 1 % is only
+#: ever exceeded by a broken or forged message.
+QUATERNION_NORM_TOLERANCE = 0.01
+
 #: Message types the decoder reads.
 STATE_MESSAGES = ('ODOMETRY', 'ATTITUDE_QUATERNION', 'LOCAL_POSITION_NED')
 
@@ -46,7 +58,40 @@ class TelemetryError(ValueError):
     """A telemetry message that must not become a state."""
 
 
-def rotation_from_wxyz(q: list[float] | tuple[float, ...]) -> np.ndarray:
+@dataclass(frozen=True)
+class TelemetryLimits:
+    """Bounds of a plausible autopilot state (world NED / body FRD, SI units).
+
+    The defaults are far outside any flight of a ducted-fan module formation and far
+    inside what a failed or forged estimate reports (kilometres away, supersonic).
+    """
+
+    max_position: float = 1000.0  # m: |p| from the estimator's local origin
+    max_speed: float = 50.0  # m/s: |v|
+    max_angular_rate: float = 35.0  # rad/s: |omega| (2000 deg/s, a gyro's full scale)
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'telemetry limit {name} must be finite and > 0, got {value}')
+
+
+def _bounded(vector: np.ndarray, limit: float, what: str) -> np.ndarray:
+    norm = float(np.linalg.norm(vector))
+    if norm > limit:
+        raise TelemetryError(f'{what} {norm:.3g} is beyond the plausible {limit:g}')
+    return vector
+
+
+def _unit_quaternion(values: list[float], what: str) -> np.ndarray:
+    q = _finite(values, what)
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise TelemetryError(f'{what} has norm {norm:.3g}, not 1')
+    return q
+
+
+def rotation_from_wxyz(q: Sequence[float] | np.ndarray) -> np.ndarray:
     """(3, 3) body FRD -> world NED of a MAVLink quaternion ``[w, x, y, z]``."""
     w, x, y, z = (float(v) for v in q)
     try:
@@ -71,42 +116,51 @@ def _finite(values: list[float], what: str) -> np.ndarray:
 class TelemetryDecoder:
     """Turns one autopilot's state messages into states; keeps the last position."""
 
-    def __init__(self) -> None:
+    def __init__(self, limits: TelemetryLimits | None = None) -> None:
+        self.limits = limits or TelemetryLimits()
         self._position: tuple[float, np.ndarray, np.ndarray] | None = None  # (time s, p (3,), v (3,))
 
     def decode(self, msg: mavlink2.MAVLink_message, now: float) -> RigidBodyState | None:
         """A state from ``msg``, or None when the message only updates the position.
 
         Raises:
-            TelemetryError: the message is not finite or in an unknown frame.
+            TelemetryError: the message is not finite, implausible or in an unknown frame.
         """
         kind = msg.get_type()
         if kind == 'ODOMETRY':
             return self._odometry(msg)
         if kind == 'LOCAL_POSITION_NED':
-            position = _finite([msg.x, msg.y, msg.z], 'LOCAL_POSITION_NED position')
-            velocity = _finite([msg.vx, msg.vy, msg.vz], 'LOCAL_POSITION_NED velocity')
+            position = self._position_of([msg.x, msg.y, msg.z], kind)
+            velocity = self._velocity_of([msg.vx, msg.vy, msg.vz], kind)
             self._position = (now, position, velocity)
             return None
         if kind == 'ATTITUDE_QUATERNION':
-            rotation = rotation_from_wxyz(_finite([msg.q1, msg.q2, msg.q3, msg.q4], 'ATTITUDE_QUATERNION q'))
-            rates = _finite([msg.rollspeed, msg.pitchspeed, msg.yawspeed], 'ATTITUDE_QUATERNION rates')
+            rotation = rotation_from_wxyz(_unit_quaternion([msg.q1, msg.q2, msg.q3, msg.q4], f'{kind} q'))
+            rates = self._rates_of([msg.rollspeed, msg.pitchspeed, msg.yawspeed], kind)
             if self._position is None or now - self._position[0] > POSITION_MAX_AGE:
                 return None
             _, position, velocity = self._position
             return RigidBodyState(position=position, velocity=velocity, rotation=rotation, angular_velocity=rates)
         return None
 
-    @staticmethod
-    def _odometry(msg: mavlink2.MAVLink_message) -> RigidBodyState:
+    def _position_of(self, values: list[float], kind: str) -> np.ndarray:
+        return _bounded(_finite(values, f'{kind} position'), self.limits.max_position, f'{kind} distance (m)')
+
+    def _velocity_of(self, values: list[float], kind: str) -> np.ndarray:
+        return _bounded(_finite(values, f'{kind} velocity'), self.limits.max_speed, f'{kind} speed (m/s)')
+
+    def _rates_of(self, values: list[float], kind: str) -> np.ndarray:
+        return _bounded(_finite(values, f'{kind} rates'), self.limits.max_angular_rate, f'{kind} angular rate (rad/s)')
+
+    def _odometry(self, msg: mavlink2.MAVLink_message) -> RigidBodyState:
         if msg.frame_id not in WORLD_FRAMES:
             raise TelemetryError(f'ODOMETRY frame_id {msg.frame_id} is not MAV_FRAME_LOCAL_NED/LOCAL_FRD')
         if msg.child_frame_id not in BODY_FRAMES + WORLD_FRAMES:
             raise TelemetryError(f'ODOMETRY child_frame_id {msg.child_frame_id} is not BODY_FRD or a local frame')
-        rotation = rotation_from_wxyz(_finite(list(msg.q), 'ODOMETRY q'))
-        position = _finite([msg.x, msg.y, msg.z], 'ODOMETRY position')
-        velocity = _finite([msg.vx, msg.vy, msg.vz], 'ODOMETRY velocity')
-        rates = _finite([msg.rollspeed, msg.pitchspeed, msg.yawspeed], 'ODOMETRY rates')
+        rotation = rotation_from_wxyz(_unit_quaternion(list(msg.q), 'ODOMETRY q'))
+        position = self._position_of([msg.x, msg.y, msg.z], 'ODOMETRY')
+        velocity = self._velocity_of([msg.vx, msg.vy, msg.vz], 'ODOMETRY')  # |v| is the same in either frame
+        rates = self._rates_of([msg.rollspeed, msg.pitchspeed, msg.yawspeed], 'ODOMETRY')
         if msg.child_frame_id in BODY_FRAMES:
             velocity = rotation @ velocity
         return RigidBodyState(position=position, velocity=velocity, rotation=rotation, angular_velocity=rates)

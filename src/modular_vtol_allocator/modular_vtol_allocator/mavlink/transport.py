@@ -3,8 +3,13 @@
 URLs (the pymavlink spellings):
 
 * ``udpin:HOST:PORT`` binds HOST:PORT (PORT 0: any free port, see :attr:`UdpTransport.local_address`)
-  and answers the address the link last accepted a message from its autopilot from;
-  datagrams from others are read (to be counted) but never become the peer.
+  and locks onto the first address (ip, port) the link accepted a message of its
+  autopilot from: from then on only that address is answered and listened to, for the
+  life of the transport. Datagrams from any other address are read (to be counted) but
+  never become the peer, so a sender on another port that claims the autopilot's
+  system id gets nothing and is never heard. An autopilot that comes back on another
+  port (a reboot of a UDP client with an ephemeral port) therefore needs a restart of
+  the link's owner: the safe side, since the old link's loss has sent the failsafe.
 * ``udpout:HOST:PORT`` sends to HOST:PORT from an ephemeral port and reads replies.
 * ``tcp:HOST:PORT`` connects as a client, reconnecting after failures.
 * ``serial:DEVICE[:BAUD]`` (pyserial, imported on use; 57600 baud by default).
@@ -34,6 +39,10 @@ class LinkError(RuntimeError):
 
 class Transport(Protocol):
     datagram: bool
+
+    def accepts_peer(self, address: Any) -> bool: ...
+
+    def adopt_peer(self, address: Any) -> None: ...
 
     def read(self) -> list[tuple[bytes, Any]]: ...
 
@@ -68,12 +77,13 @@ class UdpTransport:
         return host, port
 
     def accepts_peer(self, address: Any) -> bool:
-        """Whether a message from ``address`` may come from the autopilot."""
-        return self.mode == 'udpin' or address == self.peer
+        """Whether a message from ``address`` may come from the peer: the udpout
+        destination, the locked udpin address, or (udpin, not locked yet) anyone."""
+        return address == self.peer or (self.mode == 'udpin' and self.peer is None)
 
     def adopt_peer(self, address: Any) -> None:
-        """Answer ``address`` from now on (udpin only; udpout keeps its destination)."""
-        if self.mode == 'udpin':
+        """udpin: lock onto ``address`` if no peer is locked yet; otherwise nothing changes."""
+        if self.mode == 'udpin' and self.peer is None:
             self.peer = address
 
     def read(self) -> list[tuple[bytes, Any]]:
