@@ -12,7 +12,14 @@ from modular_vtol_model import load_vehicle
 from modular_vtol_model.vehicle import Payload
 from modular_vtol_sim.actuators import ActuatorOptions
 from modular_vtol_sim.disturbances import DisturbanceSet, SinusoidDisturbance, StepDisturbance
-from modular_vtol_sim.dynamics import GroundPlane, Plant, RigidBody, RigidBodyState, rotation_from_euler
+from modular_vtol_sim.dynamics import (
+    DivergenceError,
+    GroundPlane,
+    Plant,
+    RigidBody,
+    RigidBodyState,
+    rotation_from_euler,
+)
 
 #: solve_ivp reference tolerances (issue 5: rtol 1e-10).
 REFERENCE_RTOL = 1e-10
@@ -25,6 +32,9 @@ CONSERVATION_TOLERANCE = 1e-8
 ONE_STEP_TOLERANCE = 1e-13
 #: Hover drift allowed over 10 s (m): the hover command cancels gravity to round-off.
 HOVER_DRIFT_TOLERANCE = 1e-6
+#: The step against the textbook RKMK4 below: the same method, so only round-off, which
+#: grows along a tumbling trajectory (a few 1e-13 after thousands of steps).
+SAME_METHOD_TOLERANCE = 1e-12
 
 #: A full, non-diagonal inertia (kg m^2) and mass (kg) for the rigid-body tests.
 INERTIA = np.array([[0.9, 0.05, -0.03], [0.05, 1.2, 0.08], [-0.03, 0.08, 1.7]])
@@ -53,6 +63,76 @@ def _reference(y0, t0, t1, force, torque, disturbance, inertia):
     sol = solve_ivp(rhs, (t0, t1), y0, method='DOP853', rtol=REFERENCE_RTOL, atol=REFERENCE_ATOL)
     assert sol.success
     return sol.y[:, -1]
+
+
+def _textbook_rkmk4_step(y, t, dt, force, torque, disturbance, inertia):
+    """One RKMK4 step of eq. (9) on ``y = [p, v, R (9), omega]`` in body FRD with the full J.
+
+    The classical RK4 tableau on ``(p, v, theta, omega)`` with ``R = R_k exp(skew(theta))``
+    and ``theta_dot = omega + 1/2 theta x omega + 1/12 theta x (theta x omega)``; the
+    exponential map is scipy's, no principal axes.
+    """
+    rot_k = y[6:15].reshape(3, 3)
+    inv_j = np.linalg.inv(inertia)
+
+    def rates(time, x):
+        v, theta, w = x[3:6], x[6:9], x[9:12]
+        d = np.array(disturbance(time))
+        dv = GRAVITY * np.array([0.0, 0.0, 1.0]) + (rot_k @ Rotation.from_rotvec(theta).as_matrix() @ force + d[:3]) / MASS
+        dtheta = w + 0.5 * np.cross(theta, w) + np.cross(theta, np.cross(theta, w)) / 12.0
+        dw = inv_j @ (torque + d[3:] - np.cross(w, inertia @ w))
+        return np.concatenate([v, dv, dtheta, dw])
+
+    x = np.concatenate([y[0:6], np.zeros(3), y[15:18]])
+    k1 = rates(t, x)
+    k2 = rates(t + dt / 2, x + dt / 2 * k1)
+    k3 = rates(t + dt / 2, x + dt / 2 * k2)
+    k4 = rates(t + dt, x + dt * k3)
+    x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    rot = rot_k @ Rotation.from_rotvec(x[6:9]).as_matrix()
+    return np.concatenate([x[0:6], rot.ravel(), x[9:12]])
+
+
+@pytest.mark.parametrize('inertia', [INERTIA, np.diag(np.diag(INERTIA))], ids=['full', 'principal'])
+@pytest.mark.parametrize('dt', [1e-3, 2e-2], ids=['small-angle-series', 'rodrigues'])
+def test_step_is_the_textbook_rkmk4_to_round_off_while_tumbling(inertia, dt):
+    disturbances = DisturbanceSet(
+        [SinusoidDisturbance(force=(1.5, -0.8, 2.0), torque=(0.3, -0.2, 0.25), frequency=1.3, phase=0.3)]
+    )
+    state = RigidBodyState(
+        position=np.array([0.5, -0.2, -3.0]),
+        velocity=np.array([0.3, -0.1, 0.2]),
+        rotation=rotation_from_euler(0.2, -0.3, 1.0),
+        angular_velocity=np.array([3.0, -4.0, 5.5]),  # |omega| dt: below the series bound at 1 ms, above at 20 ms
+    )
+    body = RigidBody(MASS, inertia, GRAVITY, state)
+    y = np.concatenate([state.position, state.velocity, state.rotation.ravel(), state.angular_velocity])
+    force, torque = np.array([0.8, -0.5, -MASS * GRAVITY]), np.array([0.05, -0.1, 0.08])
+    steps = round(2.0 / dt)
+    for k in range(steps):
+        body.step((*force, *torque), disturbances.evaluate, k * dt, dt)
+        y = _textbook_rkmk4_step(y, k * dt, dt, force, torque, disturbances.evaluate, inertia)
+    s = body.state()
+    for name, ours, expected in [('position', s.position, y[0:3]), ('velocity', s.velocity, y[3:6]),
+                                 ('rotation', s.rotation.ravel(), y[6:15]), ('omega', s.angular_velocity, y[15:18])]:
+        np.testing.assert_allclose(ours, expected, rtol=0, atol=SAME_METHOD_TOLERANCE, err_msg=name)
+    # it tumbled: omega turned in the body frame
+    assert np.linalg.norm(s.angular_velocity - state.angular_velocity) > 0.5
+
+
+def test_step_takes_any_sequence_of_numbers_and_keeps_the_state_on_divergence():
+    body = RigidBody(MASS, INERTIA, GRAVITY, RigidBodyState(angular_velocity=np.array([0.2, -0.1, 0.3])))
+    reference = RigidBody(MASS, INERTIA, GRAVITY, RigidBodyState(angular_velocity=np.array([0.2, -0.1, 0.3])))
+    body.step([0, 0, -40, 1, 0, 0], None, 0.0, 0.01)  # a list of ints
+    reference.step((0.0, 0.0, -40.0, 1.0, 0.0, 0.0), None, 0.0, 0.01)
+    np.testing.assert_array_equal(body.state().rotation, reference.state().rotation)
+    np.testing.assert_array_equal(body.state().velocity, reference.state().velocity)
+    before = body.state()
+    with pytest.raises(DivergenceError):
+        body.step(np.array([0.0, 0.0, math.nan, 0.0, 0.0, 0.0]), None, 0.01, 0.01)
+    after = body.state()
+    for field in ('position', 'velocity', 'rotation', 'angular_velocity'):
+        np.testing.assert_array_equal(getattr(after, field), getattr(before, field))
 
 
 @pytest.mark.parametrize('inertia', [INERTIA, np.diag(np.diag(INERTIA))], ids=['full', 'principal'])

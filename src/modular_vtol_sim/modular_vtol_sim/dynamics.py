@@ -17,9 +17,12 @@ RK4 tableau is applied to ``(p, v, theta, omega)`` and ``R_{k+1} = R_k exp(theta
 stays on SO(3) to round-off (no renormalisation) and the step is fourth-order accurate.
 ``dexp^-1`` is truncated after the second bracket, enough for order 4.
 
-The step is written out on Python floats: for 3-vectors a CPython float expression is
-several times faster than a NumPy call. Euler's equation is integrated in the principal
-axes of J_m (diagonal there), converted at the boundary (see :class:`RigidBody`).
+The step is one numba kernel, :func:`rkmk4_step`, compiled when this module is first
+imported (explicit signature, cached beside the module; ``scripts/setup-venv`` imports
+it once). It is written in vector form: one function of eq. (9), :func:`eq9_rates`,
+evaluated per stage, and one exponential map and one ``dexp^-1`` shared by every stage.
+Euler's equation is integrated in the principal axes of J_m (diagonal there), converted
+at the boundary (see :class:`RigidBody`).
 
 >>> import numpy as np
 >>> body = RigidBody(mass=2.0, inertia=np.diag([0.1, 0.1, 0.2]), gravity=9.81)
@@ -35,6 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_model.state import RigidBodyState
@@ -55,8 +59,10 @@ SMALL_ANGLE_SQUARED = 1e-4
 #: positions, far below any physical product of inertia.
 PRINCIPAL_AXIS_TOLERANCE = 1e-12
 
+#: A wrench ``[force (N); torque (N m)]``, 6 floats (frames as documented where used).
+Wrench = tuple[float, float, float, float, float, float]
 #: A function of time (s) giving the disturbance ``(f_d world NED (N) x3, tau_d body FRD (N m) x3)``.
-DisturbanceFunction = Callable[[float], tuple[float, float, float, float, float, float]]
+DisturbanceFunction = Callable[[float], Wrench]
 
 
 class DivergenceError(ArithmeticError):
@@ -78,9 +84,207 @@ def rotation_from_euler(roll: float, pitch: float, yaw: float) -> NDArray[np.flo
 
 
 _NO_DISTURBANCE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-_TWELFTH = 1.0 / 12.0
-# Taylor coefficients of sin(a)/a = 1 - a^2/6 + a^4/120 and (1 - cos a)/a^2 = 1/2 - a^2/24 + a^4/720.
-_SIXTH, _S5, _C4, _C6 = 1.0 / 6.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 720.0
+
+#: A 3-vector inside the kernel. Vectors are tuples of floats and matrices tuples of
+#: rows there: numba keeps tuples in registers, where every 3-element array would be a
+#: heap allocation (about sixty per step, costing more than the arithmetic).
+Vector = tuple[float, float, float]
+#: A 3x3 matrix as its three rows.
+Matrix = tuple[Vector, Vector, Vector]
+#: The RKMK4 state ``(p, v, theta, omega)`` of eq. (9) (see :func:`eq9_rates`), or its rate.
+StageState = tuple[Vector, Vector, Vector, Vector]
+#: ``(diagonal of J_m in the principal axes (kg m^2), M_m (kg), g (m/s^2))``.
+BodyConstants = tuple[Vector, float, float]
+
+
+@njit(cache=True)
+def _add_scaled(x: Vector, scale: float, y: Vector) -> Vector:
+    """``x + scale y`` for two 3-vectors in the same frame."""
+    return (x[0] + scale * y[0], x[1] + scale * y[1], x[2] + scale * y[2])
+
+
+@njit(cache=True)
+def _cross(a: Vector, b: Vector) -> Vector:
+    """``a x b = skew(a) b`` for two 3-vectors in the same frame."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
+def _apply(matrix: Matrix, x: Vector) -> Vector:
+    """``matrix x``: x in the matrix's source frame, the result in its target frame."""
+    return (
+        matrix[0][0] * x[0] + matrix[0][1] * x[1] + matrix[0][2] * x[2],
+        matrix[1][0] * x[0] + matrix[1][1] * x[1] + matrix[1][2] * x[2],
+        matrix[2][0] * x[0] + matrix[2][1] * x[1] + matrix[2][2] * x[2],
+    )
+
+
+@njit(cache=True)
+def _product(a: Matrix, b: Matrix) -> Matrix:
+    """``a b`` (rows)."""
+    columns = ((b[0][0], b[1][0], b[2][0]), (b[0][1], b[1][1], b[2][1]), (b[0][2], b[1][2], b[2][2]))
+    return (_apply(columns, a[0]), _apply(columns, a[1]), _apply(columns, a[2]))
+
+
+@njit(cache=True)
+def _rows(matrix: NDArray[np.float64], offset: int) -> Matrix:
+    """The 3x3 matrix stored row-major in ``matrix`` (any shape, C order) from flat index ``offset``."""
+    flat = matrix.ravel()
+    return (
+        (flat[offset], flat[offset + 1], flat[offset + 2]),
+        (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
+        (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
+    )
+
+
+@njit(cache=True)
+def _store(array: NDArray[np.float64], offset: int, x: Vector) -> None:
+    """Write ``x`` into ``array[offset:offset + 3]``."""
+    for i in range(3):
+        array[offset + i] = x[i]
+
+
+@njit(cache=True)
+def _is_finite(x: Vector) -> bool:
+    """Whether no entry is NaN or +-Inf (the sum also overflows only past 1e308: divergence too)."""
+    return math.isfinite(x[0] + x[1] + x[2])
+
+
+@njit(cache=True)
+def exp_so3(theta: Vector) -> Matrix:
+    """``exp(skew(theta))``: the rotation by the rotation vector ``theta`` (rad), as rows.
+
+    The attitude of eq. (9) over a step is ``R(t) = R_k exp(skew(theta(t)))``: theta is
+    in the body frame (principal axes) at t_k, and the result maps the body frame at t
+    into the body frame at t_k. Rodrigues' formula ``I + s K + c K^2``, ``K = skew(theta)``,
+    ``s = sin(a)/a``, ``c = (1 - cos a)/a^2``, ``a = |theta|``; below
+    :data:`SMALL_ANGLE_SQUARED` the Taylor series of s and c to a^4.
+    """
+    x, y, z = theta
+    angle_squared = x * x + y * y + z * z
+    if angle_squared < SMALL_ANGLE_SQUARED:
+        s = 1.0 - angle_squared * (1.0 / 6.0 - angle_squared / 120.0)
+        c = 0.5 - angle_squared * (1.0 / 24.0 - angle_squared / 720.0)
+    else:
+        angle = math.sqrt(angle_squared)
+        s = math.sin(angle) / angle
+        c = (1.0 - math.cos(angle)) / angle_squared
+    return (  # K^2 = theta theta^T - a^2 I
+        (1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y),
+        (c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x),
+        (c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)),
+    )
+
+
+@njit(cache=True)
+def dexp_inverse(theta: Vector, omega: Vector) -> Vector:
+    """``theta_dot = dexp^-1_{-theta}(omega)`` (rad/s): eq. (9)'s ``R_dot = R skew(omega)`` for theta.
+
+    With ``R = R_k exp(skew(theta))``, the body angular velocity ``omega`` (rad/s) and
+    ``theta`` (rad) are both in the body frame (principal axes). The series is cut after
+    the second bracket, ``omega + 1/2 theta x omega + 1/12 theta x (theta x omega)``: the
+    next term is O(|theta|^4 |omega|) = O(dt^4), beyond what fourth order needs.
+    """
+    theta_x_omega = _cross(theta, omega)
+    return _add_scaled(_add_scaled(omega, 0.5, theta_x_omega), 1.0 / 12.0, _cross(theta, theta_x_omega))
+
+
+@njit(cache=True)
+def eq9_rates(
+    stage: StageState, rotation: Matrix, force: Vector, load: tuple[Vector, Vector], constants: BodyConstants
+) -> StageState:
+    """Eq. (9) as the rate of the RKMK4 state ``(p, v, theta, omega)`` at one stage.
+
+    ``p`` (m) and ``v`` (m/s) are world NED; ``theta`` (rad), the rotation since t_k
+    (see :func:`exp_so3`), and ``omega`` (rad/s) are in the body principal axes.
+    ``rotation`` is ``R_k`` (principal axes -> world NED) and ``force`` f_c (N,
+    principal axes), both held over the step; ``load`` is ``(f_d (N, world NED),
+    tau_c + tau_d (N m, principal axes))`` at the stage time. Returns
+    ``(v, v_dot, theta_dot, omega_dot)``::
+
+        v_dot     = g e3 + (R_k exp(skew(theta)) f_c + f_d) / M_m
+        theta_dot = dexp^-1_{-theta}(omega)
+        omega_dot = J_m^-1 (tau - omega x J_m omega)        J_m diagonal here
+    """
+    _, velocity, theta, omega = stage
+    disturbance_force, torque = load
+    (jx, jy, jz), mass, gravity = constants
+    total_force = _add_scaled(_apply(rotation, _apply(exp_so3(theta), force)), 1.0, disturbance_force)
+    acceleration = (total_force[0] / mass, total_force[1] / mass, total_force[2] / mass + gravity)
+    gyroscopic = _cross(omega, (jx * omega[0], jy * omega[1], jz * omega[2]))
+    angular_acceleration = ((torque[0] - gyroscopic[0]) / jx, (torque[1] - gyroscopic[1]) / jy,
+                            (torque[2] - gyroscopic[2]) / jz)  # fmt: skip
+    return velocity, acceleration, dexp_inverse(theta, omega), angular_acceleration
+
+
+@njit(cache=True)
+def _advance(stage: StageState, h: float, rate: StageState) -> StageState:
+    """``stage + h rate``, part by part."""
+    return (
+        _add_scaled(stage[0], h, rate[0]),
+        _add_scaled(stage[1], h, rate[1]),
+        _add_scaled(stage[2], h, rate[2]),
+        _add_scaled(stage[3], h, rate[3]),
+    )
+
+
+@njit(
+    'boolean(float64[::1], UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6),'
+    ' float64[:, ::1], UniTuple(float64, 3), float64, float64, float64)',
+    cache=True,
+)
+def rkmk4_step(
+    state: NDArray[np.float64],
+    wrench: Wrench,
+    disturbance_start: Wrench,
+    disturbance_middle: Wrench,
+    disturbance_end: Wrench,
+    body_to_principal: NDArray[np.float64],
+    inertia_moments: Vector,
+    mass: float,
+    gravity: float,
+    dt: float,
+) -> bool:
+    """One RKMK4 step of eq. (9) over ``dt`` (s), in place on ``state``.
+
+    ``state`` (18,) is ``[p (m); v (m/s)]`` world NED, ``R`` (principal axes -> world
+    NED, row-major) and ``omega`` (rad/s, principal axes). ``wrench`` is ``[f_c; tau_c]``
+    (N, N m, body FRD), held over the step; the three disturbances ``[f_d (N, world NED);
+    tau_d (N m, body FRD)]`` are those at t, t + dt/2 and t + dt. ``body_to_principal``
+    is Q^T, (3, 3); ``inertia_moments`` the diagonal of J_m in the principal axes.
+
+    The classical RK4 tableau on ``(p, v, theta, omega)`` from ``theta = 0``, then
+    ``R_{k+1} = R_k exp(skew(theta_{k+1}))``. Returns False, leaving ``state`` untouched,
+    if the new state is not finite.
+    """
+    to_principal = _rows(body_to_principal, 0)
+    rotation = _rows(state, 6)
+    force = _apply(to_principal, wrench[0:3])
+
+    def load(disturbance: Wrench) -> tuple[Vector, Vector]:
+        """(f_d world NED, tau_c + tau_d principal axes) at one stage time."""
+        return disturbance[0:3], _apply(to_principal, _add_scaled(wrench[3:6], 1.0, disturbance[3:6]))
+
+    load_start, load_middle, load_end = load(disturbance_start), load(disturbance_middle), load(disturbance_end)
+    constants = (inertia_moments, mass, gravity)
+    start = ((state[0], state[1], state[2]), (state[3], state[4], state[5]), (0.0, 0.0, 0.0),
+             (state[15], state[16], state[17]))  # fmt: skip
+    k1 = eq9_rates(start, rotation, force, load_start, constants)
+    k2 = eq9_rates(_advance(start, 0.5 * dt, k1), rotation, force, load_middle, constants)
+    k3 = eq9_rates(_advance(start, 0.5 * dt, k2), rotation, force, load_middle, constants)
+    k4 = eq9_rates(_advance(start, dt, k3), rotation, force, load_end, constants)
+    # y_{k+1} = y_k + dt/6 k1 + dt/3 k2 + dt/3 k3 + dt/6 k4
+    partial = _advance(_advance(start, dt / 6.0, k1), dt / 3.0, k2)
+    position, velocity, theta, omega = _advance(_advance(partial, dt / 3.0, k3), dt / 6.0, k4)
+    if not (_is_finite(position) and _is_finite(velocity) and _is_finite(theta) and _is_finite(omega)):
+        return False
+    new_rotation = _product(rotation, exp_so3(theta))
+    _store(state, 0, position)
+    _store(state, 3, velocity)
+    for row in range(3):
+        _store(state, 6 + 3 * row, new_rotation[row])
+    _store(state, 15, omega)
+    return True
 
 
 class RigidBody:
@@ -125,10 +329,11 @@ class RigidBody:
                 axes[:, 2] = -axes[:, 2]
         #: Q, (3, 3) principal axes as columns in body FRD; None when J_m is diagonal.
         self.principal_axes = axes
-        self._axes_t = None if axes is None else tuple(float(v) for v in axes.T.ravel())  # Q^T row-major
-        jx, jy, jz = (float(m) for m in moments)
-        self._euler = (1.0 / jx, 1.0 / jy, 1.0 / jz, (jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz)
-        self._x: tuple[float, ...] = ()
+        # Q^T for the kernel (the identity when J_m is diagonal: it then changes nothing, exactly).
+        self._body_to_principal = np.ascontiguousarray(np.eye(3) if axes is None else axes.T)
+        self._inertia_moments: Vector = (float(moments[0]), float(moments[1]), float(moments[2]))
+        #: [p; v; R_p row-major; omega_p], (18,): see :func:`rkmk4_step`.
+        self._x = np.zeros(18)
         self.set_state(state or RigidBodyState())
 
     # ----- state --------------------------------------------------------------------
@@ -153,11 +358,11 @@ class RigidBody:
         rot = u @ vt
         if self.principal_axes is not None:
             rot, w = rot @ self.principal_axes, self.principal_axes.T @ w
-        self._x = tuple(float(c) for c in np.concatenate([p, v, rot.ravel(), w]))
+        self._x = np.concatenate([p, v, rot.ravel(), w])
 
     def state(self) -> RigidBodyState:
         """A copy of the current state (body FRD, world NED)."""
-        x = np.array(self._x)
+        x = self._x.copy()
         rot, w = x[6:15].reshape(3, 3), x[15:18]
         if self.principal_axes is not None:
             rot, w = rot @ self.principal_axes.T, self.principal_axes @ w
@@ -187,178 +392,14 @@ class RigidBody:
         Raises:
             DivergenceError: the new state is not finite (the old one is kept).
         """
-        (px, py, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22, wx, wy, wz) = self._x
-        ix, iy, iz, ex, ey, ez = self._euler
-        fx, fy, fz, tcx, tcy, tcz = wrench
         if disturbance is None:
-            d1 = d2 = d4 = _NO_DISTURBANCE
-            q1x, q1y, q1z = tcx, tcy, tcz
-            q2x, q2y, q2z = q1x, q1y, q1z
-            q4x, q4y, q4z = q1x, q1y, q1z
+            start = middle = end = _NO_DISTURBANCE
         else:
-            d1 = disturbance(t)
-            d2 = disturbance(t + 0.5 * dt)
-            d4 = disturbance(t + dt)
-            q1x, q1y, q1z = tcx + d1[3], tcy + d1[4], tcz + d1[5]
-            q2x, q2y, q2z = tcx + d2[3], tcy + d2[4], tcz + d2[5]
-            q4x, q4y, q4z = tcx + d4[3], tcy + d4[4], tcz + d4[5]
-        if self._axes_t is not None:  # body FRD -> principal axes: Q^T x
-            a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._axes_t
-            fx, fy, fz = a00 * fx + a01 * fy + a02 * fz, a10 * fx + a11 * fy + a12 * fz, a20 * fx + a21 * fy + a22 * fz
-            q1x, q1y, q1z = (a00 * q1x + a01 * q1y + a02 * q1z, a10 * q1x + a11 * q1y + a12 * q1z,
-                             a20 * q1x + a21 * q1y + a22 * q1z)
-            q2x, q2y, q2z = (a00 * q2x + a01 * q2y + a02 * q2z, a10 * q2x + a11 * q2y + a12 * q2z,
-                             a20 * q2x + a21 * q2y + a22 * q2z)
-            q4x, q4y, q4z = (a00 * q4x + a01 * q4y + a02 * q4z, a10 * q4x + a11 * q4y + a12 * q4z,
-                             a20 * q4x + a21 * q4y + a22 * q4z)  # fmt: skip
-        h = dt
-        hh = 0.5 * dt
-        try:
-            # Written out in full (no helper calls: this is the hot loop of every run).
-            # Per stage: Euler's equation in principal axes,
-            #   omega_dot_x = tau_x / J_x + (J_y - J_z) / J_x omega_y omega_z  (and cyclic);
-            # the rotation-vector kinematics of R = R_k exp(skew(theta)) truncated for RKMK4,
-            #   theta_dot = omega + 1/2 theta x omega + 1/12 theta x (theta x omega);
-            # and the stage force b_i = exp(skew(theta_i)) f_c by Rodrigues' formula
-            # (series below SMALL_ANGLE_SQUARED), rotated by R_k further down.
-            # stage 1 (theta = 0, theta_dot = omega)
-            a1x = q1x * ix + ex * wy * wz
-            a1y = q1y * iy + ey * wz * wx
-            a1z = q1z * iz + ez * wx * wy
-            # stage 2
-            w2x, w2y, w2z = wx + hh * a1x, wy + hh * a1y, wz + hh * a1z
-            t2x, t2y, t2z = hh * wx, hh * wy, hh * wz
-            cx = t2y * w2z - t2z * w2y
-            cy = t2z * w2x - t2x * w2z
-            cz = t2x * w2y - t2y * w2x
-            k2x = w2x + 0.5 * cx + (t2y * cz - t2z * cy) * _TWELFTH
-            k2y = w2y + 0.5 * cy + (t2z * cx - t2x * cz) * _TWELFTH
-            k2z = w2z + 0.5 * cz + (t2x * cy - t2y * cx) * _TWELFTH
-            a2x = q2x * ix + ex * w2y * w2z
-            a2y = q2y * iy + ey * w2z * w2x
-            a2z = q2z * iz + ez * w2x * w2y
-            a2 = t2x * t2x + t2y * t2y + t2z * t2z
-            if a2 < SMALL_ANGLE_SQUARED:
-                s = 1.0 - a2 * (_SIXTH - a2 * _S5)
-                c = 0.5 - a2 * (_C4 - a2 * _C6)
-            else:
-                a = math.sqrt(a2)
-                s = math.sin(a) / a
-                c = (1.0 - math.cos(a)) / a2
-            cx = t2y * fz - t2z * fy
-            cy = t2z * fx - t2x * fz
-            cz = t2x * fy - t2y * fx
-            b2x = fx + s * cx + c * (t2y * cz - t2z * cy)
-            b2y = fy + s * cy + c * (t2z * cx - t2x * cz)
-            b2z = fz + s * cz + c * (t2x * cy - t2y * cx)
-            # stage 3
-            w3x, w3y, w3z = wx + hh * a2x, wy + hh * a2y, wz + hh * a2z
-            t3x, t3y, t3z = hh * k2x, hh * k2y, hh * k2z
-            cx = t3y * w3z - t3z * w3y
-            cy = t3z * w3x - t3x * w3z
-            cz = t3x * w3y - t3y * w3x
-            k3x = w3x + 0.5 * cx + (t3y * cz - t3z * cy) * _TWELFTH
-            k3y = w3y + 0.5 * cy + (t3z * cx - t3x * cz) * _TWELFTH
-            k3z = w3z + 0.5 * cz + (t3x * cy - t3y * cx) * _TWELFTH
-            a3x = q2x * ix + ex * w3y * w3z
-            a3y = q2y * iy + ey * w3z * w3x
-            a3z = q2z * iz + ez * w3x * w3y
-            a2 = t3x * t3x + t3y * t3y + t3z * t3z
-            if a2 < SMALL_ANGLE_SQUARED:
-                s = 1.0 - a2 * (_SIXTH - a2 * _S5)
-                c = 0.5 - a2 * (_C4 - a2 * _C6)
-            else:
-                a = math.sqrt(a2)
-                s = math.sin(a) / a
-                c = (1.0 - math.cos(a)) / a2
-            cx = t3y * fz - t3z * fy
-            cy = t3z * fx - t3x * fz
-            cz = t3x * fy - t3y * fx
-            b3x = fx + s * cx + c * (t3y * cz - t3z * cy)
-            b3y = fy + s * cy + c * (t3z * cx - t3x * cz)
-            b3z = fz + s * cz + c * (t3x * cy - t3y * cx)
-            # stage 4
-            w4x, w4y, w4z = wx + h * a3x, wy + h * a3y, wz + h * a3z
-            t4x, t4y, t4z = h * k3x, h * k3y, h * k3z
-            cx = t4y * w4z - t4z * w4y
-            cy = t4z * w4x - t4x * w4z
-            cz = t4x * w4y - t4y * w4x
-            k4x = w4x + 0.5 * cx + (t4y * cz - t4z * cy) * _TWELFTH
-            k4y = w4y + 0.5 * cy + (t4z * cx - t4x * cz) * _TWELFTH
-            k4z = w4z + 0.5 * cz + (t4x * cy - t4y * cx) * _TWELFTH
-            a4x = q4x * ix + ex * w4y * w4z
-            a4y = q4y * iy + ey * w4z * w4x
-            a4z = q4z * iz + ez * w4x * w4y
-            a2 = t4x * t4x + t4y * t4y + t4z * t4z
-            if a2 < SMALL_ANGLE_SQUARED:
-                s = 1.0 - a2 * (_SIXTH - a2 * _S5)
-                c = 0.5 - a2 * (_C4 - a2 * _C6)
-            else:
-                a = math.sqrt(a2)
-                s = math.sin(a) / a
-                c = (1.0 - math.cos(a)) / a2
-            cx = t4y * fz - t4z * fy
-            cy = t4z * fx - t4x * fz
-            cz = t4x * fy - t4y * fx
-            b4x = fx + s * cx + c * (t4y * cz - t4z * cy)
-            b4y = fy + s * cy + c * (t4z * cx - t4x * cz)
-            b4z = fz + s * cz + c * (t4x * cy - t4y * cx)
-
-            h6 = h / 6.0
-            nwx = wx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
-            nwy = wy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
-            nwz = wz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
-            thx = h6 * (wx + 2.0 * (k2x + k3x) + k4x)
-            thy = h6 * (wy + 2.0 * (k2y + k3y) + k4y)
-            thz = h6 * (wz + 2.0 * (k2z + k3z) + k4z)
-
-            # Translation: a_i = g e3 + (R_k b_i + f_d,i) / M, linear in R_k, so the
-            # stage sums are rotated once. v: (a1 + 2 a2 + 2 a3 + a4) h/6;
-            # p: h v_k + h^2/6 (a1 + a2 + a3).
-            inv_m = 1.0 / self.mass
-            g = self.gravity
-            svx, svy, svz = fx + 2.0 * (b2x + b3x) + b4x, fy + 2.0 * (b2y + b3y) + b4y, fz + 2.0 * (b2z + b3z) + b4z
-            spx, spy, spz = fx + b2x + b3x, fy + b2y + b3y, fz + b2z + b3z
-            dvx = (r00 * svx + r01 * svy + r02 * svz + d1[0] + 4.0 * d2[0] + d4[0]) * inv_m
-            dvy = (r10 * svx + r11 * svy + r12 * svz + d1[1] + 4.0 * d2[1] + d4[1]) * inv_m
-            dvz = (r20 * svx + r21 * svy + r22 * svz + d1[2] + 4.0 * d2[2] + d4[2]) * inv_m + 6.0 * g
-            dpx = (r00 * spx + r01 * spy + r02 * spz + d1[0] + 2.0 * d2[0]) * inv_m
-            dpy = (r10 * spx + r11 * spy + r12 * spz + d1[1] + 2.0 * d2[1]) * inv_m
-            dpz = (r20 * spx + r21 * spy + r22 * spz + d1[2] + 2.0 * d2[2]) * inv_m + 3.0 * g
-            hh6 = h * h6
-            npx, npy, npz = px + h * vx + hh6 * dpx, py + h * vy + hh6 * dpy, pz + h * vz + hh6 * dpz
-            nvx, nvy, nvz = vx + h6 * dvx, vy + h6 * dvy, vz + h6 * dvz
-
-            # R_{k+1} = R_k exp(skew(theta)), E = I + s K + c K^2.
-            a2 = thx * thx + thy * thy + thz * thz
-            if a2 < SMALL_ANGLE_SQUARED:
-                s = 1.0 - a2 * (_SIXTH - a2 * _S5)
-                c = 0.5 - a2 * (_C4 - a2 * _C6)
-            else:
-                a = math.sqrt(a2)
-                s = math.sin(a) / a
-                c = (1.0 - math.cos(a)) / a2
-        except (ValueError, OverflowError) as exc:
-            raise DivergenceError(f'state diverged at t = {t:.6g} s: {exc}') from None
-        sx, sy, sz = s * thx, s * thy, s * thz
-        cxy, cxz, cyz = c * thx * thy, c * thx * thz, c * thy * thz
-        e00 = 1.0 - c * (thy * thy + thz * thz)
-        e11 = 1.0 - c * (thx * thx + thz * thz)
-        e22 = 1.0 - c * (thx * thx + thy * thy)
-        e01, e10 = cxy - sz, cxy + sz
-        e02, e20 = cxz + sy, cxz - sy
-        e12, e21 = cyz - sx, cyz + sx
-        new = (
-            npx, npy, npz, nvx, nvy, nvz,
-            r00 * e00 + r01 * e10 + r02 * e20, r00 * e01 + r01 * e11 + r02 * e21, r00 * e02 + r01 * e12 + r02 * e22,
-            r10 * e00 + r11 * e10 + r12 * e20, r10 * e01 + r11 * e11 + r12 * e21, r10 * e02 + r11 * e12 + r12 * e22,
-            r20 * e00 + r21 * e10 + r22 * e20, r20 * e01 + r21 * e11 + r22 * e21, r20 * e02 + r21 * e12 + r22 * e22,
-            nwx, nwy, nwz,
-        )  # fmt: skip
-        check = npx + npy + npz + nvx + nvy + nvz + nwx + nwy + nwz + a2
-        if check - check != 0.0:  # NaN or Inf anywhere above
+            start, middle, end = disturbance(t), disturbance(t + 0.5 * dt), disturbance(t + dt)
+        fx, fy, fz, tx, ty, tz = wrench  # any sequence of 6 numbers; the kernel takes a tuple
+        constants = (self._body_to_principal, self._inertia_moments, self.mass, self.gravity)
+        if not rkmk4_step(self._x, (fx, fy, fz, tx, ty, tz), start, middle, end, *constants, dt):
             raise DivergenceError(f'state diverged at t = {t:.6g} s (non-finite)')
-        self._x = new
 
     def rest_on_ground(self, ground_z: float) -> bool:
         """Keep the centre of mass at or above the plane ``z = ground_z`` (NED, m).
@@ -371,7 +412,10 @@ class RigidBody:
         x = self._x
         if x[2] < ground_z:
             return False
-        self._x = (x[0], x[1], ground_z, 0.0, 0.0, min(x[5], 0.0)) + x[6:15] + (0.0, 0.0, 0.0)
+        x[2] = ground_z
+        x[3:5] = 0.0
+        x[5] = min(x[5], 0.0)
+        x[15:18] = 0.0
         return True
 
 
