@@ -123,5 +123,38 @@ def test_installed_command_reports_user_error_without_traceback(tmp_path):
     assert result.returncode == 2
     assert 'Traceback' not in result.stderr
     assert result.stderr.strip().splitlines() == [
-        f'modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: expected \',\' or \']\', but got \'<stream end>\''
+        f'modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: did not find expected \',\' or \']\''
     ]
+
+
+def test_beyond_the_exact_set_limit_analyze_reports_lp_answers_and_refuses_geometry(capsys, tmp_path):
+    from modular_vtol_model.attainable import MAX_EXACT_SET_MODULES
+
+    n = MAX_EXACT_SET_MODULES + 1
+    ring = tmp_path / 'ring.yaml'
+    assert run_cli(capsys, 'generate', 'ring', '--modules', n, '--radius', 10.0, '-o', ring)[0] == 0
+    status, out, _ = run_cli(capsys, 'analyze', ring, '--json')
+    report = json.loads(out)
+    assert status == 0 and report['exact_sets'] is False and report['hover']['feasible'] is True
+    assert report['n_modules'] == n and report['torque_set']['n_facets'] is None
+    status, out, _ = run_cli(capsys, 'analyze', ring)
+    assert status == 0 and f'not computed beyond {MAX_EXACT_SET_MODULES} modules' in out
+    refused = {'--plots': ['analyze', ring, '--plots', tmp_path / 'plots'], '--failures': ['analyze', ring, '--failures'],
+               'compare': ['compare', ring, '--figure', tmp_path / 'c.png']}
+    for what, argv in refused.items():
+        status, out, err = run_cli(capsys, *argv)
+        assert status == 2 and out == ''
+        assert err.splitlines() == [f'modular-vtol {argv[0]}: error: {ring}: {what} needs the exact attainable sets, '
+                                    f'computed for at most {MAX_EXACT_SET_MODULES} modules; this vehicle has {n}']
+    assert not (tmp_path / 'plots').exists() and not (tmp_path / 'c.png').exists()
+
+
+def test_duplicate_key_exits_2_naming_key_and_lines(capsys, tmp_path):
+    path = tmp_path / 'dup.yaml'
+    text = (VEHICLES / 'planar3.yaml').read_text().replace('  k_lift: 0.204', '  k_lift: 0.204\n  k_lift: 2.04')
+    path.write_text(text)
+    status, out, err = run_cli(capsys, 'analyze', path, '--json')
+    line = next(k for k, row in enumerate(text.splitlines(), 1) if row.startswith('  k_lift: 2.04'))
+    assert status == 2 and out == ''
+    assert err.splitlines() == [f"modular-vtol analyze: error: {path}: <yaml>: invalid YAML at line {line}, "
+                                f"column 3: duplicate key 'k_lift' (first at line {line - 1})"]

@@ -94,6 +94,35 @@ BAD_CASES = {
     'non-positive payload': (_with('payload', {'mass': 0.0}), 'payload.mass', 'must be > 0'),
     'asymmetric inertia': (_with('module.inertia', [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]), 'module.inertia',
                            'symmetric'),
+    # bounds: each just outside its documented range
+    'huge radius': (_with('modules.0.r', 1e300), 'modules[0].r', r'must be in \[0, 100\] m, got 1e\+300'),
+    'radius past 100 m': (_with('modules.0.r', 100.001), 'modules[0].r', r'must be in \[0, 100\] m'),
+    'far position': (_with('modules.0', {'position': [60.0, 60.0, 60.0]}), 'modules[0].position',
+                     r'within 100 m of the origin, got 103\.9'),
+    'heavy module': (_with('module.mass', 1.0001e4), 'module.mass', r'must be in \[0\.001, 10000\] kg'),
+    'tiny thrust range': (_with('module.thrust_range', 1e-300), 'module.thrust_range', r'\[0\.001, 1e\+06\] N'),
+    'vane beyond a right angle': (_with('module.vane_limit', 1.6), 'module.vane_limit', r'\[0\.001, 1\.5708\] rad'),
+    'huge lift constant': (_with('module.k_lift', 11.0), 'module.k_lift', r'\[0\.0001, 10\] 1/rad'),
+    'huge yaw constant': (_with('module.k_lift_yaw', 1e9), 'module.k_lift_yaw', r'\[1e-05, 10\] m/rad'),
+    'far centre of pressure': (_with('module.cop_offset', -101.0), 'module.cop_offset', r'\[-100, 100\] m'),
+    'huge inertia': (_with('module.inertia', [1e7, 1.0, 1.0]), 'module.inertia', 'at most 1e\\+06 kg m\\^2'),
+    'yaw in degrees': (_with('modules.0.psi', 120.0), 'modules[0].psi', r'\[-12\.5664, 12\.5664\] rad'),
+    'gravity of a neutron star': (_with('gravity', 1e12), 'gravity', r'\[0\.1, 100\] m/s\^2'),
+    'heavy payload': (_with('payload', {'mass': 2e4}), 'payload.mass', r'\(?must be in \[0, 10000\] kg'),
+    'name of two lines': (_with('name', 'a\nb'), 'name', 'one printable line'),
+    'too many modules': (_with('modules', [{'position': [0.01 * k, 0, 0]} for k in range(1001)]), 'modules',
+                         '1001 modules, at most 1000'),
+    '400-digit integer': (f'name: x\ngravity: {"9" * 400}\n', '<yaml>',
+                          'line 2, column 10: integer of 400 digits'),
+    'duplicate key': ('name: a\nmodule:\n  mass: 1.5\n  mass: 2.5\n', '<yaml>',
+                      "line 4, column 3: duplicate key 'mass' \\(first at line 3\\)"),
+    'duplicate key in a flow mapping': ('modules: [{r: 1, r: 2}]\n', '<yaml>', "duplicate key 'r'"),
+    'deep nesting': ('name: ' + '[' * 100 + ']' * 100 + '\n', '<yaml>', 'nested deeper than 64 levels at line 1'),
+    'very deep nesting': ('name: ' + '[' * 100_000 + ']' * 100_000 + '\n', '<yaml>', 'nest'),
+    'recursive alias': ('name: &a [*a]\n', '<yaml>', r'recursive alias \*a at line 1'),
+    'undefined alias': ('name: *a\n', '<yaml>', r'undefined alias \*a'),
+    'bad timestamp': ('name: 2026-13-45\n', '<yaml>', 'invalid value: month must be in 1..12'),
+    'mixed unknown keys': ('modules: [{7: 1, x: 2}]\nmodule: {}\n', 'module.mass', 'missing'),
 }
 
 
@@ -106,6 +135,60 @@ def test_bad_input_names_file_field_and_problem(tmp_path, case):
     assert info.value.field == field
     assert str(info.value).startswith(f'{path}: {field}: ')
     assert '\n' not in str(info.value)
+
+
+def _alias_bomb(levels: int) -> str:
+    """The "billion laughs": level k is 9 aliases of level k - 1, 9^levels strings."""
+    lines = ['l0: &l0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]']
+    lines += [f'l{k}: &l{k} [' + ', '.join([f'*l{k - 1}'] * 9) + ']' for k in range(1, levels)]
+    return '\n'.join(lines) + '\n'
+
+
+def test_alias_bomb_is_refused_before_it_expands(tmp_path):
+    """9^10 = 3.5e9 strings: refused from the event stream, with bounded memory (the
+    parser never builds more than the file's own few hundred nodes)."""
+    import resource
+
+    path = _write(tmp_path, _alias_bomb(10))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    # levels hold 10, 91, 820, 7381, 66430, 597871 nodes: line 6 passes 500 000
+    with pytest.raises(ConfigError, match=r'more than 500000 nodes \(aliases expanded\) at line 6') as info:
+        load_vehicle(path)
+    growth_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert info.value.field == '<yaml>'
+    assert growth_mb < 100  # expanded, 3.5e9 references would take > 25 GB
+
+
+def test_aliases_within_the_bound_and_merge_keys_are_read(tmp_path):
+    text = ('module: &m {mass: 1.5, thrust_range: 1.2, vane_limit: 0.4, k_lift: 0.204, k_lift_yaw: 0.082}\n'
+            'modules:\n  - &first {psi: 0.0, r: 0.7, h: 0.0}\n  - {<<: *first, psi: 3.141592653589793}\n')
+    vehicle = load_vehicle(_write(tmp_path, text))
+    assert vehicle.n_modules == 2
+    np.testing.assert_allclose(vehicle.positions[:, 0], [-0.7, 0.7], atol=1e-12)
+
+
+def test_control_characters_of_a_key_are_escaped_in_the_one_line_message(tmp_path):
+    path = _write(tmp_path, '"bad\\nkey\\u2028": 1\n')
+    with pytest.raises(ConfigError) as info:
+        load_vehicle(path)
+    assert info.value.field == 'bad\nkey\u2028'
+    assert str(info.value).startswith(f'{path}: bad\\nkey\\u2028: unknown key')
+    assert len(str(info.value).splitlines()) == 1
+
+
+def test_file_larger_than_the_bound_is_refused_unread(tmp_path):
+    from modular_vtol_model.yaml_fields import MAX_YAML_BYTES
+
+    path = tmp_path / 'big.yaml'
+    path.write_text('name: x\n' + '#' * MAX_YAML_BYTES + '\n')
+    with pytest.raises(ConfigError, match=f'larger than {MAX_YAML_BYTES} bytes') as info:
+        load_vehicle(path)
+    assert info.value.field == '<file>'
+
+
+def test_every_shipped_vehicle_is_within_the_bounds(vehicles_dir):
+    for path in sorted(vehicles_dir.glob('*.yaml')):
+        assert load_vehicle(path).n_modules >= 1
 
 
 def test_missing_file(tmp_path):

@@ -92,7 +92,13 @@ def test_coincident_modules_violate_constraint_5():
 
 
 def test_generators_reject_bad_sizes():
-    with pytest.raises(ModelError, match='radius > 0'):
+    with pytest.raises(ModelError, match=r'radius in \(0, 100\] m'):
         ring(M, 3, 0.0)
-    with pytest.raises(ModelError, match='at least one module'):
+    with pytest.raises(ModelError, match=r'radius in \(0, 100\] m'):
+        ring(M, 3, 100.5)
+    with pytest.raises(ModelError, match='1 to 1000 modules, got 0'):
         stack(M, 0, 1.0)
+    with pytest.raises(ModelError, match='1 to 1000 modules, got 1001'):
+        ring(M, 1001, 64.0)
+    with pytest.raises(ModelError, match='ends within 100 m'):
+        stack(M, 3, 100.5)

@@ -1,8 +1,14 @@
-"""Standard formations: rings (planar, eq. 18 generalised) and vertical stacks (eq. 16)."""
+"""Standard formations: rings (planar, eq. 18 generalised) and vertical stacks (eq. 16).
+
+Both stay within the vehicle file's bounds (:data:`modular_vtol_model.config.MAX_MODULES`
+modules, lengths up to :data:`modular_vtol_model.config.MAX_DISTANCE`), so what
+``modular-vtol generate`` writes the loader reads back.
+"""
 from __future__ import annotations
 
 import numpy as np
 
+from modular_vtol_model.config import MAX_DISTANCE, MAX_MODULES
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.module import ModuleParams
 from modular_vtol_model.vehicle import Vehicle
@@ -16,10 +22,9 @@ def ring(module: ModuleParams, n_modules: int, radius: float, first_yaw: float =
 
     N = 2 is eq. (17) and N = 3 is eq. (18); N = 1 is a single module at the centre.
     """
-    if n_modules < 1:
-        raise ModelError('a ring needs at least one module')
-    if n_modules > 1 and radius <= 0:
-        raise ModelError('a ring of more than one module needs radius > 0')
+    _check_count(n_modules, 'ring')
+    if n_modules > 1 and not 0 < radius <= MAX_DISTANCE:
+        raise ModelError(f'a ring of more than one module needs a radius in (0, {MAX_DISTANCE:g}] m, got {radius:g}')
     psi = first_yaw + 2 * np.pi * np.arange(n_modules) / n_modules
     r = np.full(n_modules, radius if n_modules > 1 else 0.0)
     return Vehicle.from_formation(module, psi, r, np.zeros(n_modules), name=f'ring{n_modules}')
@@ -27,9 +32,15 @@ def ring(module: ModuleParams, n_modules: int, radius: float, first_yaw: float =
 
 def stack(module: ModuleParams, n_modules: int, spacing: float) -> Vehicle:
     """N modules on one vertical axis, ``spacing`` apart, centred on the centroid (eq. 16)."""
-    if n_modules < 1:
-        raise ModelError('a stack needs at least one module')
-    if n_modules > 1 and spacing <= 0:
-        raise ModelError('a stack of more than one module needs spacing > 0')
+    _check_count(n_modules, 'stack')
+    half_height = spacing * (n_modules - 1) / 2
+    if n_modules > 1 and not (spacing > 0 and half_height <= MAX_DISTANCE):
+        raise ModelError(f'a stack of more than one module needs spacing > 0 and its ends within '
+                         f'{MAX_DISTANCE:g} m of the centre, got spacing {spacing:g} m')
     h = spacing * ((n_modules - 1) / 2 - np.arange(n_modules))
     return Vehicle.from_formation(module, np.zeros(n_modules), np.zeros(n_modules), h, name=f'stack{n_modules}')
+
+
+def _check_count(n_modules: int, shape: str) -> None:
+    if not 1 <= n_modules <= MAX_MODULES:
+        raise ModelError(f'a {shape} needs 1 to {MAX_MODULES} modules, got {n_modules}')

@@ -47,6 +47,11 @@ PAYLOAD_SCAN_POINTS = 64
 #: Default payload search limit, in multiples of the modules' own mass.
 PAYLOAD_LIMIT_FACTOR = 10.0
 
+#: The box centre (every module at T_hov, vanes centred) produces the hover wrench when
+#: B_FA w_bar equals it to this fraction of the weight: round-off of a 4N-term sum is
+#: ~1e-16 N per term, and the LP it replaces is feasible to ~1e-9 of the weight.
+CENTRE_HOVER_TOLERANCE = 1e-12
+
 
 def force_set(vehicle: Vehicle) -> Zonotope:
     """Phi_f = B_f(Omega_w_bar) (eq. 14): attainable forces, body FRD (N)."""
@@ -74,23 +79,39 @@ def vt_set(vehicle: Vehicle) -> Zonotope:
 
 
 # ----- eq. (23): the forces attainable while producing a given torque ----------------------
-def _slice_lp(vehicle: Vehicle, torque: NDArray[np.float64], cost: NDArray[np.float64],
-              force: NDArray[np.float64] | None) -> tuple[bool, float]:
-    """LP over w_bar in Omega_w_bar with B_tau w = torque (and B_f w = force if given):
-    (feasible, min cost.w)."""
+def _box_lp(vehicle: Vehicle, rows: list[NDArray[np.float64]], rhs: list[NDArray[np.float64]],
+            cost: NDArray[np.float64]) -> tuple[bool, float]:
+    """LP over w_bar in Omega_w_bar (eq. 6) with ``rows[k] @ w = rhs[k]``: (feasible, min cost.w)."""
     lower, upper = vehicle.wrench_box()
-    rows = [vehicle.torque_matrix]
-    rhs = [torque]
-    if force is not None:
-        rows.append(vehicle.force_matrix)
-        rhs.append(force)
     result = linprog(cost, A_eq=np.vstack(rows), b_eq=np.concatenate(rhs),
-                     bounds=list(zip(lower, upper)), method='highs-ds')
+                     bounds=np.column_stack([lower, upper]), method='highs-ds')
     if result.status == 2:
         return False, math.nan
     if result.status != 0:
         raise ModelError(f'attainability LP failed: {result.message}')
     return True, float(result.fun)
+
+
+def _slice_lp(vehicle: Vehicle, torque: NDArray[np.float64], cost: NDArray[np.float64],
+              force: NDArray[np.float64] | None) -> tuple[bool, float]:
+    """LP over w_bar in Omega_w_bar with B_tau w = torque (and B_f w = force if given):
+    (feasible, min cost.w)."""
+    rows = [vehicle.torque_matrix] + ([] if force is None else [vehicle.force_matrix])
+    rhs = [torque] + ([] if force is None else [force])
+    return _box_lp(vehicle, rows, rhs, cost)
+
+
+def force_attainable(vehicle: Vehicle, force: ArrayLike) -> bool:
+    """Whether ``force`` is in Phi_f (eq. 14), by one LP: no facets, so it suits vehicles
+    of any size (:meth:`Zonotope.contains` enumerates generator pairs first)."""
+    f = _finite(force, 3, 'force')
+    return _box_lp(vehicle, [vehicle.force_matrix], [f], np.zeros(4 * vehicle.n_modules))[0]
+
+
+def torque_attainable(vehicle: Vehicle, torque: ArrayLike) -> bool:
+    """Whether ``torque`` is in Phi_tau (eq. 14), by one LP (see :func:`force_attainable`)."""
+    tau = _finite(torque, 3, 'torque')
+    return _box_lp(vehicle, [vehicle.torque_matrix], [tau], np.zeros(4 * vehicle.n_modules))[0]
 
 
 def force_slice_contains(vehicle: Vehicle, torque: ArrayLike, force: ArrayLike) -> bool:
@@ -178,10 +199,29 @@ def hover_feasible(
     disturbance_force: ArrayLike = (0.0, 0.0, 0.0),
     disturbance_torque: ArrayLike = (0.0, 0.0, 0.0),
 ) -> bool:
-    """Only the exact answer of :func:`hover_feasibility` (one LP, no facets)."""
+    """Only the exact answer of :func:`hover_feasibility` (one LP, no facets).
+
+    The box centre is tried first: with no disturbance and the centre of mass on the
+    module centroid's vertical (Assumption 2, e.g. the balanced payloads of
+    :func:`max_balanced_payload`), every module at T_hov with centred vanes hovers, and
+    no LP is needed.
+    """
     wrench = vehicle.hover_wrench(_finite(disturbance_force, 3, 'disturbance force'),
                                   _finite(disturbance_torque, 3, 'disturbance torque'))
+    if _centre_hovers(vehicle, wrench):
+        return True
     return _slice_lp(vehicle, wrench[3:], np.zeros(4 * vehicle.n_modules), wrench[:3])[0]
+
+
+def _centre_hovers(vehicle: Vehicle, wrench: NDArray[np.float64]) -> bool:
+    """Whether w_bar (every module at T_hov, vanes centred) is in Omega_w_bar and
+    B_FA w_bar = ``wrench`` (eq. 21) to :data:`CENTRE_HOVER_TOLERANCE` of the weight."""
+    centre = vehicle.hover_module_wrench()
+    lower, upper = vehicle.wrench_box()
+    if not (np.all(lower <= centre) and np.all(centre <= upper)):
+        return False
+    weight = vehicle.total_mass * vehicle.gravity
+    return bool(np.max(np.abs(vehicle.fa_matrix @ centre - wrench)) <= CENTRE_HOVER_TOLERANCE * weight)
 
 
 def max_disturbance_force(
@@ -292,12 +332,14 @@ __all__ = [
     'HoverFeasibility',
     'PayloadLimit',
     'force_set',
+    'force_attainable',
     'force_slice_contains',
     'force_slice_support',
     'hover_feasibility',
     'hover_feasible',
     'max_balanced_payload',
     'max_disturbance_force',
+    'torque_attainable',
     'torque_set',
     'vt_set',
     'wrench_set',

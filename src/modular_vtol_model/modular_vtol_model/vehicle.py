@@ -22,6 +22,7 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from modular_vtol_model import effectiveness
 from modular_vtol_model.errors import ModelError
@@ -260,15 +261,20 @@ class Vehicle:
 
 
 def closest_pair(positions: NDArray[np.float64]) -> tuple[int, int, float] | None:
-    """The two closest module centres (i, j, distance), None for a single module; checks (5)."""
+    """The two closest module centres (i < j, distance), None for a single module; checks (5).
+
+    A k-d tree finds every module's nearest neighbour in O(N log N) time and O(N) memory
+    (the N x N distance matrix of a 1000-module vehicle would be 24 MB per call). Of
+    equally close pairs the one with the smallest i is reported.
+    """
     n = positions.shape[0]
     if n < 2:
         return None
-    diff = positions[:, None, :] - positions[None, :, :]
-    dist = np.linalg.norm(diff, axis=2)
-    dist[np.diag_indices(n)] = np.inf
-    i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
-    return int(min(i, j)), int(max(i, j)), float(dist[i, j])
+    distances, neighbours = cKDTree(positions).query(positions, k=2)
+    i = int(np.argmin(distances[:, 1]))
+    # a module coincident with another may be returned as its own second neighbour
+    j = int(neighbours[i, 1]) if int(neighbours[i, 1]) != i else int(neighbours[i, 0])
+    return min(i, j), max(i, j), float(distances[i, 1])
 
 
 def _point_inertia(mass: float, offset: NDArray[np.float64]) -> NDArray[np.float64]:

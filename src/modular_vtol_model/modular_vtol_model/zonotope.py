@@ -234,7 +234,7 @@ class Zonotope:
             return None
         g_r = self._reduced_generators
         units = _hyperplane_normals(g_r)
-        abs_sum = np.abs(units @ g_r).sum(axis=1)
+        abs_sum = _abs_dot_sums(units, g_r)
         normals = np.concatenate([units, -units])
         return normals, np.concatenate([abs_sum, abs_sum])
 
@@ -307,7 +307,7 @@ class Zonotope:
             return reduced
         g_r = self._reduced_generators
         units = _hyperplane_normals(g_r, limit=SAMPLED_FACET_CANDIDATES)
-        abs_sum = np.abs(units @ g_r).sum(axis=1)
+        abs_sum = _abs_dot_sums(units, g_r)
         return np.concatenate([units, -units]), np.concatenate([abs_sum, abs_sum])
 
     # ----- 3-D geometry ---------------------------------------------------------------------
@@ -476,6 +476,13 @@ def _hyperplane_normals(g: NDArray[np.float64], limit: int | None = None) -> NDA
                 seen.add(key)
                 found.append(units[row:row + 1])
     return np.concatenate(found) if found else np.zeros((0, r))
+
+
+def _abs_dot_sums(units: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sum_k |n.g_k| for each row n of ``units`` (F, r), g (r, m): the support offsets,
+    in batches of :data:`_BATCH` rows so that memory stays (batch, m), not (F, m)."""
+    return np.concatenate([np.abs(units[start:start + _BATCH] @ g).sum(axis=1)
+                           for start in range(0, units.shape[0], _BATCH)] or [np.zeros(0)])
 
 
 def _lp_gauge(g: NDArray[np.float64], y: NDArray[np.float64]) -> float:

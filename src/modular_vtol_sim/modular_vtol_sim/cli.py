@@ -3,7 +3,9 @@
 
 Exit status: 0 success, 1 the command ran but its answer is negative where it says
 so (e.g. cannot hover), 2 user error (bad file, field or argument), one line on
-stderr and never a traceback.
+stderr and never a traceback. A bad file's every failure (syntax, nesting, size,
+aliases, duplicate keys, out-of-range numbers) is a :class:`ConfigError` from the loader;
+other exceptions are bugs and keep their traceback.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from modular_vtol_model.errors import ModelError
+from modular_vtol_model.errors import ModelError, one_line
 from modular_vtol_sim import commands
 from modular_vtol_sim.commands import CommandError
 
@@ -41,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except (ModelError, CommandError, OSError) as exc:
-        print(f'modular-vtol {args.command}: error: {exc}', file=sys.stderr)
+        print(one_line(f'modular-vtol {args.command}: error: {exc}'), file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:
         return 130

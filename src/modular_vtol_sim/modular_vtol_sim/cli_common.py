@@ -39,9 +39,11 @@ def vehicle_from_args(config: str, args: argparse.Namespace) -> Vehicle:
     return vehicle.with_payload(Payload(mass=mass, position=pos))
 
 
-def print_json(data: Any) -> None:
-    """One JSON object on stdout."""
-    json.dump(data, sys.stdout, indent=2, sort_keys=False, default=_jsonable)
+def print_json(data: Any, *, finite: bool = False) -> None:
+    """One JSON object on stdout. With ``finite`` it is strict JSON: a NaN or infinity
+    raises ``ValueError`` instead of printing ``NaN`` (for reports whose every number is
+    finite by construction, where a non-finite one is a bug to see, not to print)."""
+    json.dump(data, sys.stdout, indent=2, sort_keys=False, default=_jsonable, allow_nan=not finite)
     sys.stdout.write('\n')
 
 

@@ -8,6 +8,10 @@ payload. ``--plots DIR`` draws Phi_f and Phi_tau (the paper's Figures 3-6).
 actuator and their worst case, the N-1 margin (:mod:`modular_vtol_model.failures`).
 Exit status 1 when ``--disturbance-force`` or ``--disturbance-torque`` is given and a
 vehicle cannot hover under it.
+
+Vehicles of more than :data:`~modular_vtol_model.attainable.MAX_EXACT_SET_MODULES`
+modules get ranks, hover feasibility and limits (LPs) without the set geometry and
+margins; ``--plots`` and ``--failures`` need that geometry and are refused for them.
 """
 from __future__ import annotations
 
@@ -18,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from modular_vtol_model.analysis import structural_summary
-from modular_vtol_model.attainable import attainable_summary
+from modular_vtol_model.attainable import MAX_EXACT_SET_MODULES, attainable_summary, exact_sets_affordable
 from modular_vtol_model.vehicle import Vehicle
 from modular_vtol_sim.cli_common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_sim.commands import CommandError
@@ -91,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     """Analyse each vehicle, print the report and draw the plots if asked."""
     inputs = analysis_inputs(args)
     vehicles = [vehicle_from_args(path, args) for path in args.config]
+    if args.plots or args.failures:
+        require_exact_sets(args.config, vehicles, '--plots' if args.plots else '--failures')
     reports = [full_report(vehicle, inputs) for vehicle in vehicles]
     if args.failures:
         from modular_vtol_model.failures import failure_analysis
@@ -109,11 +115,20 @@ def run(args: argparse.Namespace) -> int:
             report['plot'] = str(plot_vehicle_sets(vehicle, out, inputs['disturbance_force'],
                                                    inputs['disturbance_torque']))
     if args.json:
-        print_json(reports[0] if len(reports) == 1 else reports)
+        print_json(reports[0] if len(reports) == 1 else reports, finite=True)
     else:
         for report in reports:
             print(format_report(report))
     return hover_status(args, reports)
+
+
+def require_exact_sets(paths: list[str], vehicles: list[Vehicle], what: str) -> None:
+    """Refuse ``what`` (an option that needs the exact set geometry) up front for a vehicle
+    beyond :data:`MAX_EXACT_SET_MODULES` modules."""
+    for path, vehicle in zip(paths, vehicles):
+        if not exact_sets_affordable(vehicle):
+            raise CommandError(f'{path}: {what} needs the exact attainable sets, computed for at most '
+                               f'{MAX_EXACT_SET_MODULES} modules; this vehicle has {vehicle.n_modules}')
 
 
 def hover_status(args: argparse.Namespace, reports: list[dict[str, Any]]) -> int:
@@ -150,20 +165,13 @@ def format_report(report: dict[str, Any]) -> str:
         f"  Assumption 1 (15) / 2 (20)       {yes_no[report['assumption1']]} / {yes_no[report['assumption2']]}",
         f"  min module spacing               {'-' if spacing is None else f'{spacing:.3f} m'}"
         + ('  (closer than the module diameter!)' if report['modules_overlap'] else ''),
-        f"  Phi_f (14)                       volume {f_set['volume']:.4g} N^3, {f_set['n_vertices']} vertices,"
-        f" {f_set['n_facets']} facets, dim {f_set['dimension']}",
-        f"  Phi_tau (14)                     volume {t_set['volume']:.4g} (N m)^3, {t_set['n_vertices']} vertices,"
-        f" {t_set['n_facets']} facets, dim {t_set['dimension']}",
+        f"  Phi_f (14)                       {_set_shape(f_set, 'N^3')}",
+        f"  Phi_tau (14)                     {_set_shape(t_set, '(N m)^3')}",
         f"  disturbance f_d / tau_d          [{fd}] N / [{td}] N m",
         f"  can hover (exact, eq. 23)        {yes_no[hover['feasible']]}"
         + ('' if hover['feasible'] or not hover['eq22_necessary_condition']
            else '  (eq. 22 holds, but force and torque are not jointly attainable)'),
-        f"  hover margin force / torque      {f_set['hover_margin']:+.4f} N / {t_set['hover_margin']:+.4f} N m",
-        f"  hover margin joint 6-D / VT 4-D  {report['wrench_hover_margin']:+.4f} / {report['vt_hover_margin']:+.4f}"
-        + ('' if report['wrench_margin_exact'] else ' (6-D: upper bound)')
-        + ('' if report['vt_margin_exact'] else ' (VT: upper bound)')
-        + (f"  (in the {report['wrench_set_dimension']}-D hull: {report['wrench_hover_margin_relative']:+.4f})"
-           if report['wrench_set_dimension'] < 6 else ''),
+        *_margin_lines(report),
         f"  max disturbance force +x/+y/+z   {_number(limits['+x'], 'N')} / {_number(limits['+y'], 'N')}"
         f" / {_number(limits['+z'], 'N')}",
         f"  max balanced payload             {payload_text}",
@@ -173,6 +181,30 @@ def format_report(report: dict[str, Any]) -> str:
     if 'failures' in report:
         lines.append(format_failures(report['failures']))
     return '\n'.join(lines)
+
+
+def _set_shape(summary: dict[str, Any], unit: str) -> str:
+    if summary['volume'] is None:
+        return f"dim {summary['dimension']} (geometry not computed beyond {MAX_EXACT_SET_MODULES} modules)"
+    return (f"volume {summary['volume']:.4g} {unit}, {summary['n_vertices']} vertices,"
+            f" {summary['n_facets']} facets, dim {summary['dimension']}")
+
+
+def _margin_lines(report: dict[str, Any]) -> list[str]:
+    """The hover-margin lines, or why they are absent (no exact sets)."""
+    f_set, t_set = report['force_set'], report['torque_set']
+    if not report['exact_sets']:
+        return [f"  hover margins                    not computed beyond {MAX_EXACT_SET_MODULES} modules"
+                f" (memberships by LP: force {'in' if report['hover']['force_in_set'] else 'outside'} Phi_f,"
+                f" torque {'in' if report['hover']['torque_in_set'] else 'outside'} Phi_tau)"]
+    return [
+        f"  hover margin force / torque      {f_set['hover_margin']:+.4f} N / {t_set['hover_margin']:+.4f} N m",
+        f"  hover margin joint 6-D / VT 4-D  {report['wrench_hover_margin']:+.4f} / {report['vt_hover_margin']:+.4f}"
+        + ('' if report['wrench_margin_exact'] else ' (6-D: upper bound)')
+        + ('' if report['vt_margin_exact'] else ' (VT: upper bound)')
+        + (f"  (in the {report['wrench_set_dimension']}-D hull: {report['wrench_hover_margin_relative']:+.4f})"
+           if report['wrench_set_dimension'] < 6 else ''),
+    ]
 
 
 def format_failures(failures: dict[str, Any]) -> str:

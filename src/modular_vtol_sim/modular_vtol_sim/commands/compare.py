@@ -3,7 +3,8 @@
 Prints one table (Markdown pipe table: ranks, volumes of Phi_f and Phi_tau, hover
 margins, disturbance and payload limits) and writes one comparison figure of every
 vehicle's Phi_f and Phi_tau. Exit status 1 when a disturbance is given and a vehicle
-cannot hover under it.
+cannot hover under it. The table and figure need the exact sets: vehicles beyond
+:data:`~modular_vtol_model.attainable.MAX_EXACT_SET_MODULES` modules are refused.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from modular_vtol_sim.commands.analyze import (
     analysis_inputs,
     full_report,
     hover_status,
+    require_exact_sets,
 )
 
 #: Columns of the table: header and how to format a report's value.
@@ -73,10 +75,11 @@ def run(args: argparse.Namespace) -> int:
 
     inputs = analysis_inputs(args)
     vehicles = [vehicle_from_args(path, args) for path in args.config]
+    require_exact_sets(args.config, vehicles, 'compare')
     reports = [full_report(vehicle, inputs) for vehicle in vehicles]
     figure = plot_comparison(vehicles, args.figure)
     if args.json:
-        print_json(reports)
+        print_json(reports, finite=True)
     else:
         print(format_table(reports))
         f_d = ', '.join(f'{c:g}' for c in inputs['disturbance_force'])
