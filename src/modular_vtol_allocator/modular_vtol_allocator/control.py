@@ -66,7 +66,8 @@ NODE_NAME = 'controller_node'
 ROS_PARAMETERS = 'ros__parameters'
 #: Keys of a parameter file that address the controller: its name, and the ROS 2
 #: wildcards that match it under any namespace (``/**``, which the shipped file uses).
-NODE_KEYS = (NODE_NAME, '/**', f'/**/{NODE_NAME}')
+ANY_NODE = '/**'
+NODE_KEYS = (NODE_NAME, ANY_NODE, f'{ANY_NODE}/{NODE_NAME}')
 
 #: Below this |F_world| (N) the desired thrust direction is undefined (free fall is
 #: asked for): the vt mode then keeps the body z axis vertical. 1e-9 N is far below
@@ -221,7 +222,8 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
 
 
 def gains_to_parameters(gains: ControllerGains) -> dict[str, Any]:
-    """The parameter-file form ``{controller_node: {ros__parameters: {...}}}`` of ``gains``."""
+    """The parameter-file form ``{/**: {ros__parameters: {...}}}`` of ``gains`` (the
+    shipped file's, which applies to the controller under any name and namespace)."""
     params: dict[str, Any] = {}
     for name, attr in _PARAMETERS.items():
         value = getattr(gains, attr)
@@ -231,7 +233,7 @@ def gains_to_parameters(gains: ControllerGains) -> dict[str, Any]:
         for parent in parents:
             node = node.setdefault(parent, {})
         node[leaf] = value
-    return {NODE_NAME: {ROS_PARAMETERS: params}}
+    return {ANY_NODE: {ROS_PARAMETERS: params}}
 
 
 def load_controller_gains(path: str | Path) -> ControllerGains:
