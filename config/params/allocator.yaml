@@ -12,5 +12,7 @@
     vane_rate_limit: 0.0                         # rad/s, 0 = unlimited
     failed_modules: [-1]                         # module indices; -1 = none (ROS arrays cannot be empty)
     setpoint_timeout: 0.1                        # s without a valid setpoint -> hover output + WARN
+    failsafe_hold: 0.5                           # s of hover output after the timeout, then none + ERROR (0: stop at once)
+    max_setpoint_scale: 10.0                     # setpoints with |f| or |tau| above this x the attainable maximum are rejected
     watchdog_period: 0.01                        # s
     diagnostics_period: 0.5                      # s

@@ -145,6 +145,13 @@ def test_watchdog_publishes_hover_and_warns(running) -> None:
 
     node, probe = running
     hover = node.allocator.hover_commands()
+    target = node.vehicle.hover_wrench() + np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
+    from modular_vtol_allocator.allocation import Allocator
+
+    expected = Allocator(node.vehicle).allocate(target).commands  # a setpoint first: nothing is published before one
+    deadline = time.monotonic() + WAIT
+    while time.monotonic() < deadline and not probe.wait_for(lambda: any(np.allclose(_commands(m), expected, atol=1e-6) for m in probe.commands), timeout=0.05):
+        probe.send(_flu(target))
     assert probe.wait_for(lambda: any(np.allclose(_commands(m), hover, atol=1e-9) for m in probe.commands))
     assert probe.wait_for(
         lambda: any(s.level == DiagnosticStatus.WARN and 'no valid setpoint' in s.message for d in probe.diagnostics for s in d.status)

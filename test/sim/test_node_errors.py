@@ -23,6 +23,9 @@ CASES = {
                                        ['-p', f'vehicle_file:={PLANAR3}', '-p', 'position.kp:=[-1.0, 1.0, 1.0]'], '>= 0'),
     'allocator_node, missing vehicle': ('modular_vtol_allocator', 'allocator_node',
                                         ['-p', 'vehicle_file:=/no/such.yaml'], 'no such file'),
+    'allocator_node, negative failsafe_hold': ('modular_vtol_allocator', 'allocator_node',
+                                               ['-p', f'vehicle_file:={PLANAR3}', '-p', 'failsafe_hold:=-0.5'],
+                                               'failsafe_hold must be finite and >= 0'),
 }
 
 

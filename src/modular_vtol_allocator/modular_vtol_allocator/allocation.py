@@ -41,6 +41,13 @@ Solution path, cheapest first:
   levels (each "levels 0..k met" test and each saturated level tries the step first,
   with the previous levels' answer as a feasible start).
 
+Before any of the solvers, a target far outside the attainable set (beyond
+:data:`FAR_TARGET_FACTOR` times its reach) is pulled in along each priority level's own
+direction, which leaves the answer as it is and keeps every solve finite; if a solver
+still raises or returns a non-finite point, the clipped minimum-norm solution is
+returned, flagged by ``method`` = :data:`FALLBACK_METHOD`. So :meth:`Allocator.allocate`
+never raises on finite input and never returns a non-finite command.
+
 Every answer is clipped to the box and each stage's answer is checked against the
 previous one (:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier
 answer. The step and ProxQP solve the same strictly convex problems, so either gives
@@ -72,6 +79,7 @@ next allocation says whether the target is still attainable.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -83,7 +91,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_allocator.active_set import DiagonalQP
 from modular_vtol_allocator.box_qp import BoxQP
-from modular_vtol_allocator.kernels import NOT_FINITE, NOT_IN_BOX, minimum_norm_allocation
+from modular_vtol_allocator.kernels import NOT_FINITE, NOT_IN_BOX, all_finite, beyond_reach, minimum_norm_allocation
 from modular_vtol_allocator.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -120,9 +128,32 @@ STAGE_CONSISTENCY_TOLERANCE = 1e-7
 LOWER_LEVEL_WEIGHT = 1e-6
 PREFERENCE_WEIGHT = 1e-6
 
+#: Below this largest entry (N, N m) the squares of a 6-vector cannot overflow (sqrt of
+#: the largest float over 6, rounded down): the residual is then summed directly.
+SQUARE_OVERFLOW = 1e150
+
 #: Iteration cap of the direct stage-2 attempt: attainable targets converge in 3-15
 #: iterations (measured at N = 3-16); beyond this the full two-stage path takes over.
 DIRECT_ATTEMPT_ITERATIONS = 25
+
+#: Targets far outside the attainable set are pulled in before the solvers see them
+#: (:meth:`Allocator._pulled_in`): a priority level with a component farther than this
+#: many times the reach (the largest deviation of any one wrench component the box
+#: allows about the box centre) from the centre is scaled, along its own direction, until
+#: its largest component is that far. Without it a target near the largest float
+#: overflowed the active-set step and ProxQP (LinAlgError, or silently wrong answers and
+#: 20-200 ms solves beyond ~1e50 N). Inside this bound nothing changes; beyond it the
+#: answer is the one the unscaled problem settles on: a saturated level's least-squares
+#: answer moves with the magnitude only until the target's direction picks its face of
+#: the attainable set (measured, 200 random torque directions on planar3 and stacked2
+#: against lsq_linear: 5 % still moved between 30 and 1000 times the reach, none between
+#: 300 and 1000 times).
+FAR_TARGET_FACTOR = 1e3
+
+#: :attr:`AllocationResult.method` of the last-resort answer: every solver failed or
+#: returned a non-finite point, so the weighted minimum-norm solution clipped to the box
+#: is returned instead (finite and in the box; its status follows its residual).
+FALLBACK_METHOD = 'fallback'
 
 #: Names of a module's four inputs, in the order of ``u`` and of ``module_commands``.
 ACTUATOR_NAMES = ('thrust', 'vane_x', 'vane_y', 'vane_z')
@@ -148,9 +179,11 @@ class AllocationResult:
         module_wrenches: (4N,) w_bar, each ``[T, Fx, Fy, tau_z]`` in its module frame (N, N m).
         achieved_wrench: (6,) ``B_FA w_bar``, body FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m).
         target_wrench: (6,) the requested wrench, body FRD (VT mode does not assign fx, fy).
-        residual: 2-norm of target - achieved over the assigned components (N, N m).
+        residual: 2-norm of target - achieved over the assigned components (N, N m);
+            the largest float if it would overflow (a target near the largest float).
         solve_time: wall time of :meth:`Allocator.allocate` (s).
-        method: ``'pseudo_inverse'`` (fast path, box inactive) or ``'qp'``.
+        method: ``'pseudo_inverse'`` (fast path, box inactive), ``'qp'``, or
+            :data:`FALLBACK_METHOD` when no solver gave a usable answer.
         at_limit: (N, 4) int8, -1 / +1 where an input is at its lower / upper bound
             (the rate-limited box when rate limits apply), 0 elsewhere and for fixed
             inputs; computed on access from ``box`` (the allocation loop does not need it).
@@ -380,12 +413,13 @@ class Allocator:
         achieved = np.empty(6)
         w = None
         stage_two_tried = self._box_was_active
+        method = 'qp'
         if stage_two_tried:  # the box stayed active: the step first, skipping the fast path
             if not np.isfinite(target).all():
                 raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
-            w = self._stage_two_step(self._free_target(target), lower, upper)
+            w, method = self._guarded(self._stage_two_step, self._free_target(target), lower, upper)
         residual = NOT_IN_BOX
-        if w is None:
+        if w is None and method != FALLBACK_METHOD:
             # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
             residual = minimum_norm_allocation(
                 target, self._rows, self._w0, self._pinv, self._range_gap, self._r0, lower, upper,
@@ -396,9 +430,11 @@ class Allocator:
         if residual >= 0:
             method = 'pseudo_inverse'
         else:
-            method = 'qp'
+            t = self._free_target(target)
+            if w is None and method != FALLBACK_METHOD:
+                w, method = self._guarded(self._solve, t, lower, upper, stage_two_tried)
             if w is None:
-                w = self._solve(self._free_target(target), lower, upper, stage_two_tried)
+                w = self._fallback(t, lower, upper)
             residual = self._finish(w, target, full, commands, achieved)
         if self._free is not None:
             commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
@@ -415,12 +451,63 @@ class Allocator:
             box=(lower, upper, self._free),
         )
 
+    def attainable_magnitude_bounds(self) -> tuple[float, float]:
+        """(force (N), torque (N m)): upper bounds of ``||f||`` and ``||tau||`` over the
+        attainable wrenches B_FA(Omega_w_bar) of eq. (14), every input free: the box
+        centre's wrench plus the lengths of the zonotope's generators (column i of B_FA
+        times the half-width of input i), so no attainable wrench is larger."""
+        centre_wrench = self._fa @ ((self._lower + self._upper) / 2)
+        generators = self._fa * ((self._upper - self._lower) / 2)
+        force = _norm(centre_wrench[:3]) + float(np.linalg.norm(generators[:3], axis=0).sum())
+        torque = _norm(centre_wrench[3:]) + float(np.linalg.norm(generators[3:], axis=0).sum())
+        return force, torque
+
     # ----- internals ------------------------------------------------------------------
     def _free_target(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
         """t (m,): the assigned components of ``target`` the free inputs must make (the
-        fixed inputs' wrench taken off)."""
+        fixed inputs' wrench taken off), pulled in first if it is far outside the
+        attainable set (:data:`FAR_TARGET_FACTOR`)."""
         t = target if self._assigns_all else target[self._target_index]
+        if beyond_reach(t, self._target_centre, self._far_reach):
+            t = self._pulled_in(t - self._target_centre)
         return t if self._free is None else t - self._fixed_wrench
+
+    def _pulled_in(self, excess: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The assigned target ``centre + excess`` with each priority level whose largest
+        component of ``excess`` exceeds the far reach scaled along its own direction until
+        that component equals it (see :data:`FAR_TARGET_FACTOR`). Level by level, so a
+        huge force never hides a small torque request of a more important level. Divides
+        before multiplying: nothing overflows at any finite magnitude."""
+        pulled = excess.copy()
+        for rows in self._level_rows:
+            largest = float(np.abs(excess[rows]).max())
+            if largest > self._far_reach:
+                pulled[rows] = excess[rows] / largest * self._far_reach
+        return self._target_centre + pulled
+
+    def _guarded(self, solver: Any, *args: Any) -> tuple[NDArray[np.float64] | None, str]:
+        """(w, 'qp') from ``solver(*args)``, or (None, :data:`FALLBACK_METHOD`) if it
+        raised a numerical error or returned a non-finite point. The warm starts, which a
+        failed solve may have left anywhere, start cold again."""
+        try:
+            w = solver(*args)
+        except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError):
+            w = np.array([math.nan])
+        if w is None or all_finite(w):
+            return w, 'qp'
+        self._box_was_active = False
+        self._last_saturated_level = None
+        self._separating = None
+        return None, FALLBACK_METHOD
+
+    def _fallback(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The last-resort answer: the weighted minimum-norm solution (the fast path's w)
+        clipped to the box, finite because ``t`` was pulled in; the preferred input
+        clipped if even that is not finite."""
+        w = self._w0 + self._pinv @ (t + self._fixed_wrench)
+        if not np.isfinite(w).all():
+            w = self._preferred_free.copy()
+        return _clip(w, lower, upper)
 
     def _finish(
         self, w: NDArray[np.float64], target: NDArray[np.float64], full: NDArray[np.float64], commands: NDArray[np.float64], achieved: NDArray[np.float64]
@@ -434,7 +521,10 @@ class Allocator:
         np.divide(full, self._gain, out=commands.reshape(-1))
         np.matmul(self._fa, full, out=achieved)
         error = target[self._target_index] - achieved[self._target_index]
-        return math.sqrt(error @ error)
+        largest = float(np.abs(error).max())
+        if largest < SQUARE_OVERFLOW:
+            return math.sqrt(error @ error)
+        return min(largest * _norm(error / largest), sys.float_info.max)
 
     def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box on the free wrench components, limited by the rates over ``dt``."""
@@ -689,8 +779,11 @@ class Allocator:
         self._free_upper = self._upper[free].copy()
         self._box_half = (self._free_upper - self._free_lower) / 2  # of the box without rate limits
         self._box_centre_wrench = b @ ((self._free_lower + self._free_upper) / 2)
+        self._target_centre = self._box_centre_wrench + self._fixed_wrench  # in target coordinates
+        self._far_reach = FAR_TARGET_FACTOR * float((np.abs(b) @ self._box_half).max())
         weights = (self.input_weights.reshape(-1) / self._gain)[free]  # W_u per unit of w (eq. 3)
         preferred = (self.preferred.reshape(-1) * self._gain)[free]
+        self._preferred_free = preferred
         m = b.shape[0]
         # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum norm).
         scale = 1.0 / weights

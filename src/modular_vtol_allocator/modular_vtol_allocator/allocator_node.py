@@ -18,14 +18,38 @@ may change at run time, each change is validated by building a new allocator fir
 ``['tx,ty,tz', 'fx,fy', 'fz']``; vt mode drops fx, fy), ``wrench_weights`` (6), ``input_weights`` (4),
 ``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
 ``vane_rate_limit`` (rad/s, 0 = none), ``failed_modules`` (int list, ``[-1]`` = none;
-failed modules hold their last command), ``setpoint_timeout`` (s), ``watchdog_period`` (s),
-``diagnostics_period`` (s), ``executor`` (``events``: rclpy's EventsExecutor, the
-default, lowest latency; ``single``: SingleThreadedExecutor, the fallback).
+failed modules hold their last command), ``setpoint_timeout`` (s, > 0), ``failsafe_hold``
+(s, >= 0), ``max_setpoint_scale`` (> 0), ``watchdog_period`` (s), ``diagnostics_period``
+(s), ``executor`` (``events``: rclpy's EventsExecutor, the default, lowest latency;
+``single``: SingleThreadedExecutor, the fallback).
 
-Watchdog: with no valid setpoint for ``setpoint_timeout`` the node publishes the
-allocation of the hover wrench (eq. 21, no disturbance) every ``watchdog_period`` and
-reports WARN. Rejected setpoints leave the last good output in place. Nothing
-non-finite is ever published.
+Output failsafe (the watchdog, every ``watchdog_period``):
+
+- before the first valid setpoint nothing is published on ``module_commands`` or
+  ``achieved_wrench``; diagnostics say the node is waiting (WARN);
+- after ``setpoint_timeout`` (default 0.1 s) without a valid setpoint the node publishes
+  the allocation of the hover wrench (eq. 21, no disturbance) every ``watchdog_period``,
+  for at most ``failsafe_hold`` (default 0.5 s), and reports WARN;
+- then it publishes nothing and reports ERROR ("output stopped, downstream failsafe
+  expected"): a controller that died must not leave the vehicle commanded by this
+  node, so the stale-command failsafe of the autopilot bridge downstream takes over.
+  ``failsafe_hold: 0`` stops right at the timeout. The next valid setpoint restarts
+  the output.
+
+Plausibility: a setpoint whose force or torque is more than ``max_setpoint_scale``
+(default 10) times the largest attainable force or torque magnitude
+(:meth:`.Allocator.attainable_magnitude_bounds`) is rejected as implausible, not
+allocated: no controller asks for that in earnest.
+
+Rejected setpoints (NaN, Inf, unknown frame, implausible) are counted, the reason is
+logged (at most once a second) and shown on diagnostics; they leave the last good
+output in place and do not count as a valid setpoint for the failsafe. The
+subscription keeps every message (:data:`SETPOINT_QOS`), so a burst is counted
+message by message rather than dropped by the middleware; messages the middleware
+reports lost (rclpy's ``message_lost`` event) are counted as ``setpoints_lost`` on
+diagnostics. Every callback runs behind a
+:class:`.callback_guard.CallbackGuard`: an exception is counted and reported (ERROR
+while recent), the node keeps running. Nothing non-finite is ever published.
 
 Run: ``ros2 run modular_vtol_allocator allocator_node --ros-args --params-file
 config/params/allocator.yaml`` or ``python -m modular_vtol_allocator.allocator_node``.
@@ -42,12 +66,15 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator.allocation import AllocationResult, Allocator
+from modular_vtol_allocator.callback_guard import CallbackGuard
 from modular_vtol_allocator.diagnostics import make_array, make_status
 from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.priorities import (
@@ -86,6 +113,19 @@ EXECUTORS = ('events', 'single')
 #: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
 SPIN_POLL_S = 0.1
 
+#: QoS of the ``wrench_setpoint`` subscription: reliable, keep all. With keep-last 10 a
+#: 10 kHz burst of 6001 setpoints reached the callback as 402, and with keep-last 10000
+#: as 5083 (Fast DDS caps a history at 5000 samples by default): the reader overwrote
+#: the rest silently. Keeping all, a reader that falls behind refuses new samples
+#: instead, the reliable writer sends them again later, and a sample the writer itself
+#: had to drop is a gap the middleware reports as lost (``message_lost``). A backlog
+#: drains at the node's rate: a rejection costs tens of microseconds.
+SETPOINT_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+#: Parameters that must be finite and > 0, and those that must be finite and >= 0.
+POSITIVE_PARAMETERS = ('setpoint_timeout', 'watchdog_period', 'diagnostics_period', 'max_setpoint_scale')
+NON_NEGATIVE_PARAMETERS = ('thrust_rate_limit', 'vane_rate_limit', 'failsafe_hold')
+
 #: Parameter defaults (units in the module docstring).
 DEFAULTS: dict[str, Any] = {
     'vehicle_file': '',
@@ -99,6 +139,8 @@ DEFAULTS: dict[str, Any] = {
     'vane_rate_limit': 0.0,
     'failed_modules': [NO_MODULE],
     'setpoint_timeout': 0.1,
+    'failsafe_hold': 0.5,
+    'max_setpoint_scale': 10.0,
     'watchdog_period': 0.01,
     'diagnostics_period': 0.5,
     'executor': 'events',
@@ -116,6 +158,8 @@ _TYPES = {
     'vane_rate_limit': Parameter.Type.DOUBLE,
     'failed_modules': Parameter.Type.INTEGER_ARRAY,
     'setpoint_timeout': Parameter.Type.DOUBLE,
+    'failsafe_hold': Parameter.Type.DOUBLE,
+    'max_setpoint_scale': Parameter.Type.DOUBLE,
     'watchdog_period': Parameter.Type.DOUBLE,
     'diagnostics_period': Parameter.Type.DOUBLE,
     'executor': Parameter.Type.STRING,
@@ -130,10 +174,11 @@ def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
         raise ModelError(f'preferred_input must be 4 numbers [T, ax, ay, az], got {preferred}')
     if preferred[0] == 0.0:
         preferred[0] = vehicle.hover_thrust
-    for name in ('thrust_rate_limit', 'vane_rate_limit', 'setpoint_timeout', 'watchdog_period', 'diagnostics_period'):
+    for name in POSITIVE_PARAMETERS + NON_NEGATIVE_PARAMETERS:
         value = float(values[name])
-        if not math.isfinite(value) or value < 0 or (name.endswith('period') or name == 'setpoint_timeout') and value == 0:
-            raise ModelError(f'{name} must be finite and {">" if name.endswith(("period", "timeout")) else ">="} 0, got {value}')
+        positive = name in POSITIVE_PARAMETERS
+        if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+            raise ModelError(f'{name} must be finite and {">" if positive else ">="} 0, got {value}')
     limits = RateLimits(
         thrust=float(values['thrust_rate_limit']) or None,
         vane=float(values['vane_rate_limit']) or None,
@@ -162,6 +207,19 @@ def failed_modules(values: dict[str, Any]) -> list[int]:
     return [int(i) for i in values['failed_modules'] if int(i) != NO_MODULE]
 
 
+def implausibility(wrench: np.ndarray, force_limit: float, torque_limit: float) -> str:
+    """Why a body wrench (6,) FRD (N, N m) is implausible (its force or torque magnitude
+    above the limit), or '' if it is not. Compares the largest component first, so a
+    wrench near the largest float does not overflow the norm."""
+    for name, part, limit, unit in (('force', wrench[:3], force_limit, 'N'), ('torque', wrench[3:], torque_limit, 'N m')):
+        largest = float(np.abs(part).max())
+        # |part| >= its largest component: that one alone decides while the norm could overflow
+        magnitude = largest if largest > limit else math.sqrt(float(part @ part))
+        if magnitude > limit:
+            return f'implausible {name}: |{name}| >= {magnitude:.3g} {unit}, above {limit:.3g} {unit} (max_setpoint_scale)'
+    return ''
+
+
 class AllocatorNode(Node):
     """The ROS shell around :class:`~modular_vtol_allocator.allocation.Allocator`."""
 
@@ -178,24 +236,32 @@ class AllocatorNode(Node):
             raise ModelError(f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}")
         self.vehicle = load_vehicle(path)
         self.allocator = build_allocator(self.vehicle, self._values)
+        #: (N, N m) the largest attainable force and torque magnitudes, every module working.
+        self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation
         self._achieved_msg = WrenchStamped()
         self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', PUBLISHER_DEPTH)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
-        self.create_subscription(WrenchStamped, 'wrench_setpoint', self._on_setpoint, 10)
+        self._guard = CallbackGuard.for_node(self)
+        self._lost = 0
+        self.create_subscription(
+            WrenchStamped, 'wrench_setpoint', self._guard.wrap(self._on_setpoint), SETPOINT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._guard.wrap(self._on_message_lost)),
+        )
         self._last_valid: float | None = None
         self._last_allocation_time: float | None = None
         self._last_result: AllocationResult | None = None
         self._output_frame = self._values['body_frame']
         self._rejected = 0
+        self._implausible = 0
         self._last_rejection = ''
         self._timeouts = 0
         self._timed_out = False
-        self._start = self._now()
-        self._watchdog = self.create_timer(self._values['watchdog_period'], self._on_watchdog)
-        self._diagnostics_timer = self.create_timer(self._values['diagnostics_period'], self.publish_diagnostics)
+        self._stopped = False
+        self._watchdog = self.create_timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
+        self._diagnostics_timer = self.create_timer(self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics))
         self.get_logger().info(
             f"allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}"
         )
@@ -207,21 +273,42 @@ class AllocatorNode(Node):
         except MessageError as exc:
             self._reject(str(exc))
             return
+        reason = implausibility(wrench, *self._setpoint_limits)
+        if reason:
+            self._implausible += 1
+            self._reject(reason)
+            return
         now = self._now()
         self._last_valid = now
         self._timed_out = False
+        self._stopped = False
         self._output_frame = msg.header.frame_id
         self._allocate_and_publish(wrench, now, msg.header.stamp)
 
+    def _on_message_lost(self, info: Any) -> None:
+        """The middleware reports setpoints it lost before this node could take them."""
+        self._lost += int(info.total_count_change)
+        self.get_logger().warn(f'{self._lost} wrench setpoints lost by the middleware', throttle_duration_sec=1.0)
+
     def _on_watchdog(self) -> None:
+        """The output failsafe of the module docstring: nothing before the first valid
+        setpoint, hover for at most ``failsafe_hold`` after ``setpoint_timeout``, then nothing."""
+        if self._last_valid is None or self._stopped:
+            return
         now = self._now()
-        since = self._start if self._last_valid is None else self._last_valid
-        if now - since <= self._values['setpoint_timeout']:
+        silent = now - self._last_valid
+        timeout, hold = self._values['setpoint_timeout'], self._values['failsafe_hold']
+        if silent <= timeout:
+            return
+        if silent > timeout + hold:
+            self._stopped = True
+            self.get_logger().error(f'no setpoint for {silent:.3g} s: output stopped, downstream failsafe expected')
+            self.publish_diagnostics()
             return
         if not self._timed_out:
             self._timed_out = True
             self._timeouts += 1
-            self.get_logger().warn(f"no valid setpoint for {self._values['setpoint_timeout']:g} s: holding hover")
+            self.get_logger().warn(f'no valid setpoint for {timeout:g} s: holding hover for at most {hold:g} s')
             self.publish_diagnostics()
         self._allocate_and_publish(self.vehicle.hover_wrench(), now)
 
@@ -249,7 +336,22 @@ class AllocatorNode(Node):
         self.allocator = allocator
         return SetParametersResult(successful=True)
 
+    @property
+    def _setpoint_limits(self) -> tuple[float, float]:
+        """(force (N), torque (N m)) above which a setpoint is implausible."""
+        scale = float(self._values['max_setpoint_scale'])
+        force, torque = self._attainable_bounds
+        return scale * force, scale * torque
+
     # ----- helpers ------------------------------------------------------------------
+    def _output_state(self) -> str:
+        """'waiting', 'setpoints', 'hover' (failsafe hold) or 'stopped'."""
+        if self._last_valid is None:
+            return 'waiting'
+        if self._stopped:
+            return 'stopped'
+        return 'hover' if self._timed_out else 'setpoints'
+
     def _held_commands(self, values: dict[str, Any]) -> np.ndarray:
         last = self.allocator.last_commands()
         return np.array([last[i] for i in failed_modules(values)]).reshape(-1, 4)
@@ -290,8 +392,12 @@ class AllocatorNode(Node):
             'modules': self.vehicle.n_modules,
             'failed_modules': ','.join(str(i) for i in self.allocator.failed_modules) or 'none',
             'rejected_setpoints': self._rejected,
+            'implausible_setpoints': self._implausible,
+            'setpoints_lost': self._lost,
             'last_rejection': self._last_rejection or 'none',
             'watchdog_timeouts': self._timeouts,
+            'output': self._output_state(),
+            **self._guard.status_values(),
         }
         if result is not None:
             values.update(
@@ -301,8 +407,15 @@ class AllocatorNode(Node):
                 method=result.method,
                 active_limits=', '.join(result.active_limits()) or 'none',
             )
-        if self._timed_out or result is None:
-            level, message = 'warn', f"no valid setpoint for {self._values['setpoint_timeout']:g} s: hover output"
+        silent = None if self._last_valid is None else self._now() - self._last_valid
+        if self._guard.recent():
+            level, message = 'error', f'callback failed: {self._guard.last_failure}'
+        elif silent is None:
+            level, message = 'warn', 'waiting for the first valid setpoint: nothing published'
+        elif self._stopped:
+            level, message = 'error', f'no setpoint for {silent:.3g} s: output stopped, downstream failsafe expected'
+        elif self._timed_out or result is None:
+            level, message = 'warn', f"no valid setpoint for {silent:.3g} s: holding hover for at most {self._values['failsafe_hold']:g} s"
         elif result.status != 'exact':
             level, message = 'warn', f'saturated, residual {result.residual:.3g}'
         else:

@@ -6,9 +6,15 @@ and ``achieved_wrench`` (the allocator's answer, for anti-windup); publishes
 ``wrench_setpoint`` (WrenchStamped in ``base_link``, FLU per REP-103) once per odometry
 message, at most ``rate`` Hz, stamped with the odometry's time. Until a pose setpoint
 arrives it holds the first position it saw, level. Invalid messages are rejected,
-counted and reported on ``/diagnostics``; the last good wrench is never replaced by NaN.
+counted and reported on ``/diagnostics``; the last good wrench is never replaced by NaN:
+an odometry message whose control step gives a non-finite wrench (finite but huge
+values that overflow) is rejected too and leaves the integral as it was. Every callback
+runs behind a :class:`.callback_guard.CallbackGuard` (an exception is counted, the node
+keeps running, diagnostics say ERROR while it is recent).
 """
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -17,6 +23,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.callback_guard import CallbackGuard
 from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.control import (
     DEFAULT_GAINS,
@@ -49,8 +56,9 @@ def _flat_gain_defaults() -> dict[str, object]:
 class ControllerNode(Node):
     """See the module docstring."""
 
-    def __init__(self) -> None:
-        super().__init__('controller_node')
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
+        super().__init__('controller_node', **kwargs)
         self.declare_parameter('vehicle_file', '')
         self.declare_parameter('world_frame', rm.WORLD_FRAME)
         self.declare_parameter('body_frame', rm.BODY_FRAME)
@@ -74,10 +82,12 @@ class ControllerNode(Node):
         self.published = 0
         self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', PUBLISHER_DEPTH)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
-        self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self.create_subscription(PoseStamped, 'pose_setpoint', self._on_setpoint, 10)
-        self.create_subscription(WrenchStamped, 'achieved_wrench', self._on_achieved, 10)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self.guard = CallbackGuard.for_node(self)
+        guarded = self.guard.wrap
+        self.create_subscription(Odometry, 'odom', guarded(self._on_odom), 10)
+        self.create_subscription(PoseStamped, 'pose_setpoint', guarded(self._on_setpoint), 10)
+        self.create_subscription(WrenchStamped, 'achieved_wrench', guarded(self._on_achieved), 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, guarded(self._publish_diagnostics))
         self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
 
     def _reject(self, why: str) -> None:
@@ -123,6 +133,7 @@ class ControllerNode(Node):
                 return  # faster than `rate`: skip this one
             self.controller.reset()  # time went backwards (sim restarted)
         dt = self.min_period if self.last_time is None or now <= self.last_time else now - self.last_time
+        integral = self.controller.integral
         try:
             wrench = self.controller.update(
                 state.position, state.velocity, state.rotation, state.angular_velocity, self.setpoint, dt,
@@ -130,6 +141,7 @@ class ControllerNode(Node):
             )
             out = rm.wrench_to_msg(wrench, msg.header.stamp, self.body_frame)
         except (ValueError, rm.MessageError) as exc:
+            self.controller.integral = integral  # the rejected step leaves no trace
             self._reject(f'control step: {exc}')
             return
         self.last_time = now
@@ -142,7 +154,9 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         level = DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK
-        if self.setpoint is None:
+        if self.guard.recent():
+            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+        elif self.setpoint is None:
             level, message = DiagnosticStatus.WARN, 'waiting for odom'
         else:
             message = 'integral frozen (allocator saturated)' if self.saturated else 'tracking'
@@ -152,6 +166,7 @@ class ControllerNode(Node):
             'saturated': str(self.saturated),
             'rejected_messages': str(self.rejected),
             'last_rejection': self.last_rejection,
+            **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: pose control', message=message, hardware_id=self.vehicle.name,

@@ -130,6 +130,24 @@ def _cholesky_solve(matrix: NDArray[np.float64], rhs: NDArray[np.float64], out: 
     return True
 
 
+@njit('boolean(float64[:])', cache=True)
+def all_finite(values: NDArray[np.float64]) -> bool:
+    """Whether every entry is finite (neither NaN nor +-Inf); 0.2 us, np.isfinite(x).all() 1 us."""
+    for value in values:
+        if not math.isfinite(value):
+            return False
+    return True
+
+
+@njit('boolean(float64[:], float64[:], float64)', cache=True)
+def beyond_reach(target: NDArray[np.float64], centre: NDArray[np.float64], reach: float) -> bool:
+    """Whether some ``|target_i - centre_i|`` exceeds ``reach`` (no overflow at any finite value)."""
+    for i in range(target.shape[0]):
+        if abs(target[i] - centre[i]) > reach:
+            return True
+    return False
+
+
 @njit('float64[:](float64[:, :], float64[:], float64[:])', cache=True)
 def _row_gap(schur: NDArray[np.float64], y: NDArray[np.float64], residual: NDArray[np.float64]) -> NDArray[np.float64]:
     """``residual - schur y`` = b - (A x - C y): how far the rows are from holding."""
@@ -197,12 +215,18 @@ def face_optimum(
             schur[r, s] = total
             schur[s, r] = total
         schur[r, r] += softness[r]
+    # Non-finite values (a right-hand side near the largest float overflows the residual
+    # or y) would make lstsq raise (LinAlgError): no optimum of this face is certified.
+    if not (all_finite(residual) and all_finite(schur.ravel())):
+        return False
     if not _cholesky_solve(schur, residual, y):
         y[:] = np.linalg.lstsq(schur, residual)[0]
     gap = _row_gap(schur, y, residual)
+    if not all_finite(gap):
+        return False
     if np.abs(gap).max() > refine_above:
         y += np.linalg.lstsq(schur, gap)[0]
-        if np.abs(_row_gap(schur, y, residual)).max() > tolerance:
+        if not np.abs(_row_gap(schur, y, residual)).max() <= tolerance:  # also NaN
             return False
     for i in range(n):
         total = 0.0
@@ -220,7 +244,7 @@ def face_optimum(
         value = -rhs[r]
         for i in range(n):
             value += rows[r, i] * x[i]
-        if abs(value) > ROW_CHECK_ALLOWANCE * tolerance:
+        if not abs(value) <= ROW_CHECK_ALLOWANCE * tolerance:  # also NaN
             return False
     return True
 

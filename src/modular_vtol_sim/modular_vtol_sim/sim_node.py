@@ -11,12 +11,21 @@ it publishes. ``real_time_factor`` paces simulated time against the wall clock
 (0 = as fast as possible). With ``lockstep`` the node waits, after each ``odom``, for
 the ``module_commands`` that answer it, so no command is missed at any speed. The
 plant does not move before the first command arrives: the initial state is published
-until the graph is connected.
+until the graph is connected. Nor does it move while the parameter ``paused`` is true
+(settable at run time): ``modular-vtol run`` starts the sim paused and releases it once
+the recorder has subscribed every topic, so the bag holds the flight from t = 0.
+
+Invalid input (NaN, Inf, wrong size, a disturbance that overflows in the world frame)
+is rejected, counted and reported; the held commands and disturbance stay. The
+subscription callbacks and the loop's publishing run behind a
+:class:`~modular_vtol_allocator.callback_guard.CallbackGuard`: an exception is counted
+and reported (diagnostics ERROR while it is recent) and the loop goes on.
 """
 from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -24,12 +33,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator import ros_messages as rm
+from modular_vtol_allocator.callback_guard import CallbackGuard
 from modular_vtol_allocator.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
 from modular_vtol_model import frames
 from modular_vtol_model.config import load_vehicle
@@ -47,8 +59,9 @@ SHUTDOWN_JOIN_SECONDS = 2.0
 class SimNode(Node):
     """The simulated vehicle; see the module docstring for topics and parameters."""
 
-    def __init__(self) -> None:
-        super().__init__('sim_node')
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
+        super().__init__('sim_node', **kwargs)
         self.declare_parameter('vehicle_file', '')
         self.declare_parameter('scenario_file', '')
         self.declare_parameter('time_step', 0.001)
@@ -56,6 +69,7 @@ class SimNode(Node):
         self.declare_parameter('real_time_factor', 1.0)
         self.declare_parameter('lockstep', False)
         self.declare_parameter('lockstep_timeout', 1.0)
+        self.declare_parameter('paused', False)
         self.declare_parameter('world_frame', rm.WORLD_FRAME)
         self.declare_parameter('body_frame', rm.BODY_FRAME)
         param = self.get_parameter
@@ -81,6 +95,8 @@ class SimNode(Node):
         self._lock = threading.Lock()
         self._commands_arrived = threading.Event()
         self._started = False
+        self._paused = bool(param('paused').value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.rejected = 0
         self.last_rejection = ''
         self.lockstep_timeouts = 0
@@ -91,8 +107,11 @@ class SimNode(Node):
         self.dist_pub = self.create_publisher(WrenchStamped, 'disturbance_wrench', qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
         self.clock_pub = self.create_publisher(Clock, '/clock', qos) if self.publish_clock else None
-        self.create_subscription(Float64MultiArray, 'module_commands', self._on_commands, qos)
-        self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, qos)
+        self.guard = CallbackGuard.for_node(self)
+        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.create_subscription(WrenchStamped, 'disturbance', self.guard.wrap(self._on_disturbance), qos)
+        self._guarded_publish_state = self.guard.wrap(self.publish_state)
+        self._guarded_publish_diagnostics = self.guard.wrap(self.publish_diagnostics)
         self._last_diagnostics = 0.0
         self.get_logger().info(
             f'{self.vehicle.name}: {self.vehicle.n_modules} modules, dt {self.plant.dt * 1e3:g} ms, '
@@ -128,14 +147,26 @@ class SimNode(Node):
                     ned = rm.world_frame_is_ned(frame, self.world_frame)
                     force_ned = force if ned else frames.enu_to_ned(force)
                     torque_ned = torque if ned else frames.enu_to_ned(torque)
-                    self.plant.disturbances.set_runtime_wrench(force_ned, rotation.T @ torque_ned)
+                    world_force, body_torque = force_ned, rotation.T @ torque_ned
                 else:
                     frd = rm.body_frame_is_frd(frame, self.body_frame)
                     force_frd = force if frd else frames.flu_to_frd(force)
                     torque_frd = torque if frd else frames.flu_to_frd(torque)
-                    self.plant.disturbances.set_runtime_wrench(rotation @ force_frd, torque_frd)
+                    world_force, body_torque = rotation @ force_frd, torque_frd
+                if not (np.all(np.isfinite(world_force)) and np.all(np.isfinite(body_torque))):
+                    raise rm.MessageError('disturbance overflows when rotated into the plant frames')
+                self.plant.disturbances.set_runtime_wrench(world_force, body_torque)
         except (rm.MessageError, ValueError) as exc:
             self._reject(f'disturbance: {exc}')
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Run-time changes: only ``paused`` (a bool) takes effect; the others are read at start-up."""
+        for p in params:
+            if p.name == 'paused':
+                if p.type_ != Parameter.Type.BOOL:
+                    return SetParametersResult(successful=False, reason='paused must be a bool')
+                self._paused = bool(p.value)
+        return SetParametersResult(successful=True)
 
     def _reject(self, why: str) -> None:
         self.rejected += 1
@@ -165,12 +196,16 @@ class SimNode(Node):
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: OK, WARN on clipped commands or rejections, ERROR once diverged."""
         plant = self.plant
-        if plant.diverged:
+        if self.guard.recent():
+            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+        elif plant.diverged:
             level, message = DiagnosticStatus.ERROR, 'diverged: state held at its last finite value'
         elif self.rejected or plant.commands_clipped:
             level, message = DiagnosticStatus.WARN, 'commands clipped' if plant.commands_clipped else 'input rejected'
         else:
             level, message = DiagnosticStatus.OK, 'running' if self._started else 'waiting for module_commands'
+            if self._paused:
+                message = 'paused'
         values = {
             'sim_time': f'{plant.time:.3f}',
             'steps': str(plant.steps),
@@ -178,6 +213,7 @@ class SimNode(Node):
             'last_rejection': self.last_rejection,
             'commands_clipped': str(plant.commands_clipped),
             'lockstep_timeouts': str(self.lockstep_timeouts),
+            **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = DiagnosticStatus(
             level=level, name=f'{self.get_name()}: plant', message=message, hardware_id=self.vehicle.name,
@@ -205,10 +241,10 @@ class SimNode(Node):
             now = time.monotonic()
             if now - self._last_diagnostics >= DIAGNOSTICS_PERIOD:
                 self._last_diagnostics = now
-                self.publish_diagnostics()
+                self._guarded_publish_diagnostics()
             self._commands_arrived.clear()
-            self.publish_state()
-            if not self._started:
+            self._guarded_publish_state()
+            if not self._started or self._paused:
                 self._commands_arrived.wait(period)
                 continue
             if self.lockstep and not self._commands_arrived.wait(self.lockstep_timeout):
