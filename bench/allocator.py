@@ -14,7 +14,7 @@ boundary of the attainable set B_FA(Omega_w_bar) in its direction (LP), s sweepi
 
 Solvers, per wrench:
 
-- ``ours``: :class:`~modular_vtol_allocator.allocation.Allocator` (fast path + proxsuite).
+- ``ours``: :class:`~modular_vtol_allocator.allocation.allocator.Allocator` (fast path + proxsuite).
   Error: max |w - w_ref| against quadprog's optimum of stage 2 (attainable wrenches)
   and the excess of the top-priority error over lsq_linear's optimum (saturated ones).
 - peers solve the single weighted least-squares QP of QCAT's wls_alloc,
@@ -36,9 +36,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linprog, lsq_linear
 
-from modular_vtol_allocator.allocation import Allocator
-from modular_vtol_model.module import ModuleParams
-from modular_vtol_model.vehicle import Vehicle
+from modular_vtol_allocator.allocation.allocator import Allocator
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Vehicle
 
 PROTOTYPE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 #: Weight of the preferred-input term in the peers' single weighted QP (QCAT's gamma^-1).
@@ -240,7 +240,7 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator.allocator_node import SPIN_POLL_S, AllocatorNode, make_executor
+    from modular_vtol_allocator.ros.allocator_node import SPIN_POLL_S, AllocatorNode, make_executor
     from modular_vtol_model import load_vehicle
 
     if os.environ.get('MODULAR_VTOL_NETNS') != '1':
@@ -254,7 +254,7 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
     try:
         if separate_process:
             process = subprocess.Popen(
-                ['.venv/lib/modular_vtol_allocator/allocator_node', '--ros-args', '--params-file', 'config/params/allocator.yaml',
+                ['.venv/lib/modular_vtol_allocator/ros/allocator_node', '--ros-args', '--params-file', 'config/params/allocator.yaml',
                  '-p', f'executor:={executor_kind}'],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         else:

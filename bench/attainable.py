@@ -2,7 +2,7 @@
 
 For each ring (N = 1, 2, 3, 5, 8, 16, 32, 64) it times, in the same run:
 
-* ours: :class:`modular_vtol_model.zonotope.Zonotope` -- vertices, facets and volume of
+* ours: :class:`modular_vtol_model.analysis.zonotope.Zonotope` -- vertices, facets and volume of
   both sets by generator-pair enumeration;
 * qhull: ``scipy.spatial.ConvexHull`` of all 2^(4N) box corners mapped through B_f and
   B_tau, while the corners fit in memory (4N <= 20);
@@ -20,9 +20,9 @@ import time
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from modular_vtol_model.module import ModuleParams
-from modular_vtol_model.vehicle import Vehicle
-from modular_vtol_model.zonotope import Zonotope
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_model.analysis.zonotope import Zonotope
 
 RINGS = (1, 2, 3, 5, 8, 16, 32, 64)
 #: The prototype of Section V-A.

@@ -100,7 +100,7 @@ def process_cpu_s(pid: int) -> float:
 
 def run_config(name: str, options: list[str], seconds: float, rate_hz: float, workdir: Path) -> dict[str, object]:
     """One recorder configuration against the publisher."""
-    from modular_vtol_sim.bag_reader import iter_messages, read_summary
+    from modular_vtol_sim.bags.reader import iter_messages, read_summary
 
     bag = workdir / name
     recorder = subprocess.Popen(
@@ -150,7 +150,7 @@ def direct_peers(n_messages: int, workdir: Path) -> list[dict[str, object]]:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from modular_vtol_sim.bag_writer import BagWriter
+    from modular_vtol_sim.bags.writer import BagWriter
 
     store = get_typestore(Stores.ROS2_JAZZY)
     messages = sample_messages()

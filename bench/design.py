@@ -1,13 +1,13 @@
 """Benchmark: the design search's inner loop and the robustness sweep's throughput.
 
-1. Evaluations per second of the margin objectives (:mod:`modular_vtol_model.design`) on
+1. Evaluations per second of the margin objectives (:mod:`modular_vtol_model.analysis.design`) on
    random feasible 3-D designs of N = 3, 6, 12 modules (uncached; m generators after
    merging, C(m, 5) facet subsets): ``wrench_margin`` (the exact 6-D hover margin from
    the zonotope's facets) and ``n_minus_1_margin`` (N of them, one per lost module). The peer, in the same run, is brute force for N = 3:
    scipy ``ConvexHull`` of all 2^(4N) box corners mapped through B_FA (qhull in 6-D),
    whose facets give the same margin (checked).
 2. A whole search: ``design_search`` for N = 3 planar and N = 4, default budget.
-3. Sweep throughput (runs per second of wall time) of :func:`modular_vtol_sim.sweep.run_sweep`
+3. Sweep throughput (runs per second of wall time) of :func:`modular_vtol_sim.loop.sweep.run_sweep`
    with 1 and 2 worker processes: planar3, 8 runs of 6 s simulated time.
 
 Run: ``.venv/bin/python bench/design.py`` (about a minute on 2 shared cores).
@@ -21,9 +21,9 @@ import time
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from modular_vtol_model.design import DesignSpace, Objective, design_search, objective_value
-from modular_vtol_model.generate import PROTOTYPE_MODULE
-from modular_vtol_model.hover import wrench_set
+from modular_vtol_model.analysis.design import DesignSpace, Objective, design_search, objective_value
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE
+from modular_vtol_model.analysis.hover import wrench_set
 
 #: Designs timed per N (fewer where one evaluation takes seconds).
 SAMPLES = {3: 40, 6: 10, 12: 2}
@@ -105,9 +105,9 @@ def bench_search() -> None:
 
 
 def bench_sweep() -> None:
-    from modular_vtol_model.config import load_vehicle
-    from modular_vtol_sim.scenario import load_scenario
-    from modular_vtol_sim.sweep import SweepSpec, run_sweep
+    from modular_vtol_model.model.config import load_vehicle
+    from modular_vtol_sim.plant.scenario import load_scenario
+    from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep
 
     root = os.path.join(os.path.dirname(__file__), '..', 'config')
     vehicle = load_vehicle(os.path.join(root, 'vehicles', 'planar3.yaml'))

@@ -212,8 +212,8 @@ def bench_ros(rate: float) -> tuple[list[float], int]:
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.mavlink.bridge_node import MavlinkBridgeNode
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.mavlink_bridge_node import MavlinkBridgeNode
 
     autopilot = FakeAutopilot()
     workdir = Path(tempfile.mkdtemp(prefix='bench-ros-'))

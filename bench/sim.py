@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Simulator benchmark: microseconds per step and real-time factor of eq. (9) at dt = 1 ms.
 
-Ours, on planar3 (``modular_vtol_sim.dynamics``):
+Ours, on planar3 (``modular_vtol_sim.plant.dynamics``):
 
 * ``rigid body``: one RKMK4 step of eq. (9) with a given wrench, tumbling;
 * ``plant, hover``: actuators + eq. (9) at the hover command (the wrench is cached);
@@ -17,7 +17,7 @@ own virtual environment (``$ROTORPY_VENV``, default /tmp/rotorpy-venv), made wit
 ``python3 -m venv`` and ``pip install rotorpy`` on first run if it is missing, and
 called through a subprocess so its dependencies never touch .venv.
 
-Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--no-rotorpy]``. Target (issue 5):
+Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--no-rotorpy]``. Target:
 at least 200x real time at dt = 1 ms, i.e. 5 us per step.
 """
 from __future__ import annotations
@@ -35,14 +35,14 @@ from pathlib import Path
 import numpy as np
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.actuators import ActuatorOptions
-from modular_vtol_sim.closed_loop import run_closed_loop
-from modular_vtol_sim.disturbances import DisturbanceSet, GustDisturbance
-from modular_vtol_sim.dynamics import Plant, RigidBody, RigidBodyState
-from modular_vtol_sim.scenario import load_scenario
+from modular_vtol_sim.plant.actuators import ActuatorOptions
+from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.plant.disturbances import DisturbanceSet, GustDisturbance
+from modular_vtol_sim.plant.dynamics import Plant, RigidBody, RigidBodyState
+from modular_vtol_sim.plant.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The plant step of issue 5 (s).
+#: The plant step the targets are stated for (s).
 TIME_STEP = 1e-3
 #: Steps are timed in chunks of this many; the best and the median chunk are reported
 #: (the machine is shared: the best is what the code does on a free core, the median

@@ -1,4 +1,4 @@
-# Pose controller gains (modular_vtol_allocator/control.py), ROS 2 parameter-file form.
+# Pose controller gains (modular_vtol_allocator/control/controller.py), ROS 2 parameter-file form.
 # Read by controller_node and by `modular-vtol simulate` (control.load_controller_gains).
 # Gains are mass- and inertia-normalised: position gains give an acceleration (m/s^2),
 # attitude gains an angular acceleration (rad/s^2), so they suit every shipped vehicle.

@@ -1,6 +1,6 @@
 # The README's demo (scripts/demo): planar3 hovering 1 m up, a 1 N lateral push inside
 # its margin (rejected with the vanes, attitude level), then a 6 N push beyond the
-# largest lateral force it can resist level (4.48 N, modular_vtol_model.hover), which
+# largest lateral force it can resist level (4.48 N, modular_vtol_model.analysis.hover), which
 # saturates the allocator, then recovery.
 name: demo
 duration: 20.0             # s

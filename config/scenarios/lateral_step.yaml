@@ -1,5 +1,5 @@
 # A 1 N lateral push (world NED +y, east) from 2 s to 7 s: inside planar3's margin
-# (its largest level-hover lateral disturbance is 4.48 N, modular_vtol_model.hover).
+# (its largest level-hover lateral disturbance is 4.48 N, modular_vtol_model.analysis.hover).
 # A fully actuated vehicle rejects it with the vanes, attitude level (Section V).
 name: lateral_step
 duration: 12.0             # s

@@ -6,7 +6,7 @@ module:                    # the prototype of Section V-A
   vane_limit: 0.4          # alpha_bar, rad
   k_lift: 0.204            # kL, 1/rad
   k_lift_yaw: 0.082        # kL', m/rad
-  cop_offset: 0.1          # d, m: the paper gives none; 0.1 m assumed (model-notes.md)
+  cop_offset: 0.1          # d, m: the paper gives none; 0.1 m assumed (docs/model.md)
   inertia: [0.03, 0.03, 0.02]   # kg m^2 about the module centre of mass (assumed)
   diameter: 0.4            # m, shroud outer diameter (assumed)
 modules:

@@ -19,9 +19,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'allocator_node = modular_vtol_allocator.allocator_node:main',
-            'controller_node = modular_vtol_allocator.controller_node:main',
-            'mavlink_bridge = modular_vtol_allocator.mavlink.bridge_node:main',
+            'allocator_node = modular_vtol_allocator.ros.allocator_node:main',
+            'controller_node = modular_vtol_allocator.ros.controller_node:main',
+            'mavlink_bridge = modular_vtol_allocator.ros.mavlink_bridge_node:main',
         ],
     },
 )

@@ -22,11 +22,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim_node = modular_vtol_sim.sim_node:main',
-            'recorder_node = modular_vtol_sim.recorder_node:main',
-            'player_node = modular_vtol_sim.player_node:main',
-            'mavlink_vehicle = modular_vtol_sim.mavlink_vehicle_node:main',
-            'modular-vtol = modular_vtol_sim.cli:main',
+            'sim_node = modular_vtol_sim.ros.sim_node:main',
+            'recorder_node = modular_vtol_sim.ros.recorder_node:main',
+            'player_node = modular_vtol_sim.ros.player_node:main',
+            'mavlink_vehicle = modular_vtol_sim.ros.mavlink_vehicle_node:main',
+            'modular-vtol = modular_vtol_sim.cli.main:main',
         ],
     },
 )

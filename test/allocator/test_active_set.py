@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import quadprog
 
-from modular_vtol_allocator import active_set
-from modular_vtol_allocator.active_set import DiagonalQP
-from modular_vtol_allocator.allocation import EXACT_TOLERANCE, LOWER_LEVEL_WEIGHT, PREFERENCE_WEIGHT, Allocator
-from modular_vtol_allocator.box_qp import SOLVER_TOLERANCE
-from modular_vtol_model.module import ModuleParams
-from modular_vtol_model.vehicle import Vehicle
+from modular_vtol_allocator.allocation import active_set
+from modular_vtol_allocator.allocation.active_set import DiagonalQP
+from modular_vtol_allocator.allocation.allocator import EXACT_TOLERANCE, LOWER_LEVEL_WEIGHT, PREFERENCE_WEIGHT, Allocator
+from modular_vtol_allocator.allocation.box_qp import SOLVER_TOLERANCE
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Vehicle
 
 PROTOTYPE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.cli import main
+from modular_vtol_sim.cli.main import main
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -17,7 +17,7 @@ from allocator_reference import (  # noqa: E402
     preferred_solution,
 )
 
-from modular_vtol_allocator.allocation import (  # noqa: E402
+from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
     EXACT_TOLERANCE,
     LOWER_LEVEL_WEIGHT,
     PREFERENCE_WEIGHT,
@@ -25,11 +25,11 @@ from modular_vtol_allocator.allocation import (  # noqa: E402
     AllocationStatus,
     Allocator,
 )
-from modular_vtol_allocator.priorities import ALLOCATED_COMPONENTS  # noqa: E402
+from modular_vtol_allocator.allocation.priorities import ALLOCATED_COMPONENTS  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
 from modular_vtol_model.errors import ModelError  # noqa: E402
-from modular_vtol_model.module import ModuleParams  # noqa: E402
-from modular_vtol_model.vehicle import Payload, Vehicle  # noqa: E402
+from modular_vtol_model.model.module import ModuleParams  # noqa: E402
+from modular_vtol_model.model.vehicle import Payload, Vehicle  # noqa: E402
 
 #: Targets closer than this (relative) to the boundary of the attainable set may be
 #: classified either way (the allocator's 1e-6 wrench tolerance).
@@ -253,7 +253,7 @@ def test_stuck_vane_is_fixed_and_compensated(vehicles_dir: Path) -> None:
 
 
 def test_rate_limits_bound_the_step_and_converge(vehicles_dir: Path) -> None:
-    from modular_vtol_allocator.rate_limits import RateLimits
+    from modular_vtol_allocator.allocation.rate_limits import RateLimits
 
     vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
     limits = RateLimits(thrust=5.0, vane=1.0)

@@ -86,7 +86,7 @@ def running(ros_context) -> Iterator[tuple]:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator.allocator_node import AllocatorNode
+    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
     node = AllocatorNode(
         context=ros_context,
@@ -112,7 +112,7 @@ def running(ros_context) -> Iterator[tuple]:
 
 
 def test_setpoints_give_commands_and_diagnostics(running) -> None:
-    from modular_vtol_allocator.allocation import Allocator
+    from modular_vtol_allocator.allocation.allocator import Allocator
     from modular_vtol_model import load_vehicle
 
     node, probe = running
@@ -146,7 +146,7 @@ def test_watchdog_publishes_hover_and_warns(running) -> None:
     node, probe = running
     hover = node.allocator.hover_commands()
     target = node.vehicle.hover_wrench() + np.array([0.0, 0.0, -0.5, 0.0, 0.0, 0.0])
-    from modular_vtol_allocator.allocation import Allocator
+    from modular_vtol_allocator.allocation.allocator import Allocator
 
     expected = Allocator(node.vehicle).allocate(target).commands  # a setpoint first: nothing is published before one
     deadline = time.monotonic() + WAIT

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import quadprog
 
-from modular_vtol_allocator.box_qp import BoxQP
+from modular_vtol_allocator.allocation.box_qp import BoxQP
 
 
 def test_warm_started_sequence_matches_quadprog() -> None:

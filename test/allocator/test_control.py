@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from modular_vtol_allocator.control import (
+from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
     ControlMode,
     ControllerGains,

@@ -5,7 +5,7 @@ import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from modular_vtol_allocator.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 
 
 def test_status_fields_and_formatting() -> None:

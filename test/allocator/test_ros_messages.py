@@ -8,8 +8,8 @@ import pytest
 from geometry_msgs.msg import WrenchStamped
 from scipy.spatial.transform import Rotation
 
-from modular_vtol_allocator import ros_messages as rm
-from modular_vtol_model.state import RigidBodyState
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_model.model.state import RigidBodyState
 
 STAMP = rm.seconds_to_stamp(12.25)
 ATTITUDE = Rotation.from_euler('xyz', [0.3, -0.2, 1.1]).as_matrix()

@@ -103,6 +103,6 @@ def python_command(*args: str) -> list[str]:
 def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """``modular-vtol ARGS`` in a subprocess."""
     return subprocess.run(
-        python_command('-m', 'modular_vtol_sim.cli', *args), capture_output=True, text=True,
+        python_command('-m', 'modular_vtol_sim.cli.main', *args), capture_output=True, text=True,
         timeout=timeout, env=os.environ.copy(), check=False,
     )

@@ -9,9 +9,9 @@ import pytest
 from bags_support import msgtype_of, sample_messages
 from rclpy.serialization import serialize_message
 
-from modular_vtol_sim.bag_writer import BagWriter
-from modular_vtol_sim.cli import main
-from modular_vtol_sim.commands.bag import extract_series, rpy_from_quaternion
+from modular_vtol_sim.bags.writer import BagWriter
+from modular_vtol_sim.cli.main import main
+from modular_vtol_sim.cli.commands.bag import extract_series, rpy_from_quaternion
 
 ROUNDS = 20
 PERIOD_NS = 50_000_000

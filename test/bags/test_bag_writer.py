@@ -15,13 +15,13 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from modular_vtol_sim.bag_reader import (
+from modular_vtol_sim.bags.reader import (
     NS_PER_S, BagReadError, format_info, iter_decoded, iter_messages, playback_offset_s, read_summary,
 )
-from modular_vtol_sim.bag_writer import (
+from modular_vtol_sim.bags.writer import (
     INFINITE_DURATION_NS, BagWriteError, BagWriter, SplitPolicy, StorageFormat, qos_time,
 )
-from modular_vtol_sim.recorder_node import message_class
+from modular_vtol_sim.ros.recorder_node import message_class
 
 ROUNDS = 30
 #: Receive-time spacing of the rounds written (ns): 10 ms.

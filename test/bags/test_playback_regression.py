@@ -20,7 +20,7 @@ import yaml
 from bags_support import REPO, python_command
 from rosbags.typesys import Stores, get_typestore
 
-from modular_vtol_sim.bag_reader import iter_decoded
+from modular_vtol_sim.bags.reader import iter_decoded
 
 pytestmark = pytest.mark.ros
 
@@ -83,7 +83,7 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
     )
     recorder = subprocess.Popen(
-        python_command('-m', 'modular_vtol_sim.cli', 'record', '-o', str(bag), recorded),
+        python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag), recorded),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
     try:
@@ -91,7 +91,7 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
         assert f'recorder: subscribed {recorded}' in line, line + recorder.stderr.read()
         wait_until_matched(context, recorded)
         player = subprocess.run(
-            python_command('-m', 'modular_vtol_sim.cli', 'play', str(REFERENCE_BAG), '--topics', played,
+            python_command('-m', 'modular_vtol_sim.cli.main', 'play', str(REFERENCE_BAG), '--topics', played,
                            '--wait-for-subscribers'),
             capture_output=True, text=True, env=env, timeout=PROCESS_TIMEOUT_S, check=False,
         )

@@ -13,7 +13,7 @@ import pytest
 from bags_support import python_command, sample_messages
 from rclpy.serialization import serialize_message
 
-from modular_vtol_sim.bag_writer import BagWriter
+from modular_vtol_sim.bags.writer import BagWriter
 
 pytestmark = pytest.mark.ros
 
@@ -83,7 +83,7 @@ class Listener:
 
 def play(bag: Path, *options: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        python_command('-m', 'modular_vtol_sim.cli', 'play', str(bag), '--wait-for-subscribers', *options),
+        python_command('-m', 'modular_vtol_sim.cli.main', 'play', str(bag), '--wait-for-subscribers', *options),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
     )
 

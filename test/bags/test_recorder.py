@@ -19,7 +19,7 @@ from mcap_ros2.decoder import DecoderFactory
 from project_publisher import N_MODULES, expected_values
 from rosbags.typesys import Stores, get_typestore
 
-from modular_vtol_sim.bag_reader import iter_decoded, read_summary
+from modular_vtol_sim.bags.reader import iter_decoded, read_summary
 
 pytestmark = pytest.mark.ros
 
@@ -106,7 +106,7 @@ def test_recorded_values_types_and_qos(tmp_path: Path, storage: str, compress: b
     rounds = 60
     bag = tmp_path / 'bag'
     recorder = subprocess.Popen(
-        python_command('-m', 'modular_vtol_sim.cli', 'record', '-o', str(bag), '--namespace', NAMESPACE,
+        python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag), '--namespace', NAMESPACE,
                        '-s', storage, *(['--compress'] if compress else [])),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
     )

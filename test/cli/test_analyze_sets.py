@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.cli import main
+from modular_vtol_sim.cli.main import main
 
 PRESETS = ('single', 'stacked2', 'planar2', 'planar3')
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'

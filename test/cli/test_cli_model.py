@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from modular_vtol_sim.cli import main
+from modular_vtol_sim.cli.main import main
 
 REPO = Path(__file__).resolve().parents[2]
 VEHICLES = REPO / 'config' / 'vehicles'
@@ -128,7 +128,7 @@ def test_installed_command_reports_user_error_without_traceback(tmp_path):
 
 
 def test_beyond_the_exact_set_limit_analyze_reports_lp_answers_and_refuses_geometry(capsys, tmp_path):
-    from modular_vtol_model.attainable import MAX_EXACT_SET_MODULES
+    from modular_vtol_model.analysis.attainable import MAX_EXACT_SET_MODULES
 
     n = MAX_EXACT_SET_MODULES + 1
     ring = tmp_path / 'ring.yaml'

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from modular_vtol_allocator.allocation import Allocator
+from modular_vtol_allocator.allocation.allocator import Allocator
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.config import save_vehicle
-from modular_vtol_model.generate import PROTOTYPE_MODULE, ring
-from modular_vtol_sim.cli import main
+from modular_vtol_model.model.config import save_vehicle
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
+from modular_vtol_sim.cli.main import main
 
 
 @pytest.fixture

@@ -18,8 +18,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parents[1] / 'allocator'))
 from allocator_reference import least_squares_solution  # noqa: E402
 
-from modular_vtol_allocator.allocation import FALLBACK_METHOD, AllocationMode, AllocationStatus, Allocator  # noqa: E402
-from modular_vtol_allocator.priorities import ALLOCATED_COMPONENTS  # noqa: E402
+from modular_vtol_allocator.allocation.allocator import FALLBACK_METHOD, AllocationMode, AllocationStatus, Allocator  # noqa: E402
+from modular_vtol_allocator.allocation.priorities import ALLOCATED_COMPONENTS  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
 from modular_vtol_model.errors import ModelError  # noqa: E402
 
@@ -260,7 +260,7 @@ def allocator_node(ros_context) -> Iterator[tuple]:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator.allocator_node import AllocatorNode
+    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
     node = AllocatorNode(
         context=ros_context,

@@ -29,10 +29,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from modular_vtol_sim.bag_reader import iter_messages
-from modular_vtol_sim.bag_repair import reindex
-from modular_vtol_sim.bag_writer import DEFAULT_FLUSH_INTERVAL_S, METADATA_FILE, BagWriter, StorageFormat
-from modular_vtol_sim.cli import main
+from modular_vtol_sim.bags.reader import iter_messages
+from modular_vtol_sim.bags.repair import reindex
+from modular_vtol_sim.bags.writer import DEFAULT_FLUSH_INTERVAL_S, METADATA_FILE, BagWriter, StorageFormat
+from modular_vtol_sim.cli.main import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bags'))
 from bags_support import REPO, python_command  # noqa: E402
@@ -276,7 +276,7 @@ def test_sigkill_at_5_topics_1khz_loses_at_most_half_a_second(tmp_path: Path, pr
     with Reader(bag) as reader:
         assert reader.message_count >= FLUSHED_BEFORE_KILL
     check_loss_only_at_the_end(bag, published, kill_ns, 'SIGKILL, mcap, no reindex')
-    result = subprocess.run(python_command('-m', 'modular_vtol_sim.cli', 'bag', 'reindex', str(bag)),
+    result = subprocess.run(python_command('-m', 'modular_vtol_sim.cli.main', 'bag', 'reindex', str(bag)),
                             capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S, check=False)
     assert result.returncode == 0, result.stderr
     with Reader(bag) as reader:
@@ -317,7 +317,7 @@ def test_full_disk_one_error_line_exit_2_and_a_readable_bag(tmp_path: Path, priv
     script = 'mount -t tmpfs -o size="$1" tmpfs "$2" || exit 99; shift 2; "$@"; rc=$?; cp -a "$BAG" "$COPY"/; exit $rc'
     recorder = subprocess.Popen(
         ['unshare', '-m', '--propagation', 'private', 'sh', '-c', script, 'sh', TMPFS_SIZE, str(mount_point),
-         *python_command('-m', 'modular_vtol_sim.cli', 'record', '-o', str(bag),
+         *python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag),
                                              '--namespace', NAMESPACE, *TOPICS)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, 'BAG': str(bag), 'COPY': str(copy)}, start_new_session=True,

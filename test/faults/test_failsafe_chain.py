@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'mavlink'))  # the 
 
 from harness import REPO, is_release, started_emulators, wait_for  # noqa: E402
 
-from modular_vtol_sim.graph import Graph, NodeSpec  # noqa: E402
-from modular_vtol_sim.runner import load_node_parameters  # noqa: E402
+from modular_vtol_sim.ros.graph import Graph, NodeSpec  # noqa: E402
+from modular_vtol_sim.ros.runner import load_node_parameters  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -70,7 +70,7 @@ def test_killed_controller_ends_in_the_bridge_failsafe(ros_context, tmp_path):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from modular_vtol_allocator import ros_messages as rm
+    from modular_vtol_allocator.ros import messages as rm
 
     probe = Node('chain_probe', namespace='/vtol', context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)

@@ -32,9 +32,9 @@ from harness import (  # noqa: E402
 )
 
 from modular_vtol_allocator.mavlink.bridge import ERROR, WARN, MavlinkBridge  # noqa: E402
-from modular_vtol_model import frames  # noqa: E402
-from modular_vtol_sim.graph import find_executable  # noqa: E402
-from modular_vtol_sim.mavlink_vehicle import MIN_MESSAGE_INTERVAL_US, STATE_MESSAGES, VehicleEndpoint  # noqa: E402
+from modular_vtol_model.model import frames  # noqa: E402
+from modular_vtol_sim.ros.graph import find_executable  # noqa: E402
+from modular_vtol_sim.plant.mavlink_vehicle import MIN_MESSAGE_INTERVAL_US, STATE_MESSAGES, VehicleEndpoint  # noqa: E402
 
 #: Slack on top of a configured timeout (s): scheduling on 2 shared, loaded cores.
 SLACK = 1.0
@@ -168,8 +168,8 @@ def test_bridge_node_never_publishes_a_spoofers_odometry(ros_context, emulators,
     import yaml
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.mavlink.bridge_node import MavlinkBridgeNode
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.mavlink_bridge_node import MavlinkBridgeNode
 
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data('udpin:127.0.0.1:0', 'ardupilot_rc_override')))
@@ -212,7 +212,7 @@ def test_bridge_node_never_publishes_a_spoofers_odometry(ros_context, emulators,
 def test_bridge_sends_its_failsafe_when_stopped(ros_context, emulators, tmp_path, signum):
     """The shipped parameter file under ``-r __ns:=/vtol``: the bridge starts, drives all 12
     outputs of the planar3 map, and releases them after the signal, before it exits."""
-    from modular_vtol_allocator import ros_messages as rm
+    from modular_vtol_allocator.ros import messages as rm
 
     autopilot = emulators(heartbeat_rate=20.0, rc_override_time=30.0)  # far longer than the test
     command = [
@@ -451,9 +451,9 @@ def test_failing_callbacks_are_caught_and_reported(ros_context, emulators, tmp_p
     import yaml
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.mavlink.bridge_node import MavlinkBridgeNode
-    from modular_vtol_sim.mavlink_vehicle_node import MavlinkVehicleNode
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.mavlink_bridge_node import MavlinkBridgeNode
+    from modular_vtol_sim.ros.mavlink_vehicle_node import MavlinkVehicleNode
 
     autopilot = emulators(heartbeat_rate=20.0)
     map_file = tmp_path / 'map.yaml'

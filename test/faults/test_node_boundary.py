@@ -80,7 +80,7 @@ def spin(ros_context) -> Iterator[Callable[..., None]]:
     """Spin nodes on one executor thread until the test ends."""
     from rclpy.executors import SingleThreadedExecutor
 
-    from modular_vtol_allocator.node_main import spin_until_shutdown
+    from modular_vtol_allocator.ros.node_main import spin_until_shutdown
 
     executor = SingleThreadedExecutor(context=ros_context)
     thread = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)  # a test may end the context
@@ -103,7 +103,7 @@ def spin(ros_context) -> Iterator[Callable[..., None]]:
 
 
 def _wrench_msg(frd: np.ndarray, stamp) -> Any:
-    from modular_vtol_allocator.ros_messages import wrench_to_msg
+    from modular_vtol_allocator.ros.messages import wrench_to_msg
 
     return wrench_to_msg(frd, stamp, 'base_link')
 
@@ -113,7 +113,7 @@ def test_allocator_node_survives_a_failing_allocation(ros_context, spin, monkeyp
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator.allocator_node import AllocatorNode
+    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
     node = AllocatorNode(
         context=ros_context,
@@ -148,9 +148,9 @@ def test_controller_node_survives_a_failing_control_step(ros_context, spin, monk
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.controller_node import ControllerNode
-    from modular_vtol_model.state import RigidBodyState
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.controller_node import ControllerNode
+    from modular_vtol_model.model.state import RigidBodyState
 
     node = ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
@@ -185,9 +185,9 @@ def test_controller_node_never_publishes_non_finite_for_huge_odometry(ros_contex
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.controller_node import ControllerNode
-    from modular_vtol_model.state import RigidBodyState
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.controller_node import ControllerNode
+    from modular_vtol_model.model.state import RigidBodyState
 
     node = ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
@@ -222,8 +222,8 @@ def test_sim_node_survives_a_failing_command_input(ros_context, spin, monkeypatc
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_sim.sim_node import SimNode
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_sim.ros.sim_node import SimNode
 
     node = SimNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
     watcher = Watcher(ros_context, 'sim_node', {'odom': Odometry})

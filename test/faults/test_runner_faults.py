@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from modular_vtol_allocator.node_main import ORPHAN_STOP_GRACE_S, PARENT_PIPE_ENV
-from modular_vtol_sim.graph import SIGNAL_EXIT_BASE, STOP_GRACE_SECONDS
-from modular_vtol_sim.runner import CONNECT_TIMEOUT, RECORDER_NODE
+from modular_vtol_allocator.ros.node_main import ORPHAN_STOP_GRACE_S, PARENT_PIPE_ENV
+from modular_vtol_sim.ros.graph import SIGNAL_EXIT_BASE, STOP_GRACE_SECONDS
+from modular_vtol_sim.ros.runner import CONNECT_TIMEOUT, RECORDER_NODE
 
 REPO = Path(__file__).resolve().parents[2]
 MODULAR_VTOL = REPO / '.venv' / 'bin' / 'modular-vtol'
@@ -194,7 +194,7 @@ def test_end_of_the_parent_pipe_stops_a_node_process():
     """The watch that survives ``exec``: a process with the pipe's read end sends itself
     SIGTERM once the last write end (here this test's) closes."""
     read_end, write_end = os.pipe()
-    script = ('import time\nfrom modular_vtol_allocator.node_main import watch_parent\nwatch_parent()\n'
+    script = ('import time\nfrom modular_vtol_allocator.ros.node_main import watch_parent\nwatch_parent()\n'
               'print("watching", flush=True)\ntime.sleep(600)\n')
     child = subprocess.Popen([sys.executable, '-c', script], env={**os.environ, PARENT_PIPE_ENV: str(read_end)},
                              pass_fds=(read_end,), stdout=subprocess.PIPE, text=True)

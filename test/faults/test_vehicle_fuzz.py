@@ -24,10 +24,10 @@ from typing import Any
 import pytest
 import yaml
 
-from modular_vtol_model.attainable import MAX_EXACT_SET_MODULES
-from modular_vtol_model.config import MAX_MODULES, load_vehicle
+from modular_vtol_model.analysis.attainable import MAX_EXACT_SET_MODULES
+from modular_vtol_model.model.config import MAX_MODULES, load_vehicle
 from modular_vtol_model.errors import ConfigError
-from modular_vtol_sim.commands.analyze import full_report
+from modular_vtol_sim.cli.commands.analyze import full_report
 
 REPO = Path(__file__).resolve().parents[2]
 VEHICLES = REPO / 'config' / 'vehicles'

@@ -16,7 +16,7 @@ from autopilot_emulator import UINT16_MAX, AutopilotEmulator
 from modular_vtol_allocator.mavlink.bridge import BridgeSettings, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import LinkSettings
 from modular_vtol_allocator.mavlink.output_map import OutputMap, output_map_from_mapping
-from modular_vtol_model.state import RigidBodyState
+from modular_vtol_model.model.state import RigidBodyState
 
 LOOPBACK = '127.0.0.1'
 REPO = Path(__file__).resolve().parents[2]

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from harness import COMMAND_ROW, STATE, Client, GraphProbe, expected_pwm, single_link_data
 
-from modular_vtol_model import frames
+from modular_vtol_model.model import frames
 
 pytestmark = pytest.mark.ros
 
@@ -22,8 +22,8 @@ BRIDGE_SCRIPT = Path(sys.prefix) / 'lib' / 'modular_vtol_allocator' / 'mavlink_b
 def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_allocator.mavlink.bridge_node import MavlinkBridgeNode
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.mavlink_bridge_node import MavlinkBridgeNode
 
     emulator = emulators(heartbeat_rate=20.0)
     map_file = tmp_path / 'map.yaml'
@@ -75,9 +75,9 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
 def test_vehicle_node_serves_odom(ros_context):
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator import ros_messages as rm
+    from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
-    from modular_vtol_sim.mavlink_vehicle_node import MavlinkVehicleNode
+    from modular_vtol_sim.ros.mavlink_vehicle_node import MavlinkVehicleNode
 
     client = Client()
     node = MavlinkVehicleNode(context=ros_context, parameter_overrides=[

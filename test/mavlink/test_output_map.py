@@ -13,7 +13,7 @@ from modular_vtol_allocator.mavlink.output_map import (
     load_output_map,
     output_map_from_mapping,
 )
-from modular_vtol_model.config import load_vehicle
+from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.errors import ConfigError
 
 REPO = __import__('pathlib').Path(__file__).resolve().parents[2]

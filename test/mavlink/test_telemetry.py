@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
-from modular_vtol_allocator import ros_messages
+from modular_vtol_allocator.ros import messages as ros_messages
 from modular_vtol_allocator.mavlink.telemetry import (
     TelemetryDecoder,
     TelemetryError,
@@ -16,7 +16,7 @@ from modular_vtol_allocator.mavlink.telemetry import (
     rotation_from_wxyz,
     wxyz_from_rotation,
 )
-from modular_vtol_model.state import RigidBodyState
+from modular_vtol_model.model.state import RigidBodyState
 
 UNKNOWN = [math.nan] + [0.0] * 20
 ROTATION = Rotation.from_euler('ZYX', [0.6, 0.1, -0.2]).as_matrix()  # yaw, pitch, roll of FRD in NED

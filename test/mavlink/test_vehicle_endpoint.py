@@ -11,8 +11,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
 from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
-from modular_vtol_model.state import RigidBodyState
-from modular_vtol_sim.mavlink_vehicle import VehicleEndpoint, euler_zyx
+from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_sim.plant.mavlink_vehicle import VehicleEndpoint, euler_zyx
 
 def serve(endpoint, client, seconds, until=None, state=None):
     """Service the endpoint (feeding it ``state`` each turn, as a running simulation would)."""

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modular_vtol_model import attainable, load_vehicle
-from modular_vtol_model.attainable import attainable_summary
-from modular_vtol_model.hover import _slice_lp, hover_feasible
-from modular_vtol_model.vehicle import Payload
+from modular_vtol_model import load_vehicle
+from modular_vtol_model.analysis import attainable
+from modular_vtol_model.analysis.attainable import attainable_summary
+from modular_vtol_model.analysis.hover import _slice_lp, hover_feasible
+from modular_vtol_model.model.vehicle import Payload
 
 PRESETS = ['single', 'stacked2', 'planar2', 'planar3', 'planar3_max_thrust']
 DISTURBANCES = [([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]), ([1.5, -0.5, 0.3], [0.0, 0.05, 0.0]),

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from modular_vtol_model.config import load_vehicle, save_vehicle
+from modular_vtol_model.model.config import load_vehicle, save_vehicle
 from modular_vtol_model.errors import ConfigError
 
 PRESETS = {'single': (1, 4, 4), 'stacked2': (2, 6, 4), 'planar2': (2, 5, 4), 'planar3': (3, 6, 4)}
@@ -177,7 +177,7 @@ def test_control_characters_of_a_key_are_escaped_in_the_one_line_message(tmp_pat
 
 
 def test_file_larger_than_the_bound_is_refused_unread(tmp_path):
-    from modular_vtol_model.yaml_fields import MAX_YAML_BYTES
+    from modular_vtol_model.model.yaml_fields import MAX_YAML_BYTES
 
     path = tmp_path / 'big.yaml'
     path.write_text('name: x\n' + '#' * MAX_YAML_BYTES + '\n')

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.design import (
+from modular_vtol_model.analysis.design import (
     INFEASIBLE_PENALTY,
     PAYLOAD_RESOLUTION,
     CachedObjective,
@@ -19,10 +19,10 @@ from modular_vtol_model.design import (
     objective_value,
 )
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.failures import failure_analysis
-from modular_vtol_model.generate import PROTOTYPE_MODULE, ring
-from modular_vtol_model.hover import hover_feasibility, max_balanced_payload
-from modular_vtol_model.vehicle import Payload
+from modular_vtol_model.analysis.failures import failure_analysis
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
+from modular_vtol_model.analysis.hover import hover_feasibility, max_balanced_payload
+from modular_vtol_model.model.vehicle import Payload
 
 #: Small budgets: the properties hold for any budget, and the suite stays fast.
 SMALL = {'population': 10, 'generations': 4}

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from modular_vtol_model.effectiveness import (
+from modular_vtol_model.model.effectiveness import (
     FORCE_MAP,
     fa_matrix,
     matrix_rank,
@@ -14,8 +14,8 @@ from modular_vtol_model.effectiveness import (
     vt_matrix_from_fa,
     yaw_rotation,
 )
-from modular_vtol_model.generate import PROTOTYPE_MODULE
-from modular_vtol_model.vehicle import Payload, Vehicle
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE
+from modular_vtol_model.model.vehicle import Payload, Vehicle
 
 D = 0.1
 TWO_THIRDS_PI = 2 * np.pi / 3
@@ -26,7 +26,7 @@ def ranks(psi, r, h, d=D):
     return matrix_rank(b), matrix_rank(vt_matrix_from_fa(b))
 
 
-# The table of model-notes.md, row by row: (psi, r, h, rank_fa or None, rank_vt or None).
+# The table of docs/model.md, row by row: (psi, r, h, rank_fa or None, rank_vt or None).
 RANK_TABLE = {
     'single': ([0.0], [0.0], [0.0], 4, 4),
     'stacked pair': ([0.0, 0.0], [0.0, 0.0], [0.7, -0.7], 6, 4),

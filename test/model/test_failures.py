@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from modular_vtol_allocator.allocation import Allocator
+from modular_vtol_allocator.allocation.allocator import Allocator
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.failures import (
+from modular_vtol_model.analysis.failures import (
     Failure,
     FailureValue,
     box_with_fixed,
@@ -21,7 +21,7 @@ from modular_vtol_model.failures import (
     parse_failure_value,
     single_failures,
 )
-from modular_vtol_model.generate import PROTOTYPE_MODULE, ring
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 
 
 def attainable_with_failure(vehicle, failure, wrench) -> bool:

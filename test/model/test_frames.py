@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from modular_vtol_model import frames
+from modular_vtol_model.model import frames
 
 unit = st.floats(-1.0, 1.0, allow_nan=False)
 

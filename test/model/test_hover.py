@@ -9,7 +9,7 @@ from scipy.optimize import linprog
 
 from modular_vtol_model import Payload, load_vehicle
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.hover import (
+from modular_vtol_model.analysis.hover import (
     PAYLOAD_RESOLUTION,
     force_set,
     force_slice_contains,
@@ -165,8 +165,8 @@ def test_bad_arguments_are_rejected(vehicles_dir) -> None:
 def test_max_thrust_caps_the_box_and_bounds_the_balanced_payload(vehicles_dir):
     """With an absolute fan limit the payload's weight uses up thrust: hover holds up to
     N T_max / g - M (all fans at T_max), and the thrust range above T_hov shrinks."""
-    from modular_vtol_model.config import load_vehicle
-    from modular_vtol_model.hover import max_balanced_payload
+    from modular_vtol_model.model.config import load_vehicle
+    from modular_vtol_model.analysis.hover import max_balanced_payload
 
     limited = load_vehicle(vehicles_dir / 'planar3_max_thrust.yaml')
     t_max = limited.module.max_thrust

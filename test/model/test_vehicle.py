@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.generate import PROTOTYPE_MODULE, ring, stack
-from modular_vtol_model.module import ModuleParams
-from modular_vtol_model.vehicle import Payload, Vehicle
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring, stack
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Payload, Vehicle
 
 M = PROTOTYPE_MODULE
 

@@ -11,12 +11,12 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_model import zonotope as zmod
+from modular_vtol_model.analysis import zonotope as zmod
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.hover import force_set, torque_set, wrench_set
-from modular_vtol_model.module import ModuleParams
-from modular_vtol_model.vehicle import Vehicle
-from modular_vtol_model.zonotope import Zonotope, control_authority_margin
+from modular_vtol_model.analysis.hover import force_set, torque_set, wrench_set
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_model.analysis.zonotope import Zonotope, control_authority_margin
 
 PRESETS = ('single', 'stacked2', 'planar2', 'planar3')
 #: Two hull facets are the same plane when their unit normals agree to this.

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.actuators import ActuatorModel, ActuatorOptions
+from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions
 
 #: Round-off on wrenches of ~10-50 N.
 WRENCH_TOLERANCE = 1e-12
@@ -96,7 +96,7 @@ def test_bad_options(kwargs, match):
 
 
 def test_fixed_inputs_hold_a_stopped_fan_whatever_is_commanded():
-    from modular_vtol_model.generate import PROTOTYPE_MODULE, ring
+    from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 
     vehicle = ring(PROTOTYPE_MODULE, 3, 0.7)
     model = ActuatorModel(vehicle)

@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from modular_vtol_allocator.control import DEFAULT_GAINS
+from modular_vtol_allocator.control.controller import DEFAULT_GAINS
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.hover import max_disturbance_force
-from modular_vtol_sim.closed_loop import run_closed_loop
-from modular_vtol_sim.scenario import load_scenario, scenario_from_mapping
+from modular_vtol_model.analysis.hover import max_disturbance_force
+from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 
 SCENARIOS = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
-#: Issue 5: planar3 rejects 1 N lateral with attitude within 1 deg.
+#: planar3 rejects 1 N lateral with attitude within 1 deg.
 LEVEL_ATTITUDE_DEG = 1.0
 #: Position error (m) counted as "holding position" under a steady 1 N push.
 HOLD_TOLERANCE = 0.05
@@ -116,7 +116,7 @@ def test_payload_is_carried_by_plant_controller_and_allocator(vehicles_dir):
 def test_simulate_command_json_plot_and_exit_status(vehicles_dir, tmp_path, capsys):
     import json
 
-    from modular_vtol_sim.cli import main
+    from modular_vtol_sim.cli.main import main
 
     png = tmp_path / 'run.png'
     status = main(
@@ -152,13 +152,13 @@ class Block(importlib.abc.MetaPathFinder):
         return None
 
 sys.meta_path.insert(0, Block())
-for name in ('modular_vtol_sim.dynamics', 'modular_vtol_sim.actuators', 'modular_vtol_sim.disturbances',
-             'modular_vtol_sim.scenario', 'modular_vtol_sim.closed_loop', 'modular_vtol_sim.commands.simulate',
-             'modular_vtol_allocator.control'):
+for name in ('modular_vtol_sim.plant.dynamics', 'modular_vtol_sim.plant.actuators', 'modular_vtol_sim.plant.disturbances',
+             'modular_vtol_sim.plant.scenario', 'modular_vtol_sim.loop.closed_loop', 'modular_vtol_sim.cli.commands.simulate',
+             'modular_vtol_allocator.control.controller'):
     importlib.import_module(name)
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.closed_loop import run_closed_loop
-from modular_vtol_sim.scenario import scenario_from_mapping
+from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.plant.scenario import scenario_from_mapping
 summary = run_closed_loop(load_vehicle(sys.argv[1]), scenario_from_mapping({'duration': 0.5})).summary
 assert not summary['diverged'], summary
 print('ok')

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from modular_vtol_sim.disturbances import (
+from modular_vtol_sim.plant.disturbances import (
     ConstantDisturbance,
     DisturbanceSet,
     GustDisturbance,

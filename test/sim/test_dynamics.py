@@ -9,10 +9,10 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.vehicle import Payload
-from modular_vtol_sim.actuators import ActuatorOptions
-from modular_vtol_sim.disturbances import DisturbanceSet, SinusoidDisturbance, StepDisturbance
-from modular_vtol_sim.dynamics import (
+from modular_vtol_model.model.vehicle import Payload
+from modular_vtol_sim.plant.actuators import ActuatorOptions
+from modular_vtol_sim.plant.disturbances import DisturbanceSet, SinusoidDisturbance, StepDisturbance
+from modular_vtol_sim.plant.dynamics import (
     DivergenceError,
     GroundPlane,
     Plant,
@@ -21,7 +21,7 @@ from modular_vtol_sim.dynamics import (
     rotation_from_euler,
 )
 
-#: solve_ivp reference tolerances (issue 5: rtol 1e-10).
+#: solve_ivp reference tolerances (rtol 1e-10).
 REFERENCE_RTOL = 1e-10
 REFERENCE_ATOL = 1e-12
 #: Required agreement of positions over 10 s of rich input (m).

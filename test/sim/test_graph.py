@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from modular_vtol_allocator.control import select_mode
-from modular_vtol_model.config import load_vehicle
-from modular_vtol_allocator.ros_messages import stamp_to_seconds
-from modular_vtol_sim.bag_reader import iter_decoded, read_summary
-from modular_vtol_sim.flight_phases import flight_figures, phases_from_windows
-from modular_vtol_sim.runner import RunOptions, load_node_parameters, run_graph
-from modular_vtol_sim.scenario import load_scenario
+from modular_vtol_allocator.control.controller import select_mode
+from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_allocator.ros.messages import stamp_to_seconds
+from modular_vtol_sim.bags.reader import iter_decoded, read_summary
+from modular_vtol_sim.loop.flight_phases import flight_figures, phases_from_windows
+from modular_vtol_sim.ros.runner import RunOptions, load_node_parameters, run_graph
+from modular_vtol_sim.plant.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 PLANAR3 = REPO / 'config' / 'vehicles' / 'planar3.yaml'

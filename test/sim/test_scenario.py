@@ -8,9 +8,9 @@ import pytest
 
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.errors import ConfigError
-from modular_vtol_model.hover import max_disturbance_force
-from modular_vtol_sim.disturbances import GustDisturbance, StepDisturbance
-from modular_vtol_sim.scenario import load_scenario, scenario_from_mapping
+from modular_vtol_model.analysis.hover import max_disturbance_force
+from modular_vtol_sim.plant.disturbances import GustDisturbance, StepDisturbance
+from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 
 SCENARIOS = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
 

@@ -25,8 +25,8 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
-    from modular_vtol_allocator import ros_messages as rm
-    from modular_vtol_model.config import load_vehicle
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_model.model.config import load_vehicle
 
     vehicle = load_vehicle(REPO / 'config' / 'vehicles' / 'planar3.yaml')
     hover = np.tile([vehicle.hover_thrust, 0.0, 0.0, 0.0], (3, 1))

@@ -14,11 +14,11 @@ import pytest
 
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.errors import ModelError
-from modular_vtol_model.failures import Failure
-from modular_vtol_sim.cli import main
-from modular_vtol_sim.disturbances import StepDisturbance
-from modular_vtol_sim.scenario import Scenario
-from modular_vtol_sim.sweep import (
+from modular_vtol_model.analysis.failures import Failure
+from modular_vtol_sim.cli.main import main
+from modular_vtol_sim.plant.disturbances import StepDisturbance
+from modular_vtol_sim.plant.scenario import Scenario
+from modular_vtol_sim.loop.sweep import (
     CSV_COLUMNS,
     SweepSpec,
     make_tasks,
@@ -132,8 +132,8 @@ def test_failures_reach_the_allocator_and_the_plant(planar3) -> None:
     spec = SweepSpec(runs=3, seed=2, duration=1.0, failure_fraction=1.0, payload_mass=(0.0, 0.0))
     tasks = make_tasks(planar3, Scenario(name='hover'), spec)
     assert all(t.failure is not None for t in tasks)
-    from modular_vtol_sim.closed_loop import run_closed_loop
-    from modular_vtol_sim.sweep import project_allocator
+    from modular_vtol_sim.loop.closed_loop import run_closed_loop
+    from modular_vtol_sim.loop.sweep import project_allocator
 
     failure = Failure(modules=(1,), value='stuck_at_hover')
     allocator = project_allocator(planar3, 'fa', failure)

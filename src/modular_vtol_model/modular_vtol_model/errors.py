@@ -33,3 +33,8 @@ class ConfigError(ModelError):
         self.field = field
         self.problem = problem
         super().__init__(one_line(f'{source}: {field}: {problem}'))
+
+
+class CommandError(ModelError):
+    """A user error in the arguments of a command or a node (a bad option combination,
+    an output that exists already, an unreadable input): one line, exit status 2."""

@@ -50,7 +50,7 @@ from modular_vtol_allocator.mavlink.link import AutopilotLink, LinkSettings, Lin
 from modular_vtol_allocator.mavlink.output_map import ACTUATORS, Backend, OutputMap
 from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder, TelemetryError, TelemetryLimits
 from modular_vtol_allocator.mavlink.transport import Transport
-from modular_vtol_model.state import RigidBodyState
+from modular_vtol_model.model.state import RigidBodyState
 
 #: diagnostic_msgs/DiagnosticStatus levels.
 OK, WARN, ERROR = 0, 1, 2

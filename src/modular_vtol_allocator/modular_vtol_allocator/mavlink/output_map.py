@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from modular_vtol_model.errors import ConfigError
-from modular_vtol_model.yaml_fields import mapping, no_unknown, number, read_yaml_file
+from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file
 
 #: Actuator names in the order of a module command row.
 ACTUATORS = ('thrust', 'vane_x', 'vane_y', 'vane_z')

@@ -4,7 +4,7 @@ MAVLink already speaks NED/FRD, so no axis change happens here (the ROS node con
 to ENU/FLU through ``ros_messages.odometry_to_msg``). What does change:
 
 * quaternion order: MAVLink ``q = [w, x, y, z]`` (ODOMETRY.q, ATTITUDE_QUATERNION.q1..q4,
-  body FRD -> world), :mod:`modular_vtol_model.frames` takes ``[x, y, z, w]``;
+  body FRD -> world), :mod:`modular_vtol_model.model.frames` takes ``[x, y, z, w]``;
 * ODOMETRY's frames are fields: pose ``frame_id`` must be MAV_FRAME_LOCAL_NED or
   MAV_FRAME_LOCAL_FRD (a local frame with arbitrary heading, taken as the world frame);
   the twist frame ``child_frame_id`` MAV_FRAME_BODY_FRD (velocity in the body, as PX4
@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from modular_vtol_model.state import RigidBodyState
-from modular_vtol_model import frames
+from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_model.model import frames
 
 #: Oldest LOCAL_POSITION_NED paired with an attitude (s): two periods of a 10 Hz stream.
 POSITION_MAX_AGE = 0.2

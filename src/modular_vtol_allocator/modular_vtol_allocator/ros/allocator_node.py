@@ -1,0 +1,468 @@
+"""``allocator_node``: wrench setpoints in, module commands out (FA-/VT-CCAP, eqs. 10-11).
+
+Topics (relative names, so they follow the node's namespace):
+
+- sub ``wrench_setpoint`` (geometry_msgs/WrenchStamped): frame ``body_frame`` (FLU,
+  REP-103) or ``body_frame + '_frd'``; any other frame, NaN or Inf is rejected.
+- pub ``module_commands`` (std_msgs/Float64MultiArray): N x [thrust (N), vane_x,
+  vane_y, vane_z (rad)], layout dims ``modules`` / ``thrust,vane_x,vane_y,vane_z``
+  (what ros2_control's forward_command_controller takes).
+- pub ``achieved_wrench`` (geometry_msgs/WrenchStamped) in the frame of the setpoint,
+  stamped with the setpoint's stamp (the watchdog's output: the time it is made).
+- pub ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): status, residual, solve time,
+  active limits, rejected messages, watchdog.
+
+Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` and ``executor``
+may change at run time, each change is validated by building a new allocator first):
+``vehicle_file``, ``mode`` (fa|vt), ``body_frame``, ``priorities`` (string list, e.g.
+``['tx,ty,tz', 'fx,fy', 'fz']``; vt mode drops fx, fy), ``wrench_weights`` (6), ``input_weights`` (4),
+``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
+``vane_rate_limit`` (rad/s, 0 = none), ``failed_modules`` (int list, ``[-1]`` = none;
+failed modules hold their last command), ``setpoint_timeout`` (s, > 0), ``failsafe_hold``
+(s, >= 0), ``max_setpoint_scale`` (> 0), ``watchdog_period`` (s), ``diagnostics_period``
+(s), ``executor`` (``events``: rclpy's EventsExecutor, the default, lowest latency;
+``single``: SingleThreadedExecutor, the fallback).
+
+Output failsafe (the watchdog, every ``watchdog_period``):
+
+- before the first valid setpoint nothing is published on ``module_commands`` or
+  ``achieved_wrench``; diagnostics say the node is waiting (WARN);
+- after ``setpoint_timeout`` (default 0.1 s) without a valid setpoint the node publishes
+  the allocation of the hover wrench (eq. 21, no disturbance) every ``watchdog_period``,
+  for at most ``failsafe_hold`` (default 0.5 s), and reports WARN;
+- then it publishes nothing and reports ERROR ("output stopped, downstream failsafe
+  expected"): a controller that died must not leave the vehicle commanded by this
+  node, so the stale-command failsafe of the autopilot bridge downstream takes over.
+  ``failsafe_hold: 0`` stops right at the timeout. The next valid setpoint restarts
+  the output.
+
+Plausibility: a setpoint whose force or torque is more than ``max_setpoint_scale``
+(default 10) times the largest attainable force or torque magnitude
+(:meth:`.Allocator.attainable_magnitude_bounds`) is rejected as implausible, not
+allocated: no controller asks for that in earnest.
+
+Rejected setpoints (NaN, Inf, unknown frame, implausible) are counted, the reason is
+logged (at most once a second) and shown on diagnostics; they leave the last good
+output in place and do not count as a valid setpoint for the failsafe. The
+subscription keeps every message (:data:`SETPOINT_QOS`), so a burst is counted
+message by message rather than dropped by the middleware; messages the middleware
+reports lost (rclpy's ``message_lost`` event) are counted as ``setpoints_lost`` on
+diagnostics. Every callback runs behind a
+:class:`.callback_guard.CallbackGuard`: an exception is counted and reported (ERROR
+while recent), the node keeps running. Nothing non-finite is ever published.
+
+Run: ``ros2 run modular_vtol_allocator allocator_node --ros-args --params-file
+config/params/allocator.yaml`` or ``python -m modular_vtol_allocator.ros.allocator_node``.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from modular_vtol_allocator.allocation.allocator import AllocationResult, Allocator
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.allocation.priorities import (
+    ALLOCATED_COMPONENTS,
+    COMPONENT_NAMES,
+    DEFAULT_LEVELS,
+    AllocationMode,
+    parse_mode,
+)
+from modular_vtol_allocator.allocation.rate_limits import RateLimits
+from modular_vtol_allocator.ros.messages import (
+    BODY_FRAME,
+    MessageError,
+    module_commands_to_msg,
+    wrench_from_msg,
+    wrench_to_msg,
+)
+from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.vehicle import Vehicle
+
+NODE_NAME = 'allocator_node'
+
+#: ROS parameter arrays cannot be empty in a YAML file: ``failed_modules: [-1]`` means none.
+NO_MODULE = -1
+
+#: Parameters fixed at start-up.
+READ_ONLY = ('vehicle_file', 'executor')
+
+#: Values of the read-only ``executor`` parameter (see :func:`make_executor`).
+EXECUTORS = ('events', 'single')
+
+#: Longest wait of one ``EventsExecutor.spin_once`` (s). Its ``spin()`` (rclpy 7.1.5)
+#: busy-waits at 100 % of a core as soon as the node has a timer and does not return
+#: when the context shuts down (measured: SIGINT ignored); a ``spin_once`` loop uses
+#: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
+SPIN_POLL_S = 0.1
+
+#: QoS of the ``wrench_setpoint`` subscription: reliable, keep all. With keep-last 10 a
+#: 10 kHz burst of 6001 setpoints reached the callback as 402, and with keep-last 10000
+#: as 5083 (Fast DDS caps a history at 5000 samples by default): the reader overwrote
+#: the rest silently. Keeping all, a reader that falls behind refuses new samples
+#: instead, the reliable writer sends them again later, and a sample the writer itself
+#: had to drop is a gap the middleware reports as lost (``message_lost``). A backlog
+#: drains at the node's rate: a rejection costs tens of microseconds.
+SETPOINT_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+
+#: Parameters that must be finite and > 0, and those that must be finite and >= 0.
+POSITIVE_PARAMETERS = ('setpoint_timeout', 'watchdog_period', 'diagnostics_period', 'max_setpoint_scale')
+NON_NEGATIVE_PARAMETERS = ('thrust_rate_limit', 'vane_rate_limit', 'failsafe_hold')
+
+#: Parameter defaults (units in the module docstring).
+DEFAULTS: dict[str, Any] = {
+    'vehicle_file': '',
+    'mode': 'fa',
+    'body_frame': BODY_FRAME,
+    'priorities': [','.join(level) for level in DEFAULT_LEVELS[parse_mode('fa')]],
+    'wrench_weights': [1.0] * 6,
+    'input_weights': [0.0] * 4,
+    'preferred_input': [0.0] * 4,
+    'thrust_rate_limit': 0.0,
+    'vane_rate_limit': 0.0,
+    'failed_modules': [NO_MODULE],
+    'setpoint_timeout': 0.1,
+    'failsafe_hold': 0.5,
+    'max_setpoint_scale': 10.0,
+    'watchdog_period': 0.01,
+    'diagnostics_period': 0.5,
+    'executor': 'events',
+}
+
+_TYPES = {
+    'vehicle_file': Parameter.Type.STRING,
+    'mode': Parameter.Type.STRING,
+    'body_frame': Parameter.Type.STRING,
+    'priorities': Parameter.Type.STRING_ARRAY,
+    'wrench_weights': Parameter.Type.DOUBLE_ARRAY,
+    'input_weights': Parameter.Type.DOUBLE_ARRAY,
+    'preferred_input': Parameter.Type.DOUBLE_ARRAY,
+    'thrust_rate_limit': Parameter.Type.DOUBLE,
+    'vane_rate_limit': Parameter.Type.DOUBLE,
+    'failed_modules': Parameter.Type.INTEGER_ARRAY,
+    'setpoint_timeout': Parameter.Type.DOUBLE,
+    'failsafe_hold': Parameter.Type.DOUBLE,
+    'max_setpoint_scale': Parameter.Type.DOUBLE,
+    'watchdog_period': Parameter.Type.DOUBLE,
+    'diagnostics_period': Parameter.Type.DOUBLE,
+    'executor': Parameter.Type.STRING,
+}
+
+
+def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
+    """The allocator the parameter ``values`` describe; raises ModelError if they are invalid."""
+    input_weights = list(values['input_weights'])
+    preferred = [float(v) for v in values['preferred_input']]
+    if len(preferred) != 4:
+        raise ModelError(f'preferred_input must be 4 numbers [T, ax, ay, az], got {preferred}')
+    if preferred[0] == 0.0:
+        preferred[0] = vehicle.hover_thrust
+    for name in POSITIVE_PARAMETERS + NON_NEGATIVE_PARAMETERS:
+        value = float(values[name])
+        positive = name in POSITIVE_PARAMETERS
+        if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+            raise ModelError(f'{name} must be finite and {">" if positive else ">="} 0, got {value}')
+    limits = RateLimits(
+        thrust=float(values['thrust_rate_limit']) or None,
+        vane=float(values['vane_rate_limit']) or None,
+    )
+    mode = parse_mode(values['mode'])
+    assigned = {COMPONENT_NAMES[i] for i in ALLOCATED_COMPONENTS[mode]}
+    levels = [[c.strip() for c in level.split(',') if c.strip()] for level in values['priorities']]
+    if mode is AllocationMode.VT:  # one priorities list serves both modes: vt drops fx, fy
+        levels = [[c for c in level if c.lower() in assigned] for level in levels]
+        levels = [level for level in levels if level]
+    allocator = Allocator(
+        vehicle,
+        mode,
+        priorities=levels,
+        wrench_weights=values['wrench_weights'],
+        input_weights=None if not any(input_weights) else input_weights,
+        preferred=preferred,
+        rate_limits=limits,
+    )
+    allocator.set_failed_modules(failed_modules(values))
+    return allocator
+
+
+def failed_modules(values: dict[str, Any]) -> list[int]:
+    """The ``failed_modules`` parameter without the :data:`NO_MODULE` placeholder."""
+    return [int(i) for i in values['failed_modules'] if int(i) != NO_MODULE]
+
+
+def implausibility(wrench: np.ndarray, force_limit: float, torque_limit: float) -> str:
+    """Why a body wrench (6,) FRD (N, N m) is implausible (its force or torque magnitude
+    above the limit), or '' if it is not. Compares the largest component first, so a
+    wrench near the largest float does not overflow the norm."""
+    for name, part, limit, unit in (('force', wrench[:3], force_limit, 'N'), ('torque', wrench[3:], torque_limit, 'N m')):
+        largest = float(np.abs(part).max())
+        # |part| >= its largest component: that one alone decides while the norm could overflow
+        magnitude = largest if largest > limit else math.sqrt(float(part @ part))
+        if magnitude > limit:
+            return f'implausible {name}: |{name}| >= {magnitude:.3g} {unit}, above {limit:.3g} {unit} (max_setpoint_scale)'
+    return ''
+
+
+class AllocatorNode(Node):
+    """The ROS shell around :class:`~modular_vtol_allocator.allocation.allocator.Allocator`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, default in DEFAULTS.items():
+            descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name in READ_ONLY)
+            self.declare_parameter(name, default, descriptor)
+        self._values = {name: self.get_parameter(name).value for name in DEFAULTS}
+        path = self._values['vehicle_file']
+        if not path:
+            raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
+        if self._values['executor'] not in EXECUTORS:
+            raise ModelError(f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}")
+        self.vehicle = load_vehicle(path)
+        self.allocator = build_allocator(self.vehicle, self._values)
+        #: (N, N m) the largest attainable force and torque magnitudes, every module working.
+        self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
+        self._commands_msg = Float64MultiArray()  # filled and published per allocation
+        self._achieved_msg = WrenchStamped()
+        self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', PUBLISHER_DEPTH)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
+        self._guard = CallbackGuard.for_node(self)
+        self._lost = 0
+        self.create_subscription(
+            WrenchStamped, 'wrench_setpoint', self._guard.wrap(self._on_setpoint), SETPOINT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._guard.wrap(self._on_message_lost)),
+        )
+        self._last_valid: float | None = None
+        self._last_allocation_time: float | None = None
+        self._last_result: AllocationResult | None = None
+        self._output_frame = self._values['body_frame']
+        self._rejected = 0
+        self._implausible = 0
+        self._last_rejection = ''
+        self._timeouts = 0
+        self._timed_out = False
+        self._stopped = False
+        self._watchdog = self.create_timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
+        self._diagnostics_timer = self.create_timer(self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics))
+        self.get_logger().info(
+            f"allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}"
+        )
+
+    # ----- callbacks ----------------------------------------------------------------
+    def _on_setpoint(self, msg: WrenchStamped) -> None:
+        try:
+            wrench = wrench_from_msg(msg, self._values['body_frame'])
+        except MessageError as exc:
+            self._reject(str(exc))
+            return
+        reason = implausibility(wrench, *self._setpoint_limits)
+        if reason:
+            self._implausible += 1
+            self._reject(reason)
+            return
+        now = self._now()
+        self._last_valid = now
+        self._timed_out = False
+        self._stopped = False
+        self._output_frame = msg.header.frame_id
+        self._allocate_and_publish(wrench, now, msg.header.stamp)
+
+    def _on_message_lost(self, info: Any) -> None:
+        """The middleware reports setpoints it lost before this node could take them."""
+        self._lost += int(info.total_count_change)
+        self.get_logger().warn(f'{self._lost} wrench setpoints lost by the middleware', throttle_duration_sec=1.0)
+
+    def _on_watchdog(self) -> None:
+        """The output failsafe of the module docstring: nothing before the first valid
+        setpoint, hover for at most ``failsafe_hold`` after ``setpoint_timeout``, then nothing."""
+        if self._last_valid is None or self._stopped:
+            return
+        now = self._now()
+        silent = now - self._last_valid
+        timeout, hold = self._values['setpoint_timeout'], self._values['failsafe_hold']
+        if silent <= timeout:
+            return
+        if silent > timeout + hold:
+            self._stopped = True
+            self.get_logger().error(f'no setpoint for {silent:.3g} s: output stopped, downstream failsafe expected')
+            self.publish_diagnostics()
+            return
+        if not self._timed_out:
+            self._timed_out = True
+            self._timeouts += 1
+            self.get_logger().warn(f'no valid setpoint for {timeout:g} s: holding hover for at most {hold:g} s')
+            self.publish_diagnostics()
+        self._allocate_and_publish(self.vehicle.hover_wrench(), now)
+
+    def _on_set_parameters(self, params: Sequence[Parameter]) -> SetParametersResult:
+        values = dict(self._values)
+        for p in params:
+            if p.name not in DEFAULTS:
+                continue
+            if p.name in READ_ONLY:
+                return SetParametersResult(successful=False, reason=f'{p.name} is read-only')
+            values[p.name] = p.value
+        try:
+            allocator = build_allocator(self.vehicle, values)
+        except (ModelError, ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if self._last_result is not None:
+            allocator.reset(self.allocator.last_commands())
+            if failed_modules(values):
+                allocator.set_failed_modules(failed_modules(values), commands=self._held_commands(values))
+        for name in ('watchdog_period', 'diagnostics_period'):
+            if values[name] != self._values[name]:
+                timer = self._watchdog if name == 'watchdog_period' else self._diagnostics_timer
+                timer.timer_period_ns = int(values[name] * 1e9)
+        self._values = values
+        self.allocator = allocator
+        return SetParametersResult(successful=True)
+
+    @property
+    def _setpoint_limits(self) -> tuple[float, float]:
+        """(force (N), torque (N m)) above which a setpoint is implausible."""
+        scale = float(self._values['max_setpoint_scale'])
+        force, torque = self._attainable_bounds
+        return scale * force, scale * torque
+
+    # ----- helpers ------------------------------------------------------------------
+    def _output_state(self) -> str:
+        """'waiting', 'setpoints', 'hover' (failsafe hold) or 'stopped'."""
+        if self._last_valid is None:
+            return 'waiting'
+        if self._stopped:
+            return 'stopped'
+        return 'hover' if self._timed_out else 'setpoints'
+
+    def _held_commands(self, values: dict[str, Any]) -> np.ndarray:
+        last = self.allocator.last_commands()
+        return np.array([last[i] for i in failed_modules(values)]).reshape(-1, 4)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject(self, reason: str) -> None:
+        self._rejected += 1
+        self._last_rejection = reason
+        self.get_logger().warn(f'rejected wrench setpoint: {reason}', throttle_duration_sec=1.0)
+
+    def _allocate_and_publish(self, wrench: np.ndarray, now: float, stamp: Any = None) -> None:
+        """Allocate and publish at time ``now`` (s, node clock); ``achieved_wrench`` carries
+        ``stamp`` (the setpoint's; the current time if None)."""
+        dt = None
+        if self._last_allocation_time is not None and now > self._last_allocation_time:
+            dt = now - self._last_allocation_time
+        try:
+            result = self.allocator.allocate(wrench, dt=dt)
+            commands = module_commands_to_msg(result.commands, out=self._commands_msg)
+            if stamp is None:
+                stamp = self.get_clock().now().to_msg()
+            achieved = wrench_to_msg(result.achieved_wrench, stamp, self._output_frame, out=self._achieved_msg)
+        except (ModelError, MessageError) as exc:
+            self._reject(f'allocation failed: {exc}')
+            return
+        self._last_allocation_time = now
+        self._last_result = result
+        self._commands_pub.publish(commands)
+        self._achieved_pub.publish(achieved)
+
+    def publish_diagnostics(self) -> None:
+        """Publish the allocator's DiagnosticStatus on ``/diagnostics``."""
+        result = self._last_result
+        values: dict[str, Any] = {
+            'mode': str(self.allocator.mode),
+            'modules': self.vehicle.n_modules,
+            'failed_modules': ','.join(str(i) for i in self.allocator.failed_modules) or 'none',
+            'rejected_setpoints': self._rejected,
+            'implausible_setpoints': self._implausible,
+            'setpoints_lost': self._lost,
+            'last_rejection': self._last_rejection or 'none',
+            'watchdog_timeouts': self._timeouts,
+            'output': self._output_state(),
+            **self._guard.status_values(),
+        }
+        if result is not None:
+            values.update(
+                status=str(result.status),
+                residual=float(result.residual),
+                solve_time_us=float(result.solve_time * 1e6),
+                method=result.method,
+                active_limits=', '.join(result.active_limits()) or 'none',
+            )
+        silent = None if self._last_valid is None else self._now() - self._last_valid
+        if self._guard.recent():
+            level, message = 'error', f'callback failed: {self._guard.last_failure}'
+        elif silent is None:
+            level, message = 'warn', 'waiting for the first valid setpoint: nothing published'
+        elif self._stopped:
+            level, message = 'error', f'no setpoint for {silent:.3g} s: output stopped, downstream failsafe expected'
+        elif self._timed_out or result is None:
+            level, message = 'warn', f"no valid setpoint for {silent:.3g} s: holding hover for at most {self._values['failsafe_hold']:g} s"
+        elif result.status != 'exact':
+            level, message = 'warn', f'saturated, residual {result.residual:.3g}'
+        else:
+            level, message = 'ok', 'exact'
+        status = make_status(f'{self.get_name()}: allocation', level, message, values, hardware_id=self.vehicle.name)
+        self._diagnostics_pub.publish(make_array([status], self.get_clock().now().to_msg()))
+
+
+def make_executor(kind: str, context: Any = None) -> Any:
+    """An executor of :data:`EXECUTORS`: ``events`` (rclpy.experimental.EventsExecutor) or
+    ``single`` (rclpy.executors.SingleThreadedExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(node: AllocatorNode) -> None:
+    """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
+    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
+    (see :data:`SPIN_POLL_S`)."""
+    kind = node.get_parameter('executor').value
+    executor = make_executor(kind, node.context)
+    executor.add_node(node)
+    try:
+        if kind == 'events':
+            while node.context.ok():
+                executor.spin_once(timeout_sec=SPIN_POLL_S)
+        else:
+            executor.spin()
+    except Exception:
+        # SIGINT/SIGTERM shut the context down under a running callback (its publish
+        # then fails): a normal shutdown. Anything else is a bug and is raised.
+        if node.context.ok():
+            raise
+    finally:
+        executor.shutdown()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
+    status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
+    # Free the proxsuite solvers before the interpreter exits (nanobind warns otherwise).
+    gc.collect()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""``controller_node``: pose setpoint + odometry -> desired body wrench (the core is
+:mod:`modular_vtol_allocator.control.controller`).
+
+Subscribes ``odom`` (nav_msgs/Odometry), ``pose_setpoint`` (geometry_msgs/PoseStamped)
+and ``achieved_wrench`` (the allocator's answer, for anti-windup); publishes
+``wrench_setpoint`` (WrenchStamped in ``base_link``, FLU per REP-103) once per odometry
+message, at most ``rate`` Hz, stamped with the odometry's time. Until a pose setpoint
+arrives it holds the first position it saw, level. Invalid messages are rejected,
+counted and reported on ``/diagnostics``; the last good wrench is never replaced by NaN:
+an odometry message whose control step gives a non-finite wrench (finite but huge
+values that overflow) is rejected too and leaves the integral as it was. Every callback
+runs behind a :class:`.callback_guard.CallbackGuard` (an exception is counted, the node
+keeps running, diagnostics say ERROR while it is recent).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.control.controller import (
+    DEFAULT_GAINS,
+    PoseController,
+    PoseSetpoint,
+    flatten_parameters,
+    gains_from_parameters,
+    gains_to_parameters,
+    select_mode,
+)
+from modular_vtol_model.model.config import load_vehicle
+
+#: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
+#: allocator is exact to 1e-6 when the wrench is attainable; 1e-4 leaves margin for the
+#: float round trip through the messages.
+SATURATION_TOLERANCE = 1e-4
+
+#: How many recent setpoints are kept to match the allocator's answers by stamp.
+SENT_HISTORY = 64
+
+#: Seconds between two diagnostics messages.
+DIAGNOSTICS_PERIOD = 1.0
+
+
+def _flat_gain_defaults() -> dict[str, object]:
+    """The gain parameters with their defaults, under the dotted names rclpy uses."""
+    return flatten_parameters(next(iter(gains_to_parameters(DEFAULT_GAINS).values()))['ros__parameters'])
+
+
+class ControllerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
+        super().__init__('controller_node', **kwargs)
+        self.declare_parameter('vehicle_file', '')
+        self.declare_parameter('world_frame', rm.WORLD_FRAME)
+        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        gain_names = _flat_gain_defaults()
+        for name, default in gain_names.items():
+            self.declare_parameter(name, default)
+        gains = gains_from_parameters({name: self.get_parameter(name).value for name in gain_names}, 'parameters')
+        self.vehicle = load_vehicle(self.get_parameter('vehicle_file').value)
+        self.mode = select_mode(self.vehicle, gains.mode)
+        self.controller = PoseController(self.vehicle, self.mode, gains)
+        self.min_period = 1.0 / gains.rate
+        self.world_frame = self.get_parameter('world_frame').value
+        self.body_frame = self.get_parameter('body_frame').value
+        self.setpoint: PoseSetpoint | None = None
+        self.last_time: float | None = None
+        self.last_wrench: np.ndarray | None = None
+        self.sent: dict[float, np.ndarray] = {}  # recent wrench_setpoint by stamp (s), for anti-windup
+        self.saturated = False
+        self.rejected = 0
+        self.last_rejection = ''
+        self.published = 0
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', PUBLISHER_DEPTH)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
+        self.guard = CallbackGuard.for_node(self)
+        guarded = self.guard.wrap
+        self.create_subscription(Odometry, 'odom', guarded(self._on_odom), 10)
+        self.create_subscription(PoseStamped, 'pose_setpoint', guarded(self._on_setpoint), 10)
+        self.create_subscription(WrenchStamped, 'achieved_wrench', guarded(self._on_achieved), 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, guarded(self._publish_diagnostics))
+        self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self.last_rejection = why
+        self.get_logger().warning(f'rejected {why}', throttle_duration_sec=1.0)
+
+    def _on_setpoint(self, msg: PoseStamped) -> None:
+        try:
+            position, rotation = rm.pose_from_msg(msg, self.world_frame)
+        except rm.MessageError as exc:
+            self._reject(f'pose_setpoint: {exc}')
+            return
+        if self.setpoint is None or not np.allclose(position, self.setpoint.position):
+            self.controller.reset()
+        self.setpoint = PoseSetpoint(position=position, rotation=rotation)
+
+    def _on_achieved(self, msg: WrenchStamped) -> None:
+        try:
+            achieved = rm.wrench_from_msg(msg, self.body_frame)
+        except rm.MessageError as exc:
+            self._reject(f'achieved_wrench: {exc}')
+            return
+        requested = self.sent.get(rm.stamp_to_seconds(msg.header.stamp))
+        if requested is not None:  # the allocator's answer to one of our setpoints
+            self.saturated = bool(np.max(np.abs(achieved - requested)) > SATURATION_TOLERANCE)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            state = rm.odometry_from_msg(msg, self.world_frame, self.body_frame)
+        except rm.MessageError as exc:
+            self._reject(f'odom: {exc}')
+            return
+        now = rm.stamp_to_seconds(msg.header.stamp)
+        if self.setpoint is None:
+            self.setpoint = PoseSetpoint.level(state.position)
+        if self.last_time is not None and now == self.last_time and self.last_wrench is not None:
+            # The same instant again (a sim waiting for the graph): answer it, change nothing.
+            self.wrench_pub.publish(rm.wrench_to_msg(self.last_wrench, msg.header.stamp, self.body_frame))
+            return
+        if self.last_time is not None and now - self.last_time < self.min_period * 0.999:
+            if now > self.last_time:
+                return  # faster than `rate`: skip this one
+            self.controller.reset()  # time went backwards (sim restarted)
+        dt = self.min_period if self.last_time is None or now <= self.last_time else now - self.last_time
+        integral = self.controller.integral
+        try:
+            wrench = self.controller.update(
+                state.position, state.velocity, state.rotation, state.angular_velocity, self.setpoint, dt,
+                saturated=self.saturated,
+            )
+            out = rm.wrench_to_msg(wrench, msg.header.stamp, self.body_frame)
+        except (ValueError, rm.MessageError) as exc:
+            self.controller.integral = integral  # the rejected step leaves no trace
+            self._reject(f'control step: {exc}')
+            return
+        self.last_time = now
+        self.last_wrench = wrench
+        self.sent[now] = wrench
+        if len(self.sent) > SENT_HISTORY:
+            del self.sent[next(iter(self.sent))]
+        self.wrench_pub.publish(out)
+        self.published += 1
+
+    def _publish_diagnostics(self) -> None:
+        level = DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK
+        if self.guard.recent():
+            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+        elif self.setpoint is None:
+            level, message = DiagnosticStatus.WARN, 'waiting for odom'
+        else:
+            message = 'integral frozen (allocator saturated)' if self.saturated else 'tracking'
+        values = {
+            'mode': self.mode.value,
+            'published': str(self.published),
+            'saturated': str(self.saturated),
+            'rejected_messages': str(self.rejected),
+            'last_rejection': self.last_rejection,
+            **{k: str(v) for k, v in self.guard.status_values().items()},
+        }
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_name()}: pose control', message=message, hardware_id=self.vehicle.name,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_allocator controller_node --ros-args --params-file FILE``."""
+    return run_node(ControllerNode, 'controller_node', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

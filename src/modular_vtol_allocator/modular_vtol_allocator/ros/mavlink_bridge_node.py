@@ -1,0 +1,213 @@
+"""``mavlink_bridge``: module commands -> autopilot outputs, autopilot telemetry -> odometry.
+
+A thin shell over :class:`~modular_vtol_allocator.mavlink.bridge.MavlinkBridge`.
+
+Subscribes ``module_commands`` (std_msgs/Float64MultiArray, (N, 4) rows
+[T (N), alpha_x, alpha_y, alpha_z (rad)]). Publishes ``odom`` (nav_msgs/Odometry,
+REP-103 ENU ``odom`` / FLU ``base_link`` unless the frame ids end in ``_ned``/``_frd``)
+from the autopilot of ``odometry_link``; ``actuator_feedback`` (Float64MultiArray, one
+per SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS, layout label ``LINK:KIND:FIRST_OUTPUT``);
+``module_outputs`` ((N, 4) like ``module_commands``, the outputs the autopilots report,
+when every actuator is reported, i.e. ArduPilot links); ``/diagnostics`` (one status per
+link, one for the command stream and one for the node's callbacks) every
+``diagnostics_period``.
+
+Each link obeys and hears only its autopilot: the output map's ``target_system`` /
+``target_component`` (defaults 1 / 1; component 0 takes any component of the system)
+at the address first heard from (udpin) or configured (udpout). Telemetry that is not
+finite or beyond ``max_position`` / ``max_speed`` / ``max_angular_rate`` never reaches
+``odom``. Every callback runs under a :class:`CallbackGuard` (ERROR on ``/diagnostics``
+while a failure is recent).
+
+Stopping: SIGINT/SIGTERM shut rclpy down, then ``run_node`` destroys the node, and
+:meth:`MavlinkBridgeNode.destroy_node` sends the failsafe on every driven link before it
+closes them. The links are this node's own sockets, so the messages leave although the
+rclpy context is already gone.
+
+Parameters: see ``config/params/mavlink_bridge.yaml``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import rclpy.logging
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.node_main import run_node
+from modular_vtol_allocator.mavlink.bridge import ERROR, OK, WARN, BridgeSettings, Feedback, MavlinkBridge
+from modular_vtol_allocator.mavlink.link import DEFAULT_TELEMETRY_RATES, LinkSettings
+from modular_vtol_allocator.mavlink.output_map import ACTUATORS, load_output_map
+from modular_vtol_allocator.mavlink.telemetry import TelemetryLimits
+from modular_vtol_allocator.mavlink.transport import LinkError
+from modular_vtol_model.model.config import load_vehicle
+
+NODE_NAME = 'mavlink_bridge'
+#: Bridge report levels -> diagnostics level names.
+_LEVEL_NAMES = {OK: 'ok', WARN: 'warn', ERROR: 'error'}
+_DEFAULT_LIMITS = TelemetryLimits()
+
+
+class MavlinkBridgeNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **node_options) -> None:
+        super().__init__(NODE_NAME, **node_options)
+        declare = self.declare_parameter
+        declare('output_map_file', '')
+        declare('vehicle_file', '')
+        declare('link_urls', [''])
+        declare('source_system', 255)
+        declare('source_component', 191)
+        declare('heartbeat_period', 1.0)
+        declare('link_timeout', 3.0)
+        declare('ack_timeout', 0.25)
+        declare('max_retries', 3)
+        declare('telemetry_rates', [f'{k}={v:g}' for k, v in DEFAULT_TELEMETRY_RATES.items()])
+        declare('command_timeout', 0.2)
+        declare('max_output_rate', 200.0)
+        declare('failsafe_repeat_period', 0.5)
+        declare('allow_arming', False)
+        declare('odometry_link', '')
+        declare('max_position', _DEFAULT_LIMITS.max_position)
+        declare('max_speed', _DEFAULT_LIMITS.max_speed)
+        declare('max_angular_rate', _DEFAULT_LIMITS.max_angular_rate)
+        declare('loop_rate', 100.0)
+        declare('diagnostics_period', 1.0)
+        declare('world_frame', rm.WORLD_FRAME)
+        declare('body_frame', rm.BODY_FRAME)
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+
+        map_file = value('output_map_file')
+        if not map_file:
+            raise ValueError('parameter output_map_file is required')
+        vehicle_file = value('vehicle_file')
+        n_modules = len(load_vehicle(vehicle_file).positions) if vehicle_file else None
+        output_map = load_output_map(map_file, n_modules)
+        output_map = output_map.with_urls(_pairs(value('link_urls'), 'link_urls'))
+        rates = {name: float(rate) for name, rate in _pairs(value('telemetry_rates'), 'telemetry_rates').items()}
+        link_settings = LinkSettings(
+            source_system=int(value('source_system')),
+            source_component=int(value('source_component')),
+            heartbeat_period=float(value('heartbeat_period')),
+            link_timeout=float(value('link_timeout')),
+            ack_timeout=float(value('ack_timeout')),
+            max_retries=int(value('max_retries')),
+            telemetry_rates=rates,
+        )
+        settings = BridgeSettings(
+            command_timeout=float(value('command_timeout')),
+            max_output_rate=float(value('max_output_rate')),
+            failsafe_repeat_period=float(value('failsafe_repeat_period')),
+            allow_arming=bool(value('allow_arming')),
+            odometry_link=value('odometry_link'),
+            telemetry_limits=TelemetryLimits(
+                max_position=float(value('max_position')),
+                max_speed=float(value('max_speed')),
+                max_angular_rate=float(value('max_angular_rate')),
+            ),
+        )
+        loop_rate = float(value('loop_rate'))
+        diagnostics_period = float(value('diagnostics_period'))
+        if loop_rate <= 0 or diagnostics_period <= 0:
+            raise ValueError('loop_rate and diagnostics_period must be > 0')
+        self.world_frame = value('world_frame')
+        self.body_frame = value('body_frame')
+        self.n_modules = output_map.n_modules
+        self.bridge = MavlinkBridge(output_map, settings, link_settings)
+        self._outputs: dict[tuple[int, int], float] = {}
+        self.guard = CallbackGuard.for_node(self)
+
+        qos = QoSProfile(depth=10)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
+        self.feedback_pub = self.create_publisher(Float64MultiArray, 'actuator_feedback', qos)
+        self.outputs_pub = self.create_publisher(Float64MultiArray, 'module_outputs', qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.create_timer(1.0 / loop_rate, self.guard.wrap(self._step))
+        self.create_timer(diagnostics_period, self.guard.wrap(self._publish_diagnostics))
+        for spec in output_map.links:
+            self.get_logger().info(f'link {spec.name}: {spec.url} ({spec.backend.value}, target {spec.target_system})')
+
+    def _on_commands(self, msg: Float64MultiArray) -> None:
+        try:
+            commands = rm.module_commands_from_msg(msg, self.n_modules)
+        except rm.MessageError as exc:
+            self.bridge.reject(str(exc))
+            self.get_logger().warn(f'module_commands rejected: {exc}', throttle_duration_sec=1.0)
+            return
+        if not self.bridge.submit(commands):
+            self.get_logger().warn(self.bridge.last_command_error, throttle_duration_sec=1.0)
+
+    def _step(self) -> None:
+        result = self.bridge.step()
+        if result.state is not None:
+            try:
+                stamp = self.get_clock().now().to_msg()
+                self.odom_pub.publish(rm.odometry_to_msg(result.state, stamp, self.world_frame, self.body_frame))
+            except (rm.MessageError, ValueError) as exc:
+                self.get_logger().warn(f'odometry not published: {exc}', throttle_duration_sec=1.0)
+        for feedback in result.feedback:
+            self._publish_feedback(feedback)
+
+    def _publish_feedback(self, feedback: Feedback) -> None:
+        values = [v for v in feedback.values if np.isfinite(v)]
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(
+            label=f'{feedback.link}:{feedback.kind}:{feedback.first_output}', size=len(values), stride=len(values)
+        )]
+        msg.data = values
+        self.feedback_pub.publish(msg)
+        self._outputs.update({k: v for k, v in feedback.actuators.items() if np.isfinite(v)})
+        if len(self._outputs) == self.n_modules * len(ACTUATORS):
+            outputs = np.array([[self._outputs[(i, k)] for k in range(len(ACTUATORS))] for i in range(self.n_modules)])
+            self.outputs_pub.publish(rm.module_commands_to_msg(outputs))
+
+    def _publish_diagnostics(self) -> None:
+        statuses = [
+            make_status(f'{NODE_NAME}: {report.name}', _LEVEL_NAMES[report.level], report.message,
+                        dict(report.values), hardware_id=NODE_NAME)
+            for report in self.bridge.reports()
+        ]
+        failing = self.guard.recent()
+        statuses.append(make_status(
+            f'{NODE_NAME}: callbacks', 'error' if failing else 'ok',
+            f'callback failed: {self.guard.last_failure}' if failing else 'running',
+            self.guard.status_values(), hardware_id=NODE_NAME,
+        ))
+        self.diag_pub.publish(make_array(statuses, self.get_clock().now().to_msg()))
+
+    def destroy_node(self) -> None:
+        """Failsafe on every driven link, then close them (the node's stop path)."""
+        told = self.bridge.shutdown()
+        if told:
+            # Not the node's logger: its /rosout publisher is gone once the context is.
+            rclpy.logging.get_logger(NODE_NAME).info(f"stopping: failsafe sent on link(s) {', '.join(told)}")
+        super().destroy_node()
+
+
+def _pairs(entries: list[str], name: str) -> dict[str, str]:
+    """``['a=x', 'b=y']`` -> ``{'a': 'x', 'b': 'y'}``; empty strings are skipped."""
+    result = {}
+    for entry in entries:
+        if not entry:
+            continue
+        key, sep, item = entry.partition('=')
+        if not sep or not key or not item:
+            raise ValueError(f"parameter {name}: entries must be 'NAME=VALUE', got {entry!r}")
+        result[key.strip()] = item.strip()
+    return result
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file FILE``."""
+    return run_node(MavlinkBridgeNode, NODE_NAME, args, configuration_errors=(LinkError,))
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

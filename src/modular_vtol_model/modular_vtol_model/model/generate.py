@@ -1,0 +1,46 @@
+"""Standard formations: rings (planar, eq. 18 generalised) and vertical stacks (eq. 16).
+
+Both stay within the vehicle file's bounds (:data:`modular_vtol_model.model.config.MAX_MODULES`
+modules, lengths up to :data:`modular_vtol_model.model.config.MAX_DISTANCE`), so what
+``modular-vtol generate`` writes the loader reads back.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from modular_vtol_model.model.config import MAX_DISTANCE, MAX_MODULES
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.vehicle import Vehicle
+
+#: The prototype module of Section V-A (d = 0.1 m assumed, see docs/model.md).
+PROTOTYPE_MODULE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
+
+
+def ring(module: ModuleParams, n_modules: int, radius: float, first_yaw: float = 0.0) -> Vehicle:
+    """N modules evenly spaced on a horizontal circle, x axes at the centre.
+
+    N = 2 is eq. (17) and N = 3 is eq. (18); N = 1 is a single module at the centre.
+    """
+    _check_count(n_modules, 'ring')
+    if n_modules > 1 and not 0 < radius <= MAX_DISTANCE:
+        raise ModelError(f'a ring of more than one module needs a radius in (0, {MAX_DISTANCE:g}] m, got {radius:g}')
+    psi = first_yaw + 2 * np.pi * np.arange(n_modules) / n_modules
+    r = np.full(n_modules, radius if n_modules > 1 else 0.0)
+    return Vehicle.from_formation(module, psi, r, np.zeros(n_modules), name=f'ring{n_modules}')
+
+
+def stack(module: ModuleParams, n_modules: int, spacing: float) -> Vehicle:
+    """N modules on one vertical axis, ``spacing`` apart, centred on the centroid (eq. 16)."""
+    _check_count(n_modules, 'stack')
+    half_height = spacing * (n_modules - 1) / 2
+    if n_modules > 1 and not (spacing > 0 and half_height <= MAX_DISTANCE):
+        raise ModelError(f'a stack of more than one module needs spacing > 0 and its ends within '
+                         f'{MAX_DISTANCE:g} m of the centre, got spacing {spacing:g} m')
+    h = spacing * ((n_modules - 1) / 2 - np.arange(n_modules))
+    return Vehicle.from_formation(module, np.zeros(n_modules), np.zeros(n_modules), h, name=f'stack{n_modules}')
+
+
+def _check_count(n_modules: int, shape: str) -> None:
+    if not 1 <= n_modules <= MAX_MODULES:
+        raise ModelError(f'a {shape} needs 1 to {MAX_MODULES} modules, got {n_modules}')

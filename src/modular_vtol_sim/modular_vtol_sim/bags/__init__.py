@@ -1,0 +1,1 @@
+"""rosbag2 bags without ROS: writing (crash-safe), reading, repair."""

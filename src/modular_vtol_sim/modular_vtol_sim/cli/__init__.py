@@ -1,0 +1,1 @@
+"""The modular-vtol command line: subcommands, plots, progress output."""

@@ -1,0 +1,129 @@
+"""``modular-vtol simulate CONFIG``: the closed loop of eq. (9) headless, as fast as possible.
+
+The same controller, allocator and dynamics as the node graph, in one process without
+DDS (:mod:`modular_vtol_sim.loop.closed_loop`). Exit status 0, or 1 when the run diverged
+(position error over the scenario's threshold, or non-finite); saturation alone is
+reported, not an error.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+
+from modular_vtol_allocator.control.controller import DEFAULT_GAINS, load_controller_gains
+from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
+from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
+from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.plant.scenario import Scenario, load_scenario
+
+#: Exit status of a run that diverged (cli.py: "the command ran, its answer is negative").
+DIVERGED = 1
+
+#: Keys of the summary printed as text, with their labels and formats.
+_TEXT_FIELDS = (
+    ('final_position_error', 'final position error', '{:.4f} m'),
+    ('max_position_error', 'max position error', '{:.4f} m'),
+    ('max_attitude_error_deg', 'max attitude error', '{:.3f} deg'),
+    ('max_tilt_deg', 'max tilt', '{:.3f} deg'),
+    ('saturated_fraction', 'saturated fraction', '{:.3f}'),
+    ('real_time_factor', 'real-time factor', '{:.1f}x'),
+)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``simulate`` subcommand."""
+    parser = subparsers.add_parser(
+        'simulate', help='simulate the closed loop (controller, allocator, eq. 9) without ROS, as fast as possible'
+    )
+    parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
+    parser.add_argument('--duration', type=float, metavar='S', help="simulated time (s); default the scenario's")
+    parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, actuators, ...)')
+    parser.add_argument(
+        '--params', metavar='FILE', help='controller parameter file (default: the gains of config/params/controller.yaml)'
+    )
+    add_payload_arguments(parser)
+    parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
+    parser.add_argument('--plot', metavar='PNG', help='write plots of position, attitude and commands')
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the closed loop and report."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise CommandError(f'--duration must be > 0, got {args.duration:g}')
+    vehicle = vehicle_from_args(args.config, args)
+    scenario = load_scenario(args.scenario) if args.scenario else Scenario(name='hover')
+    gains = load_controller_gains(args.params) if args.params else DEFAULT_GAINS
+    result = run_closed_loop(vehicle, scenario, gains, duration=args.duration)
+    if args.plot:
+        write_plot(result, args.plot)
+    if args.json:
+        print_json(result.summary)
+    else:
+        print(format_summary(result.summary))
+    return DIVERGED if result.summary['diverged'] else 0
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A human-readable block."""
+    lines = [
+        f"{summary['vehicle']} / {summary['scenario']}: mode {summary['mode']}, {summary['duration']:.2f} s simulated,"
+        f" controller {summary['controller_rate']:g} Hz, plant step {summary['time_step'] * 1e3:g} ms"
+    ]
+    lines += [f'  {label:<24} {fmt.format(summary[key])}' for key, label, fmt in _TEXT_FIELDS]
+    intervals = summary['saturated_intervals']
+    if intervals:
+        shown = ', '.join(f'{a:.2f}-{b:.2f} s' for a, b in intervals[:5]) + (' ...' if len(intervals) > 5 else '')
+        lines.append(f'  {"saturated":<24} {shown}  (the wrench asked for was not attainable)')
+    lines.append(f"  {'diverged':<24} {'YES' if summary['diverged'] else 'no'}")
+    return '\n'.join(lines)
+
+
+def write_plot(result: SimulationResult, path: str) -> None:
+    """Position error, attitude, module commands and disturbance against time, one PNG."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    t = result.time
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    err = result.position - result.setpoint
+    for k, name in enumerate('xyz'):
+        axes[0].plot(t, err[:, k], label=f'{name} (NED)')
+    axes[0].set_ylabel('position error (m)')
+    rot = result.rotation
+    roll = np.degrees(np.arctan2(rot[:, 2, 1], rot[:, 2, 2]))
+    pitch = np.degrees(-np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0)))
+    yaw = np.degrees(np.arctan2(rot[:, 1, 0], rot[:, 0, 0]))
+    for series, name in ((roll, 'roll'), (pitch, 'pitch'), (yaw, 'yaw')):
+        axes[1].plot(t, series, label=name)
+    axes[1].set_ylabel('attitude (deg)')
+    n = result.commands.shape[1]
+    for i in range(n):
+        axes[2].plot(t, result.commands[:, i, 0], label=f'T{i + 1}')
+    axes[2].set_ylabel('thrust command (N)')
+    twin = axes[2].twinx()
+    for i in range(n):
+        twin.plot(t, np.degrees(result.commands[:, i, 1:]), linestyle=':', linewidth=0.8)
+    twin.set_ylabel('vane commands (deg, dotted)')
+    for k, name in enumerate('xyz'):
+        axes[3].plot(t, result.disturbance[:, k], label=f'f_d {name} (NED)')
+    axes[3].set_ylabel('disturbance force (N)')
+    axes[3].set_xlabel('time (s)')
+    for ax in axes:
+        for start, end in result.summary.get('saturated_intervals', []):
+            ax.axvspan(start, end, color='red', alpha=0.12, linewidth=0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize='small')
+    s = result.summary
+    fig.suptitle(
+        f"{s.get('vehicle', '')} / {s.get('scenario', '')} ({s.get('mode', '')}): "
+        f"saturated {s['saturated_fraction']:.0%} (red), diverged {'yes' if s['diverged'] else 'no'}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

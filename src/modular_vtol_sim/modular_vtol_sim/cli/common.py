@@ -1,0 +1,55 @@
+"""Helpers shared by the subcommands: vehicle arguments and output."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_model.errors import CommandError
+
+
+def add_payload_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--payload-mass KG --payload-position X Y Z`` (structure frame FRD, m)."""
+    parser.add_argument('--payload-mass', type=float, metavar='KG', help='payload mass, replacing any in the file')
+    parser.add_argument(
+        '--payload-position', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
+        help='payload position, structure frame FRD (m); default the structure origin',
+    )
+
+
+def vehicle_from_args(config: str, args: argparse.Namespace) -> Vehicle:
+    """Load ``config`` and apply the payload arguments, if given."""
+    vehicle = load_vehicle(config)
+    mass = getattr(args, 'payload_mass', None)
+    position = getattr(args, 'payload_position', None)
+    if mass is None and position is None:
+        return vehicle
+    if mass is None:
+        raise CommandError('--payload-position needs --payload-mass')
+    if not np.isfinite(mass) or mass <= 0:
+        raise CommandError(f'--payload-mass must be > 0, got {mass:g}')
+    pos = np.zeros(3) if position is None else np.asarray(position, dtype=float)
+    if not np.all(np.isfinite(pos)):
+        raise CommandError('--payload-position must be finite')
+    return vehicle.with_payload(Payload(mass=mass, position=pos))
+
+
+def print_json(data: Any, *, finite: bool = False) -> None:
+    """One JSON object on stdout. With ``finite`` it is strict JSON: a NaN or infinity
+    raises ``ValueError`` instead of printing ``NaN`` (for reports whose every number is
+    finite by construction, where a non-finite one is a bug to see, not to print)."""
+    json.dump(data, sys.stdout, indent=2, sort_keys=False, default=_jsonable, allow_nan=not finite)
+    sys.stdout.write('\n')
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f'not JSON serialisable: {type(value).__name__}')

@@ -1,0 +1,53 @@
+"""``modular-vtol``: the command line. Each subcommand is a module of
+:mod:`modular_vtol_sim.cli.commands`, discovered at start-up.
+
+Exit status: 0 success, 1 the command ran but its answer is negative where it says
+so (e.g. cannot hover), 2 user error (bad file, field or argument), one line on
+stderr and never a traceback. A bad file's every failure (syntax, nesting, size,
+aliases, duplicate keys, out-of-range numbers) is a :class:`ConfigError` from the loader;
+other exceptions are bugs and keep their traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from modular_vtol_model.errors import ModelError, one_line
+from modular_vtol_sim.cli import commands
+from modular_vtol_model.errors import CommandError
+
+#: Exit status of a user error, as argparse uses.
+USER_ERROR = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser with every subcommand found in :mod:`modular_vtol_sim.cli.commands`."""
+    parser = argparse.ArgumentParser(
+        prog='modular-vtol',
+        description='Design, analyse, allocate for and simulate modular ducted-fan aerial robots.',
+    )
+    subparsers = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f'{commands.__name__}.{info.name}')
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``modular-vtol``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except (ModelError, CommandError, OSError) as exc:
+        print(one_line(f'modular-vtol {args.command}: error: {exc}'), file=sys.stderr)
+        return USER_ERROR
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The closed loop in one process (plant, controller, allocator), seeded sweeps, and flight metrics."""

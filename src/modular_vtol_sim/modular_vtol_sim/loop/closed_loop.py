@@ -1,0 +1,254 @@
+"""Headless closed loop: controller -> allocator -> actuators -> eq. (9), in one process, no DDS.
+
+The same pure pieces the nodes use: :class:`~modular_vtol_allocator.control.controller.PoseController`
+runs at ``gains.rate`` (200 Hz by default; the plant steps per tick are
+``round(1 / (rate * time_step))``), the allocator solves FA-/VT-CCAP on each controller
+tick, and the plant steps at ``scenario.time_step`` (1 ms) with the commands held in
+between, as fast as the machine allows. The controller sees the true state (no sensor
+model) and the allocator's status of the previous tick drives its anti-windup.
+
+>>> import numpy as np
+>>> from modular_vtol_model.model.module import ModuleParams
+>>> from modular_vtol_model.model.vehicle import Vehicle
+>>> from modular_vtol_sim.plant.scenario import scenario_from_mapping
+>>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
+>>> planar3 = Vehicle.from_formation(m, psi=[0, -2 * np.pi / 3, 2 * np.pi / 3], r=[0.7] * 3, h=[0] * 3)
+>>> push = scenario_from_mapping({'duration': 2.0, 'disturbances': [{'type': 'step', 'force': [0, 1, 0]}]})
+>>> s = run_closed_loop(planar3, push).summary      # 1 N east from t = 0 (world NED)
+>>> s['mode'], s['diverged'], s['saturated_fraction'], s['max_attitude_error_deg'] < 0.1
+('fa', False, 0.0, True)
+
+A run never raises for divergence: it stops, and ``summary['diverged']`` says so.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from modular_vtol_allocator.control.controller import (
+    AUTO_MODE,
+    DEFAULT_GAINS,
+    ControlMode,
+    ControllerGains,
+    PoseController,
+    rotation_angle,
+    select_mode,
+)
+from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_sim.plant.scenario import Scenario
+
+#: Part of a controller tick ignored when the duration is rounded up to whole ticks:
+#: absorbs the round-off of ``duration / tick`` (10 s / 5 ms is 2000.0000000000002).
+TICK_ROUNDING = 1e-9
+
+#: Allocator status meaning the asked wrench was not achieved (anti-windup and reports).
+SATURATED = 'saturated'
+
+
+class AllocationResult(Protocol):
+    """What :meth:`Allocator.allocate` returns (modular_vtol_allocator.allocation.allocator)."""
+
+    status: str
+    commands: NDArray[np.float64]  # (N, 4) [T, alpha_x, alpha_y, alpha_z]
+    achieved_wrench: NDArray[np.float64]  # (6,) body FRD
+    residual: float
+
+
+class Allocator(Protocol):
+    """The allocator interface the loop needs."""
+
+    def allocate(self, wrench: NDArray[np.float64]) -> AllocationResult: ...
+
+
+def default_allocator(vehicle: Vehicle, mode: ControlMode) -> Allocator:
+    """The project's allocator (``modular_vtol_allocator.allocation.allocator.Allocator``) in ``mode``."""
+    from modular_vtol_allocator.allocation.allocator import Allocator as ProjectAllocator
+
+    return ProjectAllocator(vehicle, mode=mode.value)
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """Time series at the controller ticks and the summary of a run.
+
+    Attributes (K samples):
+        time: (K,) s.
+        position: (K, 3) world NED (m).
+        velocity: (K, 3) world NED (m/s).
+        rotation: (K, 3, 3) body FRD -> world NED.
+        attitude_error_deg: (K,) angle between R and the setpoint's R* (deg).
+        tilt_deg: (K,) angle between body z and world z (deg).
+        commands: (K, N, 4) allocator commands [T (N), alpha (rad) x3].
+        desired_wrench: (K, 6) controller output, body FRD (N, N m).
+        achieved_wrench: (K, 6) allocator's achieved wrench (linear model), body FRD.
+        true_wrench: (K, 6) plant's [f_c; tau_c] (eq. 2 with actual thrust), body FRD.
+        disturbance: (K, 6) [f_d world NED (N); tau_d body FRD (N m)].
+        saturated: (K,) allocator status was 'saturated'.
+        setpoint: (3,) world NED (m).
+        summary: see :func:`summarise`.
+    """
+
+    time: NDArray[np.float64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    rotation: NDArray[np.float64]
+    attitude_error_deg: NDArray[np.float64]
+    tilt_deg: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    desired_wrench: NDArray[np.float64]
+    achieved_wrench: NDArray[np.float64]
+    true_wrench: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+    saturated: NDArray[np.bool_]
+    setpoint: NDArray[np.float64]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def run_closed_loop(
+    vehicle: Vehicle,
+    scenario: Scenario,
+    gains: ControllerGains = DEFAULT_GAINS,
+    allocator: Allocator | None = None,
+    duration: float | None = None,
+    failed_inputs: Mapping[int, float] | None = None,
+) -> SimulationResult:
+    """Simulate ``scenario`` for ``vehicle`` (its payload applied) in closed loop.
+
+    Args:
+        vehicle: the vehicle (the scenario's payload, if any, replaces its own).
+        scenario: setpoint, initial state, disturbances, actuators, ground.
+        gains: controller gains; ``gains.rate`` is the controller and allocator rate.
+        allocator: an allocator for the payload-carrying vehicle; the project's by default.
+        duration: overrides ``scenario.duration`` (s).
+        failed_inputs: entries ``4 i + j`` of the plant's inputs held at a value from t = 0
+            (a failure; see :meth:`ActuatorModel.fix_inputs`). Tell the allocator too.
+
+    Raises:
+        ModelError: the vehicle supports neither control mode (or not the one asked).
+    """
+    loaded = scenario.vehicle_for(vehicle)
+    requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
+    mode = select_mode(loaded, requested)
+    controller = PoseController(loaded, mode, gains)
+    alloc = allocator if allocator is not None else default_allocator(loaded, mode)
+    plant = scenario.make_plant(vehicle)
+    if failed_inputs:
+        plant.actuators.fix_inputs(failed_inputs)
+    run_time = scenario.duration if duration is None else float(duration)
+    steps_per_tick = max(1, int(round(1.0 / (gains.rate * plant.dt))))
+    tick = steps_per_tick * plant.dt
+    n_ticks = max(1, int(math.ceil(run_time / tick - TICK_ROUNDING)))
+    n = loaded.n_modules
+    setpoint = scenario.setpoint
+
+    rec_t = np.full(n_ticks + 1, np.nan)
+    rec_p = np.full((n_ticks + 1, 3), np.nan)
+    rec_v = np.full((n_ticks + 1, 3), np.nan)
+    rec_r = np.full((n_ticks + 1, 3, 3), np.nan)
+    rec_u = np.full((n_ticks + 1, n, 4), np.nan)
+    rec_wd = np.full((n_ticks + 1, 6), np.nan)
+    rec_wa = np.full((n_ticks + 1, 6), np.nan)
+    rec_wt = np.full((n_ticks + 1, 6), np.nan)
+    rec_d = np.full((n_ticks + 1, 6), np.nan)
+    rec_sat = np.zeros(n_ticks + 1, dtype=bool)
+
+    saturated = False
+    diverged = False
+    solve_time = 0.0
+    samples = 0
+    wall_start = time.perf_counter()
+    for k in range(n_ticks + 1):
+        s = plant.state
+        rec_t[k], rec_p[k], rec_v[k], rec_r[k] = plant.time, s.position, s.velocity, s.rotation
+        rec_wt[k] = plant.true_wrench
+        rec_d[k] = plant.disturbances.evaluate(plant.time)
+        samples = k + 1
+        error = float(np.linalg.norm(s.position - setpoint.position))
+        if plant.diverged or not math.isfinite(error) or error > scenario.divergence_threshold:
+            diverged = True
+            break
+        if k == n_ticks:
+            break
+        wrench = controller.update(s.position, s.velocity, s.rotation, s.angular_velocity, setpoint, tick, saturated)
+        t0 = time.perf_counter()
+        result = alloc.allocate(wrench)
+        solve_time += time.perf_counter() - t0
+        saturated = result.status == SATURATED
+        commands = np.asarray(result.commands, dtype=float)
+        try:
+            plant.set_commands(commands)
+        except ValueError:  # a bad allocation never reaches the plant: hold the last commands
+            saturated = True
+        rec_u[k], rec_wd[k], rec_wa[k], rec_sat[k] = commands, wrench, result.achieved_wrench, saturated
+        for _ in range(steps_per_tick):
+            if not plant.step():
+                break
+    wall = time.perf_counter() - wall_start
+
+    sl = slice(0, samples)
+    rot = rec_r[sl]
+    att = np.array([math.degrees(rotation_angle(r, setpoint.rotation)) if np.all(np.isfinite(r)) else math.nan for r in rot])
+    tilt = np.degrees(np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)))
+    result_ = SimulationResult(
+        time=rec_t[sl], position=rec_p[sl], velocity=rec_v[sl], rotation=rot, attitude_error_deg=att, tilt_deg=tilt,
+        commands=rec_u[sl], desired_wrench=rec_wd[sl], achieved_wrench=rec_wa[sl], true_wrench=rec_wt[sl],
+        disturbance=rec_d[sl], saturated=rec_sat[sl], setpoint=setpoint.position.copy(),
+    )  # fmt: skip
+    result_.summary = summarise(result_, diverged=diverged)
+    ticks = max(1, min(samples, n_ticks))
+    result_.summary.update(
+        {
+            'vehicle': loaded.name,
+            'scenario': scenario.name,
+            'mode': mode.value,
+            'duration': float(rec_t[samples - 1]),
+            'controller_rate': 1.0 / tick,
+            'time_step': plant.dt,
+            'commands_clipped_by_plant': bool(plant.commands_clipped),
+            'mean_allocation_time': solve_time / ticks,
+            'wall_time': wall,
+            'real_time_factor': float(rec_t[samples - 1]) / wall if wall > 0 else math.inf,
+        }
+    )
+    return result_
+
+
+def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
+    """Summary metrics of a run.
+
+    Keys: ``final_position_error`` (m), ``max_position_error`` (m),
+    ``max_attitude_error_deg`` (deg, from the setpoint attitude), ``max_tilt_deg``,
+    ``saturated_fraction`` (controller ticks whose allocation was saturated),
+    ``saturated_intervals`` ([start, end] s), ``max_disturbance_force`` (N),
+    ``diverged`` (position error over the threshold, or non-finite).
+    """
+    error = np.linalg.norm(result.position - result.setpoint, axis=1)
+    finite = np.isfinite(error)
+    sat = result.saturated[:-1] if len(result.saturated) > 1 else result.saturated
+    intervals: list[list[float]] = []
+    start = None
+    for t, s in zip(result.time, result.saturated):
+        if s and start is None:
+            start = float(t)
+        elif not s and start is not None:
+            intervals.append([start, float(t)])
+            start = None
+    if start is not None:
+        intervals.append([start, float(result.time[-1])])
+    return {
+        'final_position_error': float(error[-1]) if finite[-1] else math.inf,
+        'max_position_error': float(error[finite].max()) if finite.any() else math.inf,
+        'max_attitude_error_deg': float(np.nanmax(result.attitude_error_deg)),
+        'final_attitude_error_deg': float(result.attitude_error_deg[-1]),
+        'max_tilt_deg': float(np.nanmax(result.tilt_deg)),
+        'saturated_fraction': float(np.mean(sat)) if len(sat) else 0.0,
+        'saturated_intervals': intervals,
+        'max_disturbance_force': float(np.nanmax(np.linalg.norm(result.disturbance[:, :3], axis=1))),
+        'diverged': bool(diverged or not finite.all()),
+    }

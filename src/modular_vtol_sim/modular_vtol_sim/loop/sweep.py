@@ -1,0 +1,358 @@
+"""Robustness sweeps: the headless closed loop over seeded random gusts, payloads and failures.
+
+Run k of a sweep draws its conditions from ``numpy.random.default_rng([seed, k])``, so
+its result depends only on (seed, k), never on how many workers ran the sweep or in
+which order. Each run is one self-contained, picklable :class:`SweepTask` handed to an
+executor through ``submit`` and ``Future.result()`` only, so a
+``concurrent.futures.ProcessPoolExecutor`` (the default), or a cluster executor with
+the same two calls (Dask's ``Client.get_executor()``, a Ray wrapper) can run it;
+nothing assumes one machine.
+
+Reproducibility: the drawn conditions of run k are bit-identical for any worker count.
+The outcomes are as repeatable as the allocator: with a deterministic allocator
+(``allocator_factory``) they are bit-identical too; the project's allocator currently
+is not history-free (proxsuite 0.8's dense ProxQP, stopped at its iteration cap, returns
+iterates that differ by ~1e-6 between solver objects built from the same data in one
+process), which moves the metrics in their last digits (measured: 1e-7 relative).
+
+What a run draws (:class:`SweepSpec`):
+
+* a gust (:class:`~modular_vtol_sim.plant.disturbances.GustDisturbance`) added to the
+  scenario's disturbances: force std ``s`` on x and y and ``s / 2`` on z (world NED, N),
+  ``s`` uniform in ``gust_std``, its own seed;
+* a payload of mass uniform in ``payload_mass`` (kg) at the module centroid shifted
+  sideways by up to ``payload_offset`` (m, structure FRD), replacing the scenario's
+  payload (a draw of 0 kg keeps the scenario's own, if any);
+* with probability ``failure_fraction``, one single failure of
+  :func:`modular_vtol_model.analysis.failures.single_failures` (a module or one actuator) from
+  t = 0, given to the allocator (``set_failed_modules`` / ``set_stuck_actuator``) and
+  to the plant (the failed inputs held at their value, T = 0 for a stopped fan, whatever
+  is commanded: :meth:`~modular_vtol_sim.plant.actuators.ActuatorModel.fix_inputs`).
+
+A run succeeds when it did not diverge and its final position error is at most
+``success_error`` (m).
+
+>>> from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
+>>> from modular_vtol_sim.plant.scenario import Scenario
+>>> rows = run_sweep(ring(PROTOTYPE_MODULE, 3, 0.7), Scenario(duration=0.5), SweepSpec(runs=2, seed=3))
+>>> [row['run'] for row in rows], sorted(rows[0]) == sorted(CSV_COLUMNS)
+([0, 1], True)
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import csv
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from modular_vtol_allocator.control.controller import AUTO_MODE, DEFAULT_GAINS, ControllerGains, select_mode
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.analysis.failures import Failure, FailureValue, parse_failure_value, single_failures
+from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_sim.plant.disturbances import GustDisturbance
+from modular_vtol_sim.plant.scenario import Scenario
+
+#: Columns of the sweep CSV, one row per run (SI units; errors in m, attitude in deg).
+CSV_COLUMNS = (
+    'run', 'seed', 'gust_seed', 'gust_std', 'payload_mass', 'payload_x', 'payload_y', 'payload_z', 'failure',
+    'final_error', 'max_error', 'max_attitude_deg', 'saturated_fraction', 'diverged', 'success',
+)
+
+
+#: Corner frequency of the drawn gusts (Hz): the scenario files' turbulence.
+GUST_CORNER_FREQUENCY = 0.5
+
+#: Gust seeds are drawn below this (the scenario schema's non-negative integers).
+GUST_SEED_LIMIT = 2**31
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep varies.
+
+    Attributes:
+        runs: number of runs K >= 1.
+        seed: base seed; run k uses ``default_rng([seed, k])``.
+        gust_std: (low, high) of the gust force std on x and y (N, world NED).
+        payload_mass: (low, high) payload mass (kg); a draw of 0 keeps the scenario's payload.
+        payload_offset: largest sideways payload offset from the module centroid (m).
+        failure_fraction: probability of a failure in a run, in [0, 1].
+        failure_value: what a failed input does (only ``stuck_at_hover`` is simulated).
+        duration: simulated time per run (s); None: the scenario's.
+        success_error: largest final position error of a successful run (m).
+    """
+
+    runs: int
+    seed: int = 0
+    gust_std: tuple[float, float] = (0.0, 0.5)
+    payload_mass: tuple[float, float] = (0.0, 1.0)
+    payload_offset: float = 0.05
+    failure_fraction: float = 0.5
+    failure_value: FailureValue = FailureValue.STUCK_AT_HOVER
+    duration: float | None = None
+    success_error: float = 0.3
+
+    def __post_init__(self) -> None:
+        if int(self.runs) != self.runs or self.runs < 1:
+            raise ModelError(f'runs must be an integer >= 1, got {self.runs}')
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise ModelError(f'seed must be an integer >= 0, got {self.seed}')
+        for name in ('gust_std', 'payload_mass'):
+            low, high = getattr(self, name)
+            if not (math.isfinite(low) and math.isfinite(high) and 0 <= low <= high):
+                raise ModelError(f'{name} must be a range 0 <= low <= high, got {(low, high)}')
+        if not (math.isfinite(self.payload_offset) and self.payload_offset >= 0):
+            raise ModelError(f'payload offset must be >= 0, got {self.payload_offset}')
+        if not 0.0 <= self.failure_fraction <= 1.0:
+            raise ModelError(f'failure fraction must be in [0, 1], got {self.failure_fraction}')
+        object.__setattr__(self, 'failure_value', parse_failure_value(self.failure_value))
+        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
+            raise ModelError(f'duration must be > 0, got {self.duration}')
+        if not (math.isfinite(self.success_error) and self.success_error > 0):
+            raise ModelError(f'success error must be > 0, got {self.success_error}')
+
+
+@dataclass(frozen=True, eq=False)
+class SweepTask:
+    """One run, self-contained and picklable: what a worker process (or machine) needs.
+
+    Attributes:
+        run: index k.
+        seed: the sweep's base seed.
+        vehicle: the vehicle without the drawn payload.
+        scenario: the scenario with the drawn payload and gust.
+        failure: the drawn failure, or None.
+        gains: controller gains.
+        duration: s, or None for the scenario's.
+        success_error: m.
+        gust_seed / gust_std: the drawn gust (for the CSV).
+        allocator_factory: ``(vehicle, mode, failure) -> allocator``, a picklable
+            top-level function; :func:`project_allocator` by default.
+    """
+
+    run: int
+    seed: int
+    vehicle: Vehicle
+    scenario: Scenario
+    failure: Failure | None
+    gains: ControllerGains
+    duration: float | None
+    success_error: float
+    gust_seed: int
+    gust_std: float
+    allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None
+
+
+def project_allocator(vehicle: Vehicle, mode: str, failure: Failure | None) -> Any:
+    """The project's allocator in ``mode`` with ``failure`` declared through its failure mode."""
+    from modular_vtol_allocator.allocation.allocator import Allocator
+
+    allocator = Allocator(vehicle, mode=mode)
+    if failure is not None:
+        modules, commands, stuck = failure.allocator_commands(vehicle)
+        if modules:
+            allocator.set_failed_modules(modules, commands=commands)
+        for module, actuator, value in stuck:
+            allocator.set_stuck_actuator(module, actuator, value)
+    return allocator
+
+
+class Executor(Protocol):
+    """What a sweep needs of an executor: ``submit(fn, arg)`` returning a future with ``result()``."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any) -> Any: ...
+
+
+def make_tasks(vehicle: Vehicle, scenario: Scenario, spec: SweepSpec, gains: ControllerGains = DEFAULT_GAINS,
+               allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None) -> list[SweepTask]:
+    """The K runs of a sweep; run k's draws come from ``default_rng([spec.seed, k])`` only."""
+    failures = single_failures(vehicle, spec.failure_value)
+    tasks = []
+    for k in range(spec.runs):
+        rng = np.random.default_rng([spec.seed, k])
+        gust_std = float(rng.uniform(*spec.gust_std))
+        gust_seed = int(rng.integers(GUST_SEED_LIMIT))
+        mass = float(rng.uniform(*spec.payload_mass))
+        radius, angle = spec.payload_offset * math.sqrt(rng.uniform()), rng.uniform(-math.pi, math.pi)
+        position = vehicle.module_centroid + np.array([radius * math.cos(angle), radius * math.sin(angle), 0.0])
+        failed = rng.uniform() < spec.failure_fraction
+        choice = int(rng.integers(len(failures)))
+        gust = GustDisturbance(force_std=(gust_std, gust_std, gust_std / 2), corner_frequency=GUST_CORNER_FREQUENCY,
+                               seed=gust_seed)
+        payload = Payload(mass=mass, position=position) if mass > 0 else scenario.payload
+        run_scenario = dataclasses.replace(scenario, payload=payload,
+                                           disturbances=(*scenario.disturbances, gust))
+        tasks.append(SweepTask(
+            run=k, seed=spec.seed, vehicle=vehicle.with_payload(None) if mass > 0 else vehicle,
+            scenario=run_scenario, failure=failures[choice] if failed else None, gains=gains,
+            duration=spec.duration, success_error=spec.success_error, gust_seed=gust_seed, gust_std=gust_std,
+            allocator_factory=allocator_factory,
+        ))
+    return tasks
+
+
+def run_task(task: SweepTask) -> dict[str, Any]:
+    """Simulate one run (in whatever process or machine it lands) and return its CSV row."""
+    from modular_vtol_sim.loop.closed_loop import run_closed_loop
+
+    loaded = task.scenario.vehicle_for(task.vehicle)
+    requested = task.scenario.mode if task.scenario.mode != AUTO_MODE else task.gains.mode
+    factory = project_allocator if task.allocator_factory is None else task.allocator_factory
+    allocator = factory(loaded, select_mode(loaded, requested).value, task.failure)
+    failed = None if task.failure is None else task.failure.fixed_inputs(loaded)
+    summary = run_closed_loop(task.vehicle, task.scenario, task.gains, allocator=allocator,
+                              duration=task.duration, failed_inputs=failed).summary
+    payload = task.scenario.payload
+    where = np.zeros(3) if payload is None else payload.position
+    success = (not summary['diverged']) and summary['final_position_error'] <= task.success_error
+    return {
+        'run': task.run, 'seed': task.seed, 'gust_seed': task.gust_seed, 'gust_std': task.gust_std,
+        'payload_mass': 0.0 if payload is None else float(payload.mass),
+        'payload_x': float(where[0]), 'payload_y': float(where[1]), 'payload_z': float(where[2]),
+        'failure': 'none' if task.failure is None else task.failure.label,
+        'final_error': summary['final_position_error'], 'max_error': summary['max_position_error'],
+        'max_attitude_deg': summary['max_attitude_error_deg'], 'saturated_fraction': summary['saturated_fraction'],
+        'diverged': bool(summary['diverged']), 'success': bool(success),
+    }  # fmt: skip
+
+
+def run_sweep(
+    vehicle: Vehicle,
+    scenario: Scenario,
+    spec: SweepSpec,
+    gains: ControllerGains = DEFAULT_GAINS,
+    workers: int = 1,
+    executor: Executor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Run the sweep; rows sorted by run index (identical for any number of workers).
+
+    Args:
+        workers: processes of the default executor (:func:`default_executor`). Ignored
+            when ``executor`` is given.
+        executor: any object with ``submit`` whose futures have ``result()``.
+        progress: called with (runs done, runs) as runs finish.
+        allocator_factory: see :class:`SweepTask`.
+    """
+    if int(workers) != workers or workers < 1:
+        raise ModelError(f'workers must be an integer >= 1, got {workers}')
+    tasks = make_tasks(vehicle, scenario, spec, gains, allocator_factory)
+    if executor is not None:
+        return _collect(executor, tasks, progress)
+    with default_executor(workers) as pool:
+        return _collect(pool, tasks, progress)
+
+
+def default_executor(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """``workers`` local processes, a fresh one for every run.
+
+    A fresh process per run makes a run's result independent of what ran before it in
+    the same process: proxsuite solvers built one after another in one process have been
+    seen to stop a few iterations apart (commands differing by 1e-4 on weakly weighted
+    directions), while fresh processes agree to the bit. So the rows are bit-identical
+    for any number of workers, at the cost of one process start per run.
+    """
+    context = multiprocessing.get_context('forkserver')  # children forked from a clean server
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1)
+
+
+def _collect(executor: Executor, tasks: Sequence[SweepTask],
+             progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
+    """Submit every task, report progress as they finish, return the rows in run order."""
+    futures = [executor.submit(run_task, task) for task in tasks]
+    standard = all(isinstance(f, concurrent.futures.Future) for f in futures)
+    done = concurrent.futures.as_completed(futures) if standard else futures
+    for k, future in enumerate(done):
+        future.result()  # raise a worker's error here
+        if progress is not None:
+            progress(k + 1, len(tasks))
+    return sorted((f.result() for f in futures), key=lambda row: row['run'])
+
+
+def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
+    """One row per run, columns :data:`CSV_COLUMNS` (floats written exactly, as repr)."""
+    with open(path, 'w', newline='', encoding='utf-8') as stream:
+        writer = csv.DictWriter(stream, fieldnames=CSV_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def summarise_sweep(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate overall, with and without a failure; error percentiles (m); diverged runs."""
+    final = np.array([r['final_error'] for r in rows], dtype=float)
+    maxima = np.array([r['max_error'] for r in rows], dtype=float)
+
+    def rate(subset: list[dict[str, Any]]) -> float | None:
+        return None if not subset else sum(r['success'] for r in subset) / len(subset)
+
+    finite = final[np.isfinite(final)]
+    return {
+        'runs': len(rows),
+        'success_rate': rate(list(rows)),
+        'success_rate_intact': rate([r for r in rows if r['failure'] == 'none']),
+        'success_rate_failed': rate([r for r in rows if r['failure'] != 'none']),
+        'diverged': sum(r['diverged'] for r in rows),
+        'final_error_median': float(np.median(finite)) if finite.size else math.inf,
+        'final_error_p95': float(np.percentile(finite, 95)) if finite.size else math.inf,
+        'max_error_max': float(np.max(maxima)) if maxima.size else math.inf,
+    }
+
+
+def plot_sweep(rows: Sequence[dict[str, Any]], path: str | Path, title: str = '') -> None:
+    """Success rate (intact / failed), final and max error distributions, error vs gust: one PNG."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    summary = summarise_sweep(rows)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    labels = ['all', 'intact', 'failed']
+    rates = [summary['success_rate'], summary['success_rate_intact'], summary['success_rate_failed']]
+    axes[0].bar(labels, [0.0 if r is None else r for r in rates], color=['grey', 'tab:green', 'tab:red'])
+    axes[0].set_ylim(0, 1)
+    axes[0].set_ylabel('success rate')
+    final = np.array([r['final_error'] for r in rows], dtype=float)
+    maxima = np.array([r['max_error'] for r in rows], dtype=float)
+    bins = max(5, int(math.sqrt(len(rows))))
+    axes[1].hist([final[np.isfinite(final)], maxima[np.isfinite(maxima)]], bins=bins, label=['final', 'max'])
+    axes[1].set_xlabel('position error (m)')
+    axes[1].set_ylabel('runs')
+    axes[1].legend()
+    failed = np.array([r['failure'] != 'none' for r in rows])
+    gust = np.array([r['gust_std'] for r in rows], dtype=float)
+    for mask, colour, name in ((~failed, 'tab:green', 'intact'), (failed, 'tab:red', 'failed')):
+        axes[2].scatter(gust[mask], maxima[mask], c=colour, label=name, s=14)
+    axes[2].set_xlabel('gust force std (N)')
+    axes[2].set_ylabel('max position error (m)')
+    axes[2].legend()
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title or f"{summary['runs']} runs, success {summary['success_rate']:.0%}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+__all__ = [
+    'CSV_COLUMNS',
+    'Executor',
+    'SweepSpec',
+    'SweepTask',
+    'default_executor',
+    'make_tasks',
+    'plot_sweep',
+    'project_allocator',
+    'run_sweep',
+    'run_task',
+    'summarise_sweep',
+    'write_csv',
+]

@@ -1,0 +1,563 @@
+"""Rigid-body dynamics of eq. (9) on SE(3) and the plant that drives it from module commands.
+
+Eq. (9) in the paper's frames (world NED, body FRD, gravity ``+g e3``)::
+
+    p_dot     = v
+    M_m v_dot = M_m g e3 + R f_c + f_d          f_d: world NED (N)
+    R_dot     = R skew(omega)
+    J_m w_dot = -omega x J_m omega + tau_c + tau_d    tau_d: body FRD (N m)
+
+``f_c, tau_c`` (body FRD) are held constant over a step (zero-order hold of the
+commands); ``f_d, tau_d`` are evaluated at the stage times, so a time-varying
+disturbance is integrated to fourth order.
+
+Integrator: Runge-Kutta-Munthe-Kaas of order 4 (RKMK4). The attitude is written
+``R(t) = R_k exp(skew(theta(t)))`` with ``theta_dot = dexp^-1_{-theta}(omega)``; the classical
+RK4 tableau is applied to ``(p, v, theta, omega)`` and ``R_{k+1} = R_k exp(theta)``, so R
+stays on SO(3) to round-off (no renormalisation) and the step is fourth-order accurate.
+``dexp^-1`` is truncated after the second bracket, enough for order 4.
+
+The step is one numba kernel, :func:`rkmk4_step`, compiled when this module is first
+imported (explicit signature, cached beside the module; ``scripts/setup-venv`` imports
+it once). It is written in vector form: one function of eq. (9), :func:`eq9_rates`,
+evaluated per stage, and one exponential map and one ``dexp^-1`` shared by every stage.
+Euler's equation is integrated in the principal axes of J_m (diagonal there), converted
+at the boundary (see :class:`RigidBody`).
+
+>>> import numpy as np
+>>> body = RigidBody(mass=2.0, inertia=np.diag([0.1, 0.1, 0.2]), gravity=9.81)
+>>> body.step((0.0, 0.0, -2.0 * 9.81, 0.0, 0.0, 0.1), None, 0.0, 0.01)   # hover thrust, yaw torque
+>>> s = body.state()
+>>> bool(abs(s.velocity[2]) < 1e-15), round(float(s.angular_velocity[2]), 12)   # tau / J_z * dt
+(True, 0.005)
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions
+from modular_vtol_sim.plant.disturbances import DisturbanceSet
+
+#: Default plant step (s), the issue's 1 ms.
+DEFAULT_TIME_STEP = 1e-3
+
+#: Below this squared rotation angle (rad^2) the exponential map uses its Taylor series
+#: to a^4: the first dropped term is a^6 / 5040 < 2e-16 for a < 0.01 rad, i.e. exact
+#: in double precision, and it avoids the cancellation in (1 - cos a) / a^2.
+SMALL_ANGLE_SQUARED = 1e-4
+
+#: Off-diagonal inertia below this fraction of the largest entry counts as zero (the
+#: body axes are then principal): 1e-12 is round-off on inertias assembled from module
+#: positions, far below any physical product of inertia.
+PRINCIPAL_AXIS_TOLERANCE = 1e-12
+
+#: A wrench ``[force (N); torque (N m)]``, 6 floats (frames as documented where used).
+Wrench = tuple[float, float, float, float, float, float]
+#: A function of time (s) giving the disturbance ``(f_d world NED (N) x3, tau_d body FRD (N m) x3)``.
+DisturbanceFunction = Callable[[float], Wrench]
+
+
+class DivergenceError(ArithmeticError):
+    """The state became non-finite; the rigid body keeps its last finite state."""
+
+
+def yaw_matrix(yaw: float) -> NDArray[np.float64]:
+    """Rotation by ``yaw`` (rad) about the NED z axis, (3, 3)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_from_euler(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (ZYX, body FRD -> world NED), (3, 3)."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    return yaw_matrix(yaw) @ ry @ rx
+
+
+_NO_DISTURBANCE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+#: A 3-vector inside the kernel. Vectors are tuples of floats and matrices tuples of
+#: rows there: numba keeps tuples in registers, where every 3-element array would be a
+#: heap allocation (about sixty per step, costing more than the arithmetic).
+Vector = tuple[float, float, float]
+#: A 3x3 matrix as its three rows.
+Matrix = tuple[Vector, Vector, Vector]
+#: The RKMK4 state ``(p, v, theta, omega)`` of eq. (9) (see :func:`eq9_rates`), or its rate.
+StageState = tuple[Vector, Vector, Vector, Vector]
+#: ``(diagonal of J_m in the principal axes (kg m^2), M_m (kg), g (m/s^2))``.
+BodyConstants = tuple[Vector, float, float]
+
+
+@njit(cache=True)
+def _add_scaled(x: Vector, scale: float, y: Vector) -> Vector:
+    """``x + scale y`` for two 3-vectors in the same frame."""
+    return (x[0] + scale * y[0], x[1] + scale * y[1], x[2] + scale * y[2])
+
+
+@njit(cache=True)
+def _cross(a: Vector, b: Vector) -> Vector:
+    """``a x b = skew(a) b`` for two 3-vectors in the same frame."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
+def _apply(matrix: Matrix, x: Vector) -> Vector:
+    """``matrix x``: x in the matrix's source frame, the result in its target frame."""
+    return (
+        matrix[0][0] * x[0] + matrix[0][1] * x[1] + matrix[0][2] * x[2],
+        matrix[1][0] * x[0] + matrix[1][1] * x[1] + matrix[1][2] * x[2],
+        matrix[2][0] * x[0] + matrix[2][1] * x[1] + matrix[2][2] * x[2],
+    )
+
+
+@njit(cache=True)
+def _product(a: Matrix, b: Matrix) -> Matrix:
+    """``a b`` (rows)."""
+    columns = ((b[0][0], b[1][0], b[2][0]), (b[0][1], b[1][1], b[2][1]), (b[0][2], b[1][2], b[2][2]))
+    return (_apply(columns, a[0]), _apply(columns, a[1]), _apply(columns, a[2]))
+
+
+@njit(cache=True)
+def _rows(matrix: NDArray[np.float64], offset: int) -> Matrix:
+    """The 3x3 matrix stored row-major in ``matrix`` (any shape, C order) from flat index ``offset``."""
+    flat = matrix.ravel()
+    return (
+        (flat[offset], flat[offset + 1], flat[offset + 2]),
+        (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
+        (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
+    )
+
+
+@njit(cache=True)
+def _store(array: NDArray[np.float64], offset: int, x: Vector) -> None:
+    """Write ``x`` into ``array[offset:offset + 3]``."""
+    for i in range(3):
+        array[offset + i] = x[i]
+
+
+@njit(cache=True)
+def _is_finite(x: Vector) -> bool:
+    """Whether no entry is NaN or +-Inf (the sum also overflows only past 1e308: divergence too)."""
+    return math.isfinite(x[0] + x[1] + x[2])
+
+
+@njit(cache=True)
+def exp_so3(theta: Vector) -> Matrix:
+    """``exp(skew(theta))``: the rotation by the rotation vector ``theta`` (rad), as rows.
+
+    The attitude of eq. (9) over a step is ``R(t) = R_k exp(skew(theta(t)))``: theta is
+    in the body frame (principal axes) at t_k, and the result maps the body frame at t
+    into the body frame at t_k. Rodrigues' formula ``I + s K + c K^2``, ``K = skew(theta)``,
+    ``s = sin(a)/a``, ``c = (1 - cos a)/a^2``, ``a = |theta|``; below
+    :data:`SMALL_ANGLE_SQUARED` the Taylor series of s and c to a^4.
+    """
+    x, y, z = theta
+    angle_squared = x * x + y * y + z * z
+    if angle_squared < SMALL_ANGLE_SQUARED:
+        s = 1.0 - angle_squared * (1.0 / 6.0 - angle_squared / 120.0)
+        c = 0.5 - angle_squared * (1.0 / 24.0 - angle_squared / 720.0)
+    else:
+        angle = math.sqrt(angle_squared)
+        s = math.sin(angle) / angle
+        c = (1.0 - math.cos(angle)) / angle_squared
+    return (  # K^2 = theta theta^T - a^2 I
+        (1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y),
+        (c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x),
+        (c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)),
+    )
+
+
+@njit(cache=True)
+def dexp_inverse(theta: Vector, omega: Vector) -> Vector:
+    """``theta_dot = dexp^-1_{-theta}(omega)`` (rad/s): eq. (9)'s ``R_dot = R skew(omega)`` for theta.
+
+    With ``R = R_k exp(skew(theta))``, the body angular velocity ``omega`` (rad/s) and
+    ``theta`` (rad) are both in the body frame (principal axes). The series is cut after
+    the second bracket, ``omega + 1/2 theta x omega + 1/12 theta x (theta x omega)``: the
+    next term is O(|theta|^4 |omega|) = O(dt^4), beyond what fourth order needs.
+    """
+    theta_x_omega = _cross(theta, omega)
+    return _add_scaled(_add_scaled(omega, 0.5, theta_x_omega), 1.0 / 12.0, _cross(theta, theta_x_omega))
+
+
+@njit(cache=True)
+def eq9_rates(
+    stage: StageState, rotation: Matrix, force: Vector, load: tuple[Vector, Vector], constants: BodyConstants
+) -> StageState:
+    """Eq. (9) as the rate of the RKMK4 state ``(p, v, theta, omega)`` at one stage.
+
+    ``p`` (m) and ``v`` (m/s) are world NED; ``theta`` (rad), the rotation since t_k
+    (see :func:`exp_so3`), and ``omega`` (rad/s) are in the body principal axes.
+    ``rotation`` is ``R_k`` (principal axes -> world NED) and ``force`` f_c (N,
+    principal axes), both held over the step; ``load`` is ``(f_d (N, world NED),
+    tau_c + tau_d (N m, principal axes))`` at the stage time. Returns
+    ``(v, v_dot, theta_dot, omega_dot)``::
+
+        v_dot     = g e3 + (R_k exp(skew(theta)) f_c + f_d) / M_m
+        theta_dot = dexp^-1_{-theta}(omega)
+        omega_dot = J_m^-1 (tau - omega x J_m omega)        J_m diagonal here
+    """
+    _, velocity, theta, omega = stage
+    disturbance_force, torque = load
+    (jx, jy, jz), mass, gravity = constants
+    total_force = _add_scaled(_apply(rotation, _apply(exp_so3(theta), force)), 1.0, disturbance_force)
+    acceleration = (total_force[0] / mass, total_force[1] / mass, total_force[2] / mass + gravity)
+    gyroscopic = _cross(omega, (jx * omega[0], jy * omega[1], jz * omega[2]))
+    angular_acceleration = ((torque[0] - gyroscopic[0]) / jx, (torque[1] - gyroscopic[1]) / jy,
+                            (torque[2] - gyroscopic[2]) / jz)  # fmt: skip
+    return velocity, acceleration, dexp_inverse(theta, omega), angular_acceleration
+
+
+@njit(cache=True)
+def _advance(stage: StageState, h: float, rate: StageState) -> StageState:
+    """``stage + h rate``, part by part."""
+    return (
+        _add_scaled(stage[0], h, rate[0]),
+        _add_scaled(stage[1], h, rate[1]),
+        _add_scaled(stage[2], h, rate[2]),
+        _add_scaled(stage[3], h, rate[3]),
+    )
+
+
+@njit(
+    'boolean(float64[::1], UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6),'
+    ' float64[:, ::1], UniTuple(float64, 3), float64, float64, float64)',
+    cache=True,
+)
+def rkmk4_step(
+    state: NDArray[np.float64],
+    wrench: Wrench,
+    disturbance_start: Wrench,
+    disturbance_middle: Wrench,
+    disturbance_end: Wrench,
+    body_to_principal: NDArray[np.float64],
+    inertia_moments: Vector,
+    mass: float,
+    gravity: float,
+    dt: float,
+) -> bool:
+    """One RKMK4 step of eq. (9) over ``dt`` (s), in place on ``state``.
+
+    ``state`` (18,) is ``[p (m); v (m/s)]`` world NED, ``R`` (principal axes -> world
+    NED, row-major) and ``omega`` (rad/s, principal axes). ``wrench`` is ``[f_c; tau_c]``
+    (N, N m, body FRD), held over the step; the three disturbances ``[f_d (N, world NED);
+    tau_d (N m, body FRD)]`` are those at t, t + dt/2 and t + dt. ``body_to_principal``
+    is Q^T, (3, 3); ``inertia_moments`` the diagonal of J_m in the principal axes.
+
+    The classical RK4 tableau on ``(p, v, theta, omega)`` from ``theta = 0``, then
+    ``R_{k+1} = R_k exp(skew(theta_{k+1}))``. Returns False, leaving ``state`` untouched,
+    if the new state is not finite.
+    """
+    to_principal = _rows(body_to_principal, 0)
+    rotation = _rows(state, 6)
+    force = _apply(to_principal, wrench[0:3])
+
+    def load(disturbance: Wrench) -> tuple[Vector, Vector]:
+        """(f_d world NED, tau_c + tau_d principal axes) at one stage time."""
+        return disturbance[0:3], _apply(to_principal, _add_scaled(wrench[3:6], 1.0, disturbance[3:6]))
+
+    load_start, load_middle, load_end = load(disturbance_start), load(disturbance_middle), load(disturbance_end)
+    constants = (inertia_moments, mass, gravity)
+    start = ((state[0], state[1], state[2]), (state[3], state[4], state[5]), (0.0, 0.0, 0.0),
+             (state[15], state[16], state[17]))  # fmt: skip
+    k1 = eq9_rates(start, rotation, force, load_start, constants)
+    k2 = eq9_rates(_advance(start, 0.5 * dt, k1), rotation, force, load_middle, constants)
+    k3 = eq9_rates(_advance(start, 0.5 * dt, k2), rotation, force, load_middle, constants)
+    k4 = eq9_rates(_advance(start, dt, k3), rotation, force, load_end, constants)
+    # y_{k+1} = y_k + dt/6 k1 + dt/3 k2 + dt/3 k3 + dt/6 k4
+    partial = _advance(_advance(start, dt / 6.0, k1), dt / 3.0, k2)
+    position, velocity, theta, omega = _advance(_advance(partial, dt / 3.0, k3), dt / 6.0, k4)
+    if not (_is_finite(position) and _is_finite(velocity) and _is_finite(theta) and _is_finite(omega)):
+        return False
+    new_rotation = _product(rotation, exp_so3(theta))
+    _store(state, 0, position)
+    _store(state, 3, velocity)
+    for row in range(3):
+        _store(state, 6 + 3 * row, new_rotation[row])
+    _store(state, 15, omega)
+    return True
+
+
+class RigidBody:
+    """The rigid body of eq. (9), integrated by RKMK4 (see the module docstring).
+
+    Internally the attitude and angular velocity are those of the principal axes of
+    J_m (``R_p = R Q``, ``omega_p = Q^T omega`` with ``J_m = Q diag(J_p) Q^T``), where
+    Euler's equation is diagonal; the paper itself assumes the body axes principal
+    (Section II-C). Q is the identity when J_m is diagonal (every shipped vehicle
+    without an off-axis payload), and every input and output is in body FRD.
+
+    Args:
+        mass: M_m (kg), modules plus payload.
+        inertia: J_m, (3, 3) about the centre of mass, body FRD (kg m^2), symmetric
+            positive definite (need not be diagonal).
+        gravity: g (m/s^2), along +z of NED.
+        state: initial state; at rest at the origin, level, by default.
+    """
+
+    def __init__(
+        self, mass: float, inertia: ArrayLike, gravity: float, state: RigidBodyState | None = None
+    ) -> None:
+        inertia_m = np.asarray(inertia, dtype=float)
+        if not (mass > 0 and math.isfinite(mass)):
+            raise ValueError(f'mass must be finite and > 0, got {mass}')
+        if inertia_m.shape != (3, 3) or not np.all(np.isfinite(inertia_m)):
+            raise ValueError('inertia must be a finite (3, 3) matrix')
+        scale = float(np.abs(inertia_m).max())
+        if not np.allclose(inertia_m, inertia_m.T, rtol=0.0, atol=PRINCIPAL_AXIS_TOLERANCE * scale):
+            raise ValueError('inertia must be symmetric')
+        if np.linalg.eigvalsh(inertia_m).min() <= 0:
+            raise ValueError('inertia must be positive definite')
+        self.mass = float(mass)
+        self.gravity = float(gravity)
+        self.inertia = inertia_m.copy()
+        off_diagonal = inertia_m - np.diag(np.diag(inertia_m))
+        if np.abs(off_diagonal).max() <= PRINCIPAL_AXIS_TOLERANCE * scale:
+            moments, axes = np.diag(inertia_m).copy(), None
+        else:
+            moments, axes = np.linalg.eigh(0.5 * (inertia_m + inertia_m.T))
+            if np.linalg.det(axes) < 0:
+                axes[:, 2] = -axes[:, 2]
+        #: Q, (3, 3) principal axes as columns in body FRD; None when J_m is diagonal.
+        self.principal_axes = axes
+        # Q^T for the kernel (the identity when J_m is diagonal: it then changes nothing, exactly).
+        self._body_to_principal = np.ascontiguousarray(np.eye(3) if axes is None else axes.T)
+        self._inertia_moments: Vector = (float(moments[0]), float(moments[1]), float(moments[2]))
+        #: [p; v; R_p row-major; omega_p], (18,): see :func:`rkmk4_step`.
+        self._x = np.zeros(18)
+        self.set_state(state or RigidBodyState())
+
+    # ----- state --------------------------------------------------------------------
+    def set_state(self, state: RigidBodyState) -> None:
+        """Replace the state; R is re-orthonormalised (nearest rotation) first.
+
+        Raises:
+            ValueError: a field has the wrong shape or is not finite, or R is not a
+                proper rotation.
+        """
+        p = np.asarray(state.position, dtype=float)
+        v = np.asarray(state.velocity, dtype=float)
+        rot = np.asarray(state.rotation, dtype=float)
+        w = np.asarray(state.angular_velocity, dtype=float)
+        if p.shape != (3,) or v.shape != (3,) or w.shape != (3,) or rot.shape != (3, 3):
+            raise ValueError('state needs position, velocity, angular_velocity (3,) and rotation (3, 3)')
+        if not all(np.all(np.isfinite(x)) for x in (p, v, rot, w)):
+            raise ValueError('state must be finite')
+        if np.linalg.det(rot) <= 0:
+            raise ValueError('rotation must be a proper rotation (det > 0)')
+        u, _, vt = np.linalg.svd(rot)
+        rot = u @ vt
+        if self.principal_axes is not None:
+            rot, w = rot @ self.principal_axes, self.principal_axes.T @ w
+        self._x = np.concatenate([p, v, rot.ravel(), w])
+
+    def state(self) -> RigidBodyState:
+        """A copy of the current state (body FRD, world NED)."""
+        x = self._x.copy()
+        rot, w = x[6:15].reshape(3, 3), x[15:18]
+        if self.principal_axes is not None:
+            rot, w = rot @ self.principal_axes.T, self.principal_axes @ w
+        return RigidBodyState(position=x[0:3], velocity=x[3:6], rotation=rot, angular_velocity=w)
+
+    def kinetic_energy(self) -> float:
+        """1/2 M |v|^2 + 1/2 omega . J omega (J)."""
+        s = self.state()
+        return 0.5 * self.mass * float(s.velocity @ s.velocity) + 0.5 * float(
+            s.angular_velocity @ self.inertia @ s.angular_velocity
+        )
+
+    def angular_momentum_world(self) -> NDArray[np.float64]:
+        """R J omega, world NED (kg m^2/s), (3,): conserved without torque."""
+        s = self.state()
+        return s.rotation @ (self.inertia @ s.angular_velocity)
+
+    # ----- eq. (9) ------------------------------------------------------------------
+    def step(self, wrench: Sequence[float], disturbance: DisturbanceFunction | None, t: float, dt: float) -> None:
+        """Advance eq. (9) by ``dt`` (s) from time ``t`` (s) with one RKMK4 step.
+
+        Args:
+            wrench: ``[f_c (N); tau_c (N m)]``, 6 numbers, body FRD, held over the step.
+            disturbance: ``t -> (f_d world NED, tau_d body FRD)``, evaluated at t,
+                t + dt/2 and t + dt; None for none.
+
+        Raises:
+            DivergenceError: the new state is not finite (the old one is kept).
+        """
+        if disturbance is None:
+            start = middle = end = _NO_DISTURBANCE
+        else:
+            start, middle, end = disturbance(t), disturbance(t + 0.5 * dt), disturbance(t + dt)
+        fx, fy, fz, tx, ty, tz = wrench  # any sequence of 6 numbers; the kernel takes a tuple
+        constants = (self._body_to_principal, self._inertia_moments, self.mass, self.gravity)
+        if not rkmk4_step(self._x, (fx, fy, fz, tx, ty, tz), start, middle, end, *constants, dt):
+            raise DivergenceError(f'state diverged at t = {t:.6g} s (non-finite)')
+
+    def rest_on_ground(self, ground_z: float) -> bool:
+        """Keep the centre of mass at or above the plane ``z = ground_z`` (NED, m).
+
+        Contact is inelastic and sticky: below the plane the vehicle is put on it and
+        its velocity and angular velocity are zeroed while it pushes into the ground.
+        A deliberately simple model (the issue asks for an optional ground plane, not
+        landing dynamics). Returns whether the vehicle is in contact.
+        """
+        x = self._x
+        if x[2] < ground_z:
+            return False
+        x[2] = ground_z
+        x[3:5] = 0.0
+        x[5] = min(x[5], 0.0)
+        x[15:18] = 0.0
+        return True
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    """An optional ground: the plane ``z = height`` in world NED (m); height 0 is the origin's level."""
+
+    height: float = 0.0
+
+
+class Plant:
+    """The simulated vehicle: actuators (eq. 2 with the actual thrust), eq. (9), disturbances.
+
+    Call sequence (what the sim node and the headless loop do)::
+
+        plant = Plant(vehicle, dt=1e-3, actuators=ActuatorOptions(thrust_time_constant=0.02),
+                      disturbances=DisturbanceSet([...]), initial_state=RigidBodyState.at_rest([0, 0, -1]))
+        plant.set_commands(commands)        # (N, 4) [T, ax, ay, az]; held until replaced
+        plant.step()                        # advance dt; plant.time += dt
+        plant.state                         # RigidBodyState (world NED, body FRD)
+        plant.true_wrench                   # (6,) [f_c; tau_c] body FRD of the last step
+        plant.disturbance_wrench_body       # (6,) [R^T f_d; tau_d] body FRD at plant.time
+        plant.disturbances.set_runtime_wrench(force_ned, torque_frd)   # at run time
+
+    Args:
+        vehicle: the vehicle (mass, inertia, B_FA, limits; payload included).
+        dt: plant step (s).
+        actuators: actuator options (lag, vane rate limit).
+        disturbances: f_d (world NED) and tau_d (body FRD) as functions of time.
+        ground: optional ground plane.
+        initial_state: initial state; at rest at the origin by default.
+        initial_inputs: (N, 4) initial actual module inputs; hover by default.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        dt: float = DEFAULT_TIME_STEP,
+        actuators: ActuatorOptions | None = None,
+        disturbances: DisturbanceSet | None = None,
+        ground: GroundPlane | None = None,
+        initial_state: RigidBodyState | None = None,
+        initial_inputs: ArrayLike | None = None,
+    ) -> None:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f'dt must be finite and > 0, got {dt}')
+        self.vehicle = vehicle
+        self.dt = float(dt)
+        self.body = RigidBody(vehicle.total_mass, vehicle.inertia, vehicle.gravity, initial_state)
+        self.actuators = ActuatorModel(vehicle, actuators or ActuatorOptions(), initial_inputs)
+        self.disturbances = disturbances if disturbances is not None else DisturbanceSet()
+        self.ground = ground
+        self.time = 0.0  # s, plant time
+        self._start_time = 0.0
+        self.steps = 0
+        self.diverged = False
+        self.on_ground = False
+        self._wrench: tuple[float, ...] = self.actuators.body_wrench()
+
+    def set_commands(self, commands: ArrayLike) -> None:
+        """Hold new module commands ``(N, 4) [T (N), alpha_x, alpha_y, alpha_z (rad)]``.
+
+        Commands outside the input box are clipped (see :attr:`commands_clipped`).
+
+        Raises:
+            ValueError: wrong shape or non-finite; the previous commands stay in force.
+        """
+        self.actuators.set_commands(commands)
+
+    @property
+    def commands_clipped(self) -> bool:
+        """Whether the held commands were outside the input box of eq. (4)."""
+        return self.actuators.clipped
+
+    def step(self, commands: ArrayLike | None = None) -> bool:
+        """Advance by ``dt``; optionally set commands first. Returns False once diverged.
+
+        After divergence the plant holds its last finite state and :attr:`diverged` is
+        True; it never raises for it.
+        """
+        if commands is not None:
+            self.set_commands(commands)
+        if self.diverged:
+            return False
+        wrench = self.actuators.advance(self.dt)
+        self._wrench = wrench
+        disturbance = self.disturbances.evaluate if self.disturbances.active else None
+        try:
+            self.body.step(wrench, disturbance, self.time, self.dt)
+        except DivergenceError:
+            self.diverged = True
+            return False
+        if self.ground is not None:
+            self.on_ground = self.body.rest_on_ground(self.ground.height)
+        self.steps += 1
+        self.time = self._start_time + self.steps * self.dt  # no accumulated round-off
+        return True
+
+    def run(self, duration: float) -> bool:
+        """Step for ``duration`` (s) with the held commands; False once diverged."""
+        for _ in range(int(round(duration / self.dt))):
+            if not self.step():
+                return False
+        return True
+
+    @property
+    def state(self) -> RigidBodyState:
+        """The current state (copy)."""
+        return self.body.state()
+
+    def reset(self, state: RigidBodyState | None = None, time: float = 0.0) -> None:
+        """Restart at ``state`` (at rest at the origin by default), actuators at hover."""
+        self.body.set_state(state or RigidBodyState())
+        self.actuators.reset()
+        self.time = self._start_time = float(time)
+        self.steps = 0
+        self.diverged = False
+        self._wrench = self.actuators.body_wrench()
+
+    @property
+    def module_inputs(self) -> NDArray[np.float64]:
+        """The actual inputs after lag and rate limit, (N, 4) [T (N), alpha (rad) x3]."""
+        return self.actuators.inputs.copy()
+
+    @property
+    def true_wrench(self) -> NDArray[np.float64]:
+        """[f_c; tau_c] body FRD (N, N m) applied over the last step, from eq. (2) with the actual thrust."""
+        return np.array(self._wrench)
+
+    @property
+    def disturbance_force_world(self) -> NDArray[np.float64]:
+        """f_d at :attr:`time`, world NED (N), (3,)."""
+        return np.array(self.disturbances.evaluate(self.time)[0:3])
+
+    @property
+    def disturbance_torque_body(self) -> NDArray[np.float64]:
+        """tau_d at :attr:`time`, body FRD (N m), (3,)."""
+        return np.array(self.disturbances.evaluate(self.time)[3:6])
+
+    @property
+    def disturbance_wrench_body(self) -> NDArray[np.float64]:
+        """[R^T f_d; tau_d] at :attr:`time`, both body FRD (N, N m), (6,): for a body-frame message."""
+        d = np.array(self.disturbances.evaluate(self.time))
+        rot = self.body.state().rotation
+        return np.concatenate([rot.T @ d[0:3], d[3:6]])

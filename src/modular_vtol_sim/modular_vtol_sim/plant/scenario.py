@@ -1,0 +1,267 @@
+"""Scenario files: what to simulate around a vehicle (setpoint, disturbances, payload, actuators).
+
+Loaded only through :func:`load_scenario`; problems raise
+:class:`~modular_vtol_model.errors.ConfigError` naming the file, the field and what is
+wrong, like the vehicle loader. Schema (SI units, the paper's frames; every key
+optional)::
+
+    name: lateral_step
+    duration: 12.0                      # s
+    time_step: 0.001                    # s, plant step of eq. (9)
+    mode: auto                          # auto | fa | vt (see control.select_mode)
+    setpoint: {position: [0, 0, -1], yaw: 0.0}          # world NED (m), rad
+    initial:                            # default: at rest at the setpoint
+      position: [0, 0, -1]              # world NED (m)
+      velocity: [0, 0, 0]               # world NED (m/s)
+      attitude: [0, 0, 0]               # roll, pitch, yaw (rad), ZYX, body FRD -> NED
+      angular_velocity: [0, 0, 0]       # body FRD (rad/s)
+    payload: {mass: 0.5, position: [0, 0, 0.2]}          # kg, structure frame FRD (m)
+    actuators: {thrust_time_constant: 0.02, vane_rate_limit: 10.0}   # s, rad/s
+    ground: {enabled: true, height: 0.0}                 # plane z = height, NED (m)
+    divergence_threshold: 5.0           # m of position error that counts as diverged
+    disturbances:                       # force: world NED (N); torque: body FRD (N m)
+      - {type: constant, force: [0, 0, 0], torque: [0, 0, 0]}
+      - {type: step, force: [0, 1, 0], start: 2.0, end: 8.0}           # end optional
+      - {type: sinusoid, force: [0.5, 0, 0], frequency: 0.5, phase: 0.0, start: 0, end: 10}
+      - {type: gust, force_std: [0.3, 0.3, 0.1], torque_std: [0, 0, 0],
+         force_mean: [0, 0, 0], torque_mean: [0, 0, 0], corner_frequency: 0.5, seed: 7}
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+from modular_vtol_allocator.control.controller import AUTO_MODE, ControlMode, PoseSetpoint
+from modular_vtol_model.model.config import payload_from_mapping
+from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
+from modular_vtol_sim.plant.actuators import ActuatorOptions
+from modular_vtol_sim.plant.disturbances import (
+    ConstantDisturbance,
+    Disturbance,
+    DisturbanceSet,
+    GustDisturbance,
+    SinusoidDisturbance,
+    StepDisturbance,
+)
+from modular_vtol_sim.plant.dynamics import DEFAULT_TIME_STEP, GroundPlane, Plant, RigidBodyState, rotation_from_euler
+
+#: Default length of a run (s).
+DEFAULT_DURATION = 10.0
+#: Default position error (m) beyond which a run counts as diverged: far outside any
+#: hover transient of the shipped vehicles, well before numbers blow up.
+DEFAULT_DIVERGENCE_THRESHOLD = 5.0
+#: Default setpoint: 1 m above the origin (NED z = -1).
+DEFAULT_SETPOINT = (0.0, 0.0, -1.0)
+
+_TOP_KEYS = {
+    'name', 'duration', 'time_step', 'mode', 'setpoint', 'initial', 'payload', 'actuators', 'ground',
+    'divergence_threshold', 'disturbances',
+}  # fmt: skip
+_SETPOINT_KEYS = {'position', 'yaw'}
+_INITIAL_KEYS = {'position', 'velocity', 'attitude', 'angular_velocity'}
+_ACTUATOR_KEYS = {'thrust_time_constant', 'vane_rate_limit'}
+_GROUND_KEYS = {'enabled', 'height'}
+_WINDOW = {'start', 'end'}
+_DISTURBANCE_KEYS: dict[str, set[str]] = {
+    'constant': {'force', 'torque'},
+    'step': {'force', 'torque'} | _WINDOW,
+    'sinusoid': {'force', 'torque', 'frequency', 'phase'} | _WINDOW,
+    'gust': {'force_std', 'torque_std', 'force_mean', 'torque_mean', 'corner_frequency', 'seed'} | _WINDOW,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario (see the module docstring for the file form).
+
+    Attributes:
+        name: label.
+        duration: s.
+        time_step: plant step (s).
+        mode: ``auto``, ``fa`` or ``vt``.
+        setpoint: pose to hold (world NED, level with a yaw).
+        initial_state: plant state at t = 0.
+        disturbances: f_d (world NED), tau_d (body FRD) schedule.
+        payload: replaces the vehicle's payload when set.
+        actuators: thrust lag and vane rate limit.
+        ground: optional ground plane.
+        divergence_threshold: m.
+        source: file it came from.
+    """
+
+    name: str = 'scenario'
+    duration: float = DEFAULT_DURATION
+    time_step: float = DEFAULT_TIME_STEP
+    mode: str = AUTO_MODE
+    setpoint: PoseSetpoint = field(default_factory=lambda: PoseSetpoint.level(DEFAULT_SETPOINT))
+    initial_state: RigidBodyState = field(default_factory=lambda: RigidBodyState.at_rest(DEFAULT_SETPOINT))
+    disturbances: tuple[Disturbance, ...] = ()
+    payload: Payload | None = None
+    actuators: ActuatorOptions = field(default_factory=ActuatorOptions)
+    ground: GroundPlane | None = None
+    divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD
+    source: str = '<default>'
+
+    def vehicle_for(self, vehicle: Vehicle) -> Vehicle:
+        """``vehicle`` carrying this scenario's payload (unchanged if it has none).
+
+        The controller and allocator should use this vehicle too, so that T_hov and the
+        limits they assume are those of the plant.
+        """
+        return vehicle if self.payload is None else vehicle.with_payload(self.payload)
+
+    def make_plant(self, vehicle: Vehicle, dt: float | None = None) -> Plant:
+        """The plant of this scenario for ``vehicle`` (payload applied), step ``dt`` or :attr:`time_step`."""
+        return Plant(
+            self.vehicle_for(vehicle),
+            dt=self.time_step if dt is None else dt,
+            actuators=self.actuators,
+            disturbances=DisturbanceSet(self.disturbances),
+            ground=self.ground,
+            initial_state=self.initial_state,
+        )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Raises:
+        ConfigError: missing/unreadable file, bad YAML, unknown key, wrong type,
+            non-finite or out-of-range value.
+    """
+    data = read_yaml_file(path)
+    return scenario_from_mapping({} if data is None else data, source=str(path), default_name=Path(path).stem)
+
+
+def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: str = 'scenario') -> Scenario:
+    """Validate an already parsed scenario (same schema as the file)."""
+    top = mapping(data, source, '<root>')
+    no_unknown(top, _TOP_KEYS, source, '')
+    name = top.get('name', default_name)
+    if not isinstance(name, str):
+        raise ConfigError(source, 'name', f'must be a string, got {type_name(name)}')
+    duration = number(top.get('duration', DEFAULT_DURATION), source, 'duration', positive=True)
+    time_step = number(top.get('time_step', DEFAULT_TIME_STEP), source, 'time_step', positive=True)
+    if time_step > duration:
+        raise ConfigError(source, 'time_step', f'must not exceed duration ({duration:g} s)')
+    mode = top.get('mode', AUTO_MODE)
+    if mode not in (AUTO_MODE, *(m.value for m in ControlMode)):
+        raise ConfigError(source, 'mode', f'must be auto, fa or vt, got {mode!r}')
+    setpoint = _setpoint(top.get('setpoint', {}), source)
+    initial = _initial(top.get('initial', {}), setpoint, source)
+    payload = payload_from_mapping(top['payload'], source) if top.get('payload') is not None else None
+    actuators = _actuators(top.get('actuators', {}), source)
+    ground = _ground(top.get('ground'), source)
+    threshold = number(
+        top.get('divergence_threshold', DEFAULT_DIVERGENCE_THRESHOLD), source, 'divergence_threshold', positive=True
+    )
+    disturbances = _disturbances(top.get('disturbances', []), source)
+    return Scenario(
+        name=name, duration=duration, time_step=time_step, mode=mode, setpoint=setpoint, initial_state=initial,
+        disturbances=disturbances, payload=payload, actuators=actuators, ground=ground,
+        divergence_threshold=threshold, source=source,
+    )  # fmt: skip
+
+
+# ----- sections ------------------------------------------------------------------------
+def _setpoint(value: Any, source: str) -> PoseSetpoint:
+    data = mapping(value, source, 'setpoint')
+    no_unknown(data, _SETPOINT_KEYS, source, 'setpoint.')
+    position = vector3(data.get('position', list(DEFAULT_SETPOINT)), source, 'setpoint.position')
+    yaw = number(data.get('yaw', 0.0), source, 'setpoint.yaw')
+    return PoseSetpoint.level(position, yaw)
+
+
+def _initial(value: Any, setpoint: PoseSetpoint, source: str) -> RigidBodyState:
+    data = mapping(value, source, 'initial')
+    no_unknown(data, _INITIAL_KEYS, source, 'initial.')
+    position = vector3(data['position'], source, 'initial.position') if 'position' in data else setpoint.position.copy()
+    velocity = vector3(data.get('velocity', [0.0, 0.0, 0.0]), source, 'initial.velocity')
+    if 'attitude' in data:
+        roll, pitch, yaw = vector3(data['attitude'], source, 'initial.attitude')
+        rotation = rotation_from_euler(roll, pitch, yaw)
+    else:
+        rotation = setpoint.rotation.copy()
+    rates = vector3(data.get('angular_velocity', [0.0, 0.0, 0.0]), source, 'initial.angular_velocity')
+    return RigidBodyState(position=position, velocity=velocity, rotation=rotation, angular_velocity=rates)
+
+
+
+
+def _actuators(value: Any, source: str) -> ActuatorOptions:
+    data = mapping(value, source, 'actuators')
+    no_unknown(data, _ACTUATOR_KEYS, source, 'actuators.')
+    tau = number(data.get('thrust_time_constant', 0.0), source, 'actuators.thrust_time_constant', non_negative=True)
+    rate = data.get('vane_rate_limit')
+    limit = math.inf if rate is None else number(rate, source, 'actuators.vane_rate_limit', positive=True)
+    return ActuatorOptions(thrust_time_constant=tau, vane_rate_limit=limit)
+
+
+def _ground(value: Any, source: str) -> GroundPlane | None:
+    if value is None or value is False:
+        return None
+    if value is True:
+        return GroundPlane()
+    data = mapping(value, source, 'ground')
+    no_unknown(data, _GROUND_KEYS, source, 'ground.')
+    enabled = data.get('enabled', True)
+    if not isinstance(enabled, bool):
+        raise ConfigError(source, 'ground.enabled', f'must be true or false, got {type_name(enabled)}')
+    height = number(data.get('height', 0.0), source, 'ground.height')
+    return GroundPlane(height) if enabled else None
+
+
+def _disturbances(value: Any, source: str) -> tuple[Disturbance, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise ConfigError(source, 'disturbances', f'must be a list, got {type_name(value)}')
+    return tuple(_disturbance(entry, source, f'disturbances[{k}]') for k, entry in enumerate(value))
+
+
+def _disturbance(value: Any, source: str, where: str) -> Disturbance:
+    data = mapping(value, source, where)
+    kind = data.get('type')
+    if kind not in _DISTURBANCE_KEYS:
+        known = ', '.join(sorted(_DISTURBANCE_KEYS))
+        raise ConfigError(source, f'{where}.type', f'must be one of {known}, got {kind!r}')
+    no_unknown(data, _DISTURBANCE_KEYS[kind] | {'type'}, source, f'{where}.')
+
+    def vec(key: str) -> tuple[float, float, float]:
+        v = vector3(data.get(key, [0.0, 0.0, 0.0]), source, f'{where}.{key}')
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    window: dict[str, float] = {}
+    if kind != 'constant':
+        start = number(data.get('start', 0.0), source, f'{where}.start', non_negative=True)
+        end = math.inf if data.get('end') is None else number(data['end'], source, f'{where}.end')
+        if not end > start:
+            raise ConfigError(source, f'{where}.end', f'must be after start ({start:g} s), got {end:g}')
+        window = {'start': start, 'end': end}
+    if kind == 'constant':
+        return ConstantDisturbance(force=vec('force'), torque=vec('torque'))
+    if kind == 'step':
+        return StepDisturbance(force=vec('force'), torque=vec('torque'), **window)
+    if kind == 'sinusoid':
+        if 'frequency' not in data:
+            raise ConfigError(source, f'{where}.frequency', 'missing (required for a sinusoid)')
+        frequency = number(data['frequency'], source, f'{where}.frequency', positive=True)
+        phase = number(data.get('phase', 0.0), source, f'{where}.phase')
+        return SinusoidDisturbance(force=vec('force'), torque=vec('torque'), frequency=frequency, phase=phase, **window)
+    stds = {key: vec(key) for key in ('force_std', 'torque_std')}
+    for key, std in stds.items():
+        if min(std) < 0:
+            raise ConfigError(source, f'{where}.{key}', 'must be >= 0 on every axis')
+    corner = number(data.get('corner_frequency', 0.5), source, f'{where}.corner_frequency', positive=True)
+    seed = data.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(source, f'{where}.seed', f'must be an integer >= 0, got {seed!r}')
+    return GustDisturbance(
+        force_mean=vec('force_mean'), torque_mean=vec('torque_mean'), corner_frequency=corner, seed=seed,
+        **stds, **window,
+    )  # fmt: skip

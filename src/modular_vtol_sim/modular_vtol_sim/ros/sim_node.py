@@ -1,0 +1,288 @@
+"""``sim_node``: the plant of eq. (9) as a ROS 2 node.
+
+Subscribes ``module_commands`` (std_msgs/Float64MultiArray, (N, 4) rows
+[T, alpha_x, alpha_y, alpha_z]) and ``disturbance`` (WrenchStamped, a run-time
+constant disturbance); publishes ``odom`` (nav_msgs/Odometry, REP-103: ENU ``odom``,
+FLU ``base_link``), ``true_wrench`` and ``disturbance_wrench`` (WrenchStamped in the
+body frame), ``/clock`` when ``use_sim_time`` is set, and ``/diagnostics``.
+
+The plant steps ``time_step`` at a time; every ``1 / publish_rate`` of simulated time
+it publishes. ``real_time_factor`` paces simulated time against the wall clock
+(0 = as fast as possible). With ``lockstep`` the node waits, after each ``odom``, for
+the ``module_commands`` that answer it, so no command is missed at any speed. The
+plant does not move before the first command arrives: the initial state is published
+until the graph is connected. Nor does it move while the parameter ``paused`` is true
+(settable at run time): ``modular-vtol run`` starts the sim paused and releases it once
+the recorder has subscribed every topic, so the bag holds the flight from t = 0.
+
+Invalid input (NaN, Inf, wrong size, a disturbance that overflows in the world frame)
+is rejected, counted and reported; the held commands and disturbance stay. The
+subscription callbacks and the loop's publishing run behind a
+:class:`~modular_vtol_allocator.ros.callback_guard.CallbackGuard`: an exception is counted
+and reported (diagnostics ERROR while it is recent) and the loop goes on.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
+from modular_vtol_model.model import frames
+from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.errors import ModelError
+from modular_vtol_sim.plant.dynamics import Plant
+from modular_vtol_sim.plant.scenario import load_scenario
+
+#: Wall seconds between two diagnostics messages.
+DIAGNOSTICS_PERIOD = 1.0
+
+#: Wall seconds to wait for the executor thread at shutdown.
+SHUTDOWN_JOIN_SECONDS = 2.0
+
+
+class SimNode(Node):
+    """The simulated vehicle; see the module docstring for topics and parameters."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
+        super().__init__('sim_node', **kwargs)
+        self.declare_parameter('vehicle_file', '')
+        self.declare_parameter('scenario_file', '')
+        self.declare_parameter('time_step', 0.001)
+        self.declare_parameter('publish_rate', 200.0)
+        self.declare_parameter('real_time_factor', 1.0)
+        self.declare_parameter('lockstep', False)
+        self.declare_parameter('lockstep_timeout', 1.0)
+        self.declare_parameter('paused', False)
+        self.declare_parameter('world_frame', rm.WORLD_FRAME)
+        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        param = self.get_parameter
+        vehicle = load_vehicle(param('vehicle_file').value)
+        scenario_file = param('scenario_file').value
+        if scenario_file:
+            scenario = load_scenario(scenario_file)
+            self.plant = scenario.make_plant(vehicle, dt=param('time_step').value)
+        else:
+            self.plant = Plant(vehicle, dt=param('time_step').value)
+        self.vehicle = self.plant.vehicle
+        rate = float(param('publish_rate').value)
+        self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
+        self.real_time_factor = float(param('real_time_factor').value)
+        self.lockstep = bool(param('lockstep').value)
+        self.lockstep_timeout = float(param('lockstep_timeout').value)
+        self.world_frame = param('world_frame').value
+        self.body_frame = param('body_frame').value
+        self.publish_clock = bool(param('use_sim_time').value)
+        if self.real_time_factor < 0 or rate <= 0:
+            raise ModelError('real_time_factor must be >= 0 and publish_rate > 0')
+
+        self._lock = threading.Lock()
+        self._commands_arrived = threading.Event()
+        self._started = False
+        self._paused = bool(param('paused').value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.rejected = 0
+        self.last_rejection = ''
+        self.lockstep_timeouts = 0
+
+        qos = QoSProfile(depth=PUBLISHER_DEPTH)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
+        self.true_pub = self.create_publisher(WrenchStamped, 'true_wrench', qos)
+        self.dist_pub = self.create_publisher(WrenchStamped, 'disturbance_wrench', qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self.clock_pub = self.create_publisher(Clock, '/clock', qos) if self.publish_clock else None
+        self.guard = CallbackGuard.for_node(self)
+        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.create_subscription(WrenchStamped, 'disturbance', self.guard.wrap(self._on_disturbance), qos)
+        self._guarded_publish_state = self.guard.wrap(self.publish_state)
+        self._guarded_publish_diagnostics = self.guard.wrap(self.publish_diagnostics)
+        self._last_diagnostics = 0.0
+        self.get_logger().info(
+            f'{self.vehicle.name}: {self.vehicle.n_modules} modules, dt {self.plant.dt * 1e3:g} ms, '
+            f'publish every {self.steps_per_publish} steps, real-time factor {self.real_time_factor:g}, '
+            f'lockstep {self.lockstep}'
+        )
+
+    # ----- inputs -----------------------------------------------------------------------
+    def _on_commands(self, msg: Float64MultiArray) -> None:
+        try:
+            commands = rm.module_commands_from_msg(msg, self.vehicle.n_modules)
+            with self._lock:
+                self.plant.set_commands(commands)
+                self._started = True
+        except (rm.MessageError, ValueError) as exc:
+            self._reject(f'module_commands: {exc}')
+            return
+        self._commands_arrived.set()
+
+    def _on_disturbance(self, msg: WrenchStamped) -> None:
+        """A constant run-time disturbance; body-frame forces are turned into the world frame
+        with the attitude at receipt, world-frame torques into the body frame likewise."""
+        frame = msg.header.frame_id
+        f, t = msg.wrench.force, msg.wrench.torque
+        force = np.array([f.x, f.y, f.z], dtype=float)
+        torque = np.array([t.x, t.y, t.z], dtype=float)
+        try:
+            if not (np.all(np.isfinite(force)) and np.all(np.isfinite(torque))):
+                raise rm.MessageError('disturbance contains NaN or Inf')
+            with self._lock:
+                rotation = self.plant.state.rotation
+                if frame in (self.world_frame, self.world_frame + frames.NED_SUFFIX):
+                    ned = rm.world_frame_is_ned(frame, self.world_frame)
+                    force_ned = force if ned else frames.enu_to_ned(force)
+                    torque_ned = torque if ned else frames.enu_to_ned(torque)
+                    world_force, body_torque = force_ned, rotation.T @ torque_ned
+                else:
+                    frd = rm.body_frame_is_frd(frame, self.body_frame)
+                    force_frd = force if frd else frames.flu_to_frd(force)
+                    torque_frd = torque if frd else frames.flu_to_frd(torque)
+                    world_force, body_torque = rotation @ force_frd, torque_frd
+                if not (np.all(np.isfinite(world_force)) and np.all(np.isfinite(body_torque))):
+                    raise rm.MessageError('disturbance overflows when rotated into the plant frames')
+                self.plant.disturbances.set_runtime_wrench(world_force, body_torque)
+        except (rm.MessageError, ValueError) as exc:
+            self._reject(f'disturbance: {exc}')
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Run-time changes: only ``paused`` (a bool) takes effect; the others are read at start-up."""
+        for p in params:
+            if p.name == 'paused':
+                if p.type_ != Parameter.Type.BOOL:
+                    return SetParametersResult(successful=False, reason='paused must be a bool')
+                self._paused = bool(p.value)
+        return SetParametersResult(successful=True)
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self.last_rejection = why
+        self.get_logger().warning(f'rejected {why}', throttle_duration_sec=1.0)
+
+    # ----- outputs ----------------------------------------------------------------------
+    def _stamp(self):
+        if self.publish_clock:
+            return rm.seconds_to_stamp(self.plant.time)
+        return self.get_clock().now().to_msg()
+
+    def publish_state(self) -> None:
+        """odom, true_wrench, disturbance_wrench and /clock at the plant's time."""
+        with self._lock:
+            state = self.plant.state
+            true_wrench = self.plant.true_wrench
+            disturbance = self.plant.disturbance_wrench_body
+            sim_time = self.plant.time
+        stamp = self._stamp()
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=rm.seconds_to_stamp(sim_time)))
+        self.odom_pub.publish(rm.odometry_to_msg(state, stamp, self.world_frame, self.body_frame))
+        self.true_pub.publish(rm.wrench_to_msg(true_wrench, stamp, self.body_frame))
+        self.dist_pub.publish(rm.wrench_to_msg(disturbance, stamp, self.body_frame))
+
+    def publish_diagnostics(self) -> None:
+        """One DiagnosticStatus: OK, WARN on clipped commands or rejections, ERROR once diverged."""
+        plant = self.plant
+        if self.guard.recent():
+            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+        elif plant.diverged:
+            level, message = DiagnosticStatus.ERROR, 'diverged: state held at its last finite value'
+        elif self.rejected or plant.commands_clipped:
+            level, message = DiagnosticStatus.WARN, 'commands clipped' if plant.commands_clipped else 'input rejected'
+        else:
+            level, message = DiagnosticStatus.OK, 'running' if self._started else 'waiting for module_commands'
+            if self._paused:
+                message = 'paused'
+        values = {
+            'sim_time': f'{plant.time:.3f}',
+            'steps': str(plant.steps),
+            'rejected_messages': str(self.rejected),
+            'last_rejection': self.last_rejection,
+            'commands_clipped': str(plant.commands_clipped),
+            'lockstep_timeouts': str(self.lockstep_timeouts),
+            **{k: str(v) for k, v in self.guard.status_values().items()},
+        }
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_name()}: plant', message=message, hardware_id=self.vehicle.name,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._stamp()
+        self.diag_pub.publish(msg)
+
+    # ----- the loop -------------------------------------------------------------------------
+    def run(self) -> None:
+        """Step and publish until shutdown (a publish that fails because the context has
+        just been shut down by a signal ends the loop; any other failure propagates)."""
+        try:
+            self._loop()
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
+
+    def _loop(self) -> None:
+        period = self.steps_per_publish * self.plant.dt
+        wall_start = None
+        sim_start = 0.0
+        while rclpy.ok(context=self.context):
+            now = time.monotonic()
+            if now - self._last_diagnostics >= DIAGNOSTICS_PERIOD:
+                self._last_diagnostics = now
+                self._guarded_publish_diagnostics()
+            self._commands_arrived.clear()
+            self._guarded_publish_state()
+            if not self._started or self._paused:
+                self._commands_arrived.wait(period)
+                continue
+            if self.lockstep and not self._commands_arrived.wait(self.lockstep_timeout):
+                if not rclpy.ok(context=self.context):
+                    break
+                self.lockstep_timeouts += 1
+                self.get_logger().warning('lockstep: no module_commands within the timeout', throttle_duration_sec=1.0)
+            with self._lock:
+                for _ in range(self.steps_per_publish):
+                    if not self.plant.step():
+                        break
+                sim_elapsed = self.plant.time
+            if wall_start is None:
+                wall_start, sim_start = time.monotonic(), sim_elapsed - period
+            if self.real_time_factor > 0:
+                delay = wall_start + (sim_elapsed - sim_start) / self.real_time_factor - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+
+
+def _spin_and_step(node: SimNode) -> None:
+    """Callbacks on an executor thread, the plant loop on this one."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
+    spinner.start()
+    try:
+        node.run()
+    finally:
+        executor.shutdown(timeout_sec=SHUTDOWN_JOIN_SECONDS)
+        spinner.join(timeout=SHUTDOWN_JOIN_SECONDS)
+
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``ros2 run modular_vtol_sim sim_node --ros-args --params-file FILE``."""
+    return run_node(SimNode, 'sim_node', args, spin=_spin_and_step)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
