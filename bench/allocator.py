@@ -25,6 +25,7 @@ Solvers, per wrench:
   worst wrench error on attainable wrenches (0 for an exact method, up to 1e-6 gamma-bias
   for the weighted form).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,8 +61,13 @@ def boundary_scale(b: NDArray[np.float64], lower, upper, centre, direction) -> f
     n = b.shape[1]
     cost = np.zeros(n + 1)
     cost[-1] = -1.0
-    res = linprog(cost, A_eq=np.hstack([b, -direction[:, None]]), b_eq=centre,
-                  bounds=list(zip(lower, upper)) + [(0, None)], method='highs')
+    res = linprog(
+        cost,
+        A_eq=np.hstack([b, -direction[:, None]]),
+        b_eq=centre,
+        bounds=list(zip(lower, upper, strict=False)) + [(0, None)],
+        method='highs',
+    )
     return float(res.x[-1])
 
 
@@ -120,8 +126,19 @@ def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.
         return np.asarray(x)
 
     solver = osqp.OSQP()
-    solver.setup(sparse.csc_matrix(np.triu(h)), peer_linear(p, p['b'] @ p['hover']), sparse.identity(n, format='csc'),
-                 lower, upper, eps_abs=1e-9, eps_rel=0.0, max_iter=4000, polishing=False, verbose=False, warm_starting=True)
+    solver.setup(
+        sparse.csc_matrix(np.triu(h)),
+        peer_linear(p, p['b'] @ p['hover']),
+        sparse.identity(n, format='csc'),
+        lower,
+        upper,
+        eps_abs=1e-9,
+        eps_rel=0.0,
+        max_iter=4000,
+        polishing=False,
+        verbose=False,
+        warm_starting=True,
+    )
 
     def solve_osqp(t):
         solver.update(q=peer_linear(p, t))
@@ -138,7 +155,13 @@ def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.
     def solve_pinv(t):
         return np.clip(p['hover'] + pinv @ (t - p['b'] @ p['hover']), lower, upper)
 
-    return {'quadprog': solve_quadprog, 'daqp': solve_daqp, 'osqp': solve_osqp, 'lsq_linear': solve_lsq, 'pinv+clip': solve_pinv}
+    return {
+        'quadprog': solve_quadprog,
+        'daqp': solve_daqp,
+        'osqp': solve_osqp,
+        'lsq_linear': solve_lsq,
+        'pinv+clip': solve_pinv,
+    }
 
 
 def timed(fn, arg):
@@ -173,7 +196,7 @@ def bench_size(n: int, samples: int, repeats: int) -> list[tuple]:
         ours_runs.append([res.solve_time for res in results])
         for name, fn in peers.items():
             run = []
-            for t, s, reference in zip(targets, scale, references):
+            for t, s, reference in zip(targets, scale, references, strict=False):
                 x, elapsed = timed(fn, t)
                 run.append(elapsed)
                 peer_errors[name].append(float(np.abs(x - reference).max()))
@@ -181,7 +204,7 @@ def bench_size(n: int, samples: int, repeats: int) -> list[tuple]:
                     peer_wrench_errors[name].append(float(np.linalg.norm(p['b'] @ x - t)))
             peer_runs[name].append(run)
     errors, wrench_errors = [0.0], [0.0]
-    for t, s, res in zip(targets, scale, results):
+    for t, s, res in zip(targets, scale, results, strict=False):
         if s < 1 - 1e-3:
             reference = preferred_solution(p['b'], t, p['lower'], p['upper'], p['wu'], p['hover'])
             errors.append(float(np.abs(res.module_wrenches - reference).max()))
@@ -198,7 +221,9 @@ def bench_size(n: int, samples: int, repeats: int) -> list[tuple]:
         ('  saturated', *_stats(times[~inside]), float('nan'), float('nan')),
     ]
     for name in peers:
-        rows.append((name, *_stats(np.min(peer_runs[name], axis=0)), max(peer_errors[name]), max(peer_wrench_errors[name])))
+        rows.append(
+            (name, *_stats(np.min(peer_runs[name], axis=0)), max(peer_errors[name]), max(peer_wrench_errors[name]))
+        )
     return rows
 
 
@@ -208,7 +233,9 @@ def _stats(times: NDArray[np.float64]) -> tuple[float, float]:
 
 
 def print_allocation_table(sizes: list[int], samples: int, repeats: int) -> None:
-    print(f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, fastest of {repeats} runs per wrench')
+    print(
+        f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, fastest of {repeats} runs per wrench'
+    )
     print(f"{'N':>3} {'solver':<13} {'median us':>8} {'p99 us':>10} {'max err':>10} {'max |Bw-t| (attainable)':>25}")
     for n in sizes:
         rows = bench_size(n, samples, repeats)
@@ -254,11 +281,21 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
     try:
         if separate_process:
             process = subprocess.Popen(
-                ['.venv/lib/modular_vtol_allocator/ros/allocator_node', '--ros-args', '--params-file', 'config/params/allocator.yaml',
-                 '-p', f'executor:={executor_kind}'],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                [
+                    '.venv/lib/modular_vtol_allocator/ros/allocator_node',
+                    '--ros-args',
+                    '--params-file',
+                    'config/params/allocator.yaml',
+                    '-p',
+                    f'executor:={executor_kind}',
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
         else:
-            node = AllocatorNode(context=context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, vehicle_file)])
+            node = AllocatorNode(
+                context=context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, vehicle_file)]
+            )
             executor.add_node(node)
         probe = Node('latency_probe', context=context)
         latencies: list[float] = []  # setpoint -> achieved_wrench
@@ -316,9 +353,11 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
         to_commands = np.array(command_latencies) * 1e6
         where = 'separate processes' if separate_process else 'in-process'
         if lat.size and to_commands.size:
-            print(f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered; '
-                  f'setpoint -> module_commands median {np.median(to_commands):.0f} us, p99 {np.percentile(to_commands, 99):.0f} us, '
-                  f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us')
+            print(
+                f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered; '
+                f'setpoint -> module_commands median {np.median(to_commands):.0f} us, p99 {np.percentile(to_commands, 99):.0f} us, '
+                f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us'
+            )
         else:
             print(f'node ({where}, {executor_kind} executor): no answers')
         sys.stdout.flush()
@@ -334,12 +373,19 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--sizes', type=int, nargs='+', default=[1, 2, 3, 8, 16, 32])
     parser.add_argument('--samples', type=int, default=2000)
-    parser.add_argument('--repeats', type=int, default=3, help='runs of the path per solver; a wrench counts its fastest')
+    parser.add_argument(
+        '--repeats', type=int, default=3, help='runs of the path per solver; a wrench counts its fastest'
+    )
     parser.add_argument('--node', action='store_true', help='also measure the node at 1 kHz (needs scripts/netns-run)')
     parser.add_argument('--node-only', action='store_true', help='only the node measurement')
     parser.add_argument('--seconds', type=float, default=10.0, help='node measurement duration')
-    parser.add_argument('--executor', nargs='+', default=['events', 'single'], choices=['events', 'single'],
-                        help='executors to measure the node with (allocator_node parameter executor)')
+    parser.add_argument(
+        '--executor',
+        nargs='+',
+        default=['events', 'single'],
+        choices=['events', 'single'],
+        help='executors to measure the node with (allocator_node parameter executor)',
+    )
     args = parser.parse_args()
     if not args.node_only:
         print_allocation_table(args.sizes, args.samples, args.repeats)

@@ -13,6 +13,7 @@ and checks that the volumes and vertex counts agree ("speed-up" = peer time / ou
 the peers' times include making the corners). Run:
 ``.venv/bin/python bench/attainable.py`` (a few seconds; the N = 5 brute force hulls 2^20 points).
 """
+
 from __future__ import annotations
 
 import time
@@ -20,9 +21,9 @@ import time
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from modular_vtol_model.analysis.zonotope import Zonotope
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Vehicle
-from modular_vtol_model.analysis.zonotope import Zonotope
 
 RINGS = (1, 2, 3, 5, 8, 16, 32, 64)
 #: The prototype of Section V-A.
@@ -81,8 +82,9 @@ def cdd_facets(vehicle: Vehicle) -> tuple[int, int]:
     counts = []
     for matrix in (vehicle.force_matrix, vehicle.torque_matrix):
         points = corners @ matrix.T
-        generators = cdd.matrix_from_array(np.hstack([np.ones((points.shape[0], 1)), points]).tolist(),
-                                           rep_type=cdd.RepType.GENERATOR)
+        generators = cdd.matrix_from_array(
+            np.hstack([np.ones((points.shape[0], 1)), points]).tolist(), rep_type=cdd.RepType.GENERATOR
+        )
         inequalities = cdd.copy_inequalities(cdd.polyhedron_from_matrix(generators))
         counts.append(len(inequalities.array))
     return counts[0], counts[1]
@@ -91,11 +93,14 @@ def cdd_facets(vehicle: Vehicle) -> tuple[int, int]:
 def main() -> None:
     try:
         import cdd  # noqa: F401
+
         cdd_note = 'pycddlib installed'
     except ImportError:
         cdd_note = 'pycddlib not installed (pip install pycddlib needs libcdd-dev): cdd column empty'
-    header = (f"{'N':>3} {'m=4N':>5} {'ours ms':>9} {'V_f/F_f':>9} {'V_tau/F_tau':>12} "
-              f"{'qhull ms':>10} {'speed-up':>9} {'cdd ms':>9} {'speed-up':>9}  check")
+    header = (
+        f"{'N':>3} {'m=4N':>5} {'ours ms':>9} {'V_f/F_f':>9} {'V_tau/F_tau':>12} "
+        f"{'qhull ms':>10} {'speed-up':>9} {'cdd ms':>9} {'speed-up':>9}  check"
+    )
     print(header)
     print('-' * len(header))
     for n in RINGS:
@@ -114,11 +119,15 @@ def main() -> None:
             t_c, counts = best_time(lambda: cdd_facets(vehicle), 1)
             c_cell, speed_c = f'{1e3 * t_c:.1f}', f'{t_c / t_ours:.1f}'
             check += f', cdd facets {"equal" if counts == (f.n_facets, t.n_facets) else f"{counts}"}'
-        print(f'{n:>3} {m:>5} {1e3 * t_ours:>9.2f} {f"{f.n_vertices}/{f.n_facets}":>9} '
-              f'{f"{t.n_vertices}/{t.n_facets}":>12} {q_cell:>10} {speed_q:>9} {c_cell:>9} {speed_c:>9}  {check}')
-    print(f'\nours: vertices, facets and volume of Phi_f and Phi_tau together (best of several runs); '
-          f'qhull: scipy ConvexHull of all 2^m corners (m <= {QHULL_MAX_DIMS}); '
-          f'cdd: {cdd_note}, V->H of the same corners (m <= {CDD_MAX_DIMS}).')
+        print(
+            f'{n:>3} {m:>5} {1e3 * t_ours:>9.2f} {f"{f.n_vertices}/{f.n_facets}":>9} '
+            f'{f"{t.n_vertices}/{t.n_facets}":>12} {q_cell:>10} {speed_q:>9} {c_cell:>9} {speed_c:>9}  {check}'
+        )
+    print(
+        f'\nours: vertices, facets and volume of Phi_f and Phi_tau together (best of several runs); '
+        f'qhull: scipy ConvexHull of all 2^m corners (m <= {QHULL_MAX_DIMS}); '
+        f'cdd: {cdd_note}, V->H of the same corners (m <= {CDD_MAX_DIMS}).'
+    )
 
 
 if __name__ == '__main__':

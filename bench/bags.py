@@ -14,6 +14,7 @@ core) and the payload throughput (MB/s). Peers in the same run, without DDS: ros
 ``Writer`` and our ``BagWriter`` writing the same serialized messages as fast as they
 can (the upper bound of the writing part).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,8 +53,13 @@ def sample_messages() -> dict[str, object]:
     wrench.header.frame_id = 'base_link'
     wrench.wrench.force.z = 9.81
     commands = Float64MultiArray(data=[0.1 * k for k in range(16)])
-    return {'odom': odom, 'wrench_setpoint': wrench, 'achieved_wrench': wrench,
-            'disturbance_wrench': wrench, 'module_commands': commands}
+    return {
+        'odom': odom,
+        'wrench_setpoint': wrench,
+        'achieved_wrench': wrench,
+        'disturbance_wrench': wrench,
+        'module_commands': commands,
+    }
 
 
 def publish(seconds: float, rate_hz: float) -> int:
@@ -105,11 +111,14 @@ def run_config(name: str, options: list[str], seconds: float, rate_hz: float, wo
     bag = workdir / name
     recorder = subprocess.Popen(
         [str(RECORDER), '-o', str(bag), *TOPICS, *options, '--ros-args', '-r', f'__ns:={NAMESPACE}'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     publisher = subprocess.Popen(
         [sys.executable, __file__, 'publish', '--seconds', str(seconds), '--rate-hz', str(rate_hz)],
-        stdout=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     try:
         subscribed = 0
@@ -167,8 +176,14 @@ def direct_peers(n_messages: int, workdir: Path) -> list[dict[str, object]]:
         wall = time.perf_counter() - wall0
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
         cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
-        results.append({'config': name, 'msgs_per_s': per_topic * len(TOPICS) / wall,
-                        'payload_mb_s': payload / 1e6 / wall, 'cpu_s_per_10k': 1e4 * cpu / (per_topic * len(TOPICS))})
+        results.append(
+            {
+                'config': name,
+                'msgs_per_s': per_topic * len(TOPICS) / wall,
+                'payload_mb_s': payload / 1e6 / wall,
+                'cpu_s_per_10k': 1e4 * cpu / (per_topic * len(TOPICS)),
+            }
+        )
 
     def rosbags_writer() -> None:
         with Writer(workdir / 'peer_rosbags', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
@@ -212,13 +227,19 @@ def main() -> int:
         peers = direct_peers(int(args.seconds * args.rate_hz * len(TOPICS)), workdir)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-    print(f'\nrecorder over DDS: {len(TOPICS)} topics x {args.rate_hz:g} Hz for {args.seconds:g} s '
-          f'(2 cores shared; publisher in its own process)')
-    print(f"{'config':<14} {'published':>9} {'recorded':>9} {'lost':>5} {'late ticks':>10} "
-          f"{'CPU %':>6} {'msg/s':>7} {'payload MB/s':>12} {'file MB/s':>9}")
+    print(
+        f'\nrecorder over DDS: {len(TOPICS)} topics x {args.rate_hz:g} Hz for {args.seconds:g} s '
+        f'(2 cores shared; publisher in its own process)'
+    )
+    print(
+        f"{'config':<14} {'published':>9} {'recorded':>9} {'lost':>5} {'late ticks':>10} "
+        f"{'CPU %':>6} {'msg/s':>7} {'payload MB/s':>12} {'file MB/s':>9}"
+    )
     for r in rows:
-        print(f"{r['config']:<14} {r['published']:>9} {r['recorded']:>9} {r['lost']:>5} {r['late_ticks']:>10} "
-              f"{r['cpu_percent']:>6.1f} {r['msgs_per_s']:>7.0f} {r['payload_mb_s']:>12.3f} {r['file_mb_s']:>9.3f}")
+        print(
+            f"{r['config']:<14} {r['published']:>9} {r['recorded']:>9} {r['lost']:>5} {r['late_ticks']:>10} "
+            f"{r['cpu_percent']:>6.1f} {r['msgs_per_s']:>7.0f} {r['payload_mb_s']:>12.3f} {r['file_mb_s']:>9.3f}"
+        )
     print('\nwriting only, same messages, no DDS (upper bound)')
     print(f"{'writer':<32} {'msg/s':>9} {'payload MB/s':>12} {'CPU s / 10k msgs':>16}")
     for r in peers:

@@ -12,6 +12,7 @@
 
 Run: ``.venv/bin/python bench/design.py`` (about a minute on 2 shared cores).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -22,8 +23,8 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from modular_vtol_model.analysis.design import DesignSpace, Objective, design_search, objective_value
-from modular_vtol_model.model.generate import PROTOTYPE_MODULE
 from modular_vtol_model.analysis.hover import wrench_set
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE
 
 #: Designs timed per N (fewer where one evaluation takes seconds).
 SAMPLES = {3: 40, 6: 10, 12: 2}
@@ -51,7 +52,7 @@ def random_designs(n: int, count: int, seed: int = 0) -> tuple[DesignSpace, list
 def qhull_margin(vehicle) -> float:
     """Brute force: facets of the hull of all box corners through B_FA, min offset - n.p."""
     lower, upper = vehicle.wrench_box()
-    corners = np.array(list(itertools.product(*zip(lower, upper)))) @ vehicle.fa_matrix.T
+    corners = np.array(list(itertools.product(*zip(lower, upper, strict=False)))) @ vehicle.fa_matrix.T
     hull = ConvexHull(corners)
     point = vehicle.hover_wrench()
     return float(-np.max(hull.equations[:, :-1] @ point + hull.equations[:, -1]))
@@ -68,8 +69,10 @@ def time_objective(space, designs, objective) -> tuple[float, float]:
 
 def bench_objectives() -> None:
     print('margin objective, random feasible 3-D designs (uncached)')
-    header = (f"{'N':>3} {'m':>3} {'subsets':>8} {'wrench evals/s':>15} {'N-1 evals/s':>12}"
-              f" {'qhull evals/s':>14} {'speed-up':>9}  check")
+    header = (
+        f"{'N':>3} {'m':>3} {'subsets':>8} {'wrench evals/s':>15} {'N-1 evals/s':>12}"
+        f" {'qhull evals/s':>14} {'speed-up':>9}  check"
+    )
     print(header)
     print('-' * len(header))
     for n in (3, 6, 12):
@@ -84,11 +87,13 @@ def bench_objectives() -> None:
             peer_values = [qhull_margin(v) for v in designs[:5]]
             peer_rate = 5 / (time.perf_counter() - start)
             ours = [objective_value(space, v, Objective.WRENCH_MARGIN) for v in designs[:5]]
-            diff = max(abs(a - b) for a, b in zip(ours, peer_values))
+            diff = max(abs(a - b) for a, b in zip(ours, peer_values, strict=False))
             peer, speedup, check = f'{peer_rate:.1f}', f'{rate / peer_rate:.0f}x', f'max |ours - qhull| {diff:.1e}'
         n1_text = '-' if n1_rate is None else f'{n1_rate:.2f}'
-        print(f'{n:>3} {z.n_generators:>3} {z.facet_candidates():>8} {rate:>15.2f} {n1_text:>12} {peer:>14}'
-              f' {speedup:>9}  {check}')
+        print(
+            f'{n:>3} {z.n_generators:>3} {z.facet_candidates():>8} {rate:>15.2f} {n1_text:>12} {peer:>14}'
+            f' {speedup:>9}  {check}'
+        )
 
 
 def bench_search() -> None:
@@ -99,15 +104,17 @@ def bench_search() -> None:
         result = design_search(space, Objective.WRENCH_MARGIN, seed=0)
         wall = time.perf_counter() - start
         stack = '-' if result.stack_value is None else f'{result.stack_value:.4f}'
-        print(f"  N = {n} {'planar' if planar else '3-D   '}  {wall:6.1f} s, {result.evaluations} evaluations"
-              f" ({result.calls - result.evaluations} cached): design {result.value:.4f}, ring {result.ring_value:.4f},"
-              f' stack {stack}')
+        print(
+            f"  N = {n} {'planar' if planar else '3-D   '}  {wall:6.1f} s, {result.evaluations} evaluations"
+            f" ({result.calls - result.evaluations} cached): design {result.value:.4f}, ring {result.ring_value:.4f},"
+            f' stack {stack}'
+        )
 
 
 def bench_sweep() -> None:
     from modular_vtol_model.model.config import load_vehicle
-    from modular_vtol_sim.plant.scenario import load_scenario
     from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep
+    from modular_vtol_sim.plant.scenario import load_scenario
 
     root = os.path.join(os.path.dirname(__file__), '..', 'config')
     vehicle = load_vehicle(os.path.join(root, 'vehicles', 'planar3.yaml'))
@@ -121,8 +128,10 @@ def bench_sweep() -> None:
         wall = time.perf_counter() - start
         base = base or wall
         success = sum(r['success'] for r in rows) / len(rows)
-        print(f'  {workers} worker(s): {wall:6.2f} s, {len(rows) / wall:5.2f} runs/s,'
-              f' {len(rows) * SWEEP_DURATION / wall:5.1f} x real time, speed-up {base / wall:.2f}, success {success:.0%}')
+        print(
+            f'  {workers} worker(s): {wall:6.2f} s, {len(rows) / wall:5.2f} runs/s,'
+            f' {len(rows) * SWEEP_DURATION / wall:5.1f} x real time, speed-up {base / wall:.2f}, success {success:.0%}'
+        )
     print(f'  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)')
 
 

@@ -12,6 +12,7 @@ Paths measured, each at every rate:
 Run: ``.venv/bin/python bench/mavlink.py`` or
 ``scripts/netns-run .venv/bin/python bench/mavlink.py --ros``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,12 +56,21 @@ def output_map(url: str, backend: str) -> OutputMap:
     one module per board, as in config/mavlink/planar3_px4.yaml."""
     n_modules = 1 if backend.startswith('px4') else 3
     channels = {i: [4 * i + k for k in range(1, 5)] for i in range(n_modules)}
-    return output_map_from_mapping({
-        'modules': n_modules,
-        'thrust': {'curve': [0.0, 0.0, 24.0], 'pwm_min': 1100, 'pwm_max': 1900},
-        'vane': {'angle_range': 0.4, 'pwm_trim': 1500, 'pwm_range': 400, 'pwm_min': 1000, 'pwm_max': 2000, 'direction': 1},
-        'links': [{'name': 'fc', 'url': url, 'backend': backend, 'target_system': 1, 'channels': channels}],
-    })
+    return output_map_from_mapping(
+        {
+            'modules': n_modules,
+            'thrust': {'curve': [0.0, 0.0, 24.0], 'pwm_min': 1100, 'pwm_max': 1900},
+            'vane': {
+                'angle_range': 0.4,
+                'pwm_trim': 1500,
+                'pwm_range': 400,
+                'pwm_min': 1000,
+                'pwm_max': 2000,
+                'direction': 1,
+            },
+            'links': [{'name': 'fc', 'url': url, 'backend': backend, 'target_system': 1, 'channels': channels}],
+        }
+    )
 
 
 class FakeAutopilot:
@@ -160,13 +170,18 @@ def wait_up(bridge: MavlinkBridge, autopilot: FakeAutopilot, seconds: float = 20
 
 def bench_core(backend: str, rate: float) -> tuple[list[float], int]:
     autopilot = FakeAutopilot()
-    bridge = MavlinkBridge(output_map(f'udpout:127.0.0.1:{autopilot.port}', backend),
-                           BridgeSettings(max_output_rate=UNLIMITED_RATE, command_timeout=1.0), LINK)
+    bridge = MavlinkBridge(
+        output_map(f'udpout:127.0.0.1:{autopilot.port}', backend),
+        BridgeSettings(max_output_rate=UNLIMITED_RATE, command_timeout=1.0),
+        LINK,
+    )
     autopilot.peer = bridge.link('fc').local_address
     try:
         wait_up(bridge, autopilot)
         kind, count = OUTPUT_KIND[backend]
-        return measure(lambda: bridge.submit(COMMANDS[: bridge.map.n_modules]), bridge.step, autopilot, kind, count, rate)
+        return measure(
+            lambda: bridge.submit(COMMANDS[: bridge.map.n_modules]), bridge.step, autopilot, kind, count, rate
+        )
     finally:
         bridge.close()
         autopilot.close()
@@ -181,15 +196,31 @@ def free_port() -> int:
 def bench_mavproxy(rate: float) -> tuple[list[float], int]:
     """bridge (udpin) <- MAVProxy --out udpout ... --master udpin <- fake autopilot."""
     mavproxy = Path(sys.executable).with_name('mavproxy.py')
-    bridge = MavlinkBridge(output_map('udpin:127.0.0.1:0', 'ardupilot_rc_override'),
-                           BridgeSettings(max_output_rate=UNLIMITED_RATE, command_timeout=1.0), LINK)
+    bridge = MavlinkBridge(
+        output_map('udpin:127.0.0.1:0', 'ardupilot_rc_override'),
+        BridgeSettings(max_output_rate=UNLIMITED_RATE, command_timeout=1.0),
+        LINK,
+    )
     master = free_port()
     workdir = tempfile.mkdtemp(prefix='bench-mavproxy-')
     process = subprocess.Popen(
-        [sys.executable, str(mavproxy), '--non-interactive', '--master', f'udpin:127.0.0.1:{master}',
-         '--out', f'udpout:127.0.0.1:{bridge.link("fc").local_address[1]}', '--state-basedir', workdir,
-         '--default-modules', 'link'],
-        cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+        [
+            sys.executable,
+            str(mavproxy),
+            '--non-interactive',
+            '--master',
+            f'udpin:127.0.0.1:{master}',
+            '--out',
+            f'udpout:127.0.0.1:{bridge.link("fc").local_address[1]}',
+            '--state-basedir',
+            workdir,
+            '--default-modules',
+            'link',
+        ],
+        cwd=workdir,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
     )
     autopilot = FakeAutopilot((LOOPBACK, master))
     try:
@@ -205,8 +236,8 @@ def bench_mavproxy(rate: float) -> tuple[list[float], int]:
 
 def bench_ros(rate: float) -> tuple[list[float], int]:
     """module_commands on DDS -> mavlink_bridge node (spinning in a thread) -> packet."""
-    import yaml
     import rclpy
+    import yaml
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -221,17 +252,36 @@ def bench_ros(rate: float) -> tuple[list[float], int]:
     data = {
         'modules': 3,
         'thrust': {'curve': [0.0, 0.0, 24.0], 'pwm_min': 1100, 'pwm_max': 1900},
-        'vane': {'angle_range': 0.4, 'pwm_trim': 1500, 'pwm_range': 400, 'pwm_min': 1000, 'pwm_max': 2000, 'direction': 1},
-        'links': [{'name': 'fc', 'url': f'udpout:127.0.0.1:{autopilot.port}', 'backend': 'ardupilot_rc_override',
-                   'target_system': 1, 'channels': {i: [4 * i + k for k in range(1, 5)] for i in range(3)}}],
+        'vane': {
+            'angle_range': 0.4,
+            'pwm_trim': 1500,
+            'pwm_range': 400,
+            'pwm_min': 1000,
+            'pwm_max': 2000,
+            'direction': 1,
+        },
+        'links': [
+            {
+                'name': 'fc',
+                'url': f'udpout:127.0.0.1:{autopilot.port}',
+                'backend': 'ardupilot_rc_override',
+                'target_system': 1,
+                'channels': {i: [4 * i + k for k in range(1, 5)] for i in range(3)},
+            }
+        ],
     }
     map_file.write_text(yaml.safe_dump(data))
     context = rclpy.Context()
     rclpy.init(context=context)
-    node = MavlinkBridgeNode(context=context, parameter_overrides=[
-        Parameter('output_map_file', value=str(map_file)), Parameter('max_output_rate', value=UNLIMITED_RATE),
-        Parameter('command_timeout', value=1.0), Parameter('telemetry_rates', value=['SYS_STATUS=1']),
-    ])
+    node = MavlinkBridgeNode(
+        context=context,
+        parameter_overrides=[
+            Parameter('output_map_file', value=str(map_file)),
+            Parameter('max_output_rate', value=UNLIMITED_RATE),
+            Parameter('command_timeout', value=1.0),
+            Parameter('telemetry_rates', value=['SYS_STATUS=1']),
+        ],
+    )
     publisher_node = Node('bench_publisher', context=context)
     publisher = publisher_node.create_publisher(Float64MultiArray, 'module_commands', 10)
     executor = SingleThreadedExecutor(context=context)
@@ -260,7 +310,7 @@ def bench_ros(rate: float) -> tuple[list[float], int]:
 
 def row(path: str, backend: str, rate: float, latencies: list[float], lost: int) -> str:
     us = np.array(latencies) * 1e6
-    p50, p99 = (np.percentile(us, [50, 99]) if us.size else (float('nan'), float('nan')))
+    p50, p99 = np.percentile(us, [50, 99]) if us.size else (float('nan'), float('nan'))
     return f'| {path:<9} | {backend:<27} | {rate:>5.0f} | {us.size + lost:>7} | {lost:>4} | {p50:>8.0f} | {p99:>8.0f} |'
 
 

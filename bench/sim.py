@@ -20,6 +20,7 @@ called through a subprocess so its dependencies never touch .venv.
 Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--no-rotorpy]``. Target:
 at least 200x real time at dt = 1 ms, i.e. 5 us per step.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.plant.actuators import ActuatorOptions
 from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.plant.actuators import ActuatorOptions
 from modular_vtol_sim.plant.disturbances import DisturbanceSet, GustDisturbance
 from modular_vtol_sim.plant.dynamics import Plant, RigidBody, RigidBodyState
 from modular_vtol_sim.plant.scenario import load_scenario
@@ -56,7 +57,7 @@ ROTORPY_VENV = Path(os.environ.get('ROTORPY_VENV', '/tmp/rotorpy-venv'))
 INSTALL_TIMEOUT = 900
 
 _ROTORPY_SCRIPT = textwrap.dedent(
-    '''
+    """
     import json, sys, time
     import numpy as np
     from rotorpy.vehicles.multirotor import Multirotor
@@ -80,7 +81,7 @@ _ROTORPY_SCRIPT = textwrap.dedent(
         from importlib.metadata import version as v
         version = v('rotorpy')
     print(json.dumps({'seconds_per_step': best, 'version': version, 'drift': float(np.linalg.norm(state['x']))}))
-    '''
+    """
 )
 
 

@@ -1,4 +1,5 @@
 """Shared fixtures. ROS tests must run inside scripts/netns-run (loopback only)."""
+
 from __future__ import annotations
 
 import os

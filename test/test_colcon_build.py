@@ -1,5 +1,6 @@
 """`colcon build` of the three packages, as a user with a full ROS 2 install builds them,
 puts every executable where `ros2 run` looks and the packages in the ament index."""
+
 from __future__ import annotations
 
 import json
@@ -40,12 +41,23 @@ def test_colcon_build_installs_ros2_run_layout(tmp_path):
     cli = install / 'modular_vtol_sim' / 'lib' / 'modular_vtol_sim' / 'modular-vtol'
     analysed = subprocess.run(
         [sys.executable, str(cli), 'analyze', str(REPO / 'config' / 'vehicles' / 'planar3.yaml'), '--json'],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120,
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert analysed.returncode == 0, analysed.stderr
     report = json.loads(analysed.stdout)
     assert (report['rank_fa'], report['rank_vt']) == (6, 4)
-    assert 'ws/install' in subprocess.run(
-        [sys.executable, '-c', 'import modular_vtol_model; print(modular_vtol_model.__file__)'],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
-    ).stdout
+    assert (
+        'ws/install'
+        in subprocess.run(
+            [sys.executable, '-c', 'import modular_vtol_model; print(modular_vtol_model.__file__)'],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        ).stdout
+    )

@@ -4,6 +4,7 @@ imports the command line.
 Imports are read from the source (``ast``), every import statement counted, also those
 inside functions, so a cycle hidden behind a lazy import is found too.
 """
+
 from __future__ import annotations
 
 import ast
@@ -120,11 +121,13 @@ def test_no_import_cycles():
 @pytest.mark.parametrize('position', range(len(PACKAGES)))
 def test_dependencies_point_one_way(position):
     package = PACKAGES[position]
-    later = PACKAGES[position + 1:]
+    later = PACKAGES[position + 1 :]
     wrong = sorted(
         f'{name} -> {target}'
-        for name, targets in GRAPH.items() if name.split('.')[0] == package
-        for target in targets if target.split('.')[0] in later
+        for name, targets in GRAPH.items()
+        if name.split('.')[0] == package
+        for target in targets
+        if target.split('.')[0] in later
     )
     assert wrong == []
 
@@ -132,7 +135,9 @@ def test_dependencies_point_one_way(position):
 def test_nothing_below_the_command_line_imports_it():
     wrong = sorted(
         f'{name} -> {target}'
-        for name, targets in GRAPH.items() if not (name == CLI or name.startswith(CLI + '.'))
-        for target in targets if target == CLI or target.startswith(CLI + '.')
+        for name, targets in GRAPH.items()
+        if not (name == CLI or name.startswith(CLI + '.'))
+        for target in targets
+        if target == CLI or target.startswith(CLI + '.')
     )
     assert wrong == []

@@ -1,4 +1,5 @@
 """The three packages are real ament_python packages, and every entry point resolves."""
+
 from __future__ import annotations
 
 import ast
@@ -41,7 +42,7 @@ def _entry_points(package):
     tree = ast.parse((REPO / 'src' / package / 'setup.py').read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Dict):
-            for key, value in zip(node.keys, node.values):
+            for key, value in zip(node.keys, node.values, strict=False):
                 if isinstance(key, ast.Constant) and key.value == 'console_scripts':
                     return [e.value for e in value.elts]
     raise AssertionError('no console_scripts')
@@ -60,6 +61,7 @@ def test_every_entry_point_resolves_to_a_main(package):
 
 def test_dependencies_point_one_way():
     """model imports neither allocator nor sim; allocator does not import sim."""
+
     def imported(package):
         names = set()
         for path in (REPO / 'src' / package / package).rglob('*.py'):

@@ -1,4 +1,5 @@
 """ament_python package modular_vtol_allocator; built by colcon or installed by pip."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'modular_vtol_allocator'

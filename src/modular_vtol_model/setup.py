@@ -1,4 +1,5 @@
 """ament_python package modular_vtol_model; built by colcon or installed by pip."""
+
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'modular_vtol_model'
@@ -18,7 +19,6 @@ setup(
     description='Vehicle model of modular ducted-fan aerial robots (pure Python, no ROS).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [
-        ],
+        'console_scripts': [],
     },
 )

@@ -1,4 +1,5 @@
 """ament_python package modular_vtol_sim; built by colcon or installed by pip."""
+
 from glob import glob
 
 from setuptools import find_packages, setup

@@ -1,4 +1,5 @@
 """Independent reference solutions for the allocator tests (scipy HiGHS LP, quadprog, lsq_linear)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +9,11 @@ from scipy.optimize import linprog, lsq_linear
 
 
 def attainable_scale(
-    b: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], centre: NDArray[np.float64], target: NDArray[np.float64]
+    b: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    target: NDArray[np.float64],
 ) -> float:
     """max lambda >= 0 with ``centre + lambda (target - centre)`` in B(box) (LP, HiGHS).
 
@@ -19,7 +24,7 @@ def attainable_scale(
     a_eq = np.hstack([b, -direction[:, None]])
     cost = np.zeros(n + 1)
     cost[-1] = -1.0
-    bounds = list(zip(lower, upper)) + [(0.0, None)]
+    bounds = list(zip(lower, upper, strict=False)) + [(0.0, None)]
     res = linprog(cost, A_eq=a_eq, b_eq=centre, bounds=bounds, method='highs')
     if res.status == 3:  # unbounded: the direction is in the null space of B
         return np.inf

@@ -1,4 +1,5 @@
 """The KKT-certified active-set step against quadprog, and the allocator with and without it."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,12 @@ import quadprog
 
 from modular_vtol_allocator.allocation import active_set
 from modular_vtol_allocator.allocation.active_set import DiagonalQP
-from modular_vtol_allocator.allocation.allocator import EXACT_TOLERANCE, LOWER_LEVEL_WEIGHT, PREFERENCE_WEIGHT, Allocator
+from modular_vtol_allocator.allocation.allocator import (
+    EXACT_TOLERANCE,
+    LOWER_LEVEL_WEIGHT,
+    PREFERENCE_WEIGHT,
+    Allocator,
+)
 from modular_vtol_allocator.allocation.box_qp import SOLVER_TOLERANCE
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Vehicle
@@ -86,7 +92,9 @@ def test_primal_phase_finishes_from_a_feasible_point() -> None:
 
 def _ring(n: int) -> Vehicle:
     psi = np.arange(n) * 2 * np.pi / n
-    return Vehicle.from_formation(PROTOTYPE, psi=psi, r=[max(0.7, 0.45 * n / np.pi)] * n, h=[0.1 * (-1) ** i for i in range(n)])
+    return Vehicle.from_formation(
+        PROTOTYPE, psi=psi, r=[max(0.7, 0.45 * n / np.pi)] * n, h=[0.1 * (-1) ** i for i in range(n)]
+    )
 
 
 @pytest.mark.parametrize('n', [3, 8])
@@ -110,7 +118,7 @@ def test_the_step_changes_the_speed_not_the_answer(n: int, monkeypatch: pytest.M
     without = [reference.allocate(t) for t in targets]
     statuses = {str(r.status) for r in with_step}
     assert statuses == {'exact', 'saturated'}
-    for ours, theirs in zip(with_step, without):
+    for ours, theirs in zip(with_step, without, strict=False):
         assert ours.status == theirs.status
         if ours.status == 'exact':  # stage 2 has one optimum, well conditioned
             np.testing.assert_allclose(ours.module_wrenches, theirs.module_wrenches, atol=1e-6)
@@ -120,13 +128,19 @@ def test_the_step_changes_the_speed_not_the_answer(n: int, monkeypatch: pytest.M
             k, _ = _saturated_level(alloc, theirs)
             kept = np.concatenate([np.array(level) for level in alloc.levels[: k + 1]])
             np.testing.assert_allclose(ours.achieved_wrench[kept], theirs.achieved_wrench[kept], atol=1e-6)
-            assert _saturated_objective(alloc, ours, k) <= _saturated_objective(alloc, theirs, k) * (1 + 1e-8) + SOLVER_TOLERANCE
+            assert (
+                _saturated_objective(alloc, ours, k)
+                <= _saturated_objective(alloc, theirs, k) * (1 + 1e-8) + SOLVER_TOLERANCE
+            )
 
 
 def _saturated_level(alloc: Allocator, result) -> tuple[int, np.ndarray]:
     """(index of the first level ``result`` does not meet, weighted wrench error)."""
     error = alloc.wrench_weights * (result.achieved_wrench - result.target_wrench)
-    k = next((i for i, level in enumerate(alloc.levels) if np.linalg.norm(error[list(level)]) > EXACT_TOLERANCE), len(alloc.levels) - 1)
+    k = next(
+        (i for i, level in enumerate(alloc.levels) if np.linalg.norm(error[list(level)]) > EXACT_TOLERANCE),
+        len(alloc.levels) - 1,
+    )
     return k, error
 
 
@@ -134,6 +148,8 @@ def _saturated_objective(alloc: Allocator, result, k: int) -> float:
     """The objective of level k's regularised QP at ``result``."""
     _, error = _saturated_level(alloc, result)
     levels = [list(level) for level in alloc.levels]
-    below = [c for level in levels[k + 1:] for c in level]
+    below = [c for level in levels[k + 1 :] for c in level]
     preference = np.sum((alloc.input_weights * (result.commands - alloc.preferred)) ** 2)
-    return float(np.sum(error[levels[k]] ** 2) + LOWER_LEVEL_WEIGHT * np.sum(error[below] ** 2) + PREFERENCE_WEIGHT * preference)
+    return float(
+        np.sum(error[levels[k]] ** 2) + LOWER_LEVEL_WEIGHT * np.sum(error[below] ** 2) + PREFERENCE_WEIGHT * preference
+    )

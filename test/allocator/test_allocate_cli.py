@@ -1,4 +1,5 @@
 """``modular-vtol allocate``: one wrench, batch CSV, user errors."""
+
 from __future__ import annotations
 
 import csv
@@ -22,7 +23,21 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
 def test_single_wrench_json(vehicles_dir: Path, capsys: pytest.CaptureFixture[str], mode: str) -> None:
     vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
     fz = vehicle.hover_wrench()[2] - 1.0
-    code, out, _ = _run(capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), '--wrench', '0.2', '0', str(fz), '0', '0.05', '0', '--mode', mode, '--json')
+    code, out, _ = _run(
+        capsys,
+        'allocate',
+        str(vehicles_dir / 'planar3.yaml'),
+        '--wrench',
+        '0.2',
+        '0',
+        str(fz),
+        '0',
+        '0.05',
+        '0',
+        '--mode',
+        mode,
+        '--json',
+    )
     assert code == 0
     report = json.loads(out)
     assert report['status'] == 'exact'
@@ -35,7 +50,9 @@ def test_single_wrench_json(vehicles_dir: Path, capsys: pytest.CaptureFixture[st
 
 
 def test_saturated_text_output(vehicles_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = _run(capsys, 'allocate', str(vehicles_dir / 'single.yaml'), '--wrench', '0', '0', '-40', '0', '0', '0')
+    code, out, _ = _run(
+        capsys, 'allocate', str(vehicles_dir / 'single.yaml'), '--wrench', '0', '0', '-40', '0', '0', '0'
+    )
     assert code == 0
     assert 'saturated' in out and 'module 0 thrust upper' in out
 
@@ -49,7 +66,9 @@ def test_batch_writes_one_row_per_input(vehicles_dir: Path, tmp_path: Path, caps
         writer = csv.writer(handle)
         writer.writerow(['fx', 'fy', 'fz', 'tx', 'ty', 'tz'])
         writer.writerows(rows)
-    code, out, _ = _run(capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), '--batch', str(source), '--out', str(destination))
+    code, out, _ = _run(
+        capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), '--batch', str(source), '--out', str(destination)
+    )
     assert code == 0
     assert 'median' in out and 'p99' in out and '(1 saturated)' in out
     with destination.open() as handle:
@@ -69,7 +88,14 @@ def test_batch_writes_one_row_per_input(vehicles_dir: Path, tmp_path: Path, caps
         (['--batch', 'missing.csv', '--out', 'o.csv'], 'missing.csv: no such file'),
     ],
 )
-def test_user_errors_exit_2_with_one_line(vehicles_dir: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path, args: list[str], message: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_user_errors_exit_2_with_one_line(
+    vehicles_dir: Path,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    args: list[str],
+    message: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     monkeypatch.chdir(tmp_path)
     code, _, err = _run(capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), *args)
     assert code == 2
@@ -80,5 +106,7 @@ def test_user_errors_exit_2_with_one_line(vehicles_dir: Path, capsys: pytest.Cap
 def test_bad_batch_header(vehicles_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     source = tmp_path / 'in.csv'
     source.write_text('a,b,c\n1,2,3\n')
-    code, _, err = _run(capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), '--batch', str(source), '--out', str(tmp_path / 'o.csv'))
+    code, _, err = _run(
+        capsys, 'allocate', str(vehicles_dir / 'planar3.yaml'), '--batch', str(source), '--out', str(tmp_path / 'o.csv')
+    )
     assert code == 2 and 'header must be fx,fy,fz,tx,ty,tz' in err

@@ -1,4 +1,5 @@
 """FA-CCAP / VT-CCAP allocation (eqs. 10-11) against independent LP and QP references."""
+
 from __future__ import annotations
 
 import sys
@@ -110,7 +111,9 @@ def test_random_wrenches_match_references(mode: AllocationMode, vehicle: Vehicle
         w = res.module_wrenches
         assert np.all(w >= lower) and np.all(w <= upper)
         np.testing.assert_allclose(res.achieved_wrench, vehicle.fa_matrix @ w, atol=1e-12)
-        np.testing.assert_allclose(res.commands.reshape(-1) * np.tile(np.diag(vehicle.module.gain(vehicle.hover_thrust)), vehicle.n_modules), w)
+        np.testing.assert_allclose(
+            res.commands.reshape(-1) * np.tile(np.diag(vehicle.module.gain(vehicle.hover_thrust)), vehicle.n_modules), w
+        )
         t = target[list(rows)]
         assert res.residual == pytest.approx(np.linalg.norm(t - b @ w), abs=1e-12)
         scale = attainable_scale(b, lower, upper, b @ hover, t)
@@ -129,6 +132,7 @@ def test_random_wrenches_match_references(mode: AllocationMode, vehicle: Vehicle
             top_error = float(np.linalg.norm(b[top] @ w - t[top]))
             lower_levels = [k for k in range(len(rows)) if k not in top]
             best = least_squares_solution(b[top], t[top], lower, upper)
+
             # The saturated level is minimised with the lower levels (weight
             # LOWER_LEVEL_WEIGHT) and W_u (PREFERENCE_WEIGHT) as small terms, so its squared
             # error exceeds the optimum by at most what those terms gain over a minimiser.
@@ -199,7 +203,9 @@ def test_preferred_input_is_kept_when_free(vehicles_dir: Path) -> None:
     lower, upper = vehicle.wrench_box()
     res = alloc.allocate(vehicle.hover_wrench())
     gain = np.tile(np.diag(vehicle.module.gain(vehicle.hover_thrust)), 3)
-    reference = preferred_solution(vehicle.fa_matrix, vehicle.hover_wrench(), lower, upper, _input_weights(vehicle), preferred.reshape(-1) * gain)
+    reference = preferred_solution(
+        vehicle.fa_matrix, vehicle.hover_wrench(), lower, upper, _input_weights(vehicle), preferred.reshape(-1) * gain
+    )
     np.testing.assert_allclose(res.module_wrenches, reference, atol=1e-7)
 
 
@@ -278,7 +284,7 @@ def test_rate_limits_bound_the_step_and_converge(vehicles_dir: Path) -> None:
         ({'mode': 'xy'}, "mode must be 'fa' or 'vt'"),
         ({'priorities': [['tx', 'ty', 'tz'], ['fx', 'fy']]}, 'miss fz'),
         ({'priorities': [['tx', 'ty', 'tz', 'fx'], ['fx', 'fy', 'fz']]}, 'fx appears in two'),
-        ({'mode': 'vt', 'priorities': [['tx', 'ty', 'tz', 'fx', 'fz']]}, "does not assign fx"),
+        ({'mode': 'vt', 'priorities': [['tx', 'ty', 'tz', 'fx', 'fz']]}, 'does not assign fx'),
         ({'priorities': [['tx', 'ty', 'tz', 'f'], ['fx', 'fy', 'fz']]}, 'unknown wrench component'),
         ({'wrench_weights': [1, 1, 1, 1, 1, 0]}, 'wrench_weights must be finite and > 0'),
         ({'input_weights': [1, 1, 1]}, r'input_weights must have shape \(4,\)'),

@@ -1,4 +1,5 @@
 """allocator_node over DDS (loopback-only namespace): setpoints in, commands and diagnostics out."""
+
 from __future__ import annotations
 
 import math
@@ -131,13 +132,19 @@ def test_setpoints_give_commands_and_diagnostics(running) -> None:
     assert [d.label for d in msg.layout.dim] == ['modules', 'thrust,vane_x,vane_y,vane_z']
     assert [d.size for d in msg.layout.dim] == [3, 4]
     assert probe.wait_for(lambda: any(np.isclose(m.wrench.force.z, -target[2], atol=1e-6) for m in probe.achieved))
-    assert probe.wait_for(lambda: any(s.values and any(kv.key == 'solve_time_us' for kv in s.values) for d in probe.diagnostics for s in d.status))
+    assert probe.wait_for(
+        lambda: any(
+            s.values and any(kv.key == 'solve_time_us' for kv in s.values) for d in probe.diagnostics for s in d.status
+        )
+    )
     values = probe.last_diagnostic_values()
     assert {'status', 'residual', 'solve_time_us', 'active_limits', 'rejected_setpoints'} <= set(values)
 
     # the _frd twin of the body frame is accepted as is
     probe.send(target, frame='base_link_frd')
-    assert probe.wait_for(lambda: sum(np.allclose(_commands(m), expected.commands, atol=1e-6) for m in probe.commands) >= 2)
+    assert probe.wait_for(
+        lambda: sum(np.allclose(_commands(m), expected.commands, atol=1e-6) for m in probe.commands) >= 2
+    )
 
 
 def test_watchdog_publishes_hover_and_warns(running) -> None:
@@ -150,11 +157,17 @@ def test_watchdog_publishes_hover_and_warns(running) -> None:
 
     expected = Allocator(node.vehicle).allocate(target).commands  # a setpoint first: nothing is published before one
     deadline = time.monotonic() + WAIT
-    while time.monotonic() < deadline and not probe.wait_for(lambda: any(np.allclose(_commands(m), expected, atol=1e-6) for m in probe.commands), timeout=0.05):
+    while time.monotonic() < deadline and not probe.wait_for(
+        lambda: any(np.allclose(_commands(m), expected, atol=1e-6) for m in probe.commands), timeout=0.05
+    ):
         probe.send(_flu(target))
     assert probe.wait_for(lambda: any(np.allclose(_commands(m), hover, atol=1e-9) for m in probe.commands))
     assert probe.wait_for(
-        lambda: any(s.level == DiagnosticStatus.WARN and 'no valid setpoint' in s.message for d in probe.diagnostics for s in d.status)
+        lambda: any(
+            s.level == DiagnosticStatus.WARN and 'no valid setpoint' in s.message
+            for d in probe.diagnostics
+            for s in d.status
+        )
     )
     values = probe.last_diagnostic_values()
     assert int(values['watchdog_timeouts']) >= 1
@@ -178,7 +191,13 @@ def test_nan_and_wrong_frame_are_rejected_and_last_output_held(running) -> None:
     probe.send([0, 0, math.inf, 0, 0, 0])
     probe.send(_flu(target), frame='odom')
     assert probe.wait_for(lambda: node._rejected >= 3)
-    assert probe.wait_for(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get('rejected_setpoints') == '3' for d in probe.diagnostics for s in d.status))
+    assert probe.wait_for(
+        lambda: any(
+            s.values and dict((kv.key, kv.value) for kv in s.values).get('rejected_setpoints') == '3'
+            for d in probe.diagnostics
+            for s in d.status
+        )
+    )
     with probe.lock:
         assert len(probe.commands) == before
         assert all(np.all(np.isfinite(m.data)) for m in probe.commands)
@@ -208,7 +227,10 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
     assert EXECUTABLE.exists(), 'run scripts/setup-venv first'
     process = subprocess.Popen(
         [str(EXECUTABLE), '--ros-args', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}'],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy(),
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=os.environ.copy(),
     )
     probe = Probe(ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -243,8 +265,20 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
 def test_unknown_executor_is_a_configuration_error(ros_context) -> None:
     """The read-only ``executor`` parameter is checked at start-up: exit status 2, one FATAL line."""
     process = subprocess.run(
-        [str(EXECUTABLE), '--ros-args', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}', '-p', 'executor:=multi'],
-        cwd=REPO, capture_output=True, env=os.environ.copy(), timeout=3 * WAIT,
+        [
+            str(EXECUTABLE),
+            '--ros-args',
+            '--params-file',
+            str(PARAMS),
+            '-p',
+            f'vehicle_file:={VEHICLE}',
+            '-p',
+            'executor:=multi',
+        ],
+        cwd=REPO,
+        capture_output=True,
+        env=os.environ.copy(),
+        timeout=3 * WAIT,
     )
     output = (process.stdout + process.stderr).decode(errors='replace')
     assert process.returncode == 2, output[-2000:]

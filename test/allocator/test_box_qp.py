@@ -1,4 +1,5 @@
 """The proxsuite wrapper against quadprog on warm-started sequences (the measured pitfall)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,7 +25,9 @@ def test_warm_started_sequence_matches_quadprog() -> None:
         b = a @ feasible
         g = rng.normal(size=n) * 3
         x, solved = qp.solve(g, b, lower, upper)
-        reference = quadprog.solve_qp(hessian, -g, np.hstack([a.T, np.eye(n), -np.eye(n)]), np.concatenate([b, lower, -upper]), meq=m)[0]
+        reference = quadprog.solve_qp(
+            hessian, -g, np.hstack([a.T, np.eye(n), -np.eye(n)]), np.concatenate([b, lower, -upper]), meq=m
+        )[0]
         assert solved
         worst = max(worst, float(np.abs(x - reference).max()))
     assert worst <= 1e-7

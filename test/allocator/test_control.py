@@ -1,4 +1,5 @@
 """Pose controller core: hover output, FA keeps attitude, VT tilts, SO(3) error, anti-windup, gains file."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,8 @@ import yaml
 
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
-    ControlMode,
     ControllerGains,
+    ControlMode,
     PoseController,
     PoseSetpoint,
     attitude_error,

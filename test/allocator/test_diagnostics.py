@@ -1,4 +1,5 @@
 """diagnostics helper: levels, values, array (no DDS)."""
+
 from __future__ import annotations
 
 import pytest
@@ -9,7 +10,9 @@ from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 
 
 def test_status_fields_and_formatting() -> None:
-    status = make_status('allocator', 'error', 'broken', {'residual': 1.0 / 3.0, 'count': 2, 'limits': 'none'}, hardware_id='hex')
+    status = make_status(
+        'allocator', 'error', 'broken', {'residual': 1.0 / 3.0, 'count': 2, 'limits': 'none'}, hardware_id='hex'
+    )
     assert status.level == DiagnosticStatus.ERROR
     assert (status.name, status.message, status.hardware_id) == ('allocator', 'broken', 'hex')
     assert [(v.key, v.value) for v in status.values] == [('residual', '0.333333'), ('count', '2'), ('limits', 'none')]

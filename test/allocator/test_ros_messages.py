@@ -1,4 +1,5 @@
 """Message conversions at the ROS boundary: REP-103 on topics, paper frames inside."""
+
 from __future__ import annotations
 
 import math
@@ -14,7 +15,7 @@ from modular_vtol_model.model.state import RigidBodyState
 STAMP = rm.seconds_to_stamp(12.25)
 ATTITUDE = Rotation.from_euler('xyz', [0.3, -0.2, 1.1]).as_matrix()
 STATE = RigidBodyState(
-    position=np.array([1.0, 2.0, -3.0]),        # 3 m up in NED
+    position=np.array([1.0, 2.0, -3.0]),  # 3 m up in NED
     velocity=np.array([0.5, -0.2, 0.1]),
     rotation=ATTITUDE,
     angular_velocity=np.array([0.1, 0.2, 0.3]),
@@ -22,7 +23,8 @@ STATE = RigidBodyState(
 
 
 @pytest.mark.parametrize(
-    ('world', 'body'), [('odom', 'base_link'), ('odom_ned', 'base_link_frd'), ('odom', 'base_link_frd'), ('odom_ned', 'base_link')]
+    ('world', 'body'),
+    [('odom', 'base_link'), ('odom_ned', 'base_link_frd'), ('odom', 'base_link_frd'), ('odom_ned', 'base_link')],
 )
 def test_odometry_round_trip_in_every_convention(world, body):
     msg = rm.odometry_to_msg(STATE, STAMP, world, body)
@@ -96,9 +98,10 @@ def test_messages_filled_in_place_match_new_ones():
         assert filled is reused
         fresh = rm.module_commands_to_msg(commands)
         assert list(filled.data) == list(fresh.data) == commands.reshape(-1).tolist()
-        assert [(d.label, d.size, d.stride) for d in filled.layout.dim] == [(d.label, d.size, d.stride) for d in fresh.layout.dim]
+        assert [(d.label, d.size, d.stride) for d in filled.layout.dim] == [
+            (d.label, d.size, d.stride) for d in fresh.layout.dim
+        ]
     wrench_msg = rm.wrench_to_msg(np.zeros(6), STAMP, 'base_link')
     frd = np.array([1.0, -2.0, 3.0, 0.1, -0.2, 0.3])
     filled = rm.wrench_to_msg(frd, STAMP, 'base_link', out=wrench_msg)
     assert filled is wrench_msg and filled == rm.wrench_to_msg(frd, STAMP, 'base_link')
-

@@ -2,6 +2,7 @@
 each reader into plain Python values (dicts, lists, floats, ints, strings), so that
 values are compared, never bytes (rclpy leaves CDR alignment padding uninitialised).
 """
+
 from __future__ import annotations
 
 import array
@@ -77,15 +78,26 @@ def sample_messages(i: int) -> dict[str, Any]:
     wrench.header.frame_id = 'base_link_frd'
     wrench.wrench.force.z, wrench.wrench.torque.x = -9.81 * a, 1e-12 * i
     commands = Float64MultiArray(data=[a * k for k in range(16)])
-    commands.layout.dim = [MultiArrayDimension(label='modules', size=4, stride=16),
-                           MultiArrayDimension(label='thrust,vane_x,vane_y,vane_z', size=4, stride=4)]
-    status = DiagnosticStatus(level=bytes([i % 3]), name='allocator', message=f'm{i}', hardware_id='hw',
-                              values=[KeyValue(key='status', value='saturated' if i % 2 else 'ok')])
+    commands.layout.dim = [
+        MultiArrayDimension(label='modules', size=4, stride=16),
+        MultiArrayDimension(label='thrust,vane_x,vane_y,vane_z', size=4, stride=4),
+    ]
+    status = DiagnosticStatus(
+        level=bytes([i % 3]),
+        name='allocator',
+        message=f'm{i}',
+        hardware_id='hw',
+        values=[KeyValue(key='status', value='saturated' if i % 2 else 'ok')],
+    )
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = i, 999_999_999
     return {
-        '/v/odom': odom, '/v/pose_setpoint': pose, '/v/wrench_setpoint': wrench,
-        '/v/module_commands': commands, '/diagnostics': DiagnosticArray(status=[status]), '/clock': clock,
+        '/v/odom': odom,
+        '/v/pose_setpoint': pose,
+        '/v/wrench_setpoint': wrench,
+        '/v/module_commands': commands,
+        '/diagnostics': DiagnosticArray(status=[status]),
+        '/clock': clock,
     }
 
 
@@ -103,6 +115,10 @@ def python_command(*args: str) -> list[str]:
 def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """``modular-vtol ARGS`` in a subprocess."""
     return subprocess.run(
-        python_command('-m', 'modular_vtol_sim.cli.main', *args), capture_output=True, text=True,
-        timeout=timeout, env=os.environ.copy(), check=False,
+        python_command('-m', 'modular_vtol_sim.cli.main', *args),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=os.environ.copy(),
+        check=False,
     )

@@ -1,4 +1,5 @@
 """Fixtures of the bag tests; puts this directory on sys.path for :mod:`bags_support`."""
+
 from __future__ import annotations
 
 import sys

@@ -7,6 +7,7 @@ Publishes ``odom`` (reliable), ``module_commands`` (reliable, transient local),
 ``disturbance_wrench`` (best effort) and ``/diagnostics``; prints
 ``publisher: published N`` and exits after ``--count`` rounds (0 = until SIGTERM).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,12 @@ def main() -> int:
     parser.add_argument('--namespace', default='/')
     parser.add_argument('--count', type=int, default=10)
     parser.add_argument('--rate-hz', type=float, default=100.0)
-    parser.add_argument('--wait-for', nargs='*', default=['odom', 'module_commands', 'disturbance_wrench', 'diagnostics'],
-                        help='publishers that must have a subscriber before publishing starts')
+    parser.add_argument(
+        '--wait-for',
+        nargs='*',
+        default=['odom', 'module_commands', 'disturbance_wrench', 'diagnostics'],
+        help='publishers that must have a subscriber before publishing starts',
+    )
     args = parser.parse_args()
 
     import rclpy
@@ -52,15 +57,20 @@ def main() -> int:
     node = rclpy.create_node('project_publisher', namespace=args.namespace)
     odom = node.create_publisher(Odometry, 'odom', QoSProfile(depth=1000))
     commands = node.create_publisher(
-        Float64MultiArray, 'module_commands',
+        Float64MultiArray,
+        'module_commands',
         QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL),
     )
     disturbance = node.create_publisher(
-        WrenchStamped, 'disturbance_wrench', QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT),
+        WrenchStamped,
+        'disturbance_wrench',
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT),
     )
     diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
-    waited = [{'odom': odom, 'module_commands': commands, 'disturbance_wrench': disturbance,
-               'diagnostics': diagnostics}[name] for name in args.wait_for]
+    waited = [
+        {'odom': odom, 'module_commands': commands, 'disturbance_wrench': disturbance, 'diagnostics': diagnostics}[name]
+        for name in args.wait_for
+    ]
     deadline = time.monotonic() + 20.0
     while any(p.get_subscription_count() < 1 for p in waited) and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -87,8 +97,10 @@ def main() -> int:
             f.x, f.y, f.z, t.x, t.y, t.z = values['disturbance_wrench']
             disturbance.publish(w)
             status = DiagnosticStatus(
-                level=DiagnosticStatus.WARN if i % 2 else DiagnosticStatus.OK, name='allocator',
-                message=f'round {i}', values=[KeyValue(key='round', value=str(i))],
+                level=DiagnosticStatus.WARN if i % 2 else DiagnosticStatus.OK,
+                name='allocator',
+                message=f'round {i}',
+                values=[KeyValue(key='round', value=str(i))],
             )
             diagnostics.publish(DiagnosticArray(status=[status]))
             i += 1

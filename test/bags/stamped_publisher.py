@@ -6,6 +6,7 @@ carries ``frame_id = str(k)`` and the system-clock stamp of the tick, on an abso
 schedule. It starts when every topic has a subscriber, runs until SIGTERM, writes one
 line ``k stamp_ns`` per tick to ``--log`` and prints ``publisher: published N``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,8 +50,11 @@ def main() -> int:
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile
 
-    classes = {'nav_msgs/msg/Odometry': Odometry, 'geometry_msgs/msg/WrenchStamped': WrenchStamped,
-               'geometry_msgs/msg/PoseStamped': PoseStamped}
+    classes = {
+        'nav_msgs/msg/Odometry': Odometry,
+        'geometry_msgs/msg/WrenchStamped': WrenchStamped,
+        'geometry_msgs/msg/PoseStamped': PoseStamped,
+    }
     stop: list[bool] = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     rclpy.init()
@@ -67,7 +71,7 @@ def main() -> int:
     try:
         while not stop:
             stamp = time.time_ns()
-            for publisher, msg in zip(publishers, messages):
+            for publisher, msg in zip(publishers, messages, strict=False):
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
                 msg.header.frame_id = str(len(stamps))
                 publisher.publish(msg)

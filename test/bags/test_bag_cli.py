@@ -1,4 +1,5 @@
 """``modular-vtol bag info|plot``, and the user errors of ``record``/``play``, without DDS."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,8 @@ from bags_support import msgtype_of, sample_messages
 from rclpy.serialization import serialize_message
 
 from modular_vtol_sim.bags.writer import BagWriter
-from modular_vtol_sim.cli.main import main
 from modular_vtol_sim.cli.commands.bag import extract_series, rpy_from_quaternion
+from modular_vtol_sim.cli.main import main
 
 ROUNDS = 20
 PERIOD_NS = 50_000_000
@@ -66,8 +67,12 @@ def test_series_hold_the_recorded_values(sample_bag: Path) -> None:
 def test_rpy_inverts_a_zyx_rotation() -> None:
     roll, pitch, yaw = 0.3, -0.2, 2.5
     cr, sr, cp, sp, cy, sy = (f(v / 2) for v in (roll, pitch, yaw) for f in (math.cos, math.sin))
-    q = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-         cr * cp * cy + sr * sp * sy)
+    q = (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
     np.testing.assert_allclose(rpy_from_quaternion(*q), (roll, pitch, yaw), atol=1e-12)
 
 

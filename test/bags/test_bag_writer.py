@@ -1,5 +1,6 @@
 """BagWriter / bag_reader without DDS: values read back by rosbags, by mcap +
 mcap-ros2-support and by rclpy equal the values written; metadata v9; splits; errors."""
+
 from __future__ import annotations
 
 import itertools
@@ -16,10 +17,21 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from modular_vtol_sim.bags.reader import (
-    NS_PER_S, BagReadError, format_info, iter_decoded, iter_messages, playback_offset_s, read_summary,
+    NS_PER_S,
+    BagReadError,
+    format_info,
+    iter_decoded,
+    iter_messages,
+    playback_offset_s,
+    read_summary,
 )
 from modular_vtol_sim.bags.writer import (
-    INFINITE_DURATION_NS, BagWriteError, BagWriter, SplitPolicy, StorageFormat, qos_time,
+    INFINITE_DURATION_NS,
+    BagWriteError,
+    BagWriter,
+    SplitPolicy,
+    StorageFormat,
+    qos_time,
 )
 from modular_vtol_sim.ros.recorder_node import message_class
 
@@ -29,9 +41,15 @@ PERIOD_NS = 10_000_000
 START_NS = 1_700_000_000 * NS_PER_S
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RELIABLE_LATCHED = Qos(
-    QosHistory.UNKNOWN, 0, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
-    qos_time(INFINITE_DURATION_NS), qos_time(INFINITE_DURATION_NS), QosLiveliness.AUTOMATIC,
-    qos_time(INFINITE_DURATION_NS), False,
+    QosHistory.UNKNOWN,
+    0,
+    QosReliability.RELIABLE,
+    QosDurability.TRANSIENT_LOCAL,
+    qos_time(INFINITE_DURATION_NS),
+    qos_time(INFINITE_DURATION_NS),
+    QosLiveliness.AUTOMATIC,
+    qos_time(INFINITE_DURATION_NS),
+    False,
 )
 
 
@@ -107,7 +125,9 @@ def test_metadata_is_version_9_with_offered_qos_and_counts(tmp_path: Path, stora
 
 
 @pytest.mark.parametrize(
-    'split', [SplitPolicy(max_bytes=8_000), SplitPolicy(max_duration_ns=7 * PERIOD_NS)], ids=['size', 'duration'],
+    'split',
+    [SplitPolicy(max_bytes=8_000), SplitPolicy(max_duration_ns=7 * PERIOD_NS)],
+    ids=['size', 'duration'],
 )
 def test_split_bag_lists_every_file_and_reads_back_whole(tmp_path: Path, split: SplitPolicy) -> None:
     bag = tmp_path / 'bag'
@@ -119,8 +139,10 @@ def test_split_bag_lists_every_file_and_reads_back_whole(tmp_path: Path, split: 
     assert sorted(p.name for p in bag.iterdir()) == sorted([*files, 'metadata.yaml'])
     assert sum(f['message_count'] for f in info['files']) == info['message_count'] == len(expected)
     for earlier, later in itertools.pairwise(info['files']):
-        assert earlier['starting_time']['nanoseconds_since_epoch'] + earlier['duration']['nanoseconds'] <= (
-            later['starting_time']['nanoseconds_since_epoch'])
+        assert (
+            earlier['starting_time']['nanoseconds_since_epoch'] + earlier['duration']['nanoseconds']
+            <= (later['starting_time']['nanoseconds_since_epoch'])
+        )
     if split.max_duration_ns is not None:
         assert all(f['duration']['nanoseconds'] < split.max_duration_ns for f in info['files'])
     stamps = [m.timestamp_ns for m in iter_messages(bag)]

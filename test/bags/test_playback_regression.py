@@ -6,6 +6,7 @@ reference bag and node parameters of scripts/make-reference-bag (test/data/READM
   recorded by ``modular-vtol record``;
 - its ``module_commands`` stream, played into a live ``sim_node``, gives the recorded
   trajectory (``odom`` at the same sim times)."""
+
 from __future__ import annotations
 
 import os
@@ -61,8 +62,16 @@ def commands_of(bag: Path) -> np.ndarray:
     return np.array([np.asarray(m.data, dtype=float) for _, _, m in iter_decoded(bag, [COMMANDS], TYPESTORE)])
 
 
-def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag: Path, tmp_path: Path,
-                   context, overrides: dict | None = None) -> int:
+def replay_through(
+    node_exe: Path,
+    params: Path,
+    played: str,
+    recorded: str,
+    bag: Path,
+    tmp_path: Path,
+    context,
+    overrides: dict | None = None,
+) -> int:
     """Start the node (its parameter file with repository-relative files made absolute),
     record ``recorded``, play the reference bag's ``played`` into the node; returns the
     number of messages played."""
@@ -78,22 +87,47 @@ def replay_through(node_exe: Path, params: Path, played: str, recorded: str, bag
     name = next(iter(data)).rsplit('/', 1)[-1]
     env = os.environ.copy()
     node = subprocess.Popen(
-        [str(node_exe), '--ros-args', '-r', f'__node:={name}', '-r', f'__ns:={NAMESPACE}',
-         '--params-file', str(params_file)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+        [
+            str(node_exe),
+            '--ros-args',
+            '-r',
+            f'__node:={name}',
+            '-r',
+            f'__ns:={NAMESPACE}',
+            '--params-file',
+            str(params_file),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
     )
     recorder = subprocess.Popen(
         python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag), recorded),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     try:
         line = recorder.stdout.readline()
         assert f'recorder: subscribed {recorded}' in line, line + recorder.stderr.read()
         wait_until_matched(context, recorded)
         player = subprocess.run(
-            python_command('-m', 'modular_vtol_sim.cli.main', 'play', str(REFERENCE_BAG), '--topics', played,
-                           '--wait-for-subscribers'),
-            capture_output=True, text=True, env=env, timeout=PROCESS_TIMEOUT_S, check=False,
+            python_command(
+                '-m',
+                'modular_vtol_sim.cli.main',
+                'play',
+                str(REFERENCE_BAG),
+                '--topics',
+                played,
+                '--wait-for-subscribers',
+            ),
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=PROCESS_TIMEOUT_S,
+            check=False,
         )
         assert player.returncode == 0, player.stderr
         time.sleep(DRAIN_S)
@@ -150,8 +184,9 @@ def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Pa
 def trajectory_of(bag: Path) -> dict[int, np.ndarray]:
     """odom position (ENU, m) by header stamp (ns of sim time)."""
     return {
-        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec:
-            np.array([m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z])
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: np.array(
+            [m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z]
+        )
         for _, _, m in iter_decoded(bag, [ODOM], TYPESTORE)
     }
 

@@ -1,5 +1,6 @@
 """The player over DDS (run through scripts/netns-run): recorded timing kept within
 5 % at rate 1 and 2; --fast, --topics, --start-offset, --loop and --clock."""
+
 from __future__ import annotations
 
 import os
@@ -60,11 +61,16 @@ class Listener:
         self.odom: list[tuple[float, int]] = []
         self.clock: list[int] = []
         self.node.create_subscription(
-            Odometry, '/v/odom', lambda m: self.odom.append((time.monotonic(), m.header.stamp.sec)),
+            Odometry,
+            '/v/odom',
+            lambda m: self.odom.append((time.monotonic(), m.header.stamp.sec)),
             QoSProfile(depth=1000),
         )
         self.node.create_subscription(
-            Clock, '/clock', lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 100,
+            Clock,
+            '/clock',
+            lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec),
+            100,
         )
 
     def spin_while(self, process: subprocess.Popen[str], until=None) -> None:  # noqa: ANN001
@@ -84,7 +90,10 @@ class Listener:
 def play(bag: Path, *options: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         python_command('-m', 'modular_vtol_sim.cli.main', 'play', str(bag), '--wait-for-subscribers', *options),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
 
 
@@ -139,7 +148,7 @@ def test_loop_with_clock_replaces_the_recorded_clock(ros_context, timed_bag) -> 
         listener.close()
     assert player.returncode == 0, err
     indices = [i for _, i in listener.odom]
-    assert indices[:N_MESSAGES + 10] == list(range(N_MESSAGES)) + list(range(10))
+    assert indices[: N_MESSAGES + 10] == list(range(N_MESSAGES)) + list(range(10))
     # /clock is the player's bag time (between the first and last stamp), not the
     # recorded /clock messages (whose nanosec is 999999999).
     clock = np.array(listener.clock)

@@ -2,6 +2,7 @@
 with the published values by rosbags and by mcap + mcap-ros2-support; offered QoS
 and discovered types in the metadata; SIGTERM mid-recording leaves a readable bag
 holding exactly the messages received."""
+
 from __future__ import annotations
 
 import os
@@ -46,9 +47,20 @@ def _private_network(ros_context):  # noqa: ANN001 - only checks the namespace a
 
 def start_publisher(count: int, rate_hz: float, *wait_for: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        python_command(str(PUBLISHER_SCRIPT), '--namespace', NAMESPACE, '--count', str(count),
-                       '--rate-hz', str(rate_hz), *(['--wait-for', *wait_for] if wait_for else [])),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        python_command(
+            str(PUBLISHER_SCRIPT),
+            '--namespace',
+            NAMESPACE,
+            '--count',
+            str(count),
+            '--rate-hz',
+            str(rate_hz),
+            *(['--wait-for', *wait_for] if wait_for else []),
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
 
 
@@ -106,9 +118,22 @@ def test_recorded_values_types_and_qos(tmp_path: Path, storage: str, compress: b
     rounds = 60
     bag = tmp_path / 'bag'
     recorder = subprocess.Popen(
-        python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag), '--namespace', NAMESPACE,
-                       '-s', storage, *(['--compress'] if compress else [])),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        python_command(
+            '-m',
+            'modular_vtol_sim.cli.main',
+            'record',
+            '-o',
+            str(bag),
+            '--namespace',
+            NAMESPACE,
+            '-s',
+            storage,
+            *(['--compress'] if compress else []),
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
     publisher = start_publisher(rounds, rate_hz=200.0)
     try:
@@ -136,8 +161,10 @@ def test_recorded_values_types_and_qos(tmp_path: Path, storage: str, compress: b
 
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == storage
-    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles'] for t in
-               info['topics_with_message_count']}
+    offered = {
+        t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+        for t in info['topics_with_message_count']
+    }
     assert [q['durability'] for q in offered['/v/module_commands']] == ['transient_local']
     assert [q['reliability'] for q in offered['/v/disturbance_wrench']] == ['best_effort']
     assert [q['reliability'] for q in offered['/v/odom']] == ['reliable']
@@ -149,13 +176,35 @@ def test_sigterm_mid_recording_leaves_a_readable_bag_of_every_received_message(t
     # namespace by remapping, settings in a parameter file (a key without namespace
     # would match /recorder_node only).
     params = tmp_path / 'recorder.yaml'
-    params.write_text(yaml.safe_dump({'/**/recorder_node': {'ros__parameters': {
-        'output': str(bag), 'topics': ['odom', 'module_commands'], 'split_duration_s': 0.5, 'use_sim_time': True,
-    }}}))
+    params.write_text(
+        yaml.safe_dump(
+            {
+                '/**/recorder_node': {
+                    'ros__parameters': {
+                        'output': str(bag),
+                        'topics': ['odom', 'module_commands'],
+                        'split_duration_s': 0.5,
+                        'use_sim_time': True,
+                    }
+                }
+            }
+        )
+    )
     recorder = subprocess.Popen(
-        [str(RECORDER_EXE), '--ros-args', '-r', '__node:=recorder_node', '-r', f'__ns:={NAMESPACE}',
-         '--params-file', str(params)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        [
+            str(RECORDER_EXE),
+            '--ros-args',
+            '-r',
+            '__node:=recorder_node',
+            '-r',
+            f'__ns:={NAMESPACE}',
+            '--params-file',
+            str(params),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
     publisher = start_publisher(0, 500.0, 'odom', 'module_commands')
     try:

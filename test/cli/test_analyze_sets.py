@@ -1,4 +1,5 @@
 """``modular-vtol analyze`` attainable-set output, ``--plots``, disturbances and ``compare``."""
+
 from __future__ import annotations
 
 import itertools
@@ -29,7 +30,7 @@ def test_json_has_the_attainable_set_keys_with_brute_force_values(name: str, veh
         assert key in report  # the structural keys stay
     vehicle = load_vehicle(path)
     lower, upper = vehicle.wrench_box()
-    box = np.array(list(itertools.product(*zip(lower, upper))))
+    box = np.array(list(itertools.product(*zip(lower, upper, strict=False))))
     for key, matrix in (('force_set', vehicle.force_matrix), ('torque_set', vehicle.torque_matrix)):
         hull = ConvexHull(box @ matrix.T)
         entry = report[key]
@@ -55,8 +56,17 @@ def test_disturbance_that_eq22_accepts_but_cannot_be_resisted(vehicles_dir, caps
 
 def test_exit_status_is_1_only_when_a_disturbance_was_asked_about(vehicles_dir, capsys) -> None:
     """An off-axis payload on the planar pair makes a roll torque it cannot balance."""
-    args = ['analyze', str(vehicles_dir / 'planar2.yaml'), '--json', '--payload-mass', '1.0',
-            '--payload-position', '0.2', '0.1', '0.3']
+    args = [
+        'analyze',
+        str(vehicles_dir / 'planar2.yaml'),
+        '--json',
+        '--payload-mass',
+        '1.0',
+        '--payload-position',
+        '0.2',
+        '0.1',
+        '0.3',
+    ]
     status, report = run_json(capsys, *args)
     assert status == 0 and report['hover']['feasible'] is False
     assert report['max_disturbance_force']['+x'] is None
@@ -78,7 +88,7 @@ def test_plots_are_written_for_every_preset(vehicles_dir, tmp_path, capsys) -> N
     paths = [str(vehicles_dir / f'{name}.yaml') for name in PRESETS]
     status, reports = run_json(capsys, 'analyze', *paths, '--json', '--plots', str(tmp_path / 'figs'))
     assert status == 0
-    for name, report in zip(PRESETS, reports):
+    for name, report in zip(PRESETS, reports, strict=False):
         png = tmp_path / 'figs' / f'{name}_attainable.png'
         assert report['plot'] == str(png)
         data = png.read_bytes()
@@ -101,10 +111,13 @@ def test_compare_prints_a_table_and_writes_one_figure(vehicles_dir, tmp_path, ca
     assert data.startswith(PNG_SIGNATURE) and 50_000 < len(data) < 300_000
 
 
-@pytest.mark.parametrize('argv, message', [
-    (['--payload-search-limit', '-1'], '--payload-search-limit must be > 0'),
-    (['--disturbance-force', 'nan', '0', '0'], 'must be finite'),
-])
+@pytest.mark.parametrize(
+    'argv, message',
+    [
+        (['--payload-search-limit', '-1'], '--payload-search-limit must be > 0'),
+        (['--disturbance-force', 'nan', '0', '0'], 'must be finite'),
+    ],
+)
 def test_bad_arguments_give_one_line_and_status_2(argv, message, vehicles_dir, capsys) -> None:
     status = main(['analyze', str(vehicles_dir / 'planar3.yaml'), *argv])
     err = capsys.readouterr().err

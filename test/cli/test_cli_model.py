@@ -1,4 +1,5 @@
 """modular-vtol analyze / generate, and user errors (exit 2, one line, no traceback)."""
+
 from __future__ import annotations
 
 import json
@@ -36,8 +37,16 @@ def test_analyze_planar3_json(capsys):
 
 def test_analyze_with_off_axis_payload(capsys):
     status, out, _ = run_cli(
-        capsys, 'analyze', VEHICLES / 'planar2.yaml', '--json', '--payload-mass', '1.0',
-        '--payload-position', '0.2', '0.1', '0.3',
+        capsys,
+        'analyze',
+        VEHICLES / 'planar2.yaml',
+        '--json',
+        '--payload-mass',
+        '1.0',
+        '--payload-position',
+        '0.2',
+        '0.1',
+        '0.3',
     )
     report = json.loads(out)
     assert status == 0
@@ -56,7 +65,11 @@ def test_analyze_text_report_lists_every_preset(capsys):
 
 @pytest.mark.parametrize(
     ('shape', 'option', 'value', 'n', 'ranks'),
-    [('ring', '--radius', 0.7, 6, (6, 4)), ('stack', '--spacing', 1.4, 2, (6, 4)), ('ring', '--radius', 0.7, 2, (5, 4))],
+    [
+        ('ring', '--radius', 0.7, 6, (6, 4)),
+        ('stack', '--spacing', 1.4, 2, (6, 4)),
+        ('ring', '--radius', 0.7, 2, (5, 4)),
+    ],
 )
 def test_generate_writes_loadable_vehicle(capsys, tmp_path, shape, option, value, n, ranks):
     out_file = tmp_path / f'{shape}{n}.yaml'
@@ -123,7 +136,7 @@ def test_installed_command_reports_user_error_without_traceback(tmp_path):
     assert result.returncode == 2
     assert 'Traceback' not in result.stderr
     assert result.stderr.strip().splitlines() == [
-        f'modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: did not find expected \',\' or \']\''
+        f"modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: did not find expected ',' or ']'"
     ]
 
 
@@ -139,13 +152,18 @@ def test_beyond_the_exact_set_limit_analyze_reports_lp_answers_and_refuses_geome
     assert report['n_modules'] == n and report['torque_set']['n_facets'] is None
     status, out, _ = run_cli(capsys, 'analyze', ring)
     assert status == 0 and f'not computed beyond {MAX_EXACT_SET_MODULES} modules' in out
-    refused = {'--plots': ['analyze', ring, '--plots', tmp_path / 'plots'], '--failures': ['analyze', ring, '--failures'],
-               'compare': ['compare', ring, '--figure', tmp_path / 'c.png']}
+    refused = {
+        '--plots': ['analyze', ring, '--plots', tmp_path / 'plots'],
+        '--failures': ['analyze', ring, '--failures'],
+        'compare': ['compare', ring, '--figure', tmp_path / 'c.png'],
+    }
     for what, argv in refused.items():
         status, out, err = run_cli(capsys, *argv)
         assert status == 2 and out == ''
-        assert err.splitlines() == [f'modular-vtol {argv[0]}: error: {ring}: {what} needs the exact attainable sets, '
-                                    f'computed for at most {MAX_EXACT_SET_MODULES} modules; this vehicle has {n}']
+        assert err.splitlines() == [
+            f'modular-vtol {argv[0]}: error: {ring}: {what} needs the exact attainable sets, '
+            f'computed for at most {MAX_EXACT_SET_MODULES} modules; this vehicle has {n}'
+        ]
     assert not (tmp_path / 'plots').exists() and not (tmp_path / 'c.png').exists()
 
 
@@ -156,5 +174,7 @@ def test_duplicate_key_exits_2_naming_key_and_lines(capsys, tmp_path):
     status, out, err = run_cli(capsys, 'analyze', path, '--json')
     line = next(k for k, row in enumerate(text.splitlines(), 1) if row.startswith('  k_lift: 2.04'))
     assert status == 2 and out == ''
-    assert err.splitlines() == [f"modular-vtol analyze: error: {path}: <yaml>: invalid YAML at line {line}, "
-                                f"column 3: duplicate key 'k_lift' (first at line {line - 1})"]
+    assert err.splitlines() == [
+        f'modular-vtol analyze: error: {path}: <yaml>: invalid YAML at line {line}, '
+        f"column 3: duplicate key 'k_lift' (first at line {line - 1})"
+    ]

@@ -1,5 +1,6 @@
 """``modular-vtol analyze --failures`` (the failure table, the N-1 margin in JSON, the allocator's view)
 and ``modular-vtol design`` (the vehicle file it writes, its report)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,8 +26,17 @@ def hexagon_file(tmp_path):
 
 
 def test_json_reports_the_n_minus_1_margin_and_every_case(vehicles_dir, capsys) -> None:
-    status = main(['analyze', str(vehicles_dir / 'planar3.yaml'), '--failures', '--failure-value', 'stuck_at_hover',
-                   '--failure-pairs', '--json'])
+    status = main(
+        [
+            'analyze',
+            str(vehicles_dir / 'planar3.yaml'),
+            '--failures',
+            '--failure-value',
+            'stuck_at_hover',
+            '--failure-pairs',
+            '--json',
+        ]
+    )
     report = json.loads(capsys.readouterr().out)
     assert status == 0
     failures = report['failures']
@@ -78,8 +88,21 @@ def test_bad_failure_value_is_a_user_error(vehicles_dir, capsys) -> None:
 
 def test_design_writes_a_loadable_vehicle_and_compares_it(tmp_path, capsys) -> None:
     out = tmp_path / 'best.yaml'
-    argv = ['design', '--modules', '3', '--keep-planar', '--population', '8', '--generations', '3', '--seed', '2',
-            '-o', str(out), '--json']
+    argv = [
+        'design',
+        '--modules',
+        '3',
+        '--keep-planar',
+        '--population',
+        '8',
+        '--generations',
+        '3',
+        '--seed',
+        '2',
+        '-o',
+        str(out),
+        '--json',
+    ]
     assert main(argv) == 0
     report = json.loads(capsys.readouterr().out)
     vehicle = load_vehicle(out)
@@ -101,6 +124,23 @@ def test_design_user_errors(tmp_path, capsys) -> None:
     assert '--modules must be >= 1' in capsys.readouterr().err
     assert main(['design', '--modules', '3', '--payload-position', '0', '0', '0.1', '-o', out]) == 2
     assert 'needs --payload-mass' in capsys.readouterr().err
-    assert main(['design', '--modules', '12', '--radius', '0.3', '--keep-planar', '--population', '5',
-                 '--generations', '1', '-o', out]) == 2
+    assert (
+        main(
+            [
+                'design',
+                '--modules',
+                '12',
+                '--radius',
+                '0.3',
+                '--keep-planar',
+                '--population',
+                '5',
+                '--generations',
+                '1',
+                '-o',
+                out,
+            ]
+        )
+        == 2
+    )
     assert 'minimum spacing' in capsys.readouterr().err

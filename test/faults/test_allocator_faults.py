@@ -1,5 +1,6 @@
 """Hostile input to the allocator: the core at every finite magnitude, the CLI, and the
 node's plausibility bound, rejection counting in bursts and output failsafe over DDS."""
+
 from __future__ import annotations
 
 import itertools
@@ -18,7 +19,12 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parents[1] / 'allocator'))
 from allocator_reference import least_squares_solution  # noqa: E402
 
-from modular_vtol_allocator.allocation.allocator import FALLBACK_METHOD, AllocationMode, AllocationStatus, Allocator  # noqa: E402
+from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
+    FALLBACK_METHOD,
+    AllocationMode,
+    AllocationStatus,
+    Allocator,
+)
 from modular_vtol_allocator.allocation.priorities import ALLOCATED_COMPONENTS  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
 from modular_vtol_model.errors import ModelError  # noqa: E402
@@ -113,14 +119,18 @@ def test_huge_targets_answer_like_the_unscaled_reference(name: str) -> None:
         for inside in (30.0 * reach, 900.0 * reach):
             target = centre + inside * direction
             reference = b[torque_rows] @ least_squares_solution(b[torque_rows], target[torque_rows], lower, upper)
-            np.testing.assert_allclose(Allocator(vehicle).allocate(target).achieved_wrench[torque_rows], reference, atol=2e-3)
+            np.testing.assert_allclose(
+                Allocator(vehicle).allocate(target).achieved_wrench[torque_rows], reference, atol=2e-3
+            )
         beyond = centre + 3000.0 * reach * direction
         reference = b[torque_rows] @ least_squares_solution(b[torque_rows], beyond[torque_rows], lower, upper)
         for magnitude in (3000.0 * reach, 1e30, 1e200, LARGEST):
             allocator = Allocator(vehicle)
             result = allocator.allocate(centre + magnitude * direction if magnitude < 1e300 else magnitude * direction)
             assert result.status is AllocationStatus.SATURATED
-            np.testing.assert_allclose(result.achieved_wrench[torque_rows], reference, atol=2e-3, err_msg=str(magnitude))
+            np.testing.assert_allclose(
+                result.achieved_wrench[torque_rows], reference, atol=2e-3, err_msg=str(magnitude)
+            )
 
 
 def test_a_huge_force_keeps_an_attainable_torque_exact() -> None:
@@ -173,7 +183,9 @@ def test_cli_rejects_non_finite_with_one_line(value: str) -> None:
 
 def test_cli_batch_with_huge_and_non_finite_rows(tmp_path: Path) -> None:
     huge = tmp_path / 'huge.csv'
-    huge.write_text(f'fx,fy,fz,tx,ty,tz\n{LARGEST},0,-44,0,0,0\n{-LARGEST},{-LARGEST},0,0,0,-1e308\n1e308,1e308,1e308,1e308,1e308,1e308\n')
+    huge.write_text(
+        f'fx,fy,fz,tx,ty,tz\n{LARGEST},0,-44,0,0,0\n{-LARGEST},{-LARGEST},0,0,0,-1e308\n1e308,1e308,1e308,1e308,1e308,1e308\n'
+    )
     done = _cli('--batch', str(huge), '--out', str(tmp_path / 'out.csv'))
     assert done.returncode == 0, done.stderr
     rows = (tmp_path / 'out.csv').read_text().splitlines()[1:]
@@ -285,7 +297,9 @@ def allocator_node(ros_context) -> Iterator[tuple]:
 
 
 def _connect(node, probe) -> None:
-    assert probe.wait_for(lambda: probe.setpoints.get_subscription_count() >= 1 and node.count_publishers('wrench_setpoint') >= 1)
+    assert probe.wait_for(
+        lambda: probe.setpoints.get_subscription_count() >= 1 and node.count_publishers('wrench_setpoint') >= 1
+    )
 
 
 def _send_until_answered(probe, wrench_frd: np.ndarray, expected: np.ndarray) -> float:
@@ -317,7 +331,13 @@ def test_huge_setpoint_rejected_as_implausible_and_the_next_allocated(allocator_
     _connect(node, probe)
     probe.send(_flu(np.array([LARGEST, 0.0, -44.13, 0.0, 0.0, 0.0])))
     assert probe.wait_for(lambda: node._implausible == 1)
-    assert probe.wait_for(lambda: any(probe.values(s).get('implausible_setpoints') == '1' and 'implausible force' in probe.values(s)['last_rejection'] for s in probe.diagnostics))
+    assert probe.wait_for(
+        lambda: any(
+            probe.values(s).get('implausible_setpoints') == '1'
+            and 'implausible force' in probe.values(s)['last_rejection']
+            for s in probe.diagnostics
+        )
+    )
     with probe.lock:
         assert probe.commands == []
     target = vehicle.hover_wrench() + np.array([0.3, -0.2, -0.5, 0.02, 0.01, 0.0])
@@ -329,7 +349,7 @@ def test_plausibility_bound_covers_the_attainable_set() -> None:
     zonotope's vertices among them) and not absurdly above them."""
     vehicle = load_vehicle(PLANAR3)
     lower, upper = vehicle.wrench_box()
-    corners = np.array(list(itertools.product(*zip(lower, upper))))
+    corners = np.array(list(itertools.product(*zip(lower, upper, strict=False))))
     wrenches = corners @ vehicle.fa_matrix.T
     true_force = np.linalg.norm(wrenches[:, :3], axis=1).max()
     true_torque = np.linalg.norm(wrenches[:, 3:], axis=1).max()
@@ -349,9 +369,20 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
 
     executable = REPO / '.venv' / 'lib' / 'modular_vtol_allocator' / 'allocator_node'
     process = subprocess.Popen(
-        [str(executable), '--ros-args', '--params-file', str(REPO / 'config' / 'params' / 'allocator.yaml'),
-         '-p', f'vehicle_file:={PLANAR3}', '-p', 'diagnostics_period:=0.1'],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ.copy(),
+        [
+            str(executable),
+            '--ros-args',
+            '--params-file',
+            str(REPO / 'config' / 'params' / 'allocator.yaml'),
+            '-p',
+            f'vehicle_file:={PLANAR3}',
+            '-p',
+            'diagnostics_period:=0.1',
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=os.environ.copy(),
     )
     probe = Probe(ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -367,7 +398,9 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
         return int(values['rejected_setpoints']) + int(values['setpoints_lost'])
 
     try:
-        assert probe.wait_for(lambda: probe.setpoints.get_subscription_count() >= 1 and counted() == 0, timeout=3 * WAIT)
+        assert probe.wait_for(
+            lambda: probe.setpoints.get_subscription_count() >= 1 and counted() == 0, timeout=3 * WAIT
+        )
         bad = probe.message([math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
         start = time.perf_counter()
         for k in range(burst):
@@ -401,13 +434,18 @@ def test_failsafe_holds_hover_then_stops(allocator_node) -> None:
     last_setpoint = _send_until_answered(probe, target, Allocator(vehicle).allocate(target).commands)
 
     def stopped() -> bool:
-        return any(s.level == s.ERROR and 'output stopped, downstream failsafe expected' in s.message for s in probe.diagnostics)
+        return any(
+            s.level == s.ERROR and 'output stopped, downstream failsafe expected' in s.message
+            for s in probe.diagnostics
+        )
 
     assert probe.wait_for(stopped, timeout=timeout + hold + WAIT)
     with probe.lock:
         count = len(probe.commands)
     # no command after the stop, over three diagnostics periods (30 watchdog periods)
-    assert not probe.wait_for(lambda: len(probe.commands) > count, timeout=3 * node.get_parameter('diagnostics_period').value)
+    assert not probe.wait_for(
+        lambda: len(probe.commands) > count, timeout=3 * node.get_parameter('diagnostics_period').value
+    )
     hover = Allocator(vehicle).allocate(vehicle.hover_wrench()).commands
     with probe.lock:
         after = [(t, c) for t, c in probe.commands if t > last_setpoint + timeout / 2]
@@ -424,7 +462,12 @@ def test_failsafe_parameters_are_validated(allocator_node) -> None:
     from rclpy.parameter import Parameter
 
     node, _ = allocator_node
-    for name, value in (('failsafe_hold', -0.1), ('failsafe_hold', math.nan), ('max_setpoint_scale', 0.0), ('max_setpoint_scale', math.inf)):
+    for name, value in (
+        ('failsafe_hold', -0.1),
+        ('failsafe_hold', math.nan),
+        ('max_setpoint_scale', 0.0),
+        ('max_setpoint_scale', math.inf),
+    ):
         result = node.set_parameters([Parameter(name, Parameter.Type.DOUBLE, value)])[0]
         assert not result.successful and name in result.reason
     assert node.set_parameters([Parameter('failsafe_hold', Parameter.Type.DOUBLE, 0.0)])[0].successful

@@ -10,6 +10,7 @@ SIGKILL leaves a bag rosbags opens as it is and, after reindex, rosbags and mcap
 with only the last messages lost, spanning at most 0.5 s (mcap and sqlite3); on a
 full 2 MiB tmpfs the recorder prints one error line, exits 2 and leaves a readable bag.
 """
+
 from __future__ import annotations
 
 import os
@@ -54,8 +55,12 @@ PROCESS_TIMEOUT_S = 60.0
 TMPFS_SIZE = '2m'
 
 
-def string_bag_in_progress(path: Path, flushes: int, per_flush: int, storage: StorageFormat = StorageFormat.MCAP,
-                           ) -> tuple[BagWriter, list[int]]:
+def string_bag_in_progress(
+    path: Path,
+    flushes: int,
+    per_flush: int,
+    storage: StorageFormat = StorageFormat.MCAP,
+) -> tuple[BagWriter, list[int]]:
     """A bag of ``flushes`` x ``per_flush`` strings ``m<i>`` (stamp ``1000 + i``),
     flushed after each group and left open; returns it and, for mcap, the file size
     after each flush (never flushed by the clock: its interval is an hour)."""
@@ -79,8 +84,12 @@ def mcap_strings(bag: Path) -> list[str]:
     out = []
     for file in sorted(bag.glob('*.mcap')):
         with file.open('rb') as stream:
-            out += [m.data for _, _, _, m in make_reader(stream, decoder_factories=[DecoderFactory()])
-                    .iter_decoded_messages(log_time_order=True)]
+            out += [
+                m.data
+                for _, _, _, m in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                    log_time_order=True
+                )
+            ]
     return out
 
 
@@ -92,17 +101,26 @@ INDEX_BYTES = 1 + 8 + 2 + 4 + 16 * PER_FLUSH
 END_BYTES = 13 + 29 + 8
 
 
-@pytest.mark.parametrize(('cut_back', 'last_flush_kept'), [
-    (1, True), (END_BYTES, True), (END_BYTES + 1, True), (END_BYTES + INDEX_BYTES, True),
-    (END_BYTES + INDEX_BYTES + 1, False), ('half', False),
-])
+@pytest.mark.parametrize(
+    ('cut_back', 'last_flush_kept'),
+    [
+        (1, True),
+        (END_BYTES, True),
+        (END_BYTES + 1, True),
+        (END_BYTES + INDEX_BYTES, True),
+        (END_BYTES + INDEX_BYTES + 1, False),
+        ('half', False),
+    ],
+)
 def test_a_bag_cut_inside_its_last_write_keeps_every_whole_chunk(
-    tmp_path: Path, cut_back: int | str, last_flush_kept: bool,
+    tmp_path: Path,
+    cut_back: int | str,
+    last_flush_kept: bool,
 ) -> None:
     flushes = 5
     live, sizes = string_bag_in_progress(tmp_path / 'live', flushes, PER_FLUSH)
     killed = tmp_path / 'killed'
-    shutil.copytree(tmp_path / 'live', killed)   # the files as SIGKILL would leave them
+    shutil.copytree(tmp_path / 'live', killed)  # the files as SIGKILL would leave them
     live.close()
     expected_all = [f'm{i}' for i in range(flushes * PER_FLUSH)]
     # As it is: rosbags and the mcap reader open it, with every flushed message.
@@ -116,7 +134,7 @@ def test_a_bag_cut_inside_its_last_write_keeps_every_whole_chunk(
         with Reader(killed) as reader:
             list(reader.messages())
     report = reindex(killed)
-    expected = expected_all if last_flush_kept else expected_all[:(flushes - 1) * PER_FLUSH]
+    expected = expected_all if last_flush_kept else expected_all[: (flushes - 1) * PER_FLUSH]
     assert report.repaired == ('live_0.mcap',) and report.message_count == len(expected)
     assert decoded_strings(killed) == expected
     assert mcap_strings(killed) == expected
@@ -127,8 +145,9 @@ def test_a_bag_cut_inside_its_last_write_keeps_every_whole_chunk(
 
 
 @pytest.mark.parametrize('storage', list(StorageFormat))
-def test_reindex_of_a_sound_bag_changes_nothing(tmp_path: Path, storage: StorageFormat,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+def test_reindex_of_a_sound_bag_changes_nothing(
+    tmp_path: Path, storage: StorageFormat, capsys: pytest.CaptureFixture[str]
+) -> None:
     bag, _ = string_bag_in_progress(tmp_path / 'sound', 3, 25, storage)
     bag.close()
     files = {p.name: p.read_bytes() for p in (tmp_path / 'sound').iterdir()}
@@ -158,7 +177,10 @@ def private_network(ros_context):  # noqa: ANN001 - only checks the namespace
 def start_publisher(log: Path) -> subprocess.Popen[str]:
     return subprocess.Popen(
         python_command(str(PUBLISHER_SCRIPT), '--namespace', NAMESPACE, '--rate-hz', str(RATE_HZ), '--log', str(log)),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
 
 
@@ -193,8 +215,9 @@ def recorded_ticks(bag: Path) -> tuple[dict[str, list[tuple[int, int]]], int]:
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
         for connection, received_ns, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)
-            ticks[connection.topic].append((int(msg.header.frame_id), msg.header.stamp.sec * NS_PER_S
-                                            + msg.header.stamp.nanosec))
+            ticks[connection.topic].append(
+                (int(msg.header.frame_id), msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+            )
             last_received = max(last_received, received_ns)
     return ticks, last_received
 
@@ -216,9 +239,11 @@ def check_loss_only_at_the_end(bag: Path, published: dict[int, int], kill_ns: in
     lost_messages = len(TOPICS) * len(before_kill) - sum(len(t) for t in recorded.values())
     lost_received_s = (kill_ns - last_received) / NS_PER_S
     lost_stamps_s = (published[max(before_kill)] - last_stamp) / NS_PER_S
-    print(f'\n{label}: published {len(TOPICS) * len(before_kill)} messages before the kill, lost {lost_messages}: '
-          f'{lost_received_s:.3f} s of receive times, {lost_stamps_s:.3f} s of header stamps (recorder lag '
-          f'{(last_received - last_stamp) / NS_PER_S:.3f} s); flush interval {DEFAULT_FLUSH_INTERVAL_S} s')
+    print(
+        f'\n{label}: published {len(TOPICS) * len(before_kill)} messages before the kill, lost {lost_messages}: '
+        f'{lost_received_s:.3f} s of receive times, {lost_stamps_s:.3f} s of header stamps (recorder lag '
+        f'{(last_received - last_stamp) / NS_PER_S:.3f} s); flush interval {DEFAULT_FLUSH_INTERVAL_S} s'
+    )
     assert lost_messages >= 0
     assert 0 <= lost_received_s <= MAX_LOSS_S
 
@@ -230,7 +255,10 @@ def kill_recorder_mid_recording(tmp_path: Path, storage: str) -> tuple[Path, dic
     log = tmp_path / 'ticks.txt'
     recorder = subprocess.Popen(
         [str(RECORDER_EXE), '-o', str(bag), '--namespace', NAMESPACE, '-s', storage, *TOPICS],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
     )
     publisher = start_publisher(log)
     try:
@@ -276,8 +304,13 @@ def test_sigkill_at_5_topics_1khz_loses_at_most_half_a_second(tmp_path: Path, pr
     with Reader(bag) as reader:
         assert reader.message_count >= FLUSHED_BEFORE_KILL
     check_loss_only_at_the_end(bag, published, kill_ns, 'SIGKILL, mcap, no reindex')
-    result = subprocess.run(python_command('-m', 'modular_vtol_sim.cli.main', 'bag', 'reindex', str(bag)),
-                            capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S, check=False)
+    result = subprocess.run(
+        python_command('-m', 'modular_vtol_sim.cli.main', 'bag', 'reindex', str(bag)),
+        capture_output=True,
+        text=True,
+        timeout=PROCESS_TIMEOUT_S,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     with Reader(bag) as reader:
         count = reader.message_count
@@ -290,8 +323,10 @@ def mcap_topics_and_frames(bag: Path) -> list[tuple[str, str]]:
     out = []
     for file in bag.glob('*.mcap'):
         with file.open('rb') as stream:
-            out += [(c.topic, m.header.frame_id) for _, c, _, m in
-                    make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+            out += [
+                (c.topic, m.header.frame_id)
+                for _, c, _, m in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+            ]
     return out
 
 
@@ -316,11 +351,26 @@ def test_full_disk_one_error_line_exit_2_and_a_readable_bag(tmp_path: Path, priv
     # copied out before.
     script = 'mount -t tmpfs -o size="$1" tmpfs "$2" || exit 99; shift 2; "$@"; rc=$?; cp -a "$BAG" "$COPY"/; exit $rc'
     recorder = subprocess.Popen(
-        ['unshare', '-m', '--propagation', 'private', 'sh', '-c', script, 'sh', TMPFS_SIZE, str(mount_point),
-         *python_command('-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag),
-                                             '--namespace', NAMESPACE, *TOPICS)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, 'BAG': str(bag), 'COPY': str(copy)}, start_new_session=True,
+        [
+            'unshare',
+            '-m',
+            '--propagation',
+            'private',
+            'sh',
+            '-c',
+            script,
+            'sh',
+            TMPFS_SIZE,
+            str(mount_point),
+            *python_command(
+                '-m', 'modular_vtol_sim.cli.main', 'record', '-o', str(bag), '--namespace', NAMESPACE, *TOPICS
+            ),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, 'BAG': str(bag), 'COPY': str(copy)},
+        start_new_session=True,
     )
     publisher = start_publisher(tmp_path / 'ticks.txt')
     try:
@@ -336,7 +386,7 @@ def test_full_disk_one_error_line_exit_2_and_a_readable_bag(tmp_path: Path, priv
     assert len(error_lines) == 1, err
     assert str(bag) in error_lines[0] and 'no space left on device' in error_lines[0]
     saved = copy / 'bag'
-    with Reader(saved) as reader:   # no reindex
+    with Reader(saved) as reader:  # no reindex
         count = reader.message_count
         assert count > 0 and sum(1 for _ in reader.messages()) == count
     assert len(mcap_topics_and_frames(saved)) == count

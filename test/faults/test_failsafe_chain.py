@@ -14,6 +14,7 @@ So the release must reach the autopilot within the sum of the three, plus
 :data:`TOLERANCE_S` for detection periods (the allocator's 10 ms watchdog, the bridge's
 10 ms loop), DDS delivery and scheduling on a loaded 2-core machine.
 """
+
 from __future__ import annotations
 
 import signal
@@ -51,10 +52,14 @@ def chain_specs(autopilot_port: int) -> list[NodeSpec]:
     sim = load_node_parameters(PARAMS / 'sim.yaml') | {'vehicle_file': VEHICLE}
     controller = load_node_parameters(PARAMS / 'controller.yaml') | {'vehicle_file': VEHICLE, 'mode': 'fa'}
     allocator = load_node_parameters(PARAMS / 'allocator.yaml') | {
-        'vehicle_file': VEHICLE, 'mode': 'fa', 'failsafe_hold': FAILSAFE_HOLD,
+        'vehicle_file': VEHICLE,
+        'mode': 'fa',
+        'failsafe_hold': FAILSAFE_HOLD,
     }
     bridge = load_node_parameters(PARAMS / 'mavlink_bridge.yaml') | {
-        'output_map_file': OUTPUT_MAP, 'vehicle_file': VEHICLE, 'link_urls': [f'fc=udpout:127.0.0.1:{autopilot_port}'],
+        'output_map_file': OUTPUT_MAP,
+        'vehicle_file': VEHICLE,
+        'link_urls': [f'fc=udpout:127.0.0.1:{autopilot_port}'],
     }
     return [
         NodeSpec('modular_vtol_sim', 'sim_node', 'sim_node', sim),
@@ -77,7 +82,9 @@ def test_killed_controller_ends_in_the_bridge_failsafe(ros_context, tmp_path):
     executor.add_node(probe)
     setpoint_pub = probe.create_publisher(PoseStamped, 'pose_setpoint', 10)
     last_wrench = [-1.0]  # monotonic time of the controller's latest wrench_setpoint
-    probe.create_subscription(WrenchStamped, 'wrench_setpoint', lambda _: last_wrench.__setitem__(0, time.monotonic()), 10)
+    probe.create_subscription(
+        WrenchStamped, 'wrench_setpoint', lambda _: last_wrench.__setitem__(0, time.monotonic()), 10
+    )
     hover_1m = rm.pose_to_msg(np.array([0.0, 0.0, -1.0]), np.eye(3), rm.seconds_to_stamp(0.0))
 
     def tick() -> None:
@@ -102,9 +109,13 @@ def test_killed_controller_ends_in_the_bridge_failsafe(ros_context, tmp_path):
                 now = time.monotonic()
                 with autopilot.lock:
                     latest = autopilot.override_log[-1] if autopilot.override_log else None
-                return (len(autopilot.rc_outputs()) == CHANNELS and now - last_wrench[0] < command_timeout
-                        and latest is not None and now - latest[0] < command_timeout
-                        and not is_release(latest[1], CHANNELS))
+                return (
+                    len(autopilot.rc_outputs()) == CHANNELS
+                    and now - last_wrench[0] < command_timeout
+                    and latest is not None
+                    and now - latest[0] < command_timeout
+                    and not is_release(latest[1], CHANNELS)
+                )
 
             flying = wait_for(controlled_flight, START_TIMEOUT, tick)
             controller = next(n for n in graph.nodes if n.spec.name == 'controller_node')
@@ -119,7 +130,7 @@ def test_killed_controller_ends_in_the_bridge_failsafe(ros_context, tmp_path):
                 with autopilot.lock:
                     overrides = [(t, v) for t, v in autopilot.override_log if t > killed]
                 active = [k for k, (_, values) in enumerate(overrides) if not is_release(values, CHANNELS)]
-                tail = overrides[active[-1] + 1:] if active else overrides
+                tail = overrides[active[-1] + 1 :] if active else overrides
                 return tail[0][0] if len(tail) >= 3 else None
 
             wait_for(lambda: final_failsafe() is not None, bound + 3 * repeat_period + 5.0, tick)

@@ -8,6 +8,7 @@ and change no rate, REQUEST_MESSAGE floods are answered within the budget, strea
 on stale odom, ARMED follows accepted arm commands only, a second ground station is
 ignored. Everything on 127.0.0.1; the ROS tests run through scripts/netns-run.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,14 +28,31 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'mavlink'))  # the 
 
 from autopilot_emulator import AutopilotEmulator, TelemetryState  # noqa: E402
 from harness import (  # noqa: E402
-    COMMAND_ROW, FAST_LINK, REPO, STATE, Client, GraphProbe, drive, expected_pwm, first_release_after, is_release,
-    make_bridge, single_link_data, single_link_map, started_emulators, wait_for,
+    COMMAND_ROW,
+    FAST_LINK,
+    REPO,
+    STATE,
+    Client,
+    GraphProbe,
+    drive,
+    expected_pwm,
+    first_release_after,
+    is_release,
+    make_bridge,
+    single_link_data,
+    single_link_map,
+    started_emulators,
+    wait_for,
 )
 
 from modular_vtol_allocator.mavlink.bridge import ERROR, WARN, MavlinkBridge  # noqa: E402
 from modular_vtol_model.model import frames  # noqa: E402
+from modular_vtol_sim.plant.mavlink_vehicle import (  # noqa: E402
+    MIN_MESSAGE_INTERVAL_US,
+    STATE_MESSAGES,
+    VehicleEndpoint,
+)
 from modular_vtol_sim.ros.graph import find_executable  # noqa: E402
-from modular_vtol_sim.plant.mavlink_vehicle import MIN_MESSAGE_INTERVAL_US, STATE_MESSAGES, VehicleEndpoint  # noqa: E402
 
 #: Slack on top of a configured timeout (s): scheduling on 2 shared, loaded cores.
 SLACK = 1.0
@@ -58,8 +76,11 @@ def emulators():
 def stream_unasked(emulator: AutopilotEmulator, rate: float = 100.0) -> None:
     """Make ``emulator`` stream its state unasked, as a spoofer would (no SET_MESSAGE_INTERVAL)."""
     with emulator.lock:
-        for message_id in (mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                           mavlink2.MAVLINK_MSG_ID_ODOMETRY):
+        for message_id in (
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+            mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+            mavlink2.MAVLINK_MSG_ID_ODOMETRY,
+        ):
             emulator.intervals[message_id] = 1.0 / rate
 
 
@@ -97,8 +118,9 @@ def test_spoofer_on_another_port_is_never_answered_nor_heard(emulators):
 
 
 def test_link_loss_sends_the_failsafe_although_a_spoofer_keeps_talking(emulators):
-    bridge = make_bridge(single_link_map('udpin:127.0.0.1:0', 'ardupilot_rc_override', failsafe='release'),
-                         command_timeout=30.0)
+    bridge = make_bridge(
+        single_link_map('udpin:127.0.0.1:0', 'ardupilot_rc_override', failsafe='release'), command_timeout=30.0
+    )
     link = bridge.link('fc')
     autopilot = emulators(heartbeat_rate=20.0, connect_to=link.local_address[1], rc_override_time=30.0)
     try:
@@ -122,10 +144,14 @@ def test_link_loss_sends_the_failsafe_although_a_spoofer_keeps_talking(emulators
 def test_stale_commands_send_the_failsafe(emulators):
     timeout = 0.3
     autopilot = emulators(heartbeat_rate=20.0, rc_override_time=30.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{autopilot.port}', 'ardupilot_rc_override', failsafe='release'),
-                         command_timeout=timeout)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{autopilot.port}', 'ardupilot_rc_override', failsafe='release'),
+        command_timeout=timeout,
+    )
     try:
-        drive(bridge, 5.0, COMMANDS, until=lambda: autopilot.rc_outputs() == dict(enumerate(expected_pwm(COMMAND_ROW), 1)))
+        drive(
+            bridge, 5.0, COMMANDS, until=lambda: autopilot.rc_outputs() == dict(enumerate(expected_pwm(COMMAND_ROW), 1))
+        )
         last_command = time.monotonic()
         bridge.submit(COMMANDS, last_command)
         drive(bridge, timeout + 2 * SLACK, until=lambda: autopilot.rc_outputs() == {})
@@ -137,14 +163,18 @@ def test_stale_commands_send_the_failsafe(emulators):
 
 
 # ----- the bridge: plausible telemetry only ---------------------------------------------------
-@pytest.mark.parametrize('telemetry', [
-    TelemetryState(position=(math.nan, 0.0, -1.0)),
-    TelemetryState(position=(1000.0, -500.0, -20.0)),  # 1118 m > max_position 1000 m
-    TelemetryState(velocity=(60.0, 0.0, 0.0)),  # > max_speed 50 m/s
-    TelemetryState(rates=(0.0, 0.0, 40.0)),  # > max_angular_rate 35 rad/s
-    TelemetryState(quaternion=(0.5, 0.5, 0.5, 0.0)),  # norm 0.87
-    TelemetryState(quaternion=(math.inf, 0.0, 0.0, 0.0)),
-], ids=['nan-position', 'far-away', 'too-fast', 'spinning', 'non-unit-quaternion', 'inf-quaternion'])
+@pytest.mark.parametrize(
+    'telemetry',
+    [
+        TelemetryState(position=(math.nan, 0.0, -1.0)),
+        TelemetryState(position=(1000.0, -500.0, -20.0)),  # 1118 m > max_position 1000 m
+        TelemetryState(velocity=(60.0, 0.0, 0.0)),  # > max_speed 50 m/s
+        TelemetryState(rates=(0.0, 0.0, 40.0)),  # > max_angular_rate 35 rad/s
+        TelemetryState(quaternion=(0.5, 0.5, 0.5, 0.0)),  # norm 0.87
+        TelemetryState(quaternion=(math.inf, 0.0, 0.0, 0.0)),
+    ],
+    ids=['nan-position', 'far-away', 'too-fast', 'spinning', 'non-unit-quaternion', 'inf-quaternion'],
+)
 def test_implausible_telemetry_of_the_autopilot_is_never_a_state(emulators, telemetry):
     autopilot = emulators(firmware='px4', version=(1, 15), heartbeat_rate=20.0, telemetry=telemetry)
     bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{autopilot.port}', 'px4_set_actuator'))
@@ -173,12 +203,15 @@ def test_bridge_node_never_publishes_a_spoofers_odometry(ros_context, emulators,
 
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data('udpin:127.0.0.1:0', 'ardupilot_rc_override')))
-    node = MavlinkBridgeNode(context=ros_context, parameter_overrides=[
-        Parameter('output_map_file', value=str(map_file)),
-        Parameter('heartbeat_period', value=0.05),
-        Parameter('link_timeout', value=0.5),
-        Parameter('diagnostics_period', value=0.1),
-    ])
+    node = MavlinkBridgeNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_map_file', value=str(map_file)),
+            Parameter('heartbeat_period', value=0.05),
+            Parameter('link_timeout', value=0.5),
+            Parameter('diagnostics_period', value=0.1),
+        ],
+    )
     port = node.bridge.link('fc').local_address[1]
     autopilot = emulators(heartbeat_rate=20.0, connect_to=port)
     probe = GraphProbe(ros_context)
@@ -216,9 +249,14 @@ def test_bridge_sends_its_failsafe_when_stopped(ros_context, emulators, tmp_path
 
     autopilot = emulators(heartbeat_rate=20.0, rc_override_time=30.0)  # far longer than the test
     command = [
-        str(find_executable('modular_vtol_allocator', 'mavlink_bridge')), '--ros-args', '-r', '__ns:=/vtol',
-        '--params-file', str(REPO / 'config/params/mavlink_bridge.yaml'),
-        '-p', f"link_urls:=['fc=udpout:127.0.0.1:{autopilot.port}']",
+        str(find_executable('modular_vtol_allocator', 'mavlink_bridge')),
+        '--ros-args',
+        '-r',
+        '__ns:=/vtol',
+        '--params-file',
+        str(REPO / 'config/params/mavlink_bridge.yaml'),
+        '-p',
+        f"link_urls:=['fc=udpout:127.0.0.1:{autopilot.port}']",
     ]
     log = open(tmp_path / 'bridge.log', 'w', encoding='utf-8')  # noqa: SIM115
     process = subprocess.Popen(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -258,8 +296,13 @@ def acks(client: Client, command: int) -> list[int]:
     return [m.result for m in client.messages if m.get_type() == 'COMMAND_ACK' and m.command == command]
 
 
-def serve(endpoint: VehicleEndpoint, clients: Iterable[Client], seconds: float, state: Any = STATE,
-          until: Callable[[], bool] | None = None) -> None:
+def serve(
+    endpoint: VehicleEndpoint,
+    clients: Iterable[Client],
+    seconds: float,
+    state: Any = STATE,
+    until: Callable[[], bool] | None = None,
+) -> None:
     """Service ``endpoint`` for ``seconds`` (fed ``state`` unless None), reading every client."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -275,7 +318,9 @@ def serve(endpoint: VehicleEndpoint, clients: Iterable[Client], seconds: float, 
 
 def ask_and_measure(endpoint: VehicleEndpoint, client: Client, interval_us: float) -> tuple[list[int], int]:
     """Ask for ``interval_us`` on ATTITUDE_QUATERNION; (ACK results, messages in the next :data:`WINDOW`)."""
-    send_command(client, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, interval_us)
+    send_command(
+        client, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, interval_us
+    )
     serve(endpoint, [client], 2.0, until=lambda: bool(acks(client, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)))
     results = acks(client, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
     client.messages.clear()
@@ -304,7 +349,9 @@ def test_bad_message_intervals_are_denied_and_change_no_rate(interval_us):
     assert low <= count <= high
 
 
-@pytest.mark.parametrize(('interval_us', 'rate'), [(-1.0, 0.0), (0.0, RATE), (MIN_MESSAGE_INTERVAL_US, 100.0), (1e5, 10.0)])
+@pytest.mark.parametrize(
+    ('interval_us', 'rate'), [(-1.0, 0.0), (0.0, RATE), (MIN_MESSAGE_INTERVAL_US, 100.0), (1e5, 10.0)]
+)
 def test_valid_message_intervals_are_accepted(interval_us, rate):
     client = Client()
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{client.port}', state_rate=RATE)
@@ -380,7 +427,7 @@ def test_streams_stop_when_odom_goes_stale():
 
 def heartbeats_after_last_ack(client: Client, command: int) -> list[Any]:
     indices = [i for i, m in enumerate(client.messages) if m.get_type() == 'COMMAND_ACK' and m.command == command]
-    return [m for m in client.messages[indices[-1] + 1:] if m.get_type() == 'HEARTBEAT']
+    return [m for m in client.messages[indices[-1] + 1 :] if m.get_type() == 'HEARTBEAT']
 
 
 def armed(heartbeat: Any) -> bool:
@@ -398,7 +445,12 @@ def test_armed_only_after_an_accepted_arm_command():
         for param1 in (math.nan, 2.0, 1.0, 0.0):  # invalid, invalid, arm, disarm
             client.messages.clear()
             send_command(client, arm, param1)
-            serve(endpoint, [client], 3.0, until=lambda: bool(acks(client, arm) and heartbeats_after_last_ack(client, arm)))
+            serve(
+                endpoint,
+                [client],
+                3.0,
+                until=lambda: bool(acks(client, arm) and heartbeats_after_last_ack(client, arm)),
+            )
             outcomes.append((acks(client, arm), [armed(m) for m in heartbeats_after_last_ack(client, arm)][:1]))
     finally:
         endpoint.close()
@@ -458,13 +510,22 @@ def test_failing_callbacks_are_caught_and_reported(ros_context, emulators, tmp_p
     autopilot = emulators(heartbeat_rate=20.0)
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{autopilot.port}', 'ardupilot_rc_override')))
-    bridge = MavlinkBridgeNode(context=ros_context, parameter_overrides=[
-        Parameter('output_map_file', value=str(map_file)), Parameter('diagnostics_period', value=0.1),
-    ])
+    bridge = MavlinkBridgeNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_map_file', value=str(map_file)),
+            Parameter('diagnostics_period', value=0.1),
+        ],
+    )
     client = Client()
-    vehicle = MavlinkVehicleNode(context=ros_context, parameter_overrides=[
-        Parameter('url', value=f'udpout:127.0.0.1:{client.port}'), Parameter('diagnostics_period', value=0.1),
-    ], cli_args=['--ros-args', '-r', 'odom:=odom_in'])
+    vehicle = MavlinkVehicleNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('url', value=f'udpout:127.0.0.1:{client.port}'),
+            Parameter('diagnostics_period', value=0.1),
+        ],
+        cli_args=['--ros-args', '-r', 'odom:=odom_in'],
+    )
 
     def broken(*args: Any) -> None:
         raise RuntimeError('injected fault')
@@ -482,7 +543,9 @@ def test_failing_callbacks_are_caught_and_reported(ros_context, emulators, tmp_p
         probe.odom_out.publish(odom)
 
     try:
-        probe.spin(15.0, publish, until=lambda: all(getattr(probe.status.get(n), 'level', None) == b'\x02' for n in names))
+        probe.spin(
+            15.0, publish, until=lambda: all(getattr(probe.status.get(n), 'level', None) == b'\x02' for n in names)
+        )
         statuses = [probe.status.get(n) for n in names]
         alive = probe.spin(0.5, publish)  # still spinning: no exception escaped
     finally:

@@ -3,6 +3,7 @@ or sim_node is counted and reported as ERROR on /diagnostics, and the node keeps
 
 The exceptions are injected in-process by replacing the core object a callback calls
 (the allocator, the pose controller, the plant's command input) with one that raises."""
+
 from __future__ import annotations
 
 import threading
@@ -45,8 +46,10 @@ class Watcher:
         for name, kind in topics.items():
             self.node.create_subscription(kind, name, lambda m, n=name: self._add(self.received[n], m), 100)
         self.node.create_subscription(
-            DiagnosticArray, '/diagnostics',
-            lambda m: self._add(self.diagnostics, *[s for s in m.status if s.name.startswith(node_name)]), 100,
+            DiagnosticArray,
+            '/diagnostics',
+            lambda m: self._add(self.diagnostics, *[s for s in m.status if s.name.startswith(node_name)]),
+            100,
         )
 
     def _add(self, bucket: list, *items: Any) -> None:
@@ -70,7 +73,11 @@ class Watcher:
         """A diagnostics status at ERROR naming the injected fault, with the failures counted."""
         for status in self.diagnostics:
             values = {kv.key: kv.value for kv in status.values}
-            if status.level == status.ERROR and 'Injected' in values.get('last_callback_failure', '') and int(values['callback_failures']) >= at_least:
+            if (
+                status.level == status.ERROR
+                and 'Injected' in values.get('last_callback_failure', '')
+                and int(values['callback_failures']) >= at_least
+            ):
                 return True
         return False
 
@@ -152,7 +159,9 @@ def test_controller_node_survives_a_failing_control_step(ros_context, spin, monk
     from modular_vtol_allocator.ros.controller_node import ControllerNode
     from modular_vtol_model.model.state import RigidBodyState
 
-    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
+    node = ControllerNode(
+        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    )
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
     odom = watcher.node.create_publisher(Odometry, 'odom', 10)
     spin(node, watcher.node)
@@ -189,7 +198,9 @@ def test_controller_node_never_publishes_non_finite_for_huge_odometry(ros_contex
     from modular_vtol_allocator.ros.controller_node import ControllerNode
     from modular_vtol_model.model.state import RigidBodyState
 
-    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
+    node = ControllerNode(
+        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    )
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
     odom = watcher.node.create_publisher(Odometry, 'odom', 100)
     spin(node, watcher.node)
@@ -203,9 +214,18 @@ def test_controller_node_never_publishes_non_finite_for_huge_odometry(ros_contex
     assert watcher.count('wrench_setpoint') > 0
     integral = node.controller.integral.copy()
     huge = 1.7976931348623157e308
-    for position, velocity in (([huge, 0, 0], [0, 0, 0]), ([0, 0, 0], [-huge, huge, 0]), ([huge, -huge, huge], [huge, 0, 0])):
+    for position, velocity in (
+        ([huge, 0, 0], [0, 0, 0]),
+        ([0, 0, 0], [-huge, huge, 0]),
+        ([huge, -huge, huge], [huge, 0, 0]),
+    ):
         k += 1
-        state = RigidBodyState(position=np.array(position, float), velocity=np.array(velocity, float), rotation=np.eye(3), angular_velocity=np.zeros(3))
+        state = RigidBodyState(
+            position=np.array(position, float),
+            velocity=np.array(velocity, float),
+            rotation=np.eye(3),
+            angular_velocity=np.zeros(3),
+        )
         msg = rm.odometry_to_msg(level, rm.seconds_to_stamp(1.0 + 0.01 * k))
         p, v = msg.pose.pose.position, msg.twist.twist.linear
         p.x, p.y, p.z = (float(x) for x in state.position)
@@ -225,7 +245,9 @@ def test_sim_node_survives_a_failing_command_input(ros_context, spin, monkeypatc
     from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_sim.ros.sim_node import SimNode
 
-    node = SimNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))])
+    node = SimNode(
+        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    )
     watcher = Watcher(ros_context, 'sim_node', {'odom': Odometry})
     commands = watcher.node.create_publisher(Float64MultiArray, 'module_commands', 10)
     spin(node, watcher.node)
@@ -246,7 +268,9 @@ def test_sim_node_survives_a_failing_command_input(ros_context, spin, monkeypatc
             commands.publish(rm.module_commands_to_msg(hover))
             watcher.wait_for(lambda: node._started, timeout=0.1)
         seen = watcher.count('odom')
-        assert node._started and watcher.wait_for(lambda: watcher.count('odom') > seen + 10), 'sim_node stopped publishing'
+        assert node._started and watcher.wait_for(
+            lambda: watcher.count('odom') > seen + 10
+        ), 'sim_node stopped publishing'
         with watcher.lock:
             assert all(np.isfinite(m.pose.pose.position.z) for m in watcher.received['odom'])
     finally:

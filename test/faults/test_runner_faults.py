@@ -5,6 +5,7 @@ readable bag.
 Each test starts ``modular-vtol run --record`` as a process, waits on its output lines
 (with deadlines derived from the runner's own timeouts), then signals or kills.
 Runs only inside scripts/netns-run (loopback-only network namespace)."""
+
 from __future__ import annotations
 
 import os
@@ -55,11 +56,29 @@ class RunProcess:
         self.bag = tmp_path / 'bag'
         self.tmpdir = tmp_path / 'tmp'
         self.tmpdir.mkdir()
-        command = [str(MODULAR_VTOL), 'run', str(PLANAR3), '--duration', str(FLIGHT_S),
-                   '--real-time-factor', '1', '--namespace', '/faults', '--record', str(self.bag)]
+        command = [
+            str(MODULAR_VTOL),
+            'run',
+            str(PLANAR3),
+            '--duration',
+            str(FLIGHT_S),
+            '--real-time-factor',
+            '1',
+            '--namespace',
+            '/faults',
+            '--record',
+            str(self.bag),
+        ]
         env = {**os.environ, 'TMPDIR': str(self.tmpdir)}
-        self.process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.process = subprocess.Popen(
+            command,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+        )
         self.lines: list[str] = []
         self._changed = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -194,10 +213,17 @@ def test_end_of_the_parent_pipe_stops_a_node_process():
     """The watch that survives ``exec``: a process with the pipe's read end sends itself
     SIGTERM once the last write end (here this test's) closes."""
     read_end, write_end = os.pipe()
-    script = ('import time\nfrom modular_vtol_allocator.ros.node_main import watch_parent\nwatch_parent()\n'
-              'print("watching", flush=True)\ntime.sleep(600)\n')
-    child = subprocess.Popen([sys.executable, '-c', script], env={**os.environ, PARENT_PIPE_ENV: str(read_end)},
-                             pass_fds=(read_end,), stdout=subprocess.PIPE, text=True)
+    script = (
+        'import time\nfrom modular_vtol_allocator.ros.node_main import watch_parent\nwatch_parent()\n'
+        'print("watching", flush=True)\ntime.sleep(600)\n'
+    )
+    child = subprocess.Popen(
+        [sys.executable, '-c', script],
+        env={**os.environ, PARENT_PIPE_ENV: str(read_end)},
+        pass_fds=(read_end,),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     os.close(read_end)
     try:
         assert child.stdout is not None and child.stdout.readline().strip() == 'watching'

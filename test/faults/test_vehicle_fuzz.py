@@ -8,6 +8,7 @@ integers, long strings, scaled values, module counts past the limit). They run t
 the loader in-process (all of them) and through the installed ``modular-vtol analyze
 --json`` (a sample). The outcome counts print with ``pytest -s``.
 """
+
 from __future__ import annotations
 
 import copy
@@ -25,8 +26,8 @@ import pytest
 import yaml
 
 from modular_vtol_model.analysis.attainable import MAX_EXACT_SET_MODULES
-from modular_vtol_model.model.config import MAX_MODULES, load_vehicle
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.config import MAX_MODULES, load_vehicle
 from modular_vtol_sim.cli.commands.analyze import full_report
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,14 +36,42 @@ EXECUTABLE = REPO / '.venv' / 'bin' / 'modular-vtol'
 SEED = 20261215
 N_MUTATIONS = 360
 N_CLI_SAMPLES = 20
-NO_DISTURBANCE = {'disturbance_force': [0.0, 0.0, 0.0], 'disturbance_torque': [0.0, 0.0, 0.0],
-                  'payload_offset_z': 0.0, 'payload_search_limit': None}
+NO_DISTURBANCE = {
+    'disturbance_force': [0.0, 0.0, 0.0],
+    'disturbance_torque': [0.0, 0.0, 0.0],
+    'payload_offset_z': 0.0,
+    'payload_search_limit': None,
+}
 
 #: Values planted in place of a field: wrong types, extremes, non-finite, long, unicode.
 ODD_VALUES: list[Any] = [
-    1e300, -1e300, 1e-320, 0, -1, -0.0, float('nan'), float('inf'), -float('inf'), 10**400, -(10**400),
-    2**63, 'x' * 100_000, 'm\u00e4ss \u2028 \U0001f681', '', None, True, False, [], {}, [1, 2],
-    [[[[[[1]]]]]], {'a': {'b': 1}}, 3.0e38, 123456789.0, 1e-9, 7,
+    1e300,
+    -1e300,
+    1e-320,
+    0,
+    -1,
+    -0.0,
+    float('nan'),
+    float('inf'),
+    -float('inf'),
+    10**400,
+    -(10**400),
+    2**63,
+    'x' * 100_000,
+    'm\u00e4ss \u2028 \U0001f681',
+    '',
+    None,
+    True,
+    False,
+    [],
+    {},
+    [1, 2],
+    [[[[[[1]]]]]],
+    {'a': {'b': 1}},
+    3.0e38,
+    123456789.0,
+    1e-9,
+    7,
 ]
 
 
@@ -76,8 +105,11 @@ def set_odd_value(rng: random.Random, text: str, data: Any) -> str:
 
 
 def scale_number(rng: random.Random, text: str, data: Any) -> str:
-    numbers = [p for p in _paths(data) if isinstance(_parent(data, p)[p[-1]], (int, float))
-               and not isinstance(_parent(data, p)[p[-1]], bool)]
+    numbers = [
+        p
+        for p in _paths(data)
+        if isinstance(_parent(data, p)[p[-1]], (int, float)) and not isinstance(_parent(data, p)[p[-1]], bool)
+    ]
     path = rng.choice(numbers)
     parent = _parent(data, path)
     parent[path[-1]] = parent[path[-1]] * 10.0 ** rng.randint(-30, 30) * rng.choice([1, -1])
@@ -102,7 +134,7 @@ def duplicate_key(rng: random.Random, text: str, data: Any) -> str:
     lines = text.splitlines(keepends=True)
     keyed = [k for k, line in enumerate(lines) if ':' in line and not line.lstrip().startswith(('#', '-'))]
     k = rng.choice(keyed)
-    return ''.join(lines[:k + 1] + [lines[k]] + lines[k + 1:])
+    return ''.join(lines[: k + 1] + [lines[k]] + lines[k + 1 :])
 
 
 def deep_nesting(rng: random.Random, text: str, data: Any) -> str:
@@ -135,7 +167,7 @@ def alias_reuse(rng: random.Random, text: str, data: Any) -> str:
 
 
 def truncate(rng: random.Random, text: str, data: Any) -> str:
-    return text[:rng.randrange(len(text))]
+    return text[: rng.randrange(len(text))]
 
 
 def binary_junk(rng: random.Random, text: str, data: Any) -> str:
@@ -164,9 +196,23 @@ def wrong_container(rng: random.Random, text: str, data: Any) -> str:
 
 
 MUTATIONS: list[Callable[[random.Random, str, Any], str]] = [
-    set_odd_value, set_odd_value, set_odd_value, scale_number, scale_number, delete_key, add_key,
-    duplicate_key, deep_nesting, deep_nesting_in_place, alias_bomb, alias_reuse, truncate,
-    binary_junk, unicode_noise, many_modules, wrong_container,
+    set_odd_value,
+    set_odd_value,
+    set_odd_value,
+    scale_number,
+    scale_number,
+    delete_key,
+    add_key,
+    duplicate_key,
+    deep_nesting,
+    deep_nesting_in_place,
+    alias_bomb,
+    alias_reuse,
+    truncate,
+    binary_junk,
+    unicode_noise,
+    many_modules,
+    wrong_container,
 ]
 
 
@@ -232,8 +278,13 @@ def test_loader_accepts_with_finite_figures_or_refuses_with_one_line(tmp_path: P
 
 
 def _analyze(path: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(EXECUTABLE), 'analyze', str(path), '--json'], capture_output=True, text=True,
-                          timeout=240, errors='backslashreplace')
+    return subprocess.run(
+        [str(EXECUTABLE), 'analyze', str(path), '--json'],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        errors='backslashreplace',
+    )
 
 
 def assert_cli_outcome(path: Path, result: subprocess.CompletedProcess[str]) -> str:
@@ -256,7 +307,7 @@ def test_cli_accepts_with_finite_json_or_exits_2_with_one_line(tmp_path: Path) -
     sample.append(('shipped', VEHICLES / 'planar3.yaml'))
     with ThreadPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(lambda item: _analyze(item[1]), sample))
-    outcomes = Counter(assert_cli_outcome(path, result) for (_, path), result in zip(sample, results))
+    outcomes = Counter(assert_cli_outcome(path, result) for (_, path), result in zip(sample, results, strict=False))
     statuses = Counter(result.returncode for result in results)
     print(f'\nmodular-vtol analyze --json, {len(sample)} files: {dict(outcomes)}, exit statuses {dict(statuses)}')
     assert outcomes['accepted'] > 0 and outcomes['refused'] > 0
@@ -268,8 +319,12 @@ def test_a_1000_module_ring_is_analysed_without_exact_sets(tmp_path: Path) -> No
     clear of the 0.4 m modules) gets ranks, hover and limits, the set geometry skipped."""
     n, radius = MAX_MODULES, 64.0
     path = tmp_path / 'ring1000.yaml'
-    generated = subprocess.run([str(EXECUTABLE), 'generate', 'ring', '--modules', str(n), '--radius', str(radius),
-                                '-o', str(path)], capture_output=True, text=True, timeout=240)
+    generated = subprocess.run(
+        [str(EXECUTABLE), 'generate', 'ring', '--modules', str(n), '--radius', str(radius), '-o', str(path)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert generated.returncode == 0, generated.stderr
     result = _analyze(path)
     assert assert_cli_outcome(path, result) == 'accepted'
@@ -283,10 +338,25 @@ def test_a_1000_module_ring_is_analysed_without_exact_sets(tmp_path: Path) -> No
     # vertical limit: all N thrusts at T_hov + T_bar (or down to T_hov - T_bar)
     thrust_range = 1.2
     assert report['max_disturbance_force']['+z'] == pytest.approx(n * thrust_range, rel=1e-6)
-    assert report['force_set']['bounds'][1][2] == pytest.approx(-n * (report['hover_thrust_per_module']
-                                                                     - thrust_range), rel=1e-9)
+    assert report['force_set']['bounds'][1][2] == pytest.approx(
+        -n * (report['hover_thrust_per_module'] - thrust_range), rel=1e-9
+    )
 
-    too_many = subprocess.run([str(EXECUTABLE), 'generate', 'ring', '--modules', str(n + 1), '--radius', '70',
-                               '-o', str(tmp_path / 'ring1001.yaml')], capture_output=True, text=True, timeout=240)
+    too_many = subprocess.run(
+        [
+            str(EXECUTABLE),
+            'generate',
+            'ring',
+            '--modules',
+            str(n + 1),
+            '--radius',
+            '70',
+            '-o',
+            str(tmp_path / 'ring1001.yaml'),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert too_many.returncode == 2 and len(too_many.stderr.splitlines()) == 1
     assert f'1 to {n} modules, got {n + 1}' in too_many.stderr

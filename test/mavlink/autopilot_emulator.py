@@ -15,6 +15,7 @@ PX4 (``firmware='px4'``, ``version``)
 Both: MAV_CMD_SET_MESSAGE_INTERVAL (acknowledged; telemetry only flows once asked for),
 MAV_CMD_COMPONENT_ARM_DISARM (counted), HEARTBEAT at ``heartbeat_rate``.
 """
+
 from __future__ import annotations
 
 import math
@@ -222,7 +223,9 @@ class AutopilotEmulator:
                 return
             if now >= self._next_send.get(0, 0.0):
                 self._next_send[0] = now + 1.0 / self.heartbeat_rate
-                autopilot = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA if self.firmware == 'ardupilot' else mavlink2.MAV_AUTOPILOT_PX4
+                autopilot = (
+                    mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA if self.firmware == 'ardupilot' else mavlink2.MAV_AUTOPILOT_PX4
+                )
                 mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
                 self.mav.send(
                     mavlink2.MAVLink_heartbeat_message(
@@ -250,8 +253,18 @@ class AutopilotEmulator:
                 velocity = _rotate_to_body((w, x, y, z), t.velocity)
             unknown = [math.nan] + [0.0] * 20
             return mavlink2.MAVLink_odometry_message(
-                int(now * 1e6), mavlink2.MAV_FRAME_LOCAL_NED, t.odometry_child_frame, *t.position, list(t.quaternion),
-                *velocity, *t.rates, unknown, unknown, 0, mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100,
+                int(now * 1e6),
+                mavlink2.MAV_FRAME_LOCAL_NED,
+                t.odometry_child_frame,
+                *t.position,
+                list(t.quaternion),
+                *velocity,
+                *t.rates,
+                unknown,
+                unknown,
+                0,
+                mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+                100,
             )
         if message_id == mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW and self.firmware == 'ardupilot':
             live = {ch: pwm for ch, (pwm, ts) in self.overrides.items() if now - ts < self.rc_override_time}

@@ -1,4 +1,5 @@
 """Fixtures of the MAVLink tests: autopilot emulators on 127.0.0.1 and bridge helpers."""
+
 from __future__ import annotations
 
 import sys
@@ -36,9 +37,22 @@ def mavproxy(tmp_path):
 
     def make(master: str, out: str) -> subprocess.Popen:
         log = open(tmp_path / f'mavproxy{len(processes)}.log', 'w', encoding='utf-8')  # noqa: SIM115
-        command = [sys.executable, str(MAVPROXY), '--non-interactive', '--master', master, '--out', out,
-                   '--state-basedir', str(tmp_path), '--default-modules', 'link']
-        process = subprocess.Popen(command, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        command = [
+            sys.executable,
+            str(MAVPROXY),
+            '--non-interactive',
+            '--master',
+            master,
+            '--out',
+            out,
+            '--state-basedir',
+            str(tmp_path),
+            '--default-modules',
+            'link',
+        ]
+        process = subprocess.Popen(
+            command, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
         process.log_path = log.name
         processes.append(process)
         return process

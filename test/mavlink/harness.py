@@ -1,4 +1,5 @@
 """Helpers that build output maps and run a bridge loop against emulators (127.0.0.1 only)."""
+
 from __future__ import annotations
 
 import socket
@@ -9,10 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from autopilot_emulator import UINT16_MAX, AutopilotEmulator
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
-from autopilot_emulator import UINT16_MAX, AutopilotEmulator
 from modular_vtol_allocator.mavlink.bridge import BridgeSettings, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import LinkSettings
 from modular_vtol_allocator.mavlink.output_map import OutputMap, output_map_from_mapping
@@ -81,15 +82,25 @@ def free_port() -> int:
 
 
 def link_entry(name: str, url: str, backend: str, channels: dict[int, list[int]], **extra: Any) -> dict[str, Any]:
-    return {'name': name, 'url': url, 'backend': backend, 'target_system': extra.pop('target_system', 1),
-            'channels': channels, **extra}
+    return {
+        'name': name,
+        'url': url,
+        'backend': backend,
+        'target_system': extra.pop('target_system', 1),
+        'channels': channels,
+        **extra,
+    }
 
 
 def single_link_data(url: str, backend: str, n_modules: int = 1, **extra: Any) -> dict[str, Any]:
     """Output-map data with all modules on one link 'fc', module i on outputs 4i+1 .. 4i+4."""
     channels = {i: [4 * i + k for k in range(1, 5)] for i in range(n_modules)}
-    return {'modules': n_modules, 'thrust': THRUST, 'vane': VANE,
-            'links': [link_entry('fc', url, backend, channels, **extra)]}
+    return {
+        'modules': n_modules,
+        'thrust': THRUST,
+        'vane': VANE,
+        'links': [link_entry('fc', url, backend, channels, **extra)],
+    }
 
 
 def single_link_map(url: str, backend: str, n_modules: int = 1, **extra: Any) -> OutputMap:
@@ -187,7 +198,7 @@ class Client:
     def receive(self) -> None:
         try:
             data, self.peer = self.socket.recvfrom(65535)
-        except (socket.timeout, BlockingIOError):
+        except (TimeoutError, BlockingIOError):
             return
         self.messages += mavlink2.MAVLink(None).parse_buffer(data) or []
 

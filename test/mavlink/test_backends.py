@@ -1,4 +1,5 @@
 """What each back-end puts on the wire, checked field by field after a pack/parse round trip."""
+
 from __future__ import annotations
 
 import math
@@ -55,7 +56,9 @@ def test_set_servo_sends_one_command_per_output():
     spec = single_link_map(URL, 'ardupilot_set_servo').links[0]
     messages = wire(make_backend(spec).command_messages(spec.pwm(np.array([COMMAND_ROW]))))
     assert [m.command for m in messages] == [mavlink2.MAV_CMD_DO_SET_SERVO] * 4
-    assert [(m.param1, m.param2) for m in messages] == list(zip([1.0, 2.0, 3.0, 4.0], map(float, expected_pwm(COMMAND_ROW))))
+    assert [(m.param1, m.param2) for m in messages] == list(
+        zip([1.0, 2.0, 3.0, 4.0], map(float, expected_pwm(COMMAND_ROW)), strict=False)
+    )
 
 
 def test_px4_set_actuator_normalises_and_leaves_unused_nan():

@@ -1,4 +1,5 @@
 """The bridge's state machine on a fake clock and transport: idle, rate limit, rejection, failsafe."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,11 @@ NEUTRAL = [1100, 1500, 1500, 1500]
 def make(**settings):
     transport = FakeTransport()
     bridge = MavlinkBridge(
-        single_link_map('udpout:127.0.0.1:9', 'ardupilot_rc_override'), BridgeSettings(**settings),
-        LinkSettings(link_timeout=3.0), now=0.0, transports={'fc': transport},
+        single_link_map('udpout:127.0.0.1:9', 'ardupilot_rc_override'),
+        BridgeSettings(**settings),
+        LinkSettings(link_timeout=3.0),
+        now=0.0,
+        transports={'fc': transport},
     )
     return bridge, transport
 
@@ -30,7 +34,9 @@ def heartbeat(transport, bridge, now):
 
 def overrides(transport):
     parser = mavlink2.MAVLink(None)
-    found = [m for data in transport.sent for m in parser.parse_buffer(data) or [] if m.get_type() == 'RC_CHANNELS_OVERRIDE']
+    found = [
+        m for data in transport.sent for m in parser.parse_buffer(data) or [] if m.get_type() == 'RC_CHANNELS_OVERRIDE'
+    ]
     return [[m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan4_raw] for m in found]
 
 

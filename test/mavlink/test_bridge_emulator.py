@@ -1,4 +1,5 @@
 """The bridge against emulated ArduPilot and PX4 autopilots over 127.0.0.1 UDP."""
+
 from __future__ import annotations
 
 import math
@@ -31,14 +32,25 @@ def test_ardupilot_rc_override_drives_all_twelve_channels(emulators):
     finally:
         bridge.close()
     # module 1 vane_y is mirrored in the example map: 0.1 rad -> 1400 us.
-    assert [outputs[ch] for ch in range(1, 13)] == expected_pwm(COMMAND_ROW) + [1900, 1900, 1400, 1500, 1100, 1500, 1500, 1100]
+    assert [outputs[ch] for ch in range(1, 13)] == expected_pwm(COMMAND_ROW) + [
+        1900,
+        1900,
+        1400,
+        1500,
+        1100,
+        1500,
+        1500,
+        1100,
+    ]
     assert emulator.counters.override_wrong_sysid == 0
 
 
 def test_ardupilot_ignores_overrides_from_another_system_id(emulators):
     emulator = emulators(heartbeat_rate=20.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'),
-                         link=LinkSettings(source_system=42, heartbeat_period=0.05, link_timeout=0.5))
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'),
+        link=LinkSettings(source_system=42, heartbeat_period=0.05, link_timeout=0.5),
+    )
     try:
         drive(bridge, 3.0, COMMANDS, until=lambda: emulator.counters.override_wrong_sysid >= 20)
     finally:
@@ -49,7 +61,9 @@ def test_ardupilot_ignores_overrides_from_another_system_id(emulators):
 
 def test_ardupilot_set_servo_is_acknowledged(emulators):
     emulator = emulators(heartbeat_rate=20.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_set_servo'), max_output_rate=20.0)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_set_servo'), max_output_rate=20.0
+    )
     try:
         drive(bridge, 3.0, COMMANDS, until=lambda: bridge.link('fc').counters.acks_accepted >= 20)
         counters = bridge.link('fc').counters
@@ -63,8 +77,12 @@ def test_px4_set_actuator_retries_dropped_acks(emulators):
     emulator = emulators(firmware='px4', version=(1, 15), heartbeat_rate=20.0, drop_acks=2)
     # One command at start, then only the retries run: the rate limit holds later ones back.
     slow_acks = LinkSettings(heartbeat_period=0.05, link_timeout=2.0, ack_timeout=0.3, max_retries=3)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'px4_set_actuator'),
-                         link=slow_acks, max_output_rate=0.1, command_timeout=30.0)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'px4_set_actuator'),
+        link=slow_acks,
+        max_output_rate=0.1,
+        command_timeout=30.0,
+    )
     link = bridge.link('fc')
     try:
         drive(bridge, 2.0, until=lambda: link.state is LinkState.UP)
@@ -98,11 +116,15 @@ def test_px4_legacy_actuator_control_only_before_1_14(emulators, version, accept
 def test_stale_commands_reach_the_failsafe_within_the_timeout(emulators, failsafe):
     emulator = emulators(heartbeat_rate=20.0)
     timeout = 0.3
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override', failsafe=failsafe),
-                         command_timeout=timeout)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override', failsafe=failsafe),
+        command_timeout=timeout,
+    )
     expected = {} if failsafe == 'release' else {1: 1100, 2: 1500, 3: 1500, 4: 1500}
     try:
-        drive(bridge, 3.0, COMMANDS, until=lambda: emulator.rc_outputs() == dict(enumerate(expected_pwm(COMMAND_ROW), 1)))
+        drive(
+            bridge, 3.0, COMMANDS, until=lambda: emulator.rc_outputs() == dict(enumerate(expected_pwm(COMMAND_ROW), 1))
+        )
         drive(bridge, 0.2, COMMANDS)
         last_command = time.monotonic()
         drive(bridge, timeout + 2 * SLACK, until=lambda: emulator.rc_outputs() == expected)
@@ -120,7 +142,9 @@ def test_stale_commands_reach_the_failsafe_within_the_timeout(emulators, failsaf
 
 def test_fresh_commands_leave_the_failsafe(emulators):
     emulator = emulators(heartbeat_rate=20.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), command_timeout=0.2)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), command_timeout=0.2
+    )
     try:
         drive(bridge, 3.0, COMMANDS, until=lambda: bool(emulator.rc_outputs()))
         drive(bridge, 1.0, until=lambda: bridge.outputs['fc'].mode is OutputMode.FAILSAFE)
@@ -133,14 +157,18 @@ def test_fresh_commands_leave_the_failsafe(emulators):
 
 def test_link_loss_reaches_the_failsafe_within_the_link_timeout(emulators):
     emulator = emulators(heartbeat_rate=20.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), command_timeout=5.0)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), command_timeout=5.0
+    )
     output = bridge.outputs['fc']
     try:
         drive(bridge, 3.0, COMMANDS, until=lambda: bool(emulator.rc_outputs()))
         with emulator.lock:
             emulator.silent = True  # the autopilot stops talking (cable, radio, crash)
         lost = time.monotonic()
-        took = drive(bridge, FAST_LINK.link_timeout + 2 * SLACK, COMMANDS, until=lambda: output.mode is OutputMode.FAILSAFE)
+        took = drive(
+            bridge, FAST_LINK.link_timeout + 2 * SLACK, COMMANDS, until=lambda: output.mode is OutputMode.FAILSAFE
+        )
         silent_for = lost + took - bridge.link('fc').last_heartbeat  # since the last heartbeat heard
         report = {r.name: r for r in bridge.reports()}['mavlink link fc']
         with emulator.lock:
@@ -168,7 +196,9 @@ def test_autopilot_drops_overrides_after_rc_override_time_when_the_bridge_dies(e
 @pytest.mark.parametrize('allow', [False, True])
 def test_arming_only_when_allowed(emulators, allow):
     emulator = emulators(heartbeat_rate=20.0)
-    bridge = make_bridge(single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), allow_arming=allow)
+    bridge = make_bridge(
+        single_link_map(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override'), allow_arming=allow
+    )
     try:
         drive(bridge, 1.5, COMMANDS, until=lambda: bridge.link('fc').autopilot_armed)
         armed = bridge.link('fc').autopilot_armed
@@ -236,5 +266,7 @@ def test_px4_board_per_module(emulators):
     finally:
         bridge.close()
     assert [b.actuators[:4] for b in boards] == [
-        pytest.approx([0.0, 0.0, 0.0, 0.0]), pytest.approx([0.0, 0.4, 0.0, 0.0]), pytest.approx([0.0, 0.0, 0.0, -0.4])
+        pytest.approx([0.0, 0.0, 0.0, 0.0]),
+        pytest.approx([0.0, 0.4, 0.0, 0.0]),
+        pytest.approx([0.0, 0.0, 0.0, -0.4]),
     ]

@@ -1,4 +1,5 @@
 """10^4 malformed, random and foreign packets: ignored, counted, no crash, no bad output."""
+
 from __future__ import annotations
 
 import random
@@ -37,8 +38,16 @@ FUZZ_CLASSES = [
 
 
 #: Integer C types -> (signed, bits).
-INTEGER_TYPES = {'int8_t': 8, 'uint8_t': 8, 'int16_t': 16, 'uint16_t': 16, 'int32_t': 32, 'uint32_t': 32,
-                 'int64_t': 64, 'uint64_t': 64}
+INTEGER_TYPES = {
+    'int8_t': 8,
+    'uint8_t': 8,
+    'int16_t': 16,
+    'uint16_t': 16,
+    'int32_t': 32,
+    'uint32_t': 32,
+    'int64_t': 64,
+    'uint64_t': 64,
+}
 SPECIAL_FLOATS = [float('nan'), float('inf'), -float('inf'), 0.0, 1e30, -1e-30]
 
 
@@ -47,7 +56,7 @@ def _random_scalar(rng: random.Random, ctype: str):
         return rng.choice(SPECIAL_FLOATS) if rng.random() < 0.3 else rng.uniform(-1e4, 1e4)
     bits = INTEGER_TYPES[ctype]
     if ctype.startswith('u'):
-        return rng.randrange(0, 2 ** bits)
+        return rng.randrange(0, 2**bits)
     return rng.randrange(-(2 ** (bits - 1)), 2 ** (bits - 1))
 
 
@@ -55,7 +64,7 @@ def random_message(rng: random.Random):
     """A message of a random class in FUZZ_CLASSES with random fields of the right C types."""
     cls = rng.choice(FUZZ_CLASSES)
     fields = []
-    for name, ctype in zip(cls.fieldnames, cls.fieldtypes):
+    for name, ctype in zip(cls.fieldnames, cls.fieldtypes, strict=False):
         length = cls.array_lengths[cls.ordered_fieldnames.index(name)]
         if ctype == 'char':
             fields.append(bytes(rng.randrange(32, 127) for _ in range(max(length, 1))))
@@ -101,12 +110,17 @@ def test_core_counts_every_packet():
     packets = fuzz_packets(rng, PACKETS)
     states = 0
     for k in range(0, PACKETS, 50):
-        transport.inbox = [(data, 'x') for data, _ in packets[k:k + 50]]
+        transport.inbox = [(data, 'x') for data, _ in packets[k : k + 50]]
         bridge.submit(np.array([COMMAND_ROW]), now=k * 1e-4)
         result = bridge.step(now=k * 1e-4)
         if result.state is not None:
             states += 1
-            for v in (result.state.position, result.state.velocity, result.state.rotation, result.state.angular_velocity):
+            for v in (
+                result.state.position,
+                result.state.velocity,
+                result.state.rotation,
+                result.state.angular_velocity,
+            ):
                 assert np.all(np.isfinite(v))
     counters = link.counters
     kinds = [kind for _, kind in packets]
@@ -117,8 +131,12 @@ def test_core_counts_every_packet():
     assert bridge.outputs['fc'].rejected_telemetry > 0
     # Outputs are still exactly the commanded ones.
     parser = mavlink2.MAVLink(None)
-    overrides = [m for data in transport.sent for m in parser.parse_buffer(data) or [] if m.get_type() == 'RC_CHANNELS_OVERRIDE']
-    assert overrides and all([m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan4_raw] == expected_pwm(COMMAND_ROW) for m in overrides)
+    overrides = [
+        m for data in transport.sent for m in parser.parse_buffer(data) or [] if m.get_type() == 'RC_CHANNELS_OVERRIDE'
+    ]
+    assert overrides and all(
+        [m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan4_raw] == expected_pwm(COMMAND_ROW) for m in overrides
+    )
     bridge.close()
 
 
@@ -135,7 +153,7 @@ def test_udp_flood_while_flying(emulators):
         drive(bridge, 3.0, commands, until=lambda: bool(emulator.rc_outputs()))
         packets = [data for data, kind in fuzz_packets(rng, PACKETS) if kind != 'target']
         for k in range(0, len(packets), 100):
-            for data in packets[k:k + 100]:
+            for data in packets[k : k + 100]:
                 fuzzer.sendto(data, (LOOPBACK, port))
             bridge.submit(commands)
             bridge.step()

@@ -1,11 +1,11 @@
 """Link bookkeeping without sockets: liveness, interval requests, COMMAND_ACK retries, filtering."""
+
 from __future__ import annotations
 
 from harness import FakeTransport, single_link_map
 from pymavlink.dialects.v20 import common as mavlink2
 
 from modular_vtol_allocator.mavlink.link import AckTracker, AutopilotLink, LinkCounters, LinkSettings, LinkState
-
 
 AUTOPILOT = mavlink2.MAVLink(None, 1, 1)
 
@@ -85,8 +85,13 @@ def test_foreign_and_malformed_are_counted_not_accepted():
     good = heartbeat()
     corrupted = bytearray(good)
     corrupted[-1] ^= 0xFF
-    transport.inbox += [(heartbeat(other), 'x'), (heartbeat(other_component), 'x'), (bytes(corrupted), 'x'),
-                        (b'\x00\x01garbage', 'x'), (good, 'ap')]
+    transport.inbox += [
+        (heartbeat(other), 'x'),
+        (heartbeat(other_component), 'x'),
+        (bytes(corrupted), 'x'),
+        (b'\x00\x01garbage', 'x'),
+        (good, 'ap'),
+    ]
     accepted = link.poll(0.0)
     assert [m.get_type() for m in accepted] == ['HEARTBEAT']
     assert (link.counters.foreign_messages, link.counters.accepted, link.counters.datagrams) == (2, 1, 5)

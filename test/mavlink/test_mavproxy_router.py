@@ -2,6 +2,7 @@
 
 emulator --udpout--> MAVProxy --master udpin:P1, --out udpout:P2 --> bridge udpin:P2
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """The mavlink_bridge and mavlink_vehicle nodes over DDS (run through scripts/netns-run)."""
+
 from __future__ import annotations
 
 import subprocess
@@ -29,29 +30,42 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override')))
     timeout = 0.3
-    node = MavlinkBridgeNode(context=ros_context, parameter_overrides=[
-        Parameter('output_map_file', value=str(map_file)),
-        Parameter('heartbeat_period', value=0.05),
-        Parameter('link_timeout', value=0.5),
-        Parameter('command_timeout', value=timeout),
-        Parameter('diagnostics_period', value=0.1),
-    ])
+    node = MavlinkBridgeNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_map_file', value=str(map_file)),
+            Parameter('heartbeat_period', value=0.05),
+            Parameter('link_timeout', value=0.5),
+            Parameter('command_timeout', value=timeout),
+            Parameter('diagnostics_period', value=0.1),
+        ],
+    )
     tester = GraphProbe(ros_context)
     tester.executor.add_node(node)
     message = rm.module_commands_to_msg(np.array([COMMAND_ROW]))
     link_status = 'mavlink_bridge: mavlink link fc'
     try:
-        tester.spin(15.0, lambda: tester.commands.publish(message), until=lambda: bool(
-            emulator.rc_outputs() and tester.odom and tester.outputs
-            and getattr(tester.status.get(link_status), 'level', None) == b'\x00'))
+        tester.spin(
+            15.0,
+            lambda: tester.commands.publish(message),
+            until=lambda: bool(
+                emulator.rc_outputs()
+                and tester.odom
+                and tester.outputs
+                and getattr(tester.status.get(link_status), 'level', None) == b'\x00'
+            ),
+        )
         outputs = emulator.rc_outputs()
         active_feedback = tester.outputs[-1]  # before the failsafe below changes the outputs
         ok_status = tester.status.get(link_status)
         bad = rm.module_commands_to_msg(np.zeros((2, 4)))  # 2 modules for a 1-module map
         tester.commands.publish(bad)
         stopped = time.monotonic()
-        tester.spin(timeout + 2 * SLACK, until=lambda: emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
-                    and tester.status[link_status].level == b'\x02')
+        tester.spin(
+            timeout + 2 * SLACK,
+            until=lambda: emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
+            and tester.status[link_status].level == b'\x02',
+        )
         took = time.monotonic() - stopped
         error_status = tester.status[link_status]
         commands_status = {kv.key: kv.value for kv in tester.status['mavlink_bridge: mavlink module_commands'].values}
@@ -75,20 +89,28 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
 def test_vehicle_node_serves_odom(ros_context):
     from rclpy.parameter import Parameter
 
-    from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
+    from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_sim.ros.mavlink_vehicle_node import MavlinkVehicleNode
 
     client = Client()
-    node = MavlinkVehicleNode(context=ros_context, parameter_overrides=[
-        Parameter('url', value=f'udpout:127.0.0.1:{client.port}'), Parameter('state_rate', value=50.0),
-    ], cli_args=['--ros-args', '-r', 'odom:=odom_in'])
+    node = MavlinkVehicleNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('url', value=f'udpout:127.0.0.1:{client.port}'),
+            Parameter('state_rate', value=50.0),
+        ],
+        cli_args=['--ros-args', '-r', 'odom:=odom_in'],
+    )
     tester = GraphProbe(ros_context)
     tester.executor.add_node(node)
     odom = rm.odometry_to_msg(STATE, rm.seconds_to_stamp(0.0))  # ENU/FLU on the topic
     try:
-        tester.spin(10.0, lambda: (tester.odom_out.publish(odom), client.receive()),
-                    until=lambda: sum(m.get_type() == 'ODOMETRY' for m in client.messages) >= 5)
+        tester.spin(
+            10.0,
+            lambda: (tester.odom_out.publish(odom), client.receive()),
+            until=lambda: sum(m.get_type() == 'ODOMETRY' for m in client.messages) >= 5,
+        )
     finally:
         tester.executor.shutdown()
         node.destroy_node()
@@ -103,7 +125,9 @@ def test_vehicle_node_serves_odom(ros_context):
 def test_bridge_entry_point_rejects_a_bad_map(tmp_path):
     result = subprocess.run(
         [str(BRIDGE_SCRIPT), '--ros-args', '-p', f'output_map_file:={tmp_path / "missing.yaml"}'],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2
     assert 'missing.yaml: <file>: no such file' in result.stderr

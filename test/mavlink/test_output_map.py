@@ -1,4 +1,5 @@
 """Output maps: the example files load, the curves and servo maps give the right numbers, errors name the field."""
+
 from __future__ import annotations
 
 import copy
@@ -13,8 +14,8 @@ from modular_vtol_allocator.mavlink.output_map import (
     load_output_map,
     output_map_from_mapping,
 )
-from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.config import load_vehicle
 
 REPO = __import__('pathlib').Path(__file__).resolve().parents[2]
 MAPS = sorted((REPO / 'config' / 'mavlink').glob('*.yaml'))
@@ -23,8 +24,15 @@ BASE = {
     'modules': 1,
     'thrust': THRUST,
     'vane': VANE,
-    'links': [{'name': 'fc', 'url': 'udpout:127.0.0.1:14550', 'backend': 'ardupilot_rc_override',
-               'target_system': 1, 'channels': {0: [1, 2, 3, 4]}}],
+    'links': [
+        {
+            'name': 'fc',
+            'url': 'udpout:127.0.0.1:14550',
+            'backend': 'ardupilot_rc_override',
+            'target_system': 1,
+            'channels': {0: [1, 2, 3, 4]},
+        }
+    ],
 }
 
 
@@ -54,9 +62,9 @@ def test_outputs_give_pwm_and_back():
     pwm = spec.pwm(np.array([[6.0, 0.2, 0.1, 1.0]]))
     # u = sqrt(6/24) = 0.5 -> 1500; 0.2 rad -> +200 us; mirrored 0.1 rad about 1520 -> 1420; 1 rad clips at 2000.
     np.testing.assert_allclose(pwm, [1500.0, 1700.0, 1420.0, 2000.0])
-    np.testing.assert_allclose([o.value(p) for o, p in zip(spec.outputs[:3], pwm[:3])], [6.0, 0.2, 0.1])
+    np.testing.assert_allclose([o.value(p) for o, p in zip(spec.outputs[:3], pwm[:3], strict=False)], [6.0, 0.2, 0.1])
     np.testing.assert_allclose(spec.neutral_pwm(), [1100.0, 1500.0, 1520.0, 1500.0])
-    assert [o.normalised(p) for o, p in zip(spec.outputs, pwm)] == pytest.approx([0.0, 0.4, -0.16, 1.0])
+    assert [o.normalised(p) for o, p in zip(spec.outputs, pwm, strict=False)] == pytest.approx([0.0, 0.4, -0.16, 1.0])
 
 
 def _broken(change):
@@ -77,15 +85,31 @@ def _broken(change):
         (lambda d: d['links'][0].update(backend='betaflight'), r'links\[0\].backend', 'unknown value'),
         (lambda d: d['links'][0].update(url='http://x:1'), r'links\[0\].url', "unknown scheme 'http'"),
         (lambda d: d['links'][0].update(url='udpin:127.0.0.1'), r'links\[0\].url', 'HOST:PORT'),
-        (lambda d: d['links'][0].update(channels={0: [1, 2, 3, 3]}), r'links\[0\].channels', r'outputs used twice: \[3\]'),
+        (
+            lambda d: d['links'][0].update(channels={0: [1, 2, 3, 3]}),
+            r'links\[0\].channels',
+            r'outputs used twice: \[3\]',
+        ),
         (lambda d: d['links'][0].update(channels={0: [1, 2, 3, None]}), 'links', 'module 0 vane_z: not mapped'),
         (lambda d: d['links'][0].update(channels={0: [1, 2, 3, 19]}), r'channels\[0\]\[3\]', r'must be in \[1, 18\]'),
-        (lambda d: d['links'][0].update(backend='px4_set_actuator', channels={0: [1, 2, 3, 7]}), r'channels\[0\]\[3\]', r'\[1, 6\]'),
-        (lambda d: d['links'][0].update(backend='px4_set_actuator', failsafe='release'), 'failsafe', 'needs backend ardupilot_rc_override'),
+        (
+            lambda d: d['links'][0].update(backend='px4_set_actuator', channels={0: [1, 2, 3, 7]}),
+            r'channels\[0\]\[3\]',
+            r'\[1, 6\]',
+        ),
+        (
+            lambda d: d['links'][0].update(backend='px4_set_actuator', failsafe='release'),
+            'failsafe',
+            'needs backend ardupilot_rc_override',
+        ),
         (lambda d: d['links'][0].update(channels={1: [1, 2, 3, 4]}), r'channels\[1\]', 'module index'),
         (lambda d: d['links'][0].update(target_system=0), 'target_system', r'\[1, 255\]'),
         (lambda d: d['links'].append(dict(d['links'][0])), 'links', 'unique'),
-        (lambda d: d['links'][0].update(overrides=[{'module': 0, 'actuator': 'thrust', 'direction': -1}]), 'overrides', 'only pwm_min and pwm_max'),
+        (
+            lambda d: d['links'][0].update(overrides=[{'module': 0, 'actuator': 'thrust', 'direction': -1}]),
+            'overrides',
+            'only pwm_min and pwm_max',
+        ),
     ],
 )
 def test_bad_maps_name_the_field(change, field, problem):

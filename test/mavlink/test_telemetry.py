@@ -1,4 +1,5 @@
 """Telemetry decoding: MAVLink NED/FRD with w-first quaternions -> paper-frame states -> ENU/FLU Odometry."""
+
 from __future__ import annotations
 
 import math
@@ -8,7 +9,6 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
-from modular_vtol_allocator.ros import messages as ros_messages
 from modular_vtol_allocator.mavlink.telemetry import (
     TelemetryDecoder,
     TelemetryError,
@@ -16,6 +16,7 @@ from modular_vtol_allocator.mavlink.telemetry import (
     rotation_from_wxyz,
     wxyz_from_rotation,
 )
+from modular_vtol_allocator.ros import messages as ros_messages
 from modular_vtol_model.model.state import RigidBodyState
 
 UNKNOWN = [math.nan] + [0.0] * 20
@@ -34,8 +35,19 @@ def test_odometry_velocity_frame_follows_child_frame_id(child):
     velocity_world = np.array([1.0, -0.5, 0.2])
     sent = velocity_world if child == mavlink2.MAV_FRAME_LOCAL_NED else ROTATION.T @ velocity_world
     msg = mavlink2.MAVLink_odometry_message(
-        0, mavlink2.MAV_FRAME_LOCAL_NED, child, 1.0, 2.0, -3.0, wxyz_from_rotation(ROTATION),
-        *sent, 0.1, 0.2, 0.3, UNKNOWN, UNKNOWN,
+        0,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        child,
+        1.0,
+        2.0,
+        -3.0,
+        wxyz_from_rotation(ROTATION),
+        *sent,
+        0.1,
+        0.2,
+        0.3,
+        UNKNOWN,
+        UNKNOWN,
     )
     state = TelemetryDecoder().decode(msg, now=0.0)
     np.testing.assert_allclose(state.velocity, velocity_world, atol=1e-6)
@@ -57,8 +69,21 @@ def test_attitude_pairs_with_a_recent_position_only():
 
 def test_decoded_state_becomes_enu_flu_odometry():
     msg = mavlink2.MAVLink_odometry_message(
-        0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_NED, 1.0, 2.0, -3.0,
-        [1.0, 0.0, 0.0, 0.0], 0.5, 0.0, 0.0, 0.0, 0.0, 0.1, UNKNOWN, UNKNOWN,
+        0,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        1.0,
+        2.0,
+        -3.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.5,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.1,
+        UNKNOWN,
+        UNKNOWN,
     )
     odom = ros_messages.odometry_to_msg(TelemetryDecoder().decode(msg, 0.0), ros_messages.seconds_to_stamp(0.0))
     p = odom.pose.pose.position
@@ -73,18 +98,85 @@ def test_decoded_state_becomes_enu_flu_odometry():
 @pytest.mark.parametrize(
     'msg',
     [
-        mavlink2.MAVLink_odometry_message(0, mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_FRD, 0, 0, 0,
-                                          [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, UNKNOWN, UNKNOWN),
-        mavlink2.MAVLink_odometry_message(0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_GLOBAL, 0, 0, 0,
-                                          [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, UNKNOWN, UNKNOWN),
-        mavlink2.MAVLink_odometry_message(0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD, 0, 0, 0,
-                                          [math.nan, 0, 0, 0], 0, 0, 0, 0, 0, 0, UNKNOWN, UNKNOWN),
-        mavlink2.MAVLink_odometry_message(0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD, 0, 0, 0,
-                                          [0, 0, 0, 0], 0, 0, 0, 0, 0, 0, UNKNOWN, UNKNOWN),
+        mavlink2.MAVLink_odometry_message(
+            0,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            0,
+            0,
+            0,
+            [1, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            UNKNOWN,
+            UNKNOWN,
+        ),
+        mavlink2.MAVLink_odometry_message(
+            0,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mavlink2.MAV_FRAME_GLOBAL,
+            0,
+            0,
+            0,
+            [1, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            UNKNOWN,
+            UNKNOWN,
+        ),
+        mavlink2.MAVLink_odometry_message(
+            0,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            0,
+            0,
+            0,
+            [math.nan, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            UNKNOWN,
+            UNKNOWN,
+        ),
+        mavlink2.MAVLink_odometry_message(
+            0,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            0,
+            0,
+            0,
+            [0, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            UNKNOWN,
+            UNKNOWN,
+        ),
         mavlink2.MAVLink_local_position_ned_message(0, math.inf, 0, 0, 0, 0, 0),
         mavlink2.MAVLink_attitude_quaternion_message(0, 1, 0, 0, 0, math.nan, 0, 0, [0.0] * 4),
     ],
-    ids=['pose-in-body-frame', 'twist-in-global-frame', 'nan-quaternion', 'zero-quaternion', 'inf-position', 'nan-rate'],
+    ids=[
+        'pose-in-body-frame',
+        'twist-in-global-frame',
+        'nan-quaternion',
+        'zero-quaternion',
+        'inf-position',
+        'nan-rate',
+    ],
 )
 def test_bad_telemetry_is_rejected(msg):
     with pytest.raises(TelemetryError):
@@ -98,29 +190,44 @@ def test_odometry_message_round_trip():
         np.testing.assert_allclose(getattr(back, name), getattr(state, name), atol=1e-12)
 
 
-@pytest.mark.parametrize(('field', 'inside', 'beyond'), [
-    ('position', [999.0, 0.0, 0.0], [600.0, 600.0, 600.0]),  # |p| 999 m vs 1039 m; limit 1000 m
-    ('velocity', [0.0, 49.0, 0.0], [30.0, 30.0, 30.0]),      # |v| 49 m/s vs 52 m/s; limit 50 m/s
-    ('rates', [0.0, 0.0, 34.0], [21.0, 21.0, 21.0]),         # |w| 34 rad/s vs 36.4 rad/s; limit 35 rad/s
-])
+@pytest.mark.parametrize(
+    ('field', 'inside', 'beyond'),
+    [
+        ('position', [999.0, 0.0, 0.0], [600.0, 600.0, 600.0]),  # |p| 999 m vs 1039 m; limit 1000 m
+        ('velocity', [0.0, 49.0, 0.0], [30.0, 30.0, 30.0]),  # |v| 49 m/s vs 52 m/s; limit 50 m/s
+        ('rates', [0.0, 0.0, 34.0], [21.0, 21.0, 21.0]),  # |w| 34 rad/s vs 36.4 rad/s; limit 35 rad/s
+    ],
+)
 def test_plausibility_limits_of_the_documented_defaults(field, inside, beyond):
     """Default limits 1000 m, 50 m/s, 35 rad/s (norms): a state just inside becomes a state, one beyond does not."""
+
     def odometry(values):
         parts = {'position': [1.0, 2.0, -3.0], 'velocity': [0.0, 0.0, 0.0], 'rates': [0.0, 0.0, 0.0], field: values}
         return mavlink2.MAVLink_odometry_message(
-            0, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_NED, *parts['position'], [1.0, 0.0, 0.0, 0.0],
-            *parts['velocity'], *parts['rates'], UNKNOWN, UNKNOWN,
+            0,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            *parts['position'],
+            [1.0, 0.0, 0.0, 0.0],
+            *parts['velocity'],
+            *parts['rates'],
+            UNKNOWN,
+            UNKNOWN,
         )
+
     assert TelemetryDecoder().decode(odometry(inside), now=0.0) is not None
     with pytest.raises(TelemetryError, match='beyond the plausible'):
         TelemetryDecoder().decode(odometry(beyond), now=0.0)
 
 
-@pytest.mark.parametrize(('q', 'plausible'), [
-    ([0.995, 0.0, 0.0, 0.0], True),   # norm 0.995: float rounding of a unit quaternion is far smaller
-    ([0.98, 0.0, 0.0, 0.0], False),   # norm 0.98: 2 % off
-    ([0.0, 0.0, 0.0, 0.0], False),
-])
+@pytest.mark.parametrize(
+    ('q', 'plausible'),
+    [
+        ([0.995, 0.0, 0.0, 0.0], True),  # norm 0.995: float rounding of a unit quaternion is far smaller
+        ([0.98, 0.0, 0.0, 0.0], False),  # norm 0.98: 2 % off
+        ([0.0, 0.0, 0.0, 0.0], False),
+    ],
+)
 def test_quaternions_must_have_unit_norm(q, plausible):
     attitude = mavlink2.MAVLink_attitude_quaternion_message(0, *q, 0.0, 0.0, 0.0, [0.0] * 4)
     decoder = TelemetryDecoder()

@@ -1,4 +1,5 @@
 """The simulated vehicle as a MAVLink vehicle, read by a pymavlink client, through MAVProxy and by MAVSDK."""
+
 from __future__ import annotations
 
 import math
@@ -13,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_sim.plant.mavlink_vehicle import VehicleEndpoint, euler_zyx
+
 
 def serve(endpoint, client, seconds, until=None, state=None):
     """Service the endpoint (feeding it ``state`` each turn, as a running simulation would)."""
@@ -51,12 +53,27 @@ def test_endpoint_serves_the_state_to_a_client():
         attitude = [m for m in client.messages if m.get_type() == 'ATTITUDE'][-1]
         assert (attitude.roll, attitude.pitch, attitude.yaw) == pytest.approx((-0.1, 0.05, 0.7), abs=1e-6)
         # Ask for 5 Hz attitude: acknowledged, and the rate drops.
-        client.mav.send(mavlink2.MAVLink_command_long_message(
-            3, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 2e5, 0, 0, 0, 0, 0))
+        client.mav.send(
+            mavlink2.MAVLink_command_long_message(
+                3,
+                1,
+                mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                2e5,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
         client.messages.clear()
         serve(endpoint, client, 1.0, state=STATE)
         acks = [m for m in client.messages if m.get_type() == 'COMMAND_ACK']
-        assert [(a.command, a.result) for a in acks] == [(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_ACCEPTED)]
+        assert [(a.command, a.result) for a in acks] == [
+            (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_ACCEPTED)
+        ]
         assert 3 <= client.kinds()['ATTITUDE_QUATERNION'] <= 7
         assert client.kinds()['LOCAL_POSITION_NED'] >= 40
     finally:
@@ -71,8 +88,9 @@ def test_endpoint_rejects_non_finite_states_and_arms_only_with_a_state():
     try:
         assert endpoint.update_state(bad) is False and endpoint.counters.rejected_states == 1
         serve(endpoint, client, 0.1)
-        client.mav.send(mavlink2.MAVLink_command_long_message(
-            1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        client.mav.send(
+            mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        )
         serve(endpoint, client, 0.3, until=lambda: 'COMMAND_ACK' in client.kinds())
         ack = [m for m in client.messages if m.get_type() == 'COMMAND_ACK'][0]
         assert ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED  # no state: no arming
@@ -95,8 +113,15 @@ def test_mavproxy_watches_the_simulated_vehicle(mavproxy):
     process = mavproxy(f'udpin:127.0.0.1:{master}', f'udpout:127.0.0.1:{client.port}')
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{master}', state_rate=20.0)
     try:
-        serve(endpoint, client, 30.0, until=lambda: client.kinds().get('ATTITUDE_QUATERNION', 0) >= 10
-              and 'ODOMETRY' in client.kinds() and (255, 230) in endpoint.ground_stations, state=STATE)
+        serve(
+            endpoint,
+            client,
+            30.0,
+            until=lambda: client.kinds().get('ATTITUDE_QUATERNION', 0) >= 10
+            and 'ODOMETRY' in client.kinds()
+            and (255, 230) in endpoint.ground_stations,
+            state=STATE,
+        )
     finally:
         endpoint.close()
         client.close()
@@ -139,7 +164,9 @@ def test_mavsdk_reads_the_simulated_vehicle():
         telemetry.subscribe_position_velocity_ned(lambda value, *_: positions.append(value))
         telemetry.subscribe_attitude_quaternion(lambda value, *_: attitudes.append(value))
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and (len(positions) < 5 or len(attitudes) < 5 or not endpoint.ground_stations):
+        while time.monotonic() < deadline and (
+            len(positions) < 5 or len(attitudes) < 5 or not endpoint.ground_stations
+        ):
             time.sleep(0.05)
         position, attitude = positions[-1], attitudes[-1]
     finally:
@@ -150,5 +177,7 @@ def test_mavsdk_reads_the_simulated_vehicle():
     p, v = position.position, position.velocity
     assert (p.north_m, p.east_m, p.down_m) == pytest.approx(tuple(STATE.position), abs=1e-5)
     assert (v.north_m_s, v.east_m_s, v.down_m_s) == pytest.approx(tuple(STATE.velocity), abs=1e-5)
-    assert (attitude.w, attitude.x, attitude.y, attitude.z) == pytest.approx(wxyz_from_rotation(STATE.rotation), abs=1e-6)
+    assert (attitude.w, attitude.x, attitude.y, attitude.z) == pytest.approx(
+        wxyz_from_rotation(STATE.rotation), abs=1e-6
+    )
     assert any(component == 190 for _, component in endpoint.ground_stations)  # MAVSDK's GCS heartbeat (190)

@@ -1,5 +1,6 @@
 """Large formations: the report without exact set geometry agrees with the exact one,
 and the hover shortcut of the box centre agrees with the LP."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,12 @@ from modular_vtol_model.analysis.hover import _slice_lp, hover_feasible
 from modular_vtol_model.model.vehicle import Payload
 
 PRESETS = ['single', 'stacked2', 'planar2', 'planar3', 'planar3_max_thrust']
-DISTURBANCES = [([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]), ([1.5, -0.5, 0.3], [0.0, 0.05, 0.0]),
-                ([5.0, 0.0, 0.0], [0.0, 0.0, 0.0]), ([0.0, 0.0, 0.0], [0.0, 0.0, 0.4])]
+DISTURBANCES = [
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+    ([1.5, -0.5, 0.3], [0.0, 0.05, 0.0]),
+    ([5.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.4]),
+]
 
 
 @pytest.mark.parametrize('name', PRESETS)

@@ -1,4 +1,5 @@
 """The vehicle loader: presets load, every bad input names file, field and problem."""
+
 from __future__ import annotations
 
 import math
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from modular_vtol_model.model.config import load_vehicle, save_vehicle
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.config import load_vehicle, save_vehicle
 
 PRESETS = {'single': (1, 4, 4), 'stacked2': (2, 6, 4), 'planar2': (2, 5, 4), 'planar3': (3, 6, 4)}
 
@@ -80,25 +81,32 @@ BAD_CASES = {
     'negative mass': (_with('module.mass', -1.5), 'module.mass', 'must be > 0'),
     'zero vane limit': (_with('module.vane_limit', 0.0), 'module.vane_limit', 'must be > 0'),
     'negative thrust range': (_with('module.thrust_range', -1.0), 'module.thrust_range', 'must be > 0'),
-    'nan': ('module: {mass: .nan, thrust_range: 1, vane_limit: 1, k_lift: 1, k_lift_yaw: 1}\n'
-            'modules: [{r: 0}]\n', 'module.mass', 'must be finite'),
-    'infinite position': (_with('modules.0', {'position': [0, 0, float('inf')]}), 'modules[0].position[2]',
-                          'must be finite'),
+    'nan': (
+        'module: {mass: .nan, thrust_range: 1, vane_limit: 1, k_lift: 1, k_lift_yaw: 1}\n' 'modules: [{r: 0}]\n',
+        'module.mass',
+        'must be finite',
+    ),
+    'infinite position': (
+        _with('modules.0', {'position': [0, 0, float('inf')]}),
+        'modules[0].position[2]',
+        'must be finite',
+    ),
     'negative r': (_with('modules.0.r', -0.7), 'modules[0].r', 'must be >= 0'),
     'mixed forms': (_with('modules.0', {'psi': 0.0, 'position': [0, 0, 0]}), 'modules[0]', 'either'),
     'unknown module entry key': (_with('modules.0', {'radius': 0.7}), 'modules[0].radius', 'unknown key'),
-    'coincident modules': (_with('modules.1', {'psi': 0.0, 'r': 0.7, 'h': 0.0}), 'modules',
-                           'coincide'),
+    'coincident modules': (_with('modules.1', {'psi': 0.0, 'r': 0.7, 'h': 0.0}), 'modules', 'coincide'),
     'empty module list': (_with('modules', []), 'modules', 'non-empty list'),
     'payload without mass': (_with('payload', {'position': [0, 0, 0]}), 'payload.mass', 'missing'),
     'non-positive payload': (_with('payload', {'mass': 0.0}), 'payload.mass', 'must be > 0'),
-    'asymmetric inertia': (_with('module.inertia', [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]), 'module.inertia',
-                           'symmetric'),
+    'asymmetric inertia': (_with('module.inertia', [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]), 'module.inertia', 'symmetric'),
     # bounds: each just outside its documented range
     'huge radius': (_with('modules.0.r', 1e300), 'modules[0].r', r'must be in \[0, 100\] m, got 1e\+300'),
     'radius past 100 m': (_with('modules.0.r', 100.001), 'modules[0].r', r'must be in \[0, 100\] m'),
-    'far position': (_with('modules.0', {'position': [60.0, 60.0, 60.0]}), 'modules[0].position',
-                     r'within 100 m of the origin, got 103\.9'),
+    'far position': (
+        _with('modules.0', {'position': [60.0, 60.0, 60.0]}),
+        'modules[0].position',
+        r'within 100 m of the origin, got 103\.9',
+    ),
     'heavy module': (_with('module.mass', 1.0001e4), 'module.mass', r'must be in \[0\.001, 10000\] kg'),
     'tiny thrust range': (_with('module.thrust_range', 1e-300), 'module.thrust_range', r'\[0\.001, 1e\+06\] N'),
     'vane beyond a right angle': (_with('module.vane_limit', 1.6), 'module.vane_limit', r'\[0\.001, 1\.5708\] rad'),
@@ -110,12 +118,17 @@ BAD_CASES = {
     'gravity of a neutron star': (_with('gravity', 1e12), 'gravity', r'\[0\.1, 100\] m/s\^2'),
     'heavy payload': (_with('payload', {'mass': 2e4}), 'payload.mass', r'\(?must be in \[0, 10000\] kg'),
     'name of two lines': (_with('name', 'a\nb'), 'name', 'one printable line'),
-    'too many modules': (_with('modules', [{'position': [0.01 * k, 0, 0]} for k in range(1001)]), 'modules',
-                         '1001 modules, at most 1000'),
-    '400-digit integer': (f'name: x\ngravity: {"9" * 400}\n', '<yaml>',
-                          'line 2, column 10: integer of 400 digits'),
-    'duplicate key': ('name: a\nmodule:\n  mass: 1.5\n  mass: 2.5\n', '<yaml>',
-                      "line 4, column 3: duplicate key 'mass' \\(first at line 3\\)"),
+    'too many modules': (
+        _with('modules', [{'position': [0.01 * k, 0, 0]} for k in range(1001)]),
+        'modules',
+        '1001 modules, at most 1000',
+    ),
+    '400-digit integer': (f'name: x\ngravity: {"9" * 400}\n', '<yaml>', 'line 2, column 10: integer of 400 digits'),
+    'duplicate key': (
+        'name: a\nmodule:\n  mass: 1.5\n  mass: 2.5\n',
+        '<yaml>',
+        "line 4, column 3: duplicate key 'mass' \\(first at line 3\\)",
+    ),
     'duplicate key in a flow mapping': ('modules: [{r: 1, r: 2}]\n', '<yaml>', "duplicate key 'r'"),
     'deep nesting': ('name: ' + '[' * 100 + ']' * 100 + '\n', '<yaml>', 'nested deeper than 64 levels at line 1'),
     'very deep nesting': ('name: ' + '[' * 100_000 + ']' * 100_000 + '\n', '<yaml>', 'nest'),
@@ -160,8 +173,10 @@ def test_alias_bomb_is_refused_before_it_expands(tmp_path):
 
 
 def test_aliases_within_the_bound_and_merge_keys_are_read(tmp_path):
-    text = ('module: &m {mass: 1.5, thrust_range: 1.2, vane_limit: 0.4, k_lift: 0.204, k_lift_yaw: 0.082}\n'
-            'modules:\n  - &first {psi: 0.0, r: 0.7, h: 0.0}\n  - {<<: *first, psi: 3.141592653589793}\n')
+    text = (
+        'module: &m {mass: 1.5, thrust_range: 1.2, vane_limit: 0.4, k_lift: 0.204, k_lift_yaw: 0.082}\n'
+        'modules:\n  - &first {psi: 0.0, r: 0.7, h: 0.0}\n  - {<<: *first, psi: 3.141592653589793}\n'
+    )
     vehicle = load_vehicle(_write(tmp_path, text))
     assert vehicle.n_modules == 2
     np.testing.assert_allclose(vehicle.positions[:, 0], [-0.7, 0.7], atol=1e-12)

@@ -1,5 +1,6 @@
 """Design search: constraint (5) and the spacing always hold, the ring is never beaten by less,
 the result is deterministic, the cache works, and the objectives match the analysis."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,10 +19,10 @@ from modular_vtol_model.analysis.design import (
     max_payload_at,
     objective_value,
 )
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.failures import failure_analysis
-from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 from modular_vtol_model.analysis.hover import hover_feasibility, max_balanced_payload
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 from modular_vtol_model.model.vehicle import Payload
 
 #: Small budgets: the properties hold for any budget, and the suite stays fast.
@@ -36,9 +37,16 @@ def assert_in_space(space: DesignSpace, vehicle) -> None:
     assert np.abs(pos[:, 2]).max() <= (0.0 if space.keep_planar else space.height) + 1e-9
 
 
-@pytest.mark.parametrize(('n', 'planar', 'spacing', 'seed'), [
-    (3, True, None, 0), (3, True, 1.1, 1), (4, False, None, 2), (5, True, 0.5, 3), (2, False, 0.9, 4),
-])
+@pytest.mark.parametrize(
+    ('n', 'planar', 'spacing', 'seed'),
+    [
+        (3, True, None, 0),
+        (3, True, 1.1, 1),
+        (4, False, None, 2),
+        (5, True, 0.5, 3),
+        (2, False, 0.9, 4),
+    ],
+)
 def test_search_never_violates_the_spacing_or_the_space(n, planar, spacing, seed) -> None:
     space = DesignSpace(PROTOTYPE_MODULE, n, keep_planar=planar, min_spacing=spacing)
     result = design_search(space, Objective.WRENCH_MARGIN, seed=seed, **SMALL)

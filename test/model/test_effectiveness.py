@@ -1,4 +1,5 @@
 """Effectiveness matrices (eqs. 7-8) and the rank results of Propositions 1-2."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -147,8 +148,8 @@ def resultant_from_module_forces(vehicle, w_bar):
     force = np.zeros(3)
     torque = np.zeros(3)
     d = vehicle.module.cop_offset
-    for i, (position, yaw) in enumerate(zip(vehicle.positions_about_com, vehicle.yaws)):
-        thrust, fx, fy, tau_z = w_bar[4 * i: 4 * i + 4]
+    for i, (position, yaw) in enumerate(zip(vehicle.positions_about_com, vehicle.yaws, strict=False)):
+        thrust, fx, fy, tau_z = w_bar[4 * i : 4 * i + 4]
         c, s = np.cos(yaw), np.sin(yaw)
         x_axis, y_axis, z_axis = np.array([c, s, 0.0]), np.array([-s, c, 0.0]), np.array([0.0, 0.0, 1.0])
         thrust_force = -thrust * z_axis

@@ -1,4 +1,5 @@
 """Failure analysis: margins with a lost module or a stuck actuator, against LPs and the allocator."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +10,6 @@ from scipy.optimize import linprog
 
 from modular_vtol_allocator.allocation.allocator import Allocator
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.failures import (
     Failure,
     FailureValue,
@@ -21,6 +21,7 @@ from modular_vtol_model.analysis.failures import (
     parse_failure_value,
     single_failures,
 )
+from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 
 
@@ -30,8 +31,13 @@ def attainable_with_failure(vehicle, failure, wrench) -> bool:
     columns, values = failure.fixed_wrench(vehicle)
     free = np.setdiff1d(np.arange(lower.size), columns)
     rhs = wrench - vehicle.fa_matrix[:, columns] @ values
-    result = linprog(np.zeros(free.size), A_eq=vehicle.fa_matrix[:, free], b_eq=rhs,
-                     bounds=list(zip(lower[free], upper[free])), method='highs')
+    result = linprog(
+        np.zeros(free.size),
+        A_eq=vehicle.fa_matrix[:, free],
+        b_eq=rhs,
+        bounds=list(zip(lower[free], upper[free], strict=False)),
+        method='highs',
+    )
     return result.status == 0
 
 
@@ -145,7 +151,10 @@ def test_single_failures_lists_modules_actuators_and_pairs(vehicles_dir) -> None
     assert len(stuck) == 3 + 3 * 4
     report = failure_analysis(vehicle, 'stuck_at_hover', pairs=True)
     assert report.n_minus_2_margin is not None and report.n_minus_2_margin <= report.n_minus_1_margin + 1e-12
-    assert [c['label'] for c in report.as_dict()['failures']][:2] == ['module 0 stuck at hover', 'module 1 stuck at hover']
+    assert [c['label'] for c in report.as_dict()['failures']][:2] == [
+        'module 0 stuck at hover',
+        'module 1 stuck at hover',
+    ]
 
 
 def test_module_margin_objective_is_the_worst_module_failure(vehicles_dir) -> None:

@@ -1,4 +1,5 @@
 """Frame conversions FRD/NED <-> FLU/ENU and quaternions."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Hover feasibility (eqs. 21-24), disturbance and payload limits, against independent LPs."""
+
 from __future__ import annotations
 
 import itertools
@@ -8,7 +9,6 @@ import pytest
 from scipy.optimize import linprog
 
 from modular_vtol_model import Payload, load_vehicle
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.hover import (
     PAYLOAD_RESOLUTION,
     force_set,
@@ -21,6 +21,7 @@ from modular_vtol_model.analysis.hover import (
     torque_set,
     wrench_set,
 )
+from modular_vtol_model.errors import ModelError
 
 PRESETS = ('single', 'stacked2', 'planar2', 'planar3')
 
@@ -28,8 +29,13 @@ PRESETS = ('single', 'stacked2', 'planar2', 'planar3')
 def jointly_attainable(vehicle, force, torque) -> bool:
     """Brute force: is there w_bar in the box with B_FA w_bar = [force; torque]? (an LP)"""
     lower, upper = vehicle.wrench_box()
-    result = linprog(np.zeros(lower.size), A_eq=vehicle.fa_matrix, b_eq=np.concatenate([force, torque]),
-                     bounds=list(zip(lower, upper)), method='highs')
+    result = linprog(
+        np.zeros(lower.size),
+        A_eq=vehicle.fa_matrix,
+        b_eq=np.concatenate([force, torque]),
+        bounds=list(zip(lower, upper, strict=False)),
+        method='highs',
+    )
     return result.status == 0
 
 
@@ -165,8 +171,8 @@ def test_bad_arguments_are_rejected(vehicles_dir) -> None:
 def test_max_thrust_caps_the_box_and_bounds_the_balanced_payload(vehicles_dir):
     """With an absolute fan limit the payload's weight uses up thrust: hover holds up to
     N T_max / g - M (all fans at T_max), and the thrust range above T_hov shrinks."""
-    from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_model.analysis.hover import max_balanced_payload
+    from modular_vtol_model.model.config import load_vehicle
 
     limited = load_vehicle(vehicles_dir / 'planar3_max_thrust.yaml')
     t_max = limited.module.max_thrust

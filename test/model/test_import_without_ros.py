@@ -1,4 +1,5 @@
 """modular_vtol_model must import and work where no ROS module can be imported."""
+
 from __future__ import annotations
 
 import subprocess
@@ -7,7 +8,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 
-PROGRAM = r'''
+PROGRAM = r"""
 import importlib, importlib.abc, pkgutil, sys
 
 BLOCKED = ('rclpy', 'rosidl', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'geometry_msgs',
@@ -28,13 +29,15 @@ assert vehicle.ranks() == (6, 4), vehicle.ranks()
 loaded = sorted(m for m in sys.modules if m.split('.')[0] in BLOCKED)
 assert not loaded, loaded
 print('ok')
-'''
+"""
 
 
 def test_model_imports_without_any_ros_module():
     result = subprocess.run(
         [sys.executable, '-c', PROGRAM, str(REPO / 'config' / 'vehicles' / 'planar3.yaml')],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().endswith('ok')

@@ -1,4 +1,5 @@
 """Vehicle: payload, centre of mass, recomputed Definition 1, inertia, assumptions, T_hov."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +30,9 @@ def test_hover_thrust_is_total_weight_over_n():
     assert vehicle.hover_thrust == pytest.approx(4.0 * vehicle.gravity / 2)
     lower, upper = vehicle.wrench_box()
     t_hov = vehicle.hover_thrust
-    np.testing.assert_allclose(lower[:4], [t_hov - 1.2, -0.204 * t_hov * 0.4, -0.204 * t_hov * 0.4, -0.082 * t_hov * 0.4])
+    np.testing.assert_allclose(
+        lower[:4], [t_hov - 1.2, -0.204 * t_hov * 0.4, -0.204 * t_hov * 0.4, -0.082 * t_hov * 0.4]
+    )
     np.testing.assert_allclose(upper[4:], -lower[4:] + [2 * t_hov, 0, 0, 0])
 
 

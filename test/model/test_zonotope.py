@@ -1,4 +1,5 @@
 """Zonotope tools against brute force: ConvexHull of all box corners and LPs (scipy)."""
+
 from __future__ import annotations
 
 import itertools
@@ -12,11 +13,11 @@ from scipy.spatial import ConvexHull
 
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.analysis import zonotope as zmod
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.hover import force_set, torque_set, wrench_set
+from modular_vtol_model.analysis.zonotope import Zonotope, control_authority_margin
+from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Vehicle
-from modular_vtol_model.analysis.zonotope import Zonotope, control_authority_margin
 
 PRESETS = ('single', 'stacked2', 'planar2', 'planar3')
 #: Two hull facets are the same plane when their unit normals agree to this.
@@ -24,7 +25,7 @@ NORMAL_MATCH = 1e-7
 
 
 def corners(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    return np.array(list(itertools.product(*zip(lower, upper))))
+    return np.array(list(itertools.product(*zip(lower, upper, strict=False))))
 
 
 def brute_hull(matrix: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> ConvexHull:
@@ -35,8 +36,9 @@ def distinct_planes(hull: ConvexHull, offset_tol: float) -> np.ndarray:
     """qhull's (triangulated) facet equations merged into distinct planes, (F, 4)."""
     planes: list[np.ndarray] = []
     for eq in hull.equations:
-        if not any(np.linalg.norm(eq[:-1] - p[:-1]) < NORMAL_MATCH and abs(eq[-1] - p[-1]) < offset_tol
-                   for p in planes):
+        if not any(
+            np.linalg.norm(eq[:-1] - p[:-1]) < NORMAL_MATCH and abs(eq[-1] - p[-1]) < offset_tol for p in planes
+        ):
             planes.append(eq)
     return np.array(planes)
 
@@ -78,7 +80,7 @@ def assert_same_polytope(z: Zonotope, hull: ConvexHull, generators: np.ndarray) 
     # each hull vertex is one of ours, or (a merged sliver) on our boundary
     assert all(gaps[:, k].min() < tol or abs(z.signed_distance(v)) < tol for k, v in enumerate(hull_vertices))
     planes = distinct_planes(hull, 1e-9 * scale)
-    for n, h in zip(faces.normals, faces.offsets):  # each facet of ours is a hull plane
+    for n, h in zip(faces.normals, faces.offsets, strict=False):  # each facet of ours is a hull plane
         close = np.linalg.norm(planes[:, :3] - n, axis=1) < normal_tol
         assert np.any(close)
         assert np.abs(-planes[close, 3] - h).min() < tol
@@ -87,7 +89,7 @@ def assert_same_polytope(z: Zonotope, hull: ConvexHull, generators: np.ndarray) 
         assert faces.n_facets == planes.shape[0]
         for plane in planes:
             assert np.linalg.norm(faces.normals - plane[:3], axis=1).min() < NORMAL_MATCH
-    for facet, n, h in zip(faces.facets, faces.normals, faces.offsets):
+    for facet, n, h in zip(faces.facets, faces.normals, faces.offsets, strict=False):
         assert np.allclose(faces.vertices[facet] @ n, h, atol=1e-9 * scale)
 
 
@@ -100,8 +102,12 @@ def small_vehicles(draw: st.DrawFn) -> Vehicle:
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     n = draw(st.integers(1, 3))
     module = ModuleParams(
-        mass=rng.uniform(0.5, 3.0), thrust_range=rng.uniform(0.5, 3.0), vane_limit=rng.uniform(0.1, 0.6),
-        k_lift=rng.uniform(0.1, 0.4), k_lift_yaw=rng.uniform(0.02, 0.2), cop_offset=rng.uniform(0.0, 0.2),
+        mass=rng.uniform(0.5, 3.0),
+        thrust_range=rng.uniform(0.5, 3.0),
+        vane_limit=rng.uniform(0.1, 0.6),
+        k_lift=rng.uniform(0.1, 0.4),
+        k_lift_yaw=rng.uniform(0.02, 0.2),
+        cop_offset=rng.uniform(0.0, 0.2),
     )
     positions = rng.uniform(-1.0, 1.0, size=(n, 3))
     if draw(st.booleans()):  # a structured case: modules on one vertical axis or one plane
@@ -125,8 +131,9 @@ def test_vehicle_force_and_torque_sets_equal_brute_force_hull(vehicle: Vehicle) 
 def test_symmetric_rings_equal_brute_force_hull(n: int, height: float) -> None:
     """Rings are full of exactly parallel and coplanar generators (the symmetric case)."""
     module = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
-    vehicle = Vehicle.from_formation(module, psi=2 * np.pi * np.arange(n) / n, r=[0.7] * n,
-                                     h=[height * (-1) ** i for i in range(n)])
+    vehicle = Vehicle.from_formation(
+        module, psi=2 * np.pi * np.arange(n) / n, r=[0.7] * n, h=[height * (-1) ** i for i in range(n)]
+    )
     lower, upper = vehicle.wrench_box()
     for matrix in (vehicle.force_matrix, vehicle.torque_matrix):
         z = Zonotope.from_box(matrix, lower, upper)
@@ -144,8 +151,9 @@ def test_random_matrix_sets_equal_brute_force_hull(m: int, seed: int, degenerate
         matrix[:, 5] = 0.3 * matrix[:, 3] - 1.7 * matrix[:, 4]
     lower = rng.normal(size=m)
     upper = lower + rng.uniform(0.1, 2.0, size=m)
-    assert_same_polytope(Zonotope.from_box(matrix, lower, upper), brute_hull(matrix, lower, upper),
-                         matrix * (upper - lower))
+    assert_same_polytope(
+        Zonotope.from_box(matrix, lower, upper), brute_hull(matrix, lower, upper), matrix * (upper - lower)
+    )
 
 
 def test_four_dimensional_volume_equals_hull() -> None:
@@ -177,8 +185,13 @@ def lp_contains(matrix: np.ndarray, lower: np.ndarray, upper: np.ndarray, point:
     cost = np.zeros(m + 1)
     cost[-1] = -1.0
     half = (upper - lower) / 2
-    result = linprog(cost, A_eq=np.hstack([matrix * half, -q[:, None]]), b_eq=np.zeros(matrix.shape[0]),
-                     bounds=[(-1, 1)] * m + [(0, None)], method='highs-ds')
+    result = linprog(
+        cost,
+        A_eq=np.hstack([matrix * half, -q[:, None]]),
+        b_eq=np.zeros(matrix.shape[0]),
+        bounds=[(-1, 1)] * m + [(0, None)],
+        method='highs-ds',
+    )
     assert result.status == 0
     return bool(result.x[-1] >= 1.0)
 
@@ -251,7 +264,7 @@ def test_margin_is_zero_on_the_boundary_and_changes_sign_across_it(vehicles_dir)
     for matrix in (vehicle.fa_matrix, vehicle.torque_matrix, vehicle.vt_matrix):
         z = Zonotope.from_box(matrix, lower, upper)
         on, normals = facet_points(z, rng, 30)
-        for p, n in zip(on, normals):
+        for p, n in zip(on, normals, strict=False):
             assert abs(control_authority_margin(matrix, lower, upper, p)) < 1e-9
             inside = z.signed_distance(p - 1e-6 * n)
             outside = z.signed_distance(p + 1e-6 * n)

@@ -1,4 +1,5 @@
 """Actuator model: clipping to eq. (4), thrust lag, vane rate limit, eq. (2) with the actual thrust."""
+
 from __future__ import annotations
 
 import math
@@ -39,7 +40,9 @@ def test_module_wrench_uses_the_actual_thrust_not_k_of_t_hov(planar3):
     thrust, vanes = planar3.hover_thrust + 1.1, (0.3, -0.2, 0.35)
     act.set_commands(_commands(planar3, thrust, vanes))
     wrench = act.advance(1e-3)
-    w_i = np.array([thrust, m.k_lift * vanes[0] * thrust, m.k_lift * vanes[1] * thrust, m.k_lift_yaw * vanes[2] * thrust])
+    w_i = np.array(
+        [thrust, m.k_lift * vanes[0] * thrust, m.k_lift * vanes[1] * thrust, m.k_lift_yaw * vanes[2] * thrust]
+    )
     np.testing.assert_allclose(act.module_wrenches(), np.tile(w_i, 3), rtol=0, atol=WRENCH_TOLERANCE)
     np.testing.assert_allclose(wrench, planar3.fa_matrix @ np.tile(w_i, 3), rtol=0, atol=WRENCH_TOLERANCE)
     # the allocator's linear model K(T_hov) u differs by kL alpha (T - T_hov)

@@ -1,4 +1,5 @@
 """Closed loop (controller + allocator + actuators + eq. 9): Section V's hover under disturbances."""
+
 from __future__ import annotations
 
 import math
@@ -127,7 +128,13 @@ def test_simulate_command_json_plot_and_exit_status(vehicles_dir, tmp_path, caps
     )  # fmt: skip
     assert status == 0
     summary = json.loads(capsys.readouterr().out)
-    for key in ('final_position_error', 'max_position_error', 'max_attitude_error_deg', 'saturated_fraction', 'diverged'):
+    for key in (
+        'final_position_error',
+        'max_position_error',
+        'max_attitude_error_deg',
+        'saturated_fraction',
+        'diverged',
+    ):
         assert key in summary
     assert summary['duration'] == pytest.approx(3.0) and summary['max_attitude_error_deg'] < LEVEL_ATTITUDE_DEG
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
@@ -140,7 +147,7 @@ def test_simulate_command_json_plot_and_exit_status(vehicles_dir, tmp_path, caps
     assert 'no such file' in capsys.readouterr().err
 
 
-_NO_ROS_PROGRAM = r'''
+_NO_ROS_PROGRAM = r"""
 import importlib, importlib.abc, sys
 BLOCKED = ('rclpy', 'rosidl', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'geometry_msgs',
            'nav_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'matplotlib')
@@ -162,7 +169,7 @@ from modular_vtol_sim.plant.scenario import scenario_from_mapping
 summary = run_closed_loop(load_vehicle(sys.argv[1]), scenario_from_mapping({'duration': 0.5})).summary
 assert not summary['diverged'], summary
 print('ok')
-'''
+"""
 
 
 def test_the_headless_loop_needs_no_ros(vehicles_dir):

@@ -1,4 +1,5 @@
 """Disturbances of eq. (9): f_d world NED, tau_d body FRD; constant, step, sinusoid, seeded gust."""
+
 from __future__ import annotations
 
 import math
@@ -35,7 +36,9 @@ def test_sinusoid_value():
 
 
 def test_gust_is_seeded_stationary_and_has_the_requested_statistics():
-    kwargs = dict(force_std=(0.3, 0.2, 0.1), torque_std=(0.02, 0.0, 0.01), force_mean=(0.5, 0.0, 0.0), corner_frequency=0.5)
+    kwargs = dict(
+        force_std=(0.3, 0.2, 0.1), torque_std=(0.02, 0.0, 0.01), force_mean=(0.5, 0.0, 0.0), corner_frequency=0.5
+    )
     g1, g2, g3 = GustDisturbance(seed=3, **kwargs), GustDisturbance(seed=3, **kwargs), GustDisturbance(seed=4, **kwargs)
     times = np.arange(0.0, 200.0, 0.05)
     a = np.array([g1(t) for t in times])

@@ -1,4 +1,5 @@
 """Physics of the eq. (9) integrator: against solve_ivp, conservation, exact one-step answers, hover."""
+
 from __future__ import annotations
 
 import math
@@ -78,7 +79,10 @@ def _textbook_rkmk4_step(y, t, dt, force, torque, disturbance, inertia):
     def rates(time, x):
         v, theta, w = x[3:6], x[6:9], x[9:12]
         d = np.array(disturbance(time))
-        dv = GRAVITY * np.array([0.0, 0.0, 1.0]) + (rot_k @ Rotation.from_rotvec(theta).as_matrix() @ force + d[:3]) / MASS
+        dv = (
+            GRAVITY * np.array([0.0, 0.0, 1.0])
+            + (rot_k @ Rotation.from_rotvec(theta).as_matrix() @ force + d[:3]) / MASS
+        )
         dtheta = w + 0.5 * np.cross(theta, w) + np.cross(theta, np.cross(theta, w)) / 12.0
         dw = inv_j @ (torque + d[3:] - np.cross(w, inertia @ w))
         return np.concatenate([v, dv, dtheta, dw])
@@ -113,8 +117,12 @@ def test_step_is_the_textbook_rkmk4_to_round_off_while_tumbling(inertia, dt):
         body.step((*force, *torque), disturbances.evaluate, k * dt, dt)
         y = _textbook_rkmk4_step(y, k * dt, dt, force, torque, disturbances.evaluate, inertia)
     s = body.state()
-    for name, ours, expected in [('position', s.position, y[0:3]), ('velocity', s.velocity, y[3:6]),
-                                 ('rotation', s.rotation.ravel(), y[6:15]), ('omega', s.angular_velocity, y[15:18])]:
+    for name, ours, expected in [
+        ('position', s.position, y[0:3]),
+        ('velocity', s.velocity, y[3:6]),
+        ('rotation', s.rotation.ravel(), y[6:15]),
+        ('omega', s.angular_velocity, y[15:18]),
+    ]:
         np.testing.assert_allclose(ours, expected, rtol=0, atol=SAME_METHOD_TOLERANCE, err_msg=name)
     # it tumbled: omega turned in the body frame
     assert np.linalg.norm(s.angular_velocity - state.angular_velocity) > 0.5
@@ -207,7 +215,9 @@ def test_constant_torque_about_a_principal_axis_over_one_step_matches_analytic()
     alpha = torque / inertia[2, 2]
     angle = w0 * dt + 0.5 * alpha * dt**2
     np.testing.assert_allclose(s.angular_velocity, [0.0, 0.0, w0 + alpha * dt], rtol=0, atol=ONE_STEP_TOLERANCE)
-    np.testing.assert_allclose(s.rotation, Rotation.from_rotvec([0, 0, angle]).as_matrix(), rtol=0, atol=ONE_STEP_TOLERANCE)
+    np.testing.assert_allclose(
+        s.rotation, Rotation.from_rotvec([0, 0, angle]).as_matrix(), rtol=0, atol=ONE_STEP_TOLERANCE
+    )
     acc_z = GRAVITY - 10.0 / MASS
     np.testing.assert_allclose(s.velocity, [0.0, 0.0, acc_z * dt], rtol=0, atol=ONE_STEP_TOLERANCE)
 

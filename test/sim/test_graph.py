@@ -1,6 +1,7 @@
 """The closed loop as three node processes (sim, controller, allocator) over DDS.
 
 Runs only inside scripts/netns-run (loopback-only network namespace)."""
+
 from __future__ import annotations
 
 import io
@@ -9,12 +10,12 @@ from pathlib import Path
 import pytest
 
 from modular_vtol_allocator.control.controller import select_mode
-from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_allocator.ros.messages import stamp_to_seconds
+from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_sim.bags.reader import iter_decoded, read_summary
 from modular_vtol_sim.loop.flight_phases import flight_figures, phases_from_windows
-from modular_vtol_sim.ros.runner import RunOptions, load_node_parameters, run_graph
 from modular_vtol_sim.plant.scenario import load_scenario
+from modular_vtol_sim.ros.runner import RunOptions, load_node_parameters, run_graph
 
 REPO = Path(__file__).resolve().parents[2]
 PLANAR3 = REPO / 'config' / 'vehicles' / 'planar3.yaml'
@@ -69,10 +70,11 @@ def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path)
     assert stamps[0] < SIM_PARAMETERS['time_step']
     publish_period = 1.0 / SIM_PARAMETERS['publish_rate']
     flight = sorted(set(stamps))
-    assert max(later - earlier for earlier, later in zip(flight, flight[1:])) < 1.5 * publish_period
+    assert max(later - earlier for earlier, later in zip(flight, flight[1:], strict=False)) < 1.5 * publish_period
     assert flight[-1] >= 8.0
-    hover, settled = flight_figures(tmp_path / 'bag', phases_from_windows(8.0, [('settled', 5.0, 8.0)]),
-                                    scenario.setpoint.position)
+    hover, settled = flight_figures(
+        tmp_path / 'bag', phases_from_windows(8.0, [('settled', 5.0, 8.0)]), scenario.setpoint.position
+    )
     assert hover.max_position_error > 0.1  # it started 12 cm off
     assert settled.max_position_error < 0.05
     assert settled.saturated_fraction == 0.0

@@ -1,4 +1,5 @@
 """Scenario files: the shipped ones load and mean what they say; bad ones fail with file, field, problem."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,8 +8,8 @@ import numpy as np
 import pytest
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.analysis.hover import max_disturbance_force
+from modular_vtol_model.errors import ConfigError
 from modular_vtol_sim.plant.disturbances import GustDisturbance, StepDisturbance
 from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 

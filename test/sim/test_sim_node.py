@@ -1,6 +1,7 @@
 """sim_node as a process: /clock with use_sim_time, real-time pacing, bad commands rejected.
 
 Runs only inside scripts/netns-run (loopback-only network namespace)."""
+
 from __future__ import annotations
 
 import subprocess
@@ -31,14 +32,27 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
     vehicle = load_vehicle(REPO / 'config' / 'vehicles' / 'planar3.yaml')
     hover = np.tile([vehicle.hover_thrust, 0.0, 0.0, 0.0], (3, 1))
     process = subprocess.Popen(
-        [str(EXECUTABLE), '--ros-args', '-r', '__ns:=/sim_test',
-         '-p', f'vehicle_file:={REPO / "config" / "vehicles" / "planar3.yaml"}',
-         '-p', 'use_sim_time:=true', '-p', 'real_time_factor:=1.0'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            str(EXECUTABLE),
+            '--ros-args',
+            '-r',
+            '__ns:=/sim_test',
+            '-p',
+            f'vehicle_file:={REPO / "config" / "vehicles" / "planar3.yaml"}',
+            '-p',
+            'use_sim_time:=true',
+            '-p',
+            'real_time_factor:=1.0',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     node = rclpy.create_node('sim_probe', namespace='/sim_test', context=ros_context)
     clocks, odoms, diagnostics = [], [], []
-    node.create_subscription(Clock, '/clock', lambda m: clocks.append((time.monotonic(), rm.stamp_to_seconds(m.clock))), 100)
+    node.create_subscription(
+        Clock, '/clock', lambda m: clocks.append((time.monotonic(), rm.stamp_to_seconds(m.clock))), 100
+    )
     node.create_subscription(Odometry, 'odom', lambda m: odoms.append(m), 100)
     node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diagnostics.append(m), 10)
     commands = node.create_publisher(Float64MultiArray, 'module_commands', 10)

@@ -1,23 +1,21 @@
 """Robustness sweeps: same seed, same results with 1 and 2 workers; draws depend on (seed, k) only;
 failures reach the allocator; CSV, plot and the ``sweep`` command."""
+
 from __future__ import annotations
 
 import concurrent.futures
-import multiprocessing
-
 import csv
 import json
+import multiprocessing
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from modular_vtol_model import load_vehicle
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.failures import Failure
+from modular_vtol_model.errors import ModelError
 from modular_vtol_sim.cli.main import main
-from modular_vtol_sim.plant.disturbances import StepDisturbance
-from modular_vtol_sim.plant.scenario import Scenario
 from modular_vtol_sim.loop.sweep import (
     CSV_COLUMNS,
     SweepSpec,
@@ -27,6 +25,8 @@ from modular_vtol_sim.loop.sweep import (
     summarise_sweep,
     write_csv,
 )
+from modular_vtol_sim.plant.disturbances import StepDisturbance
+from modular_vtol_sim.plant.scenario import Scenario
 
 #: Short runs: 2 s of simulated time each (the machine has 2 shared cores).
 SPEC = SweepSpec(runs=4, seed=11, duration=2.0, gust_std=(0.1, 0.6), failure_fraction=0.5)
@@ -60,10 +60,14 @@ class ClippedPseudoInverse:
 
     def allocate(self, wrench):
         w = self.fixed.copy()
-        w[self.free] = np.clip(self.pinv @ (wrench - self.fa @ self.fixed), self.lower[self.free], self.upper[self.free])
+        w[self.free] = np.clip(
+            self.pinv @ (wrench - self.fa @ self.fixed), self.lower[self.free], self.upper[self.free]
+        )
         achieved = self.fa @ w
         residual = float(np.linalg.norm(wrench - achieved))
-        return Allocation('exact' if residual <= 1e-6 else 'saturated', (w / self.gain).reshape(-1, 4), achieved, residual)
+        return Allocation(
+            'exact' if residual <= 1e-6 else 'saturated', (w / self.gain).reshape(-1, 4), achieved, residual
+        )
 
 
 def deterministic_allocator(vehicle, mode: str, failure: Failure | None) -> ClippedPseudoInverse:
@@ -117,6 +121,7 @@ def test_draws_depend_on_seed_and_run_index_only(planar3) -> None:
     few = make_tasks(planar3, scenario, SweepSpec(runs=3, seed=5))
     many = make_tasks(planar3, scenario, SweepSpec(runs=6, seed=5))
     other = make_tasks(planar3, scenario, SweepSpec(runs=3, seed=6))
+
     def key(task):
         payload = task.scenario.payload
         return task.gust_seed, task.gust_std, task.failure, None if payload is None else payload.mass
@@ -148,10 +153,13 @@ def test_failures_reach_the_allocator_and_the_plant(planar3) -> None:
 
 def test_any_executor_with_submit_and_result(planar3) -> None:
     spec = SweepSpec(runs=2, seed=3, duration=1.0)
-    inline = run_sweep(planar3, Scenario(name='hover'), spec, executor=InlineExecutor(),
-                       allocator_factory=deterministic_allocator)
+    inline = run_sweep(
+        planar3, Scenario(name='hover'), spec, executor=InlineExecutor(), allocator_factory=deterministic_allocator
+    )
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('fork')) as pool:
-        local = run_sweep(planar3, Scenario(name='hover'), spec, executor=pool, allocator_factory=deterministic_allocator)
+        local = run_sweep(
+            planar3, Scenario(name='hover'), spec, executor=pool, allocator_factory=deterministic_allocator
+        )
     assert inline == local
 
 
@@ -159,8 +167,15 @@ def test_stopped_fan_reaches_the_plant_and_planar3_cannot_hover(planar3) -> None
     """A stopped fan (T = 0, vanes silent): two of planar3's fans give at most 31.8 N
     against its 44.1 N weight, so a run with a thrust lost falls; a lost vane (held at 0)
     and intact runs hover. Seed 3 draws one of each."""
-    spec = SweepSpec(runs=4, seed=3, duration=2.0, failure_fraction=0.5, failure_value='thrust_lost',
-                     payload_mass=(0.0, 0.0), gust_std=(0.0, 0.0))
+    spec = SweepSpec(
+        runs=4,
+        seed=3,
+        duration=2.0,
+        failure_fraction=0.5,
+        failure_value='thrust_lost',
+        payload_mass=(0.0, 0.0),
+        gust_std=(0.0, 0.0),
+    )
     rows = run_sweep(planar3, Scenario(name='hover'), spec, executor=InlineExecutor())
     assert [r['failure'] for r in rows] == ['module 2 thrust lost', 'none', 'module 1 vane_z lost', 'none']
     for row in rows:
@@ -178,10 +193,24 @@ def test_spec_refuses_bad_values() -> None:
 
 def test_csv_and_summary(tmp_path) -> None:
     rows = [
-        {**{k: 0 for k in CSV_COLUMNS}, 'run': 0, 'failure': 'none', 'final_error': 0.1, 'max_error': 0.2,
-         'success': True, 'diverged': False},
-        {**{k: 0 for k in CSV_COLUMNS}, 'run': 1, 'failure': 'module 0 stuck at hover', 'final_error': 0.5,
-         'max_error': 0.9, 'success': False, 'diverged': False},
+        {
+            **{k: 0 for k in CSV_COLUMNS},
+            'run': 0,
+            'failure': 'none',
+            'final_error': 0.1,
+            'max_error': 0.2,
+            'success': True,
+            'diverged': False,
+        },
+        {
+            **{k: 0 for k in CSV_COLUMNS},
+            'run': 1,
+            'failure': 'module 0 stuck at hover',
+            'final_error': 0.5,
+            'max_error': 0.9,
+            'success': False,
+            'diverged': False,
+        },
     ]
     path = tmp_path / 'runs.csv'
     write_csv(rows, path)
@@ -195,8 +224,25 @@ def test_csv_and_summary(tmp_path) -> None:
 
 def test_sweep_command_writes_csv_and_plot(vehicles_dir, tmp_path, capsys) -> None:
     out_csv, out_png = tmp_path / 'sweep.csv', tmp_path / 'sweep.png'
-    status = main(['sweep', str(vehicles_dir / 'planar3.yaml'), '--runs', '3', '--workers', '2', '--duration', '1.5',
-                   '--seed', '4', '--csv', str(out_csv), '--plot', str(out_png), '--json'])
+    status = main(
+        [
+            'sweep',
+            str(vehicles_dir / 'planar3.yaml'),
+            '--runs',
+            '3',
+            '--workers',
+            '2',
+            '--duration',
+            '1.5',
+            '--seed',
+            '4',
+            '--csv',
+            str(out_csv),
+            '--plot',
+            str(out_png),
+            '--json',
+        ]
+    )
     summary = json.loads(capsys.readouterr().out)
     assert status == 0 and summary['runs'] == 3
     with open(out_csv, newline='') as stream:

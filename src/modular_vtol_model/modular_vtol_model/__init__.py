@@ -10,8 +10,9 @@ Typical use::
     vehicle = load_vehicle('config/vehicles/planar3.yaml')
     vehicle.ranks()          # (6, 4): rank B_FA, rank B_VT, conditions (12)-(13)
 """
-from modular_vtol_model.model.config import load_vehicle, vehicle_from_mapping
+
 from modular_vtol_model.errors import ConfigError, ModelError
+from modular_vtol_model.model.config import load_vehicle, vehicle_from_mapping
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 

@@ -1,4 +1,5 @@
 """Domain exceptions of the vehicle model, with messages a user can act on."""
+
 from __future__ import annotations
 
 #: Longest error message printed (characters): a message quotes keys and values from
@@ -14,8 +15,8 @@ def one_line(text: str, limit: int = MAX_MESSAGE_LENGTH) -> str:
     >>> one_line('bad key "a\\nb"\\t\\x00')
     'bad key "a\\\\nb"\\\\t\\\\x00'
     """
-    escaped = ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit + 1])
-    return escaped if len(escaped) <= limit else escaped[:limit - 3] + '...'
+    escaped = ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text[: limit + 1])
+    return escaped if len(escaped) <= limit else escaped[: limit - 3] + '...'
 
 
 class ModelError(ValueError):

@@ -6,6 +6,7 @@ not available)::
     ros2 launch modular_vtol_sim closed_loop.launch.py \
         vehicle_file:=$PWD/config/vehicles/planar3.yaml params_dir:=$PWD/config/params mode:=fa
 """
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
@@ -30,13 +31,15 @@ def generate_launch_description() -> LaunchDescription:
             parameters=[PathJoinSubstitution([params, params_file]), common | extra],
         )
 
-    return LaunchDescription([
-        DeclareLaunchArgument('vehicle_file', description='vehicle YAML file'),
-        DeclareLaunchArgument('scenario_file', default_value='', description='scenario YAML file'),
-        DeclareLaunchArgument('params_dir', description='directory of sim.yaml, controller.yaml, allocator.yaml'),
-        DeclareLaunchArgument('mode', default_value='fa', description='fa or vt'),
-        DeclareLaunchArgument('namespace', default_value='vtol'),
-        node('modular_vtol_sim', 'sim_node', 'sim.yaml', {'scenario_file': scenario}),
-        node('modular_vtol_allocator', 'controller_node', 'controller.yaml', {'mode': mode}),
-        node('modular_vtol_allocator', 'allocator_node', 'allocator.yaml', {'mode': mode}),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument('vehicle_file', description='vehicle YAML file'),
+            DeclareLaunchArgument('scenario_file', default_value='', description='scenario YAML file'),
+            DeclareLaunchArgument('params_dir', description='directory of sim.yaml, controller.yaml, allocator.yaml'),
+            DeclareLaunchArgument('mode', default_value='fa', description='fa or vt'),
+            DeclareLaunchArgument('namespace', default_value='vtol'),
+            node('modular_vtol_sim', 'sim_node', 'sim.yaml', {'scenario_file': scenario}),
+            node('modular_vtol_allocator', 'controller_node', 'controller.yaml', {'mode': mode}),
+            node('modular_vtol_allocator', 'allocator_node', 'allocator.yaml', {'mode': mode}),
+        ]
+    )

@@ -44,6 +44,7 @@ solves with ProxQP (:mod:`.box_qp`).
 >>> x.round(6).tolist(), y.round(6).tolist()
 ([0.3, 0.7], [-0.7])
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -143,12 +144,26 @@ class DiagonalQP:
         n, m = self._diagonal.shape[0], self._rows.shape[0]
         x, y, pull = np.empty(n), np.empty(m), np.empty(n)
         if not face_optimum(
-            state, self._point, self._inverse, self._rows, self._softness, rhs, lower, upper, KKT_TOLERANCE, tolerance, x, y, pull
+            state,
+            self._point,
+            self._inverse,
+            self._rows,
+            self._softness,
+            rhs,
+            lower,
+            upper,
+            KKT_TOLERANCE,
+            tolerance,
+            x,
+            y,
+            pull,
         ):
             return None
         return x, y, pull
 
-    def _wrong_signs(self, state: NDArray[np.int8], x: NDArray[np.float64], pull: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _wrong_signs(
+        self, state: NDArray[np.int8], x: NDArray[np.float64], pull: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """> 0 where a fixed variable's multiplier has the wrong sign (0 on free ones)."""
         return state * (self._diagonal * (x - self._point) + pull)
 
@@ -160,14 +175,29 @@ class DiagonalQP:
         state = self._active.copy()
         x, y = np.empty(self._diagonal.shape[0]), np.empty(self._rows.shape[0])
         if not batch_phase(
-            state, self._point, self._diagonal, self._inverse, self._rows, self._softness, rhs, lower, upper,
-            KKT_TOLERANCE, BATCH_ITERATIONS, x, y,
+            state,
+            self._point,
+            self._diagonal,
+            self._inverse,
+            self._rows,
+            self._softness,
+            rhs,
+            lower,
+            upper,
+            KKT_TOLERANCE,
+            BATCH_ITERATIONS,
+            x,
+            y,
         ):
             return None
         return self._accept(state, x, y)
 
     def _primal_phase(
-        self, feasible: NDArray[np.float64], rhs: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+        self,
+        feasible: NDArray[np.float64],
+        rhs: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """The primal active-set method from a feasible point: step towards the face's
         optimum until a bound blocks (then fix it) or the optimum is reached (then free the
@@ -178,7 +208,9 @@ class DiagonalQP:
         # A face that leaves the hard rows dependent is consistent in exact arithmetic
         # (x lies on it); numerically only to about how well x meets them.
         hard = self._hard
-        tolerance = max(KKT_TOLERANCE, CONSISTENCY_MARGIN * float(np.abs(self._rows[hard] @ x - rhs[hard]).max(initial=0.0)))
+        tolerance = max(
+            KKT_TOLERANCE, CONSISTENCY_MARGIN * float(np.abs(self._rows[hard] @ x - rhs[hard]).max(initial=0.0))
+        )
         for _ in range(PRIMAL_ITERATIONS):
             face = self._face(state, rhs, lower, upper, tolerance)
             if face is None:

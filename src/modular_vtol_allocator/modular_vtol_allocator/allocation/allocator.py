@@ -76,6 +76,7 @@ modules, :meth:`Allocator.set_stuck_actuator` one input; the fixed inputs' wrenc
 subtracted from the target and the other inputs are allocated, so ``status`` of the
 next allocation says whether the target is still attainable.
 """
+
 from __future__ import annotations
 
 import math
@@ -91,7 +92,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_allocator.allocation.active_set import DiagonalQP
 from modular_vtol_allocator.allocation.box_qp import BoxQP
-from modular_vtol_allocator.allocation.kernels import NOT_FINITE, NOT_IN_BOX, all_finite, beyond_reach, minimum_norm_allocation
+from modular_vtol_allocator.allocation.kernels import (
+    NOT_FINITE,
+    NOT_IN_BOX,
+    all_finite,
+    beyond_reach,
+    minimum_norm_allocation,
+)
 from modular_vtol_allocator.allocation.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -100,8 +107,8 @@ from modular_vtol_allocator.allocation.priorities import (
     parse_mode,
 )
 from modular_vtol_allocator.allocation.rate_limits import RateLimits, limited_box
-from modular_vtol_model.model.effectiveness import RANK_RELATIVE_TOLERANCE
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.effectiveness import RANK_RELATIVE_TOLERANCE
 from modular_vtol_model.model.vehicle import Vehicle
 
 #: Largest residual ||w* - B w_bar|| (N, N m, 2-norm over the assigned components) of
@@ -224,7 +231,7 @@ class AllocationResult:
         """Inputs at a bound, e.g. ``['module 0 thrust upper']``."""
         names = []
         at_limit = self.at_limit
-        for i, j in zip(*np.nonzero(at_limit)):
+        for i, j in zip(*np.nonzero(at_limit), strict=False):
             side = 'upper' if at_limit[i, j] > 0 else 'lower'
             names.append(f'module {i} {ACTUATOR_NAMES[j]} {side}')
         return names
@@ -422,8 +429,21 @@ class Allocator:
         if w is None and method != FALLBACK_METHOD:
             # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
             residual = minimum_norm_allocation(
-                target, self._rows, self._w0, self._pinv, self._range_gap, self._r0, lower, upper,
-                self._free_index, self._gain, self._fa, EXACT_TOLERANCE, full, commands, achieved,
+                target,
+                self._rows,
+                self._w0,
+                self._pinv,
+                self._range_gap,
+                self._r0,
+                lower,
+                upper,
+                self._free_index,
+                self._gain,
+                self._fa,
+                EXACT_TOLERANCE,
+                full,
+                commands,
+                achieved,
             )
             if residual == NOT_FINITE:
                 raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
@@ -500,7 +520,9 @@ class Allocator:
         self._separating = None
         return None, FALLBACK_METHOD
 
-    def _fallback(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _fallback(
+        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """The last-resort answer: the weighted minimum-norm solution (the fast path's w)
         clipped to the box, finite because ``t`` was pulled in; the preferred input
         clipped if even that is not finite."""
@@ -510,7 +532,12 @@ class Allocator:
         return _clip(w, lower, upper)
 
     def _finish(
-        self, w: NDArray[np.float64], target: NDArray[np.float64], full: NDArray[np.float64], commands: NDArray[np.float64], achieved: NDArray[np.float64]
+        self,
+        w: NDArray[np.float64],
+        target: NDArray[np.float64],
+        full: NDArray[np.float64],
+        commands: NDArray[np.float64],
+        achieved: NDArray[np.float64],
     ) -> float:
         """Write the free inputs ``w`` into ``full`` and the commands (N, 4) and achieved
         wrench they give; returns the residual on the assigned components."""
@@ -535,7 +562,9 @@ class Allocator:
             step = step[self._free]
         return limited_box(self._free_lower, self._free_upper, previous, step)
 
-    def _stage_two_step(self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    def _stage_two_step(
+        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
         """Stage 2 by the active-set step: the exact answer closest to the preferred input,
         or None. The step's certificate holds the rows of B to 1e-9, which makes the answer
         exact; only a rank-deficient B needs the check that t lies in its range. Records
@@ -547,7 +576,11 @@ class Allocator:
         return w
 
     def _solve(
-        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], stage_two_tried: bool = False
+        self,
+        t: NDArray[np.float64],
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
+        stage_two_tried: bool = False,
     ) -> NDArray[np.float64]:
         """Stages 1 and 2 for the free inputs and the target ``t`` (m,) they must make.
 
@@ -608,7 +641,11 @@ class Allocator:
             rhs = t[met] if met.size else None
             if k + 1 < len(self._level_rows):
                 candidate = self._prefix_step(k, t, lower, upper)
-                if candidate is not None and _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
+                if (
+                    candidate is not None
+                    and _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE
+                    and self._keeps(candidate, met, t)
+                ):
                     x = candidate
                     continue
                 saturated = self._certified_saturated_step(k, t, lower, upper, box, feasible=x)
@@ -702,7 +739,7 @@ class Allocator:
             basis = self._prefix_bases[k - 1]
             hard = basis.shape[0]
             eta[met] = -(basis.T @ multipliers[:hard])
-        eta[rows] = -self._rest_root_weights[k][: rows.shape[0]] * multipliers[hard: hard + rows.shape[0]]
+        eta[rows] = -self._rest_root_weights[k][: rows.shape[0]] * multipliers[hard : hard + rows.shape[0]]
         if not self._proves_unattainable(eta, t, box):
             return None
         self._separating = eta
@@ -710,19 +747,28 @@ class Allocator:
         return x
 
     def _level_solution(
-        self, k: int, t: NDArray[np.float64], rhs: NDArray[np.float64] | None, lower: NDArray[np.float64], upper: NDArray[np.float64]
+        self,
+        k: int,
+        t: NDArray[np.float64],
+        rhs: NDArray[np.float64] | None,
+        lower: NDArray[np.float64],
+        upper: NDArray[np.float64],
     ) -> NDArray[np.float64]:
         """A minimiser of level k's error over the box, earlier levels held (clipped)."""
         candidate, _ = self._level_qps[k].solve(-(self._level_gradients[k] @ t), rhs, lower, upper)
         return _clip(candidate, lower, upper)
 
-    def _box_geometry(self, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _box_geometry(
+        self, lower: NDArray[np.float64], upper: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(B c, h): the wrench of the box centre c and the box half-widths h."""
         if lower is self._free_lower and upper is self._free_upper:
             return self._box_centre_wrench, self._box_half
         return self._b_free @ ((lower + upper) / 2), (upper - lower) / 2
 
-    def _surely_unattainable(self, t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]) -> bool:
+    def _surely_unattainable(
+        self, t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]
+    ) -> bool:
         """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14), tried
         with eta = t - B c and with the last certificate found (on a smooth trajectory the
         next target is usually beyond the same face)."""
@@ -821,7 +867,7 @@ class Allocator:
         self._saturated_preference = []
         for k, rows in enumerate(level_rows):
             met = np.sort(np.concatenate(level_rows[:k])) if k else np.array([], dtype=int)
-            below = np.concatenate(level_rows[k + 1:]) if k + 1 < len(level_rows) else np.array([], dtype=int)
+            below = np.concatenate(level_rows[k + 1 :]) if k + 1 < len(level_rows) else np.array([], dtype=int)
             self._met_rows.append(met)
             equality = b[met] if k else None
             # Level k alone (met levels as equalities).
@@ -870,12 +916,19 @@ class Allocator:
         self._rest_rows, self._rest_root_weights, self._saturated_steps = [], [], []
         for k in range(len(level_rows)):
             rest = np.concatenate(level_rows[k:])
-            root = np.sqrt(np.concatenate([squared[level_rows[k]]] + [LOWER_LEVEL_WEIGHT * squared[r] for r in level_rows[k + 1:]]))
+            root = np.sqrt(
+                np.concatenate(
+                    [squared[level_rows[k]]] + [LOWER_LEVEL_WEIGHT * squared[r] for r in level_rows[k + 1 :]]
+                )
+            )
             met_rows = self._prefix_bases[k - 1] @ b[self._met_rows[k]] if k else np.zeros((0, b.shape[1]))
             softness = np.concatenate((np.zeros(met_rows.shape[0]), np.full(rest.shape[0], PREFERENCE_WEIGHT)))
             self._rest_rows.append(rest)
             self._rest_root_weights.append(root)
-            self._saturated_steps.append(DiagonalQP(diagonal, preferred, np.vstack((met_rows, root[:, None] * b[rest])), softness))
+            self._saturated_steps.append(
+                DiagonalQP(diagonal, preferred, np.vstack((met_rows, root[:, None] * b[rest])), softness)
+            )
+
 
 def _check_dt(dt: float) -> None:
     if not (math.isfinite(dt) and dt > 0):
@@ -904,7 +957,9 @@ def _norm(v: NDArray[np.float64]) -> float:
     return math.sqrt(v @ v)
 
 
-def _positive(value: ArrayLike | None, default: NDArray[np.float64], shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+def _positive(
+    value: ArrayLike | None, default: NDArray[np.float64], shape: tuple[int, ...], name: str
+) -> NDArray[np.float64]:
     array = default.copy() if value is None else np.asarray(value, dtype=float)
     if array.shape != shape:
         raise ModelError(f'{name} must have shape {shape}, got {array.shape}')
@@ -913,7 +968,9 @@ def _positive(value: ArrayLike | None, default: NDArray[np.float64], shape: tupl
     return array
 
 
-def _per_module(value: ArrayLike | None, default: NDArray[np.float64], n: int, name: str, *, positive: bool) -> NDArray[np.float64]:
+def _per_module(
+    value: ArrayLike | None, default: NDArray[np.float64], n: int, name: str, *, positive: bool
+) -> NDArray[np.float64]:
     """A (4,) or (N, 4) per-input array broadcast to (N, 4)."""
     array = np.asarray(default if value is None else value, dtype=float)
     if array.shape == (ACTUATORS_PER_MODULE,):
@@ -941,4 +998,3 @@ def _actuator_index(actuator: int | str) -> int:
     if not 0 <= index < ACTUATORS_PER_MODULE:
         raise ModelError(f'actuator index must be 0-3, got {actuator!r}')
     return index
-

@@ -33,6 +33,7 @@ what that step cannot certify.
 >>> solved, x.round(6).tolist()
 (True, [0.3, 0.7])
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -93,7 +94,9 @@ class BoxQP:
         self.hessian = np.ascontiguousarray(hessian, dtype=float)
         n = self.hessian.shape[0]
         self.n_variables = n
-        self.equality = None if equality is None or equality.shape[0] == 0 else np.ascontiguousarray(equality, dtype=float)
+        self.equality = (
+            None if equality is None or equality.shape[0] == 0 else np.ascontiguousarray(equality, dtype=float)
+        )
         n_eq = 0 if self.equality is None else self.equality.shape[0]
         self._n_eq = n_eq
         self._max_iterations = max_iterations
@@ -128,7 +131,7 @@ class BoxQP:
         results = self._qp.results
         if results.info.status != _SOLVED:
             return False
-        z = results.z[-self.n_variables:]
+        z = results.z[-self.n_variables :]
         x = results.x
         pushes_up = (z > MULTIPLIER_SIGN_TOLERANCE) & (x < upper - ACTIVE_BOUND_TOLERANCE)
         pushes_down = (z < -MULTIPLIER_SIGN_TOLERANCE) & (x > lower + ACTIVE_BOUND_TOLERANCE)

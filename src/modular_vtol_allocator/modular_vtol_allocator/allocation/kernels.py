@@ -11,6 +11,7 @@ They are compiled when this module is imported (explicit signatures) and cached 
 to it (``cache=True``): ~7 s once per machine and version, then ~0.1 s.
 ``scripts/setup-venv`` imports it once so that no node pays the compilation on start.
 """
+
 from __future__ import annotations
 
 import math
@@ -280,7 +281,9 @@ def batch_phase(
     have_single = False
     pull = np.empty(n)
     for _ in range(iterations):
-        if not face_optimum(current, point, inverse_diagonal, rows, softness, rhs, lower, upper, tolerance, tolerance, x, y, pull):
+        if not face_optimum(
+            current, point, inverse_diagonal, rows, softness, rhs, lower, upper, tolerance, tolerance, x, y, pull
+        ):
             if have_single:
                 current[:] = single
                 have_single = False

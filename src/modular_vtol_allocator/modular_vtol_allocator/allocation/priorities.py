@@ -16,6 +16,7 @@ then lateral force, then thrust.
 >>> levels_for('vt', [['fz', 'tz'], ['tx', 'ty']])
 ((2, 5), (3, 4))
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence

@@ -13,6 +13,7 @@ allocator intersects that box with Omega_w_bar (eq. 6).
 >>> lower.round(6).tolist(), upper.round(6).tolist()
 ([0.4, 0.89], [0.6, 1.0])
 """
+
 from __future__ import annotations
 
 import math

@@ -44,6 +44,7 @@ Call sequence (the node and the headless loop)::
 >>> np.round(w, 4).tolist()        # hover: f_c = -M g e3, no torque
 [0.0, 0.0, -44.1299, 0.0, 0.0, 0.0]
 """
+
 from __future__ import annotations
 
 import enum
@@ -106,7 +107,7 @@ def select_mode(vehicle: Vehicle, requested: str = AUTO_MODE) -> ControlMode:
     try:
         mode = ControlMode(requested)
     except ValueError:
-        raise ModelError(f"unknown control mode {requested!r} (known: auto, fa, vt)") from None
+        raise ModelError(f'unknown control mode {requested!r} (known: auto, fa, vt)') from None
     if mode is ControlMode.FULLY_ACTUATED and rank_fa < 6:
         raise ModelError(f'{vehicle.name}: mode fa needs rank B_FA = 6 (12), it is {rank_fa}')
     if mode is ControlMode.VECTORED_THRUST and rank_vt < 4:
@@ -328,7 +329,11 @@ def thrust_attitude(force_world: ArrayLike, yaw: float, max_tilt: float) -> NDAr
             else:
                 # b3 = -f/|f|: its horizontal part points along -f_h
                 b3 = np.array(
-                    [-f[0] / horizontal * math.sin(max_tilt), -f[1] / horizontal * math.sin(max_tilt), math.cos(max_tilt)]
+                    [
+                        -f[0] / horizontal * math.sin(max_tilt),
+                        -f[1] / horizontal * math.sin(max_tilt),
+                        math.cos(max_tilt),
+                    ]
                 )
     heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     b2 = _cross(b3, heading)

@@ -26,9 +26,11 @@ Example::
     for message in backend.command_messages(spec.pwm(commands)):
         link.send(message, track_ack=backend.acknowledged)
 """
+
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
@@ -67,12 +69,13 @@ class RcOverrideBackend:
         )
 
     def command_messages(self, pwm: NDArray[np.float64]) -> list[mavlink2.MAVLink_message]:
-        return [self._message({o.channel: _pwm_field(v) for o, v in zip(self.spec.outputs, pwm)})]
+        return [self._message({o.channel: _pwm_field(v) for o, v in zip(self.spec.outputs, pwm, strict=False)})]
 
     def failsafe_messages(self) -> list[mavlink2.MAVLink_message]:
         if self.spec.failsafe is FailsafeAction.RELEASE:
             release = {
-                o.channel: RC_RELEASE_LOW if o.channel <= RC_LOW_CHANNELS else RC_RELEASE_HIGH for o in self.spec.outputs
+                o.channel: RC_RELEASE_LOW if o.channel <= RC_LOW_CHANNELS else RC_RELEASE_HIGH
+                for o in self.spec.outputs
             }
             return [self._message(release)]
         return self.command_messages(self.spec.neutral_pwm())
@@ -89,10 +92,19 @@ class SetServoBackend:
     def command_messages(self, pwm: NDArray[np.float64]) -> list[mavlink2.MAVLink_message]:
         return [
             mavlink2.MAVLink_command_long_message(
-                self.spec.target_system, self.spec.target_component, mavlink2.MAV_CMD_DO_SET_SERVO, 0,
-                float(o.channel), float(_pwm_field(v)), 0.0, 0.0, 0.0, 0.0, 0.0,
+                self.spec.target_system,
+                self.spec.target_component,
+                mavlink2.MAV_CMD_DO_SET_SERVO,
+                0,
+                float(o.channel),
+                float(_pwm_field(v)),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
             )
-            for o, v in zip(self.spec.outputs, pwm)
+            for o, v in zip(self.spec.outputs, pwm, strict=False)
         ]
 
     def failsafe_messages(self) -> list[mavlink2.MAVLink_message]:
@@ -109,12 +121,16 @@ class SetActuatorBackend:
 
     def command_messages(self, pwm: NDArray[np.float64]) -> list[mavlink2.MAVLink_message]:
         params = [math.nan] * ACTUATOR_SET_SIZE
-        for o, v in zip(self.spec.outputs, pwm):
+        for o, v in zip(self.spec.outputs, pwm, strict=False):
             params[o.channel - 1] = o.normalised(v)
         return [
             mavlink2.MAVLink_command_long_message(
-                self.spec.target_system, self.spec.target_component, mavlink2.MAV_CMD_DO_SET_ACTUATOR, 0,
-                *params, 0.0,
+                self.spec.target_system,
+                self.spec.target_component,
+                mavlink2.MAV_CMD_DO_SET_ACTUATOR,
+                0,
+                *params,
+                0.0,
             )
         ]
 
@@ -132,7 +148,7 @@ class LegacyActuatorControlBackend:
 
     def command_messages(self, pwm: NDArray[np.float64], time_usec: int = 0) -> list[mavlink2.MAVLink_message]:
         controls = [0.0] * LEGACY_CONTROLS
-        for o, v in zip(self.spec.outputs, pwm):
+        for o, v in zip(self.spec.outputs, pwm, strict=False):
             controls[o.channel - 1] = o.normalised(v)
         return [
             mavlink2.MAVLink_set_actuator_control_target_message(

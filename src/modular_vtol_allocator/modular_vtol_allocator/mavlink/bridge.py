@@ -33,6 +33,7 @@ kind of anomaly keeps the link's report at WARN for :data:`ANOMALY_HOLD_S`.
 Arming: the bridge never sends MAV_CMD_COMPONENT_ARM_DISARM unless ``allow_arming`` is
 set; then it asks once per link-up, when the link first goes active.
 """
+
 from __future__ import annotations
 
 import time
@@ -184,7 +185,9 @@ class MavlinkBridge:
         c = np.asarray(commands, dtype=float)
         if c.shape != (self.map.n_modules, len(ACTUATORS)) or not np.all(np.isfinite(c)):
             self.rejected_commands += 1
-            self.last_command_error = f'rejected module commands of shape {c.shape} (finite: {bool(np.all(np.isfinite(c)))})'
+            self.last_command_error = (
+                f'rejected module commands of shape {c.shape} (finite: {bool(np.all(np.isfinite(c)))})'
+            )
             return False
         self.commands = c
         self.last_command_time = now
@@ -208,9 +211,14 @@ class MavlinkBridge:
             return  # idle: no command ever, the autopilot's outputs are left alone
         stale = self._stale(now)
         if link.state is not LinkState.UP or stale:
-            if output.mode is OutputMode.ACTIVE or (output.mode is OutputMode.IDLE and stale and link.state is LinkState.UP):
+            if output.mode is OutputMode.ACTIVE or (
+                output.mode is OutputMode.IDLE and stale and link.state is LinkState.UP
+            ):
                 self._enter_failsafe(output, now, 'stale commands' if stale else f'link {link.state.value}')
-            elif output.mode is OutputMode.FAILSAFE and now - output.last_failsafe >= self.settings.failsafe_repeat_period - CLOCK_ROUNDING:
+            elif (
+                output.mode is OutputMode.FAILSAFE
+                and now - output.last_failsafe >= self.settings.failsafe_repeat_period - CLOCK_ROUNDING
+            ):
                 self._send_failsafe(output, now)
             return
         output.mode = OutputMode.ACTIVE
@@ -248,8 +256,17 @@ class MavlinkBridge:
     def _request_arm(self, output: _Output, now: float) -> None:
         spec = output.link.spec
         arm = mavlink2.MAVLink_command_long_message(
-            spec.target_system, spec.target_component, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-            1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            spec.target_system,
+            spec.target_component,
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+            0,
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
         )
         output.link.send(arm, now, ack_key=(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,))
         output.arm_requested = True
@@ -293,7 +310,10 @@ class MavlinkBridge:
             values = tuple(float(v) for v in msg.actuator[: int(msg.active).bit_length()])
             first = 1
         actuators: dict[tuple[int, int], float] = {}
-        if msg.get_type() == 'SERVO_OUTPUT_RAW' and spec.backend in (Backend.ARDUPILOT_RC_OVERRIDE, Backend.ARDUPILOT_SET_SERVO):
+        if msg.get_type() == 'SERVO_OUTPUT_RAW' and spec.backend in (
+            Backend.ARDUPILOT_RC_OVERRIDE,
+            Backend.ARDUPILOT_SET_SERVO,
+        ):
             for o in spec.outputs:
                 index = o.channel - first
                 if 0 <= index < len(values) and values[index] > 0:
@@ -343,7 +363,11 @@ class MavlinkBridge:
                 name='mavlink module_commands',
                 level=level,
                 message=message,
-                values=[('age (s)', age), ('rejected', str(self.rejected_commands)), ('last error', self.last_command_error or '-')],
+                values=[
+                    ('age (s)', age),
+                    ('rejected', str(self.rejected_commands)),
+                    ('last error', self.last_command_error or '-'),
+                ],
             )
         )
         return reports

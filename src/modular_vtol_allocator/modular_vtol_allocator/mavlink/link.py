@@ -27,6 +27,7 @@ that claims the autopilot's ids from another address also counts as
 ``impostor_messages`` (:attr:`AutopilotLink.last_impostor` is its time): a spoofer or a
 second autopilot with the same id. Nothing raises out of :meth:`poll`.
 """
+
 from __future__ import annotations
 
 import time
@@ -305,8 +306,12 @@ class AutopilotLink:
             self._next_heartbeat = now + self.settings.heartbeat_period
             self.send(
                 mavlink2.MAVLink_heartbeat_message(
-                    mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                    mavlink2.MAV_STATE_ACTIVE, 3,
+                    mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                    mavlink2.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink2.MAV_STATE_ACTIVE,
+                    3,
                 ),
                 now,
             )
@@ -324,8 +329,17 @@ class AutopilotLink:
     def _request_intervals(self, now: float) -> None:
         for message_id, rate in self._interval_ids:
             request = mavlink2.MAVLink_command_long_message(
-                self.spec.target_system, self.spec.target_component, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                float(message_id), 1e6 / rate, 0.0, 0.0, 0.0, 0.0, 0.0,
+                self.spec.target_system,
+                self.spec.target_component,
+                mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                0,
+                float(message_id),
+                1e6 / rate,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
             )
             self.send(request, now, ack_key=(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, message_id))
 

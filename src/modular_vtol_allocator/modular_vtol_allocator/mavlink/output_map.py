@@ -41,6 +41,7 @@ Schema (see ``config/mavlink/planar3_ardupilot.yaml``)::
         overrides:                   # optional per-actuator changes of the defaults
           - {module: 0, actuator: vane_x, direction: -1, pwm_trim: 1520}
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -231,7 +232,17 @@ class OutputMap:
 _TOP_KEYS = {'modules', 'thrust', 'vane', 'links'}
 _THRUST_KEYS = {'curve', 'pwm_min', 'pwm_max'}
 _VANE_KEYS = {'angle_range', 'pwm_trim', 'pwm_range', 'pwm_min', 'pwm_max', 'direction'}
-_LINK_KEYS = {'name', 'url', 'backend', 'target_system', 'target_component', 'failsafe', 'group', 'channels', 'overrides'}
+_LINK_KEYS = {
+    'name',
+    'url',
+    'backend',
+    'target_system',
+    'target_component',
+    'failsafe',
+    'group',
+    'channels',
+    'overrides',
+}
 
 
 def load_output_map(path: str | Path, n_modules: int | None = None) -> OutputMap:
@@ -290,7 +301,9 @@ def _thrust_defaults(value: Any, source: str) -> dict[str, Any]:
     c0, c1, c2 = (number(c, source, f'thrust.curve[{k}]') for k, c in enumerate(curve))
     # T'(u) = c1 + 2 c2 u is linear in u, so it is >= 0 on [0, 1] iff it is at both ends.
     if c1 < 0 or c1 + 2 * c2 < 0 or c1 + c2 <= 0:
-        raise ConfigError(source, 'thrust.curve', 'must increase over u in [0, 1] (c1 >= 0, c1 + 2 c2 >= 0, T(1) > T(0))')
+        raise ConfigError(
+            source, 'thrust.curve', 'must increase over u in [0, 1] (c1 >= 0, c1 + 2 c2 >= 0, T(1) > T(0))'
+        )
     return {'curve': ThrustCurve((c0, c1, c2)), **_pwm_pair(data, source, 'thrust')}
 
 
@@ -319,7 +332,9 @@ def _vane_fields(data: Mapping[str, Any], source: str, prefix: str, limits: dict
     return fields
 
 
-def _pwm_pair(data: Mapping[str, Any], source: str, prefix: str, defaults: Mapping[str, float] | None = None) -> dict[str, float]:
+def _pwm_pair(
+    data: Mapping[str, Any], source: str, prefix: str, defaults: Mapping[str, float] | None = None
+) -> dict[str, float]:
     base = defaults or {}
     low = _pwm(data['pwm_min'], source, f'{prefix}.pwm_min') if 'pwm_min' in data else base['pwm_min']
     high = _pwm(data['pwm_max'], source, f'{prefix}.pwm_max') if 'pwm_max' in data else base['pwm_max']
@@ -344,7 +359,9 @@ def _link(
     backend = _enum(Backend, data['backend'], source, f'{prefix}.backend')
     failsafe = _enum(FailsafeAction, data.get('failsafe', FailsafeAction.NEUTRAL.value), source, f'{prefix}.failsafe')
     if failsafe is FailsafeAction.RELEASE and backend is not Backend.ARDUPILOT_RC_OVERRIDE:
-        raise ConfigError(source, f'{prefix}.failsafe', f"'release' needs backend ardupilot_rc_override, not {backend.value}")
+        raise ConfigError(
+            source, f'{prefix}.failsafe', f"'release' needs backend ardupilot_rc_override, not {backend.value}"
+        )
     target_system = _integer(data['target_system'], source, f'{prefix}.target_system', 1, 255)
     target_component = _integer(data.get('target_component', 1), source, f'{prefix}.target_component', 0, 255)
     group = _integer(data.get('group', 0), source, f'{prefix}.group', 0, 3)
@@ -357,7 +374,9 @@ def _link(
         if isinstance(module, bool) or not isinstance(module, int) or not 0 <= module < n_modules:
             raise ConfigError(source, field, f'module index must be an integer in [0, {n_modules - 1}]')
         if not isinstance(row, list) or len(row) != len(ACTUATORS):
-            raise ConfigError(source, field, 'must list 4 outputs [thrust, vane_x, vane_y, vane_z] (null: not on this link)')
+            raise ConfigError(
+                source, field, 'must list 4 outputs [thrust, vane_x, vane_y, vane_z] (null: not on this link)'
+            )
         for actuator, channel in enumerate(row):
             if channel is None:
                 continue
@@ -367,10 +386,16 @@ def _link(
             if actuator == THRUST:
                 fields.update(_pwm_pair(change, source, f'{prefix}.overrides', fields))
             else:
-                fields.update(_vane_fields(change, source, f'{prefix}.overrides', _pwm_pair(change, source, f'{prefix}.overrides', fields)))
+                fields.update(
+                    _vane_fields(
+                        change, source, f'{prefix}.overrides', _pwm_pair(change, source, f'{prefix}.overrides', fields)
+                    )
+                )
             spec = OutputSpec(module=module, actuator=actuator, channel=output, **fields)
             if not spec.is_thrust and not spec.pwm_min <= spec.pwm_trim <= spec.pwm_max:
-                raise ConfigError(source, field, f'{ACTUATORS[actuator]}: pwm_trim {spec.pwm_trim:g} outside [pwm_min, pwm_max]')
+                raise ConfigError(
+                    source, field, f'{ACTUATORS[actuator]}: pwm_trim {spec.pwm_trim:g} outside [pwm_min, pwm_max]'
+                )
             outputs.append(spec)
     used = [o.channel for o in outputs]
     duplicates = sorted({c for c in used if used.count(c) > 1})
@@ -379,10 +404,18 @@ def _link(
     unused = set(overrides) - {(o.module, o.actuator) for o in outputs}
     if unused:
         module, actuator = sorted(unused)[0]
-        raise ConfigError(source, f'{prefix}.overrides', f'module {module} {ACTUATORS[actuator]} is not an output of this link')
+        raise ConfigError(
+            source, f'{prefix}.overrides', f'module {module} {ACTUATORS[actuator]} is not an output of this link'
+        )
     return LinkSpec(
-        name=name, url=url, backend=backend, target_system=target_system, target_component=target_component,
-        failsafe=failsafe, outputs=tuple(outputs), group=group,
+        name=name,
+        url=url,
+        backend=backend,
+        target_system=target_system,
+        target_component=target_component,
+        failsafe=failsafe,
+        outputs=tuple(outputs),
+        group=group,
     )
 
 
@@ -398,7 +431,9 @@ def _overrides(value: Any, source: str, prefix: str) -> dict[tuple[int, int], Ma
         module = _integer(item.get('module'), source, f'{field}[{k}].module', 0, 1000)
         actuator = item.get('actuator')
         if actuator not in ACTUATORS:
-            raise ConfigError(source, f'{field}[{k}].actuator', f'must be one of {", ".join(ACTUATORS)}, got {actuator!r}')
+            raise ConfigError(
+                source, f'{field}[{k}].actuator', f'must be one of {", ".join(ACTUATORS)}, got {actuator!r}'
+            )
         index = ACTUATORS.index(actuator)
         if index == THRUST and set(item) - {'module', 'actuator', 'pwm_min', 'pwm_max'}:
             raise ConfigError(source, f'{field}[{k}]', 'a thrust output takes only pwm_min and pwm_max')
@@ -428,12 +463,6 @@ def _enum(kind: type[Enum], value: Any, source: str, field: str) -> Any:
     except ValueError:
         known = ', '.join(member.value for member in kind)
         raise ConfigError(source, field, f'unknown value {value!r} (known: {known})') from None
-
-
-
-
-
-
 
 
 def _pwm(value: Any, source: str, field: str) -> float:

@@ -27,6 +27,7 @@ is corruption or forgery, not rounding). Such a message never becomes a state.
 >>> state.position.tolist(), state.velocity.tolist(), state.angular_velocity.round(3).tolist()
 ([1.0, 2.0, -3.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.1])
 """
+
 from __future__ import annotations
 
 import math
@@ -36,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model import frames
+from modular_vtol_model.model.state import RigidBodyState
 
 #: Oldest LOCAL_POSITION_NED paired with an attitude (s): two periods of a 10 Hz stream.
 POSITION_MAX_AGE = 0.2
@@ -171,8 +172,16 @@ def odometry_message(state: RigidBodyState, time_usec: int) -> mavlink2.MAVLink_
     velocity_body = np.asarray(state.rotation).T @ np.asarray(state.velocity)
     unknown = [math.nan] + [0.0] * 20
     return mavlink2.MAVLink_odometry_message(
-        time_usec, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
-        *(float(v) for v in state.position), wxyz_from_rotation(state.rotation),
-        *(float(v) for v in velocity_body), *(float(v) for v in state.angular_velocity),
-        unknown, unknown, 0, mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN, 100,
+        time_usec,
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        mavlink2.MAV_FRAME_BODY_FRD,
+        *(float(v) for v in state.position),
+        wxyz_from_rotation(state.rotation),
+        *(float(v) for v in velocity_body),
+        *(float(v) for v in state.angular_velocity),
+        unknown,
+        unknown,
+        0,
+        mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN,
+        100,
     )

@@ -17,6 +17,7 @@ URLs (the pymavlink spellings):
 A datagram transport delivers whole datagrams (each parsed on its own, so a malformed
 one cannot swallow the next); a stream transport delivers chunks of one byte stream.
 """
+
 from __future__ import annotations
 
 import socket

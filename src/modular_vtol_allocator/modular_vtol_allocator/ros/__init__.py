@@ -1,1 +1,3 @@
-"""The ROS 2 shell shared by every node of the suite (node main, callback guard, diagnostics, message conversion) and the allocator, controller and MAVLink bridge nodes."""
+"""The ROS 2 shell shared by every node of the suite (node main, callback guard,
+diagnostics, message conversion) and the allocator, controller and MAVLink bridge nodes.
+"""

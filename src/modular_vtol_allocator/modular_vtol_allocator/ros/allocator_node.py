@@ -54,6 +54,7 @@ while recent), the node keeps running. Nothing non-finite is ever published.
 Run: ``ros2 run modular_vtol_allocator allocator_node --ros-args --params-file
 config/params/allocator.yaml`` or ``python -m modular_vtol_allocator.ros.allocator_node``.
 """
+
 from __future__ import annotations
 
 import gc
@@ -74,9 +75,6 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator.allocation.allocator import AllocationResult, Allocator
-from modular_vtol_allocator.ros.callback_guard import CallbackGuard
-from modular_vtol_allocator.ros.diagnostics import make_array, make_status
-from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.allocation.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -85,6 +83,8 @@ from modular_vtol_allocator.allocation.priorities import (
     parse_mode,
 )
 from modular_vtol_allocator.allocation.rate_limits import RateLimits
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.messages import (
     BODY_FRAME,
     MessageError,
@@ -92,8 +92,9 @@ from modular_vtol_allocator.ros.messages import (
     wrench_from_msg,
     wrench_to_msg,
 )
-from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Vehicle
 
 NODE_NAME = 'allocator_node'
@@ -211,12 +212,17 @@ def implausibility(wrench: np.ndarray, force_limit: float, torque_limit: float) 
     """Why a body wrench (6,) FRD (N, N m) is implausible (its force or torque magnitude
     above the limit), or '' if it is not. Compares the largest component first, so a
     wrench near the largest float does not overflow the norm."""
-    for name, part, limit, unit in (('force', wrench[:3], force_limit, 'N'), ('torque', wrench[3:], torque_limit, 'N m')):
+    for name, part, limit, unit in (
+        ('force', wrench[:3], force_limit, 'N'),
+        ('torque', wrench[3:], torque_limit, 'N m'),
+    ):
         largest = float(np.abs(part).max())
         # |part| >= its largest component: that one alone decides while the norm could overflow
         magnitude = largest if largest > limit else math.sqrt(float(part @ part))
         if magnitude > limit:
-            return f'implausible {name}: |{name}| >= {magnitude:.3g} {unit}, above {limit:.3g} {unit} (max_setpoint_scale)'
+            return (
+                f'implausible {name}: |{name}| >= {magnitude:.3g} {unit}, above {limit:.3g} {unit} (max_setpoint_scale)'
+            )
     return ''
 
 
@@ -233,7 +239,9 @@ class AllocatorNode(Node):
         if not path:
             raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
         if self._values['executor'] not in EXECUTORS:
-            raise ModelError(f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}")
+            raise ModelError(
+                f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}"
+            )
         self.vehicle = load_vehicle(path)
         self.allocator = build_allocator(self.vehicle, self._values)
         #: (N, N m) the largest attainable force and torque magnitudes, every module working.
@@ -247,7 +255,10 @@ class AllocatorNode(Node):
         self._guard = CallbackGuard.for_node(self)
         self._lost = 0
         self.create_subscription(
-            WrenchStamped, 'wrench_setpoint', self._guard.wrap(self._on_setpoint), SETPOINT_QOS,
+            WrenchStamped,
+            'wrench_setpoint',
+            self._guard.wrap(self._on_setpoint),
+            SETPOINT_QOS,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._guard.wrap(self._on_message_lost)),
         )
         self._last_valid: float | None = None
@@ -261,9 +272,11 @@ class AllocatorNode(Node):
         self._timed_out = False
         self._stopped = False
         self._watchdog = self.create_timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
-        self._diagnostics_timer = self.create_timer(self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics))
+        self._diagnostics_timer = self.create_timer(
+            self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics)
+        )
         self.get_logger().info(
-            f"allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}"
+            f'allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}'
         )
 
     # ----- callbacks ----------------------------------------------------------------
@@ -415,7 +428,10 @@ class AllocatorNode(Node):
         elif self._stopped:
             level, message = 'error', f'no setpoint for {silent:.3g} s: output stopped, downstream failsafe expected'
         elif self._timed_out or result is None:
-            level, message = 'warn', f"no valid setpoint for {silent:.3g} s: holding hover for at most {self._values['failsafe_hold']:g} s"
+            level, message = (
+                'warn',
+                f"no valid setpoint for {silent:.3g} s: holding hover for at most {self._values['failsafe_hold']:g} s",
+            )
         elif result.status != 'exact':
             level, message = 'warn', f'saturated, residual {result.residual:.3g}'
         else:

@@ -20,6 +20,7 @@ while it publishes) is part of a normal stop: it is neither logged nor counted.
     >>> guard.last_failure
     'on_message: ZeroDivisionError: float division by zero'
 """
+
 from __future__ import annotations
 
 import functools

@@ -12,6 +12,7 @@ values that overflow) is rejected too and leaves the integral as it was. Every c
 runs behind a :class:`.callback_guard.CallbackGuard` (an exception is counted, the node
 keeps running, diagnostics say ERROR while it is recent).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -22,9 +23,6 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from modular_vtol_allocator.ros import messages as rm
-from modular_vtol_allocator.ros.callback_guard import CallbackGuard
-from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
     PoseController,
@@ -34,6 +32,9 @@ from modular_vtol_allocator.control.controller import (
     gains_to_parameters,
     select_mode,
 )
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_model.model.config import load_vehicle
 
 #: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
@@ -136,7 +137,12 @@ class ControllerNode(Node):
         integral = self.controller.integral
         try:
             wrench = self.controller.update(
-                state.position, state.velocity, state.rotation, state.angular_velocity, self.setpoint, dt,
+                state.position,
+                state.velocity,
+                state.rotation,
+                state.angular_velocity,
+                self.setpoint,
+                dt,
                 saturated=self.saturated,
             )
             out = rm.wrench_to_msg(wrench, msg.header.stamp, self.body_frame)
@@ -169,7 +175,10 @@ class ControllerNode(Node):
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = DiagnosticStatus(
-            level=level, name=f'{self.get_name()}: pose control', message=message, hardware_id=self.vehicle.name,
+            level=level,
+            name=f'{self.get_name()}: pose control',
+            message=message,
+            hardware_id=self.vehicle.name,
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
         msg = DiagnosticArray(status=[status])

@@ -11,6 +11,7 @@ Two functions, no state::
 Levels are given by name (``'ok'``, ``'warn'``, ``'error'``, ``'stale'``); values are
 formatted with ``str``, floats with six significant digits.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping

@@ -26,6 +26,7 @@ rclpy context is already gone.
 
 Parameters: see ``config/params/mavlink_bridge.yaml``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -36,15 +37,15 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from modular_vtol_allocator.ros import messages as rm
-from modular_vtol_allocator.ros.callback_guard import CallbackGuard
-from modular_vtol_allocator.ros.diagnostics import make_array, make_status
-from modular_vtol_allocator.ros.node_main import run_node
 from modular_vtol_allocator.mavlink.bridge import ERROR, OK, WARN, BridgeSettings, Feedback, MavlinkBridge
 from modular_vtol_allocator.mavlink.link import DEFAULT_TELEMETRY_RATES, LinkSettings
 from modular_vtol_allocator.mavlink.output_map import ACTUATORS, load_output_map
 from modular_vtol_allocator.mavlink.telemetry import TelemetryLimits
 from modular_vtol_allocator.mavlink.transport import LinkError
+from modular_vtol_allocator.ros import messages as rm
+from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.node_main import run_node
 from modular_vtol_model.model.config import load_vehicle
 
 NODE_NAME = 'mavlink_bridge'
@@ -158,9 +159,11 @@ class MavlinkBridgeNode(Node):
     def _publish_feedback(self, feedback: Feedback) -> None:
         values = [v for v in feedback.values if np.isfinite(v)]
         msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(
-            label=f'{feedback.link}:{feedback.kind}:{feedback.first_output}', size=len(values), stride=len(values)
-        )]
+        msg.layout.dim = [
+            MultiArrayDimension(
+                label=f'{feedback.link}:{feedback.kind}:{feedback.first_output}', size=len(values), stride=len(values)
+            )
+        ]
         msg.data = values
         self.feedback_pub.publish(msg)
         self._outputs.update({k: v for k, v in feedback.actuators.items() if np.isfinite(v)})
@@ -170,16 +173,25 @@ class MavlinkBridgeNode(Node):
 
     def _publish_diagnostics(self) -> None:
         statuses = [
-            make_status(f'{NODE_NAME}: {report.name}', _LEVEL_NAMES[report.level], report.message,
-                        dict(report.values), hardware_id=NODE_NAME)
+            make_status(
+                f'{NODE_NAME}: {report.name}',
+                _LEVEL_NAMES[report.level],
+                report.message,
+                dict(report.values),
+                hardware_id=NODE_NAME,
+            )
             for report in self.bridge.reports()
         ]
         failing = self.guard.recent()
-        statuses.append(make_status(
-            f'{NODE_NAME}: callbacks', 'error' if failing else 'ok',
-            f'callback failed: {self.guard.last_failure}' if failing else 'running',
-            self.guard.status_values(), hardware_id=NODE_NAME,
-        ))
+        statuses.append(
+            make_status(
+                f'{NODE_NAME}: callbacks',
+                'error' if failing else 'ok',
+                f'callback failed: {self.guard.last_failure}' if failing else 'running',
+                self.guard.status_values(),
+                hardware_id=NODE_NAME,
+            )
+        )
         self.diag_pub.publish(make_array(statuses, self.get_clock().now().to_msg()))
 
     def destroy_node(self) -> None:

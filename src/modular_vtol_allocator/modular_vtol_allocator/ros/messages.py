@@ -8,6 +8,7 @@ Invalid messages (NaN/Inf, unknown frame, wrong size) raise :class:`MessageError
 with the reason, for the node to count, log and report on diagnostics.
 States are :class:`modular_vtol_model.model.state.RigidBodyState` (re-exported here).
 """
+
 from __future__ import annotations
 
 import array
@@ -34,9 +35,20 @@ ACTUATORS_PER_MODULE = 4
 
 
 __all__ = [
-    'RigidBodyState', 'MessageError', 'wrench_from_msg', 'wrench_to_msg', 'module_commands_to_msg',
-    'module_commands_from_msg', 'odometry_to_msg', 'odometry_from_msg', 'pose_from_msg', 'pose_to_msg',
-    'stamp_to_seconds', 'seconds_to_stamp', 'body_frame_is_frd', 'world_frame_is_ned',
+    'RigidBodyState',
+    'MessageError',
+    'wrench_from_msg',
+    'wrench_to_msg',
+    'module_commands_to_msg',
+    'module_commands_from_msg',
+    'odometry_to_msg',
+    'odometry_from_msg',
+    'pose_from_msg',
+    'pose_to_msg',
+    'stamp_to_seconds',
+    'seconds_to_stamp',
+    'body_frame_is_frd',
+    'world_frame_is_ned',
 ]
 
 
@@ -177,9 +189,7 @@ def odometry_to_msg(
     return msg
 
 
-def odometry_from_msg(
-    msg: Odometry, world_frame: str = WORLD_FRAME, body_frame: str = BODY_FRAME
-) -> RigidBodyState:
+def odometry_from_msg(msg: Odometry, world_frame: str = WORLD_FRAME, body_frame: str = BODY_FRAME) -> RigidBodyState:
     """The paper-frame state of an Odometry message (inverse of :func:`odometry_to_msg`)."""
     ned = world_frame_is_ned(msg.header.frame_id, world_frame)
     frd = body_frame_is_frd(msg.child_frame_id, body_frame)
@@ -201,9 +211,7 @@ def odometry_from_msg(
     return RigidBodyState(position=position, velocity=rotation @ linear, rotation=rotation, angular_velocity=angular)
 
 
-def pose_from_msg(
-    msg: PoseStamped, world_frame: str = WORLD_FRAME
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def pose_from_msg(msg: PoseStamped, world_frame: str = WORLD_FRAME) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(position NED (3,), rotation body FRD -> NED (3, 3)) of a pose setpoint in the world frame.
 
     The orientation is of the FLU body in ENU unless the frame id ends in ``_ned``, in
@@ -222,7 +230,10 @@ def pose_from_msg(
 
 
 def pose_to_msg(
-    position_ned: NDArray[np.float64], rotation_ned_frd: NDArray[np.float64], stamp: Time, world_frame: str = WORLD_FRAME
+    position_ned: NDArray[np.float64],
+    rotation_ned_frd: NDArray[np.float64],
+    stamp: Time,
+    world_frame: str = WORLD_FRAME,
 ) -> PoseStamped:
     """PoseStamped in ``world_frame`` (ENU/FLU unless ``_ned``) from paper-frame values."""
     ned = frames.is_ned_frame(world_frame)

@@ -13,6 +13,7 @@ is, also inside rclpy turning a received message into Python, which surfaces as 
 records the request, and stopping is left to rclpy's shutdown. A callback that fails
 because the context was shut down under it is part of stopping too.
 """
+
 from __future__ import annotations
 
 import gc
@@ -27,10 +28,10 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 #: History depth of the nodes' publishers: a reliable reader that falls behind (the
 #: recorder, while a lockstep run goes faster than real time) loses nothing until it is

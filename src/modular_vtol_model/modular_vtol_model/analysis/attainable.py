@@ -11,6 +11,7 @@ computed up to :data:`MAX_EXACT_SET_MODULES` modules; beyond, those keys are Non
 ``exact_sets`` is False and membership is decided by LPs, so every value is still exact
 and finite, or absent.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -18,7 +19,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_model.model.effectiveness import matrix_rank
 from modular_vtol_model.analysis.hover import (
     force_attainable,
     force_set,
@@ -31,8 +31,9 @@ from modular_vtol_model.analysis.hover import (
     vt_set,
     wrench_set,
 )
-from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.analysis.zonotope import Zonotope
+from modular_vtol_model.model.effectiveness import matrix_rank
+from modular_vtol_model.model.vehicle import Vehicle
 
 #: Most modules for which the report computes the exact set geometry. Measured on this
 #: project's 2-core machine, idle, vehicles of random geometry (no generators merged, the
@@ -44,9 +45,12 @@ MAX_EXACT_SET_MODULES = 128
 
 #: Directions (inertial NED) of the disturbance-force limits in the report.
 DISTURBANCE_DIRECTIONS = {
-    '+x': (1.0, 0.0, 0.0), '-x': (-1.0, 0.0, 0.0),
-    '+y': (0.0, 1.0, 0.0), '-y': (0.0, -1.0, 0.0),
-    '+z': (0.0, 0.0, 1.0), '-z': (0.0, 0.0, -1.0),
+    '+x': (1.0, 0.0, 0.0),
+    '-x': (-1.0, 0.0, 0.0),
+    '+y': (0.0, 1.0, 0.0),
+    '-y': (0.0, -1.0, 0.0),
+    '+z': (0.0, 0.0, 1.0),
+    '-z': (0.0, 0.0, -1.0),
 }
 
 
@@ -69,8 +73,9 @@ def set_summary(z: Zonotope, point: ArrayLike) -> dict[str, Any]:
     }
 
 
-def bounds_only_summary(matrix: NDArray[np.float64], lower: NDArray[np.float64],
-                        upper: NDArray[np.float64]) -> dict[str, Any]:
+def bounds_only_summary(
+    matrix: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+) -> dict[str, Any]:
     """The keys of :func:`set_summary` for a set too large for exact geometry:
     ``dimension`` (rank of the generators, ``A diag(upper - lower)``) and the exact ``bounds`` (support function along
     the axes: centre +/- |A| half-widths); the others None."""
@@ -114,8 +119,9 @@ def attainable_summary(
     """
     exact = exact_sets_affordable(vehicle)
     sets = (_exact_sets if exact else _lp_sets)(vehicle, disturbance_force, disturbance_torque)
-    limit = max_balanced_payload(vehicle, payload_offset_z, disturbance_force, disturbance_torque,
-                                 search_limit=payload_search_limit)
+    limit = max_balanced_payload(
+        vehicle, payload_offset_z, disturbance_force, disturbance_torque, search_limit=payload_search_limit
+    )
     limits = {
         key: max_disturbance_force(vehicle, direction, disturbance_torque)
         for key, direction in DISTURBANCE_DIRECTIONS.items()
@@ -130,8 +136,14 @@ def attainable_summary(
     }
 
 
-def _hover_section(feasible: bool, force_in: bool, torque_in: bool, disturbance_force: ArrayLike,
-                   disturbance_torque: ArrayLike, wrench: NDArray[np.float64]) -> dict[str, Any]:
+def _hover_section(
+    feasible: bool,
+    force_in: bool,
+    torque_in: bool,
+    disturbance_force: ArrayLike,
+    disturbance_torque: ArrayLike,
+    wrench: NDArray[np.float64],
+) -> dict[str, Any]:
     return {
         'feasible': feasible,
         'force_in_set': force_in,
@@ -150,8 +162,9 @@ def _exact_sets(vehicle: Vehicle, disturbance_force: ArrayLike, disturbance_torq
     return {
         'force_set': set_summary(force_set(vehicle), wrench[:3]),
         'torque_set': set_summary(torque_set(vehicle), wrench[3:]),
-        'hover': _hover_section(report.feasible, report.force_in_set, report.torque_in_set,
-                                disturbance_force, disturbance_torque, wrench),
+        'hover': _hover_section(
+            report.feasible, report.force_in_set, report.torque_in_set, disturbance_force, disturbance_torque, wrench
+        ),
         'wrench_hover_margin': report.wrench_margin + 0.0,
         'wrench_hover_margin_relative': report.wrench_margin_relative + 0.0,
         'wrench_set_dimension': report.wrench_dimension,
@@ -163,16 +176,22 @@ def _exact_sets(vehicle: Vehicle, disturbance_force: ArrayLike, disturbance_torq
 
 def _lp_sets(vehicle: Vehicle, disturbance_force: ArrayLike, disturbance_torque: ArrayLike) -> dict[str, Any]:
     """The same keys without facets: memberships by LP (exact), bounds, no margins."""
-    wrench = vehicle.hover_wrench(np.asarray(disturbance_force, dtype=float),
-                                  np.asarray(disturbance_torque, dtype=float))
+    wrench = vehicle.hover_wrench(
+        np.asarray(disturbance_force, dtype=float), np.asarray(disturbance_torque, dtype=float)
+    )
     lower, upper = vehicle.wrench_box()
     feasible = hover_feasible(vehicle, disturbance_force, disturbance_torque)
     return {
         'force_set': bounds_only_summary(vehicle.force_matrix, lower, upper),
         'torque_set': bounds_only_summary(vehicle.torque_matrix, lower, upper),
-        'hover': _hover_section(feasible, force_attainable(vehicle, wrench[:3]),
-                                torque_attainable(vehicle, wrench[3:]), disturbance_force,
-                                disturbance_torque, wrench),
+        'hover': _hover_section(
+            feasible,
+            force_attainable(vehicle, wrench[:3]),
+            torque_attainable(vehicle, wrench[3:]),
+            disturbance_force,
+            disturbance_torque,
+            wrench,
+        ),
         'wrench_hover_margin': None,
         'wrench_hover_margin_relative': None,
         'wrench_set_dimension': matrix_rank(vehicle.fa_matrix * (upper - lower)),

@@ -35,6 +35,7 @@ stack of the same N (:mod:`modular_vtol_model.model.generate`), the rest drawn f
 >>> result.value >= result.ring_value, result.vehicle.min_module_spacing() >= space.min_spacing
 (True, True)
 """
+
 from __future__ import annotations
 
 import math
@@ -46,10 +47,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import OptimizeResult, differential_evolution
 
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.failures import FailureValue, n_minus_1_module_margin, parse_failure_value
-from modular_vtol_model.model.generate import ring, stack
 from modular_vtol_model.analysis.hover import hover_feasible, wrench_set
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.generate import ring, stack
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import GEOMETRY_TOLERANCE, Payload, Vehicle
 
@@ -186,8 +187,13 @@ class DesignSpace:
 
     def vehicle(self, positions: ArrayLike, yaws: ArrayLike, name: str = 'design') -> Vehicle:
         """A vehicle of this space's module and payload."""
-        return Vehicle(self.module, np.asarray(positions, dtype=float), np.asarray(yaws, dtype=float),
-                       payload=self.payload, name=name)
+        return Vehicle(
+            self.module,
+            np.asarray(positions, dtype=float),
+            np.asarray(yaws, dtype=float),
+            payload=self.payload,
+            name=name,
+        )
 
     def spacing_violation(self, positions: NDArray[np.float64]) -> float:
         """Sum over module pairs of how much closer than ``min_spacing`` they are (m); 0 if feasible."""
@@ -201,7 +207,7 @@ class DesignSpace:
         """Whether ``vehicle`` lies in the design space and keeps the spacing (and (5))."""
         pos = vehicle.positions
         reach = np.hypot(pos[:, 0], pos[:, 1]).max() <= self.radius + GEOMETRY_TOLERANCE
-        height = (np.abs(pos[:, 2]).max() <= (0.0 if self.keep_planar else self.height) + GEOMETRY_TOLERANCE)
+        height = np.abs(pos[:, 2]).max() <= (0.0 if self.keep_planar else self.height) + GEOMETRY_TOLERANCE
         return bool(reach and height and vehicle.min_module_spacing() >= self.min_spacing - GEOMETRY_TOLERANCE)
 
     def ring(self) -> Vehicle:
@@ -216,8 +222,13 @@ class DesignSpace:
         return self.vehicle(v.positions, v.yaws, name=f'stack{self.n_modules}')
 
 
-def max_payload_at(vehicle: Vehicle, position: ArrayLike, disturbance_force: ArrayLike = (0.0, 0.0, 0.0),
-                   disturbance_torque: ArrayLike = (0.0, 0.0, 0.0), search_limit: float | None = None) -> float:
+def max_payload_at(
+    vehicle: Vehicle,
+    position: ArrayLike,
+    disturbance_force: ArrayLike = (0.0, 0.0, 0.0),
+    disturbance_torque: ArrayLike = (0.0, 0.0, 0.0),
+    search_limit: float | None = None,
+) -> float:
     """Largest payload mass (kg) at ``position`` (structure FRD, m) such that hover stays
     feasible for every mass in [0, it] (a grid of :data:`PAYLOAD_SCAN_POINTS`, then
     bisection to :data:`PAYLOAD_RESOLUTION` of the limit); the limit if none fails,
@@ -363,8 +374,18 @@ def design_search(
     if space.n_modules == 1:
         best = init[0]  # one module: nothing to arrange but where it sits; the centre is as good as any
     else:
-        result = differential_evolution(cost, bounds, init=init, maxiter=generations, seed=seed, polish=False,
-                                        workers=1, updating='deferred', tol=0.0, callback=callback)
+        result = differential_evolution(
+            cost,
+            bounds,
+            init=init,
+            maxiter=generations,
+            seed=seed,
+            polish=False,
+            workers=1,
+            updating='deferred',
+            tol=0.0,
+            callback=callback,
+        )
         best = result.x
     # the seeds compete on equal terms (DE keeps its best member, this guards round-off)
     candidates = [best] + [space.parameters_of(v) for v in seeds]
@@ -376,11 +397,17 @@ def design_search(
     if not space.inside(vehicle):
         raise ModelError('the optimiser returned a design outside the space')  # a bug, never a user error
     return DesignResult(
-        vehicle=vehicle, value=objective_value(space, vehicle, kind), objective=kind,
-        ring=ring_vehicle, ring_value=objective_value(space, ring_vehicle, kind) if space.inside(ring_vehicle) else None,
+        vehicle=vehicle,
+        value=objective_value(space, vehicle, kind),
+        objective=kind,
+        ring=ring_vehicle,
+        ring_value=objective_value(space, ring_vehicle, kind) if space.inside(ring_vehicle) else None,
         stack=stack_vehicle,
         stack_value=objective_value(space, stack_vehicle, kind) if space.inside(stack_vehicle) else None,
-        evaluations=cost.evaluations, calls=cost.calls, generations=generation, seed=seed,
+        evaluations=cost.evaluations,
+        calls=cost.calls,
+        generations=generation,
+        seed=seed,
     )
 
 

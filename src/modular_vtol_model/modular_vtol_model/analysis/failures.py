@@ -36,6 +36,7 @@ so its ``status`` on the hover wrench agrees with :attr:`FailureMargins.feasible
 >>> lost.all_survive, lost.worst.failure.label           # two fans cannot lift 4.5 kg
 (False, 'module 0 thrust lost')
 """
+
 from __future__ import annotations
 
 import itertools
@@ -46,9 +47,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_model.analysis.zonotope import Zonotope
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.vehicle import Vehicle
-from modular_vtol_model.analysis.zonotope import Zonotope
 
 #: Inputs (and wrench entries) per module: ``[T, alpha_x, alpha_y, alpha_z]`` / ``[T, Fx, Fy, tau_z]``.
 INPUTS_PER_MODULE = 4
@@ -224,8 +225,9 @@ class FailureMargins:
         return {
             'label': f.label,
             'modules': list(f.modules),
-            'actuator': (None if f.actuator is None
-                         else {'module': f.actuator[0], 'input': ACTUATOR_NAMES[f.actuator[1]]}),
+            'actuator': (
+                None if f.actuator is None else {'module': f.actuator[0], 'input': ACTUATOR_NAMES[f.actuator[1]]}
+            ),
             'value': str(f.value),
             'can_hover': self.feasible,
             'force_margin': self.force_margin + 0.0,
@@ -245,8 +247,9 @@ def failure_margins(
 ) -> FailureMargins:
     """Hover feasibility and margins of ``vehicle`` (payload via ``with_payload``) after
     ``failure``, under f_d (inertial NED, N) and tau_d (body FRD, N m)."""
-    wrench = vehicle.hover_wrench(_finite3(disturbance_force, 'disturbance force'),
-                                  _finite3(disturbance_torque, 'disturbance torque'))
+    wrench = vehicle.hover_wrench(
+        _finite3(disturbance_force, 'disturbance force'), _finite3(disturbance_torque, 'disturbance torque')
+    )
     lower, upper = failed_box(vehicle, failure)
     joint = Zonotope.from_box(vehicle.fa_matrix, lower, upper)
     forces = Zonotope.from_box(vehicle.force_matrix, lower, upper)
@@ -263,8 +266,9 @@ def failure_margins(
     )
 
 
-def single_failures(vehicle: Vehicle, value: str | FailureValue, actuators: bool = True,
-                    pairs: bool = False) -> list[Failure]:
+def single_failures(
+    vehicle: Vehicle, value: str | FailureValue, actuators: bool = True, pairs: bool = False
+) -> list[Failure]:
     """Every single module failure, then (``actuators``) every single stuck actuator,
     then (``pairs``) every pair of failed modules, all with ``value``.
 
@@ -338,14 +342,20 @@ def failure_analysis(
     """Hover margins of ``vehicle`` intact and after each failure of :func:`single_failures`."""
     kind = parse_failure_value(value)
     intact = failure_margins(vehicle, Failure(value=kind), disturbance_force, disturbance_torque)
-    cases = [failure_margins(vehicle, f, disturbance_force, disturbance_torque)
-             for f in single_failures(vehicle, kind, actuators, pairs)]
+    cases = [
+        failure_margins(vehicle, f, disturbance_force, disturbance_torque)
+        for f in single_failures(vehicle, kind, actuators, pairs)
+    ]
     single = [c for c in cases if len(c.failure.modules) <= 1]
     smallest = min(c.wrench_margin for c in single)
     worst = next(c for c in single if c.wrench_margin <= smallest + TIE_TOLERANCE)
     double = [c.wrench_margin for c in cases if len(c.failure.modules) == 2]
     return FailureAnalysis(
-        value=kind, intact=intact, cases=cases, n_minus_1_margin=smallest, worst=worst,
+        value=kind,
+        intact=intact,
+        cases=cases,
+        n_minus_1_margin=smallest,
+        worst=worst,
         n_minus_2_margin=min(double) if double else None,
     )
 

@@ -23,6 +23,7 @@ tau_c* in Phi_tau``, is only necessary, even when rank B_FA = 6.
 >>> round(max_disturbance_force(stack, [1.0, 0.0, 0.0]), 4)    # N, along +x (NED)
 2.1006
 """
+
 from __future__ import annotations
 
 import math
@@ -32,9 +33,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linprog
 
+from modular_vtol_model.analysis.zonotope import Zonotope
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.vehicle import Payload, Vehicle
-from modular_vtol_model.analysis.zonotope import Zonotope
 
 #: Relative resolution of the payload bisection (fraction of the search limit): far
 #: below any payload mass tolerance anybody builds to.
@@ -79,12 +80,14 @@ def vt_set(vehicle: Vehicle) -> Zonotope:
 
 
 # ----- eq. (23): the forces attainable while producing a given torque ----------------------
-def _box_lp(vehicle: Vehicle, rows: list[NDArray[np.float64]], rhs: list[NDArray[np.float64]],
-            cost: NDArray[np.float64]) -> tuple[bool, float]:
+def _box_lp(
+    vehicle: Vehicle, rows: list[NDArray[np.float64]], rhs: list[NDArray[np.float64]], cost: NDArray[np.float64]
+) -> tuple[bool, float]:
     """LP over w_bar in Omega_w_bar (eq. 6) with ``rows[k] @ w = rhs[k]``: (feasible, min cost.w)."""
     lower, upper = vehicle.wrench_box()
-    result = linprog(cost, A_eq=np.vstack(rows), b_eq=np.concatenate(rhs),
-                     bounds=np.column_stack([lower, upper]), method='highs-ds')
+    result = linprog(
+        cost, A_eq=np.vstack(rows), b_eq=np.concatenate(rhs), bounds=np.column_stack([lower, upper]), method='highs-ds'
+    )
     if result.status == 2:
         return False, math.nan
     if result.status != 0:
@@ -92,8 +95,9 @@ def _box_lp(vehicle: Vehicle, rows: list[NDArray[np.float64]], rhs: list[NDArray
     return True, float(result.fun)
 
 
-def _slice_lp(vehicle: Vehicle, torque: NDArray[np.float64], cost: NDArray[np.float64],
-              force: NDArray[np.float64] | None) -> tuple[bool, float]:
+def _slice_lp(
+    vehicle: Vehicle, torque: NDArray[np.float64], cost: NDArray[np.float64], force: NDArray[np.float64] | None
+) -> tuple[bool, float]:
     """LP over w_bar in Omega_w_bar with B_tau w = torque (and B_f w = force if given):
     (feasible, min cost.w)."""
     rows = [vehicle.torque_matrix] + ([] if force is None else [vehicle.force_matrix])
@@ -206,8 +210,9 @@ def hover_feasible(
     :func:`max_balanced_payload`), every module at T_hov with centred vanes hovers, and
     no LP is needed.
     """
-    wrench = vehicle.hover_wrench(_finite(disturbance_force, 3, 'disturbance force'),
-                                  _finite(disturbance_torque, 3, 'disturbance torque'))
+    wrench = vehicle.hover_wrench(
+        _finite(disturbance_force, 3, 'disturbance force'), _finite(disturbance_torque, 3, 'disturbance torque')
+    )
     if _centre_hovers(vehicle, wrench):
         return True
     return _slice_lp(vehicle, wrench[3:], np.zeros(4 * vehicle.n_modules), wrench[:3])[0]
@@ -250,8 +255,9 @@ def max_disturbance_force(
     rhs = np.concatenate([-vehicle.total_mass * vehicle.gravity * np.array([0.0, 0.0, 1.0]), -tau_d])
     cost = np.zeros(n + 1)
     cost[n] = -1.0
-    result = linprog(cost, A_eq=equality, b_eq=rhs, bounds=list(zip(lower, upper)) + [(0.0, None)],
-                     method='highs-ds')
+    result = linprog(
+        cost, A_eq=equality, b_eq=rhs, bounds=list(zip(lower, upper, strict=False)) + [(0.0, None)], method='highs-ds'
+    )
     if result.status != 0:
         raise ModelError(f'disturbance LP failed: {result.message}')
     return float(result.x[n])

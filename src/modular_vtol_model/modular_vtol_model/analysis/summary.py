@@ -2,6 +2,7 @@
 
 Pure data for reports: the CLI prints it or dumps it as JSON.
 """
+
 from __future__ import annotations
 
 from typing import Any

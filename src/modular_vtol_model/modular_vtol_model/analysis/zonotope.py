@@ -38,6 +38,7 @@ The available control authority index (ACAI) of Du, Quan, Yang and Cai (2015) fo
     >>> round(control_authority_margin(A, np.zeros(4), np.full(4, 6.0), [15.0, 0, 0, 0]), 4)
     0.7299
 """
+
 from __future__ import annotations
 
 import itertools
@@ -345,8 +346,7 @@ class Zonotope:
             u = self.basis[:, 0]
             half = float(np.abs(u @ self.generators).sum())
             normals = np.array([-u, u])
-            return Faces3D(ends, normals, normals @ self.center + half,
-                           [np.array([0]), np.array([1])], 0.0, 1)
+            return Faces3D(ends, normals, normals @ self.center + half, [np.array([0]), np.array([1])], 0.0, 1)
         return Faces3D(self.center[None, :].copy(), np.zeros((0, 3)), np.zeros(0), [], 0.0, 0)
 
 
@@ -474,15 +474,17 @@ def _hyperplane_normals(g: NDArray[np.float64], limit: int | None = None) -> NDA
             key = np.packbits(in_plane[row]).tobytes()
             if key not in seen:
                 seen.add(key)
-                found.append(units[row:row + 1])
+                found.append(units[row : row + 1])
     return np.concatenate(found) if found else np.zeros((0, r))
 
 
 def _abs_dot_sums(units: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
     """sum_k |n.g_k| for each row n of ``units`` (F, r), g (r, m): the support offsets,
     in batches of :data:`_BATCH` rows so that memory stays (batch, m), not (F, m)."""
-    return np.concatenate([np.abs(units[start:start + _BATCH] @ g).sum(axis=1)
-                           for start in range(0, units.shape[0], _BATCH)] or [np.zeros(0)])
+    return np.concatenate(
+        [np.abs(units[start : start + _BATCH] @ g).sum(axis=1) for start in range(0, units.shape[0], _BATCH)]
+        or [np.zeros(0)]
+    )
 
 
 def _lp_gauge(g: NDArray[np.float64], y: NDArray[np.float64]) -> float:
@@ -592,7 +594,10 @@ def _solid_faces(c: NDArray[np.float64], g: NDArray[np.float64]) -> Faces3D:
 
 
 def _coplanar_planes(
-    m: int, first: NDArray[np.int64], second: NDArray[np.int64], sines: NDArray[np.float64],
+    m: int,
+    first: NDArray[np.int64],
+    second: NDArray[np.int64],
+    sines: NDArray[np.float64],
     in_plane: NDArray[np.bool_],
 ) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
     """Distinct planes among the generator pairs.
@@ -638,8 +643,9 @@ def _coplanar_planes(
         cluster_reps, cluster_sets = distinct, in_plane[distinct]
     else:
         local = np.searchsorted(joined, np.concatenate([head, tail]))
-        graph = coo_matrix((np.ones(head.size), (local[:head.size], local[head.size:])),
-                           shape=(joined.size, joined.size))
+        graph = coo_matrix(
+            (np.ones(head.size), (local[: head.size], local[head.size :])), shape=(joined.size, joined.size)
+        )
         _, labels = connected_components(graph, directed=False)
         order = np.lexsort((-sines[joined], labels))
         starts = np.flatnonzero(np.r_[True, labels[order][1:] != labels[order][:-1]])
@@ -674,5 +680,5 @@ def _flat_faces(c: NDArray[np.float64], g: NDArray[np.float64], basis: NDArray[n
     outward = np.where(centre_side[:, None] > 0, -outward, outward)
     outward /= np.linalg.norm(outward, axis=1)[:, None]
     offsets = np.einsum('ij,ij->i', outward, vertices)
-    facets = [np.array([i, j], dtype=np.int64) for i, j in zip(range(vertices.shape[0]), nxt)]
+    facets = [np.array([i, j], dtype=np.int64) for i, j in zip(range(vertices.shape[0]), nxt, strict=False)]
     return Faces3D(vertices, outward, offsets, facets, 0.0, 2)

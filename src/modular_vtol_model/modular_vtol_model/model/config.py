@@ -49,6 +49,7 @@ magnitude, and refuse what is a typo or a unit mistake:
 Files are read by :func:`modular_vtol_model.model.yaml_fields.read_yaml_file`, which bounds
 size, nesting and alias expansion before parsing and refuses duplicate keys.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,8 +59,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from modular_vtol_model.model.effectiveness import yaw_rotation
 from modular_vtol_model.errors import ConfigError, ModelError
+from modular_vtol_model.model.effectiveness import yaw_rotation
 from modular_vtol_model.model.module import DEFAULT_COP_OFFSET, DEFAULT_DIAMETER, STANDARD_GRAVITY, ModuleParams
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
@@ -126,8 +127,9 @@ def vehicle_from_mapping(data: Any, source: str = '<mapping>') -> Vehicle:
         raise ConfigError(source, 'name', f'must be a string, got {type_name(name)}')
     if len(name) > MAX_NAME_LENGTH or not name.isprintable():
         raise ConfigError(source, 'name', f'must be one printable line of at most {MAX_NAME_LENGTH} characters')
-    gravity = number(top.get('gravity', STANDARD_GRAVITY), source, 'gravity', positive=True,
-                     bounds=GRAVITY_BOUNDS, unit='m/s^2')
+    gravity = number(
+        top.get('gravity', STANDARD_GRAVITY), source, 'gravity', positive=True, bounds=GRAVITY_BOUNDS, unit='m/s^2'
+    )
     module = _module(top['module'], source)
     positions, yaws = _modules(top['modules'], source)
     payload = payload_from_mapping(top['payload'], source) if top.get('payload') is not None else None
@@ -156,7 +158,7 @@ def vehicle_to_mapping(vehicle: Vehicle) -> dict[str, Any]:
         },
         'modules': [
             {'position': [round(float(c), 12) for c in p], 'yaw': round(float(y), 12)}
-            for p, y in zip(vehicle.positions, vehicle.yaws)
+            for p, y in zip(vehicle.positions, vehicle.yaws, strict=False)
         ],
     }
     if vehicle.payload is not None:
@@ -226,8 +228,9 @@ def _modules(value: Any, source: str) -> tuple[np.ndarray, np.ndarray]:
         keys = set(item)
         if keys <= _DEFINITION1_KEYS and keys:
             psi = _angle(item.get('psi', 0.0), source, f'{field}.psi')
-            r = number(item.get('r', 0.0), source, f'{field}.r', non_negative=True,
-                       bounds=(0.0, MAX_DISTANCE), unit='m')
+            r = number(
+                item.get('r', 0.0), source, f'{field}.r', non_negative=True, bounds=(0.0, MAX_DISTANCE), unit='m'
+            )
             h = number(item.get('h', 0.0), source, f'{field}.h', bounds=(-MAX_DISTANCE, MAX_DISTANCE), unit='m')
             positions.append(-yaw_rotation(psi) @ np.array([r, 0.0, h]))
             yaws.append(psi)
@@ -251,8 +254,9 @@ def _position(value: Any, source: str, field: str) -> np.ndarray:
     """A structure-frame position (m, (3,)) at most :data:`MAX_DISTANCE` from the origin."""
     position = vector3(value, source, field)
     if float(np.linalg.norm(position)) > MAX_DISTANCE:
-        raise ConfigError(source, field, f'must be within {MAX_DISTANCE:g} m of the origin, '
-                                         f'got {np.linalg.norm(position):g} m')
+        raise ConfigError(
+            source, field, f'must be within {MAX_DISTANCE:g} m of the origin, ' f'got {np.linalg.norm(position):g} m'
+        )
     return position
 
 
@@ -266,4 +270,3 @@ def payload_from_mapping(value: Any, source: str) -> Payload:
     mass = number(data['mass'], source, 'payload.mass', positive=True, bounds=PAYLOAD_MASS_BOUNDS, unit='kg')
     position = _position(data.get('position', [0.0, 0.0, 0.0]), source, 'payload.position')
     return Payload(mass=mass, position=position)
-

@@ -16,6 +16,7 @@ is the same matrix and also holds when a payload moves the centre of mass sidewa
 >>> B.shape, matrix_rank(B), matrix_rank(vt_matrix_from_fa(B))
 ((6, 12), 6, 4)
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -91,7 +92,7 @@ def fa_matrix(psi: ArrayLike, r: ArrayLike, h: ArrayLike, d: float) -> NDArray[n
         raise ValueError('psi, r and h must be 1-D sequences of the same length')
     blocks = [
         np.vstack([yaw_rotation(p) @ FORCE_MAP, yaw_rotation(p) @ torque_map(ri, hi, d)])
-        for p, ri, hi in zip(psi_a, r_a, h_a)
+        for p, ri, hi in zip(psi_a, r_a, h_a, strict=False)
     ]
     return np.hstack(blocks)
 
@@ -102,7 +103,7 @@ def fa_matrix_at(positions: ArrayLike, yaws: ArrayLike, d: float) -> NDArray[np.
     positions_a = np.asarray(positions, dtype=float).reshape(-1, 3)
     yaws_a = np.asarray(yaws, dtype=float).reshape(-1)
     blocks = []
-    for p, yaw in zip(positions_a, yaws_a):
+    for p, yaw in zip(positions_a, yaws_a, strict=False):
         rot = yaw_rotation(yaw)
         blocks.append(np.vstack([rot @ FORCE_MAP, rot @ torque_map_at(rot.T @ p, d)]))
     return np.hstack(blocks)

@@ -13,6 +13,7 @@ Quaternions follow ROS order ``[x, y, z, w]``.
 >>> ned_to_enu([1.0, 2.0, 3.0]).tolist()
 [2.0, 1.0, -3.0]
 """
+
 from __future__ import annotations
 
 import numpy as np

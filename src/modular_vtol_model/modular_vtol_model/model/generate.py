@@ -4,12 +4,13 @@ Both stay within the vehicle file's bounds (:data:`modular_vtol_model.model.conf
 modules, lengths up to :data:`modular_vtol_model.model.config.MAX_DISTANCE`), so what
 ``modular-vtol generate`` writes the loader reads back.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from modular_vtol_model.model.config import MAX_DISTANCE, MAX_MODULES
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.config import MAX_DISTANCE, MAX_MODULES
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Vehicle
 
@@ -35,8 +36,10 @@ def stack(module: ModuleParams, n_modules: int, spacing: float) -> Vehicle:
     _check_count(n_modules, 'stack')
     half_height = spacing * (n_modules - 1) / 2
     if n_modules > 1 and not (spacing > 0 and half_height <= MAX_DISTANCE):
-        raise ModelError(f'a stack of more than one module needs spacing > 0 and its ends within '
-                         f'{MAX_DISTANCE:g} m of the centre, got spacing {spacing:g} m')
+        raise ModelError(
+            f'a stack of more than one module needs spacing > 0 and its ends within '
+            f'{MAX_DISTANCE:g} m of the centre, got spacing {spacing:g} m'
+        )
     h = spacing * ((n_modules - 1) / 2 - np.arange(n_modules))
     return Vehicle.from_formation(module, np.zeros(n_modules), np.zeros(n_modules), h, name=f'stack{n_modules}')
 

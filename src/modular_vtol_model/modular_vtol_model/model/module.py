@@ -4,6 +4,7 @@ A module's input is ``u = [T, alpha_x, alpha_y, alpha_z]`` (thrust in N, vane an
 rad) and its wrench, in its own FRD frame, is ``w = [T, F_x, F_y, tau_z] = K(T) u``
 with ``K(T) = diag(1, kL T, kL T, kL' T)`` (eqs. 2-3), linearised at ``T_hov``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -1,4 +1,5 @@
 """The rigid-body state of eq. (9) in the paper's frames, shared by the core and the nodes."""
+
 from __future__ import annotations
 
 import math

@@ -15,6 +15,7 @@ included, so adding a payload recomputes r_i, h_i and psi_i as the paper does.
 >>> round(float(heavy.center_of_mass[2]), 4), heavy.formation.h.round(4).tolist()
 (0.25, [0.95, -0.45])
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -24,8 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from modular_vtol_model.model import effectiveness
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model import effectiveness
 from modular_vtol_model.model.module import STANDARD_GRAVITY, ModuleParams
 
 #: Lengths below this (m) count as zero: coincident modules in (5), a module on the
@@ -96,9 +97,7 @@ class Vehicle:
         pair = closest_pair(positions)
         if pair is not None and pair[2] <= GEOMETRY_TOLERANCE:
             i, j, dist = pair
-            raise ModelError(
-                f'modules {i} and {j} coincide (distance {dist:.3g} m), violating constraint (5)'
-            )
+            raise ModelError(f'modules {i} and {j} coincide (distance {dist:.3g} m), violating constraint (5)')
 
     # ----- construction -------------------------------------------------------------
     @classmethod
@@ -121,7 +120,10 @@ class Vehicle:
         if np.any(r_a < 0):
             raise ModelError('r_i must be >= 0 (Definition 1)')
         positions = np.stack(
-            [-effectiveness.yaw_rotation(p) @ np.array([ri, 0.0, hi]) for p, ri, hi in zip(psi_a, r_a, h_a)]
+            [
+                -effectiveness.yaw_rotation(p) @ np.array([ri, 0.0, hi])
+                for p, ri, hi in zip(psi_a, r_a, h_a, strict=False)
+            ]
         )
         return cls(module, positions, psi_a, payload=payload, gravity=gravity, name=name)
 
@@ -164,7 +166,7 @@ class Vehicle:
         """J_m about the centre of mass, body frame (3, 3): modules (own inertia rotated,
         plus parallel axis) and the payload as a point mass (eq. 9)."""
         total = np.zeros((3, 3))
-        for p, yaw in zip(self.positions_about_com, self.yaws):
+        for p, yaw in zip(self.positions_about_com, self.yaws, strict=False):
             rot = effectiveness.yaw_rotation(yaw)
             total += rot @ self.module.inertia @ rot.T + _point_inertia(self.module.mass, p)
         if self.payload:

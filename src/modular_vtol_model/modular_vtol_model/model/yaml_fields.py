@@ -9,6 +9,7 @@ Traceback (most recent call last):
   ...
 modular_vtol_model.errors.ConfigError: v.yaml: module.mass: must be > 0, got 0
 """
+
 from __future__ import annotations
 
 import math
@@ -21,7 +22,6 @@ import yaml
 from numpy.typing import NDArray
 
 from modular_vtol_model.errors import ConfigError
-
 
 #: Largest YAML file read (bytes). The largest vehicle file the loader admits (1000
 #: modules, as ``save_vehicle`` writes it) is about 90 kB; parameter, scenario and
@@ -64,7 +64,8 @@ class _StrictLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ign
                 continue
             if duplicate:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f'duplicate key {key!r} (first at line {first_line[key] + 1})', key_node.start_mark)
+                    None, None, f'duplicate key {key!r} (first at line {first_line[key] + 1})', key_node.start_mark
+                )
             first_line[key] = key_node.start_mark.line
         return super().construct_mapping(node, deep=deep)
 
@@ -73,7 +74,8 @@ class _StrictLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ign
         digits = sum(c.isdigit() for c in str(node.value))
         if digits > MAX_INTEGER_DIGITS:
             raise yaml.constructor.ConstructorError(
-                None, None, f'integer of {digits} digits (at most {MAX_INTEGER_DIGITS})', node.start_mark)
+                None, None, f'integer of {digits} digits (at most {MAX_INTEGER_DIGITS})', node.start_mark
+            )
         return int(super().construct_yaml_int(node))
 
 
@@ -174,8 +176,16 @@ def no_unknown(value: Mapping[str, Any], allowed: set[str], source: str, prefix:
             raise ConfigError(source, f'{prefix}{key}', f"unknown key (known: {', '.join(sorted(allowed))})")
 
 
-def number(value: Any, source: str, field: str, *, positive: bool = False, non_negative: bool = False,
-           bounds: tuple[float, float] | None = None, unit: str = '') -> float:
+def number(
+    value: Any,
+    source: str,
+    field: str,
+    *,
+    positive: bool = False,
+    non_negative: bool = False,
+    bounds: tuple[float, float] | None = None,
+    unit: str = '',
+) -> float:
     """A finite float (booleans are not numbers), optionally > 0 or >= 0, and within the
     closed interval ``bounds`` (``unit`` names its unit in the message)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):

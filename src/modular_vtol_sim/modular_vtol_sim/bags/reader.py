@@ -10,13 +10,14 @@ Call sequence::
     for topic, t_ns, msg in iter_decoded(path):                            # rosbags objects
         ...
 """
+
 from __future__ import annotations
 
 import os
 import struct
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -32,7 +33,12 @@ NS_PER_S = 1_000_000_000
 #: What rosbags can raise on a damaged storage file besides its ReaderError
 #: (truncated or corrupt records, undecodable compressed chunks).
 DAMAGED_STORAGE_ERRORS: tuple[type[Exception], ...] = (
-    ReaderError, OSError, ValueError, struct.error, EOFError, ZstdError,
+    ReaderError,
+    OSError,
+    ValueError,
+    struct.error,
+    EOFError,
+    ZstdError,
 )
 #: Appended to errors of a bag that ``modular-vtol bag reindex`` may repair.
 REINDEX_HINT = 'if its recorder was killed or ran out of space, run: modular-vtol bag reindex'
@@ -148,7 +154,7 @@ def _human_size(size: int) -> str:
 
 
 def _stamp(ns: int) -> str:
-    wall = datetime.fromtimestamp(ns // NS_PER_S, tz=timezone.utc)
+    wall = datetime.fromtimestamp(ns // NS_PER_S, tz=UTC)
     return f'{wall:%b %d %Y %H:%M:%S}.{ns % NS_PER_S:09d} UTC ({ns // NS_PER_S}.{ns % NS_PER_S:09d})'
 
 

@@ -23,6 +23,7 @@ Call sequence::
     report = reindex('out/demo/bag')   # BagRepairError: not a bag, unreadable file
     report.message_count, report.repaired, report.recovered
 """
+
 from __future__ import annotations
 
 import os
@@ -51,8 +52,17 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 
 from modular_vtol_sim.bags.writer import (
-    MCAP_MAGIC, METADATA_FILE, STAGING_DIR, STORAGE_ERRORS, STORAGE_SUFFIXES, FileRecord, StorageFormat,
-    TopicRecord, metadata_document, storage_failure, write_metadata,
+    MCAP_MAGIC,
+    METADATA_FILE,
+    STAGING_DIR,
+    STORAGE_ERRORS,
+    STORAGE_SUFFIXES,
+    FileRecord,
+    StorageFormat,
+    TopicRecord,
+    metadata_document,
+    storage_failure,
+    write_metadata,
 )
 
 #: Suffix of the repaired mcap while it is written (not ``.mcap``: never taken for a storage file).
@@ -116,8 +126,9 @@ def reindex(path: str | os.PathLike[str]) -> ReindexReport:
         raise BagRepairError(f'{bag / METADATA_FILE}: {storage_failure(exc)}') from None
     if not any((bag / STAGING_DIR).rglob('*' + STORAGE_SUFFIXES[storage])):
         shutil.rmtree(bag / STAGING_DIR, ignore_errors=True)
-    return ReindexReport(bag, storage, tuple(f.name for f in files), tuple(recovered), tuple(repaired),
-                         sum(r.count for r in records))
+    return ReindexReport(
+        bag, storage, tuple(f.name for f in files), tuple(recovered), tuple(repaired), sum(r.count for r in records)
+    )
 
 
 # ----- files ------------------------------------------------------------------------
@@ -161,8 +172,13 @@ def _previous_type_hashes(bag: Path) -> dict[tuple[str, str], str]:
     """Type hashes by (topic, type) from an existing ``metadata.yaml``, if it parses."""
     try:
         info = yaml.safe_load((bag / METADATA_FILE).read_text(encoding='utf-8'))['rosbag2_bagfile_information']
-        return {(t['topic_metadata']['name'], t['topic_metadata']['type']): str(t['topic_metadata']['type_description_hash'])
-                for t in info['topics_with_message_count'] if t['topic_metadata'].get('type_description_hash')}
+        return {
+            (t['topic_metadata']['name'], t['topic_metadata']['type']): str(
+                t['topic_metadata']['type_description_hash']
+            )
+            for t in info['topics_with_message_count']
+            if t['topic_metadata'].get('type_description_hash')
+        }
     except (OSError, yaml.YAMLError, KeyError, TypeError):
         return {}
 
@@ -192,7 +208,7 @@ def _has_summary(file: Path) -> bool:
     with file.open('rb') as stream:
         stream.seek(size - MCAP_FOOTER_BYTES - len(MCAP_MAGIC))
         tail = stream.read()
-    if tail[-len(MCAP_MAGIC):] != MCAP_MAGIC or tail[0] != 0x02:
+    if tail[-len(MCAP_MAGIC) :] != MCAP_MAGIC or tail[0] != 0x02:
         return False
     (summary_start,) = struct.unpack_from('<Q', tail, 9)
     return 0 < summary_start < size
@@ -260,10 +276,12 @@ def _rewrite_mcap(source: Path, out: Any) -> None:
             schema_ids[record.id] = target.register_schema(record.name, record.encoding, record.data)
         elif isinstance(record, Channel):
             channel_ids[record.id] = target.register_channel(
-                record.topic, record.message_encoding, schema_ids.get(record.schema_id, 0), record.metadata)
+                record.topic, record.message_encoding, schema_ids.get(record.schema_id, 0), record.metadata
+            )
         elif isinstance(record, Message) and record.channel_id in channel_ids:
-            target.add_message(channel_ids[record.channel_id], record.log_time, record.data, record.publish_time,
-                               record.sequence)
+            target.add_message(
+                channel_ids[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
+            )
         elif isinstance(record, Metadata):
             target.add_metadata(record.name, record.metadata)
         elif isinstance(record, Attachment):
@@ -320,7 +338,9 @@ def _type_hash(connection: Connection, previous: dict[tuple[str, str], str]) -> 
 
 
 def _scan(
-    files: list[Path], storage: StorageFormat, previous: dict[tuple[str, str], str],
+    files: list[Path],
+    storage: StorageFormat,
+    previous: dict[tuple[str, str], str],
 ) -> tuple[list[TopicRecord], list[FileRecord], bool]:
     """Topics (with counts), file records and per-message compression of the files."""
     topics: dict[tuple[str, str], TopicRecord] = {}
@@ -334,17 +354,23 @@ def _scan(
                 if key not in topics:
                     ext = connection.ext
                     qos = tuple(ext.offered_qos_profiles) if isinstance(ext, ConnectionExtRosbag2) else ()
-                    topics[key] = TopicRecord(connection.topic, connection.msgtype, qos, connection.msgdef.data,
-                                              _type_hash(connection, previous))
+                    topics[key] = TopicRecord(
+                        connection.topic,
+                        connection.msgtype,
+                        qos,
+                        connection.msgdef.data,
+                        _type_hash(connection, previous),
+                    )
                 topics[key].count += connection.msgcount
             meta = reader.metadata
             count = meta.message_count
             # rosbags reports end_time one ns past the last message.
-            records.append(FileRecord(file.name, meta.start_time if count else 0, meta.end_time - 1 if count else 0,
-                                      count))
+            records.append(
+                FileRecord(file.name, meta.start_time if count else 0, meta.end_time - 1 if count else 0, count)
+            )
             if storage is StorageFormat.SQLITE3 and count and not message_compression:
                 _, _, first = next(iter(reader.messages(reader.connections)))
-                message_compression = bytes(first[:len(ZSTD_MAGIC)]) == ZSTD_MAGIC
+                message_compression = bytes(first[: len(ZSTD_MAGIC)]) == ZSTD_MAGIC
         finally:
             reader.close()
     return list(topics.values()), records, message_compression

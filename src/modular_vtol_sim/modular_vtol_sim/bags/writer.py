@@ -48,6 +48,7 @@ Call sequence::
 ...     sorted(p.name for p in (pathlib.Path(tmp) / 'demo').iterdir())
 ['demo_0.mcap', 'metadata.yaml']
 """
+
 from __future__ import annotations
 
 import errno
@@ -318,7 +319,10 @@ class FileRecord:
 
 
 def metadata_document(
-    storage: StorageFormat, topics: Sequence[TopicRecord], files: Sequence[FileRecord], message_compression: bool,
+    storage: StorageFormat,
+    topics: Sequence[TopicRecord],
+    files: Sequence[FileRecord],
+    message_compression: bool,
 ) -> dict[str, Any]:
     """``metadata.yaml`` (version 9) of a bag of ``files`` and ``topics``;
     ``message_compression``: sqlite3 messages compressed one by one with zstd."""
@@ -616,8 +620,12 @@ class BagWriter:
         topic = self.topics[handle]
         try:
             current.connections[handle] = current.writer.add_connection(
-                topic.name, topic.msgtype, msgdef=topic.msgdef, rihs01=topic.rihs01,
-                serialization_format='cdr', offered_qos_profiles=list(topic.offered_qos),
+                topic.name,
+                topic.msgtype,
+                msgdef=topic.msgdef,
+                rihs01=topic.rihs01,
+                serialization_format='cdr',
+                offered_qos_profiles=list(topic.offered_qos),
             )
         except STORAGE_ERRORS as exc:
             self._fail(exc)
@@ -655,7 +663,7 @@ class BagWriter:
         state = (len(self.topics), *(f.count for f in files), len(files))
         if state == self._metadata_state:
             return
-        topics = [replace(t, count=n) for t, n in zip(self.topics, self._flushed_counts)]
+        topics = [replace(t, count=n) for t, n in zip(self.topics, self._flushed_counts, strict=False)]
         message_compression = self.compress and self.storage is StorageFormat.SQLITE3
         write_metadata(self.path, metadata_document(self.storage, topics, files, message_compression))
         self._metadata_state = state
@@ -681,7 +689,7 @@ class BagWriter:
                     staged.replace(self.path / current.path)
             if (self.path / current.path).exists():
                 self._files.append(current.flushed)
-        for topic, flushed in zip(self.topics, self._flushed_counts):
+        for topic, flushed in zip(self.topics, self._flushed_counts, strict=False):
             topic.count = flushed
         self._metadata_state = ()
         try:

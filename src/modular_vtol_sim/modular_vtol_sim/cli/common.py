@@ -1,4 +1,5 @@
 """Helpers shared by the subcommands: vehicle arguments and output."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,16 +9,19 @@ from typing import Any
 
 import numpy as np
 
+from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Payload, Vehicle
-from modular_vtol_model.errors import CommandError
 
 
 def add_payload_arguments(parser: argparse.ArgumentParser) -> None:
     """``--payload-mass KG --payload-position X Y Z`` (structure frame FRD, m)."""
     parser.add_argument('--payload-mass', type=float, metavar='KG', help='payload mass, replacing any in the file')
     parser.add_argument(
-        '--payload-position', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
+        '--payload-position',
+        type=float,
+        nargs=3,
+        metavar=('X', 'Y', 'Z'),
         help='payload position, structure frame FRD (m); default the structure origin',
     )
 

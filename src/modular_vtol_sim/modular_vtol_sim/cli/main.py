@@ -7,6 +7,7 @@ stderr and never a traceback. A bad file's every failure (syntax, nesting, size,
 aliases, duplicate keys, out-of-range numbers) is a :class:`ConfigError` from the loader;
 other exceptions are bugs and keep their traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,9 +16,8 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from modular_vtol_model.errors import ModelError, one_line
+from modular_vtol_model.errors import CommandError, ModelError, one_line
 from modular_vtol_sim.cli import commands
-from modular_vtol_model.errors import CommandError
 
 #: Exit status of a user error, as argparse uses.
 USER_ERROR = 2

@@ -7,6 +7,7 @@
 >>> out.getvalue().split('\\r')[-1].strip()
 'runs [####----]   2/4  ok'
 """
+
 from __future__ import annotations
 
 import sys
@@ -25,8 +26,9 @@ class ProgressBar:
         width: characters of the bar.
     """
 
-    def __init__(self, total: int, label: str, stream: TextIO | None = None, enabled: bool | None = None,
-                 width: int = 30) -> None:
+    def __init__(
+        self, total: int, label: str, stream: TextIO | None = None, enabled: bool | None = None, width: int = 30
+    ) -> None:
         self.total = max(int(total), 1)
         self.label = label
         self.stream = sys.stderr if stream is None else stream

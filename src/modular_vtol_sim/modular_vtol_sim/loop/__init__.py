@@ -1,1 +1,3 @@
-"""The closed loop in one process (plant, controller, allocator), seeded sweeps, and flight metrics."""
+"""The closed loop in one process (plant, controller, allocator), seeded sweeps, and flight
+metrics.
+"""

@@ -20,11 +20,12 @@ model) and the allocator's status of the previous tick drives its anti-windup.
 
 A run never raises for divergence: it stops, and ``summary['diverged']`` says so.
 """
+
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -34,8 +35,8 @@ from numpy.typing import NDArray
 from modular_vtol_allocator.control.controller import (
     AUTO_MODE,
     DEFAULT_GAINS,
-    ControlMode,
     ControllerGains,
+    ControlMode,
     PoseController,
     rotation_angle,
     select_mode,
@@ -193,7 +194,9 @@ def run_closed_loop(
 
     sl = slice(0, samples)
     rot = rec_r[sl]
-    att = np.array([math.degrees(rotation_angle(r, setpoint.rotation)) if np.all(np.isfinite(r)) else math.nan for r in rot])
+    att = np.array(
+        [math.degrees(rotation_angle(r, setpoint.rotation)) if np.all(np.isfinite(r)) else math.nan for r in rot]
+    )
     tilt = np.degrees(np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)))
     result_ = SimulationResult(
         time=rec_t[sl], position=rec_p[sl], velocity=rec_v[sl], rotation=rot, attitude_error_deg=att, tilt_deg=tilt,
@@ -233,7 +236,7 @@ def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
     sat = result.saturated[:-1] if len(result.saturated) > 1 else result.saturated
     intervals: list[list[float]] = []
     start = None
-    for t, s in zip(result.time, result.saturated):
+    for t, s in zip(result.time, result.saturated, strict=False):
         if s and start is None:
             start = float(t)
         elif not s and start is not None:

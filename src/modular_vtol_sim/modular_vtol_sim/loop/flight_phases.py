@@ -7,6 +7,7 @@ largest position error, largest tilt, and the fraction of allocations that were
 saturated (achieved differs from requested by more than :data:`SATURATION_TOLERANCE`).
 Times are the messages' header stamps: simulated time.
 """
+
 from __future__ import annotations
 
 import math
@@ -104,11 +105,13 @@ def flight_figures(bag: str | Path, phases: Sequence[Phase], setpoint_ned: NDArr
     for phase in phases:
         in_phase = (times >= phase.start) & (times < phase.end)
         in_sat = (sat_t >= phase.start) & (sat_t < phase.end) if sat_t.size else np.zeros(0, dtype=bool)
-        figures.append(PhaseFigures(
-            phase=phase,
-            max_position_error=float(np.max(np.asarray(errors)[in_phase])) if in_phase.any() else math.nan,
-            max_tilt_deg=float(np.max(np.asarray(tilts)[in_phase])) if in_phase.any() else math.nan,
-            saturated_fraction=float(np.mean(saturated[in_sat])) if in_sat.any() else math.nan,
-            samples=int(in_phase.sum()),
-        ))
+        figures.append(
+            PhaseFigures(
+                phase=phase,
+                max_position_error=float(np.max(np.asarray(errors)[in_phase])) if in_phase.any() else math.nan,
+                max_tilt_deg=float(np.max(np.asarray(tilts)[in_phase])) if in_phase.any() else math.nan,
+                saturated_fraction=float(np.mean(saturated[in_sat])) if in_sat.any() else math.nan,
+                samples=int(in_phase.sum()),
+            )
+        )
     return figures

@@ -38,13 +38,14 @@ A run succeeds when it did not diverge and its final position error is at most
 >>> [row['run'] for row in rows], sorted(rows[0]) == sorted(CSV_COLUMNS)
 ([0, 1], True)
 """
+
 from __future__ import annotations
 
 import concurrent.futures
-import multiprocessing
 import csv
 import dataclasses
 import math
+import multiprocessing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,16 +54,29 @@ from typing import Any, Protocol
 import numpy as np
 
 from modular_vtol_allocator.control.controller import AUTO_MODE, DEFAULT_GAINS, ControllerGains, select_mode
-from modular_vtol_model.errors import ModelError
 from modular_vtol_model.analysis.failures import Failure, FailureValue, parse_failure_value, single_failures
+from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_sim.plant.disturbances import GustDisturbance
 from modular_vtol_sim.plant.scenario import Scenario
 
 #: Columns of the sweep CSV, one row per run (SI units; errors in m, attitude in deg).
 CSV_COLUMNS = (
-    'run', 'seed', 'gust_seed', 'gust_std', 'payload_mass', 'payload_x', 'payload_y', 'payload_z', 'failure',
-    'final_error', 'max_error', 'max_attitude_deg', 'saturated_fraction', 'diverged', 'success',
+    'run',
+    'seed',
+    'gust_seed',
+    'gust_std',
+    'payload_mass',
+    'payload_x',
+    'payload_y',
+    'payload_z',
+    'failure',
+    'final_error',
+    'max_error',
+    'max_attitude_deg',
+    'saturated_fraction',
+    'diverged',
+    'success',
 )
 
 
@@ -170,8 +184,13 @@ class Executor(Protocol):
     def submit(self, fn: Callable[..., Any], /, *args: Any) -> Any: ...
 
 
-def make_tasks(vehicle: Vehicle, scenario: Scenario, spec: SweepSpec, gains: ControllerGains = DEFAULT_GAINS,
-               allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None) -> list[SweepTask]:
+def make_tasks(
+    vehicle: Vehicle,
+    scenario: Scenario,
+    spec: SweepSpec,
+    gains: ControllerGains = DEFAULT_GAINS,
+    allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None,
+) -> list[SweepTask]:
     """The K runs of a sweep; run k's draws come from ``default_rng([spec.seed, k])`` only."""
     failures = single_failures(vehicle, spec.failure_value)
     tasks = []
@@ -184,17 +203,26 @@ def make_tasks(vehicle: Vehicle, scenario: Scenario, spec: SweepSpec, gains: Con
         position = vehicle.module_centroid + np.array([radius * math.cos(angle), radius * math.sin(angle), 0.0])
         failed = rng.uniform() < spec.failure_fraction
         choice = int(rng.integers(len(failures)))
-        gust = GustDisturbance(force_std=(gust_std, gust_std, gust_std / 2), corner_frequency=GUST_CORNER_FREQUENCY,
-                               seed=gust_seed)
+        gust = GustDisturbance(
+            force_std=(gust_std, gust_std, gust_std / 2), corner_frequency=GUST_CORNER_FREQUENCY, seed=gust_seed
+        )
         payload = Payload(mass=mass, position=position) if mass > 0 else scenario.payload
-        run_scenario = dataclasses.replace(scenario, payload=payload,
-                                           disturbances=(*scenario.disturbances, gust))
-        tasks.append(SweepTask(
-            run=k, seed=spec.seed, vehicle=vehicle.with_payload(None) if mass > 0 else vehicle,
-            scenario=run_scenario, failure=failures[choice] if failed else None, gains=gains,
-            duration=spec.duration, success_error=spec.success_error, gust_seed=gust_seed, gust_std=gust_std,
-            allocator_factory=allocator_factory,
-        ))
+        run_scenario = dataclasses.replace(scenario, payload=payload, disturbances=(*scenario.disturbances, gust))
+        tasks.append(
+            SweepTask(
+                run=k,
+                seed=spec.seed,
+                vehicle=vehicle.with_payload(None) if mass > 0 else vehicle,
+                scenario=run_scenario,
+                failure=failures[choice] if failed else None,
+                gains=gains,
+                duration=spec.duration,
+                success_error=spec.success_error,
+                gust_seed=gust_seed,
+                gust_std=gust_std,
+                allocator_factory=allocator_factory,
+            )
+        )
     return tasks
 
 
@@ -207,8 +235,9 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     factory = project_allocator if task.allocator_factory is None else task.allocator_factory
     allocator = factory(loaded, select_mode(loaded, requested).value, task.failure)
     failed = None if task.failure is None else task.failure.fixed_inputs(loaded)
-    summary = run_closed_loop(task.vehicle, task.scenario, task.gains, allocator=allocator,
-                              duration=task.duration, failed_inputs=failed).summary
+    summary = run_closed_loop(
+        task.vehicle, task.scenario, task.gains, allocator=allocator, duration=task.duration, failed_inputs=failed
+    ).summary
     payload = task.scenario.payload
     where = np.zeros(3) if payload is None else payload.position
     success = (not summary['diverged']) and summary['final_position_error'] <= task.success_error
@@ -264,8 +293,9 @@ def default_executor(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1)
 
 
-def _collect(executor: Executor, tasks: Sequence[SweepTask],
-             progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
+def _collect(
+    executor: Executor, tasks: Sequence[SweepTask], progress: Callable[[int, int], None] | None
+) -> list[dict[str, Any]]:
     """Submit every task, report progress as they finish, return the rows in run order."""
     futures = [executor.submit(run_task, task) for task in tasks]
     standard = all(isinstance(f, concurrent.futures.Future) for f in futures)

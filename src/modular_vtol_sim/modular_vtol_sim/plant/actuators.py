@@ -23,6 +23,7 @@ hold; exact for an instantaneous actuator, an O(dt) lag otherwise).
 >>> act.clipped, round(act.advance(1e-3)[2], 4) == round(-(v.hover_thrust + 1.2), 4)
 (True, True)
 """
+
 from __future__ import annotations
 
 import math
@@ -74,7 +75,9 @@ class ActuatorModel:
         initial_inputs: (N, 4) actual inputs at start; hover (T_hov, vanes centred) by default.
     """
 
-    def __init__(self, vehicle: Vehicle, options: ActuatorOptions | None = None, initial_inputs: ArrayLike | None = None) -> None:
+    def __init__(
+        self, vehicle: Vehicle, options: ActuatorOptions | None = None, initial_inputs: ArrayLike | None = None
+    ) -> None:
         self.vehicle = vehicle
         self.options = options or ActuatorOptions()
         self.n_modules = vehicle.n_modules
@@ -147,7 +150,9 @@ class ActuatorModel:
         checked = {}
         for index, value in fixed.items():
             if not (0 <= int(index) < INPUTS_PER_MODULE * self.n_modules) or not math.isfinite(value):
-                raise ValueError(f'fixed input {index}: {value} is not a finite value of an input 0..{4 * self.n_modules - 1}')
+                raise ValueError(
+                    f'fixed input {index}: {value} is not a finite value of an input 0..{4 * self.n_modules - 1}'
+                )
             checked[int(index)] = float(value)
         self._fixed = checked
         for index, value in checked.items():

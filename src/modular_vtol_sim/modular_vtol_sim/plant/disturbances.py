@@ -14,6 +14,7 @@ Every disturbance returns 6 floats ``(f_d (N) x3 world NED, tau_d (N m) x3 body 
 >>> d.evaluate(2.5)[:2]
 (0.5, 1.0)
 """
+
 from __future__ import annotations
 
 import math

@@ -31,6 +31,7 @@ at the boundary (see :class:`RigidBody`).
 >>> bool(abs(s.velocity[2]) < 1e-15), round(float(s.angular_velocity[2]), 12)   # tau / J_z * dt
 (True, 0.005)
 """
+
 from __future__ import annotations
 
 import math
@@ -304,9 +305,7 @@ class RigidBody:
         state: initial state; at rest at the origin, level, by default.
     """
 
-    def __init__(
-        self, mass: float, inertia: ArrayLike, gravity: float, state: RigidBodyState | None = None
-    ) -> None:
+    def __init__(self, mass: float, inertia: ArrayLike, gravity: float, state: RigidBodyState | None = None) -> None:
         inertia_m = np.asarray(inertia, dtype=float)
         if not (mass > 0 and math.isfinite(mass)):
             raise ValueError(f'mass must be finite and > 0, got {mass}')

@@ -42,6 +42,7 @@ Call sequence (times in s)::
     endpoint.update_state(state, now)   # RigidBodyState, world NED / body FRD
     endpoint.service(now)               # call at >= 2 x state_rate
 """
+
 from __future__ import annotations
 
 import math
@@ -202,14 +203,18 @@ class VehicleEndpoint:
         fresh = self.fresh(now)
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
-            mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+            )
             if not self.armed:
                 status = mavlink2.MAV_STATE_STANDBY
             else:
                 status = mavlink2.MAV_STATE_ACTIVE if fresh else mavlink2.MAV_STATE_CRITICAL
-            self._send(mavlink2.MAVLink_heartbeat_message(
-                mavlink2.MAV_TYPE_GENERIC_MULTIROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, mode, 0, status, 3
-            ))
+            self._send(
+                mavlink2.MAVLink_heartbeat_message(
+                    mavlink2.MAV_TYPE_GENERIC_MULTIROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, mode, 0, status, 3
+                )
+            )
             self._send(mavlink2.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0))
         if self._state is None or not fresh:
             return
@@ -271,9 +276,9 @@ class VehicleEndpoint:
         else:
             result = mavlink2.MAV_RESULT_UNSUPPORTED
         self.counters.denied_commands += int(result == mavlink2.MAV_RESULT_DENIED)
-        self._send(mavlink2.MAVLink_command_ack_message(
-            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-        ))
+        self._send(
+            mavlink2.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _set_interval(self, kind: str, interval_us: float, now: float) -> int:
         if interval_us == DISABLE_INTERVAL_US:

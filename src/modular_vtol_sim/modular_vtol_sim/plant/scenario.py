@@ -26,6 +26,7 @@ optional)::
       - {type: gust, force_std: [0.3, 0.3, 0.1], torque_std: [0, 0, 0],
          force_mean: [0, 0, 0], torque_mean: [0, 0, 0], corner_frequency: 0.5, seed: 7}
 """
+
 from __future__ import annotations
 
 import math
@@ -33,10 +34,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-
 from modular_vtol_allocator.control.controller import AUTO_MODE, ControlMode, PoseSetpoint
-from modular_vtol_model.model.config import payload_from_mapping
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.config import payload_from_mapping
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
 from modular_vtol_sim.plant.actuators import ActuatorOptions
@@ -189,8 +189,6 @@ def _initial(value: Any, setpoint: PoseSetpoint, source: str) -> RigidBodyState:
         rotation = setpoint.rotation.copy()
     rates = vector3(data.get('angular_velocity', [0.0, 0.0, 0.0]), source, 'initial.angular_velocity')
     return RigidBodyState(position=position, velocity=velocity, rotation=rotation, angular_velocity=rates)
-
-
 
 
 def _actuators(value: Any, source: str) -> ActuatorOptions:

@@ -1,1 +1,3 @@
-"""The ROS 2 nodes of the simulator side (sim, recorder, player, MAVLink vehicle) and the graph runner."""
+"""The ROS 2 nodes of the simulator side (sim, recorder, player, MAVLink vehicle) and the
+graph runner.
+"""

@@ -4,6 +4,7 @@
 A killed recorder loses at most about ``flush_interval_s`` of its last messages (see
 :mod:`modular_vtol_sim.bags.writer`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,28 +30,42 @@ def add_record_arguments(parser: argparse.ArgumentParser, output_required: bool 
     parser.add_argument('-a', '--all', action='store_true', help='record every topic on the graph')
     parser.add_argument('--namespace', default='/', metavar='NS', help='vehicle namespace of relative topics')
     parser.add_argument(
-        '-s', '--storage', choices=[f.value for f in StorageFormat], default=StorageFormat.MCAP.value,
+        '-s',
+        '--storage',
+        choices=[f.value for f in StorageFormat],
+        default=StorageFormat.MCAP.value,
         help='storage plugin (default mcap)',
     )
     parser.add_argument(
-        '--compress', action='store_true',
+        '--compress',
+        action='store_true',
         help='zstd: mcap chunk compression, sqlite3 per-message compression',
     )
-    parser.add_argument('--split-size', type=float, default=0.0, metavar='MB',
-                        help='start a new file after MB of messages (0: never)')
-    parser.add_argument('--split-duration', type=float, default=0.0, metavar='S',
-                        help='start a new file after S seconds (0: never)')
     parser.add_argument(
-        '--flush-interval', type=float, default=DEFAULT_FLUSH_INTERVAL_S, metavar='S',
-        help=f'write received messages to the file at least every S seconds: a killed recorder loses at most '
-             f'about S of its last messages (default {DEFAULT_FLUSH_INTERVAL_S:g}; shorter: more, smaller writes)',
+        '--split-size', type=float, default=0.0, metavar='MB', help='start a new file after MB of messages (0: never)'
     )
     parser.add_argument(
-        '--queue-depth', type=int, default=DEFAULT_QUEUE_DEPTH, metavar='N',
+        '--split-duration', type=float, default=0.0, metavar='S', help='start a new file after S seconds (0: never)'
+    )
+    parser.add_argument(
+        '--flush-interval',
+        type=float,
+        default=DEFAULT_FLUSH_INTERVAL_S,
+        metavar='S',
+        help=f'write received messages to the file at least every S seconds: a killed recorder loses at most '
+        f'about S of its last messages (default {DEFAULT_FLUSH_INTERVAL_S:g}; shorter: more, smaller writes)',
+    )
+    parser.add_argument(
+        '--queue-depth',
+        type=int,
+        default=DEFAULT_QUEUE_DEPTH,
+        metavar='N',
         help=f'subscription queue depth (default {DEFAULT_QUEUE_DEPTH})',
     )
     parser.add_argument(
-        '--executor', choices=['events', 'single'], default='events',
+        '--executor',
+        choices=['events', 'single'],
+        default='events',
         help='rclpy executor: events (EventsExecutor, fastest) or single (SingleThreadedExecutor)',
     )
 
@@ -81,10 +96,16 @@ class RecordSettings:
     def from_args(cls, args: argparse.Namespace) -> RecordSettings:
         """The settings of parsed :func:`add_record_arguments` options (``-o`` may be empty)."""
         return cls(
-            output=args.output or '', topics=tuple(args.topics) or PROJECT_TOPICS, all=args.all,
-            storage=args.storage, compress=args.compress, split_size_mb=args.split_size,
-            split_duration_s=args.split_duration, flush_interval_s=args.flush_interval,
-            queue_depth=args.queue_depth, executor=args.executor,
+            output=args.output or '',
+            topics=tuple(args.topics) or PROJECT_TOPICS,
+            all=args.all,
+            storage=args.storage,
+            compress=args.compress,
+            split_size_mb=args.split_size,
+            split_duration_s=args.split_duration,
+            flush_interval_s=args.flush_interval,
+            queue_depth=args.queue_depth,
+            executor=args.executor,
         )
 
     def check(self) -> None:
@@ -126,13 +147,18 @@ def add_play_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--fast', action='store_true', help='publish as fast as possible, ignoring the timing')
     parser.add_argument('-l', '--loop', action='store_true', help='play again and again until stopped')
     parser.add_argument(
-        '--clock', type=float, nargs='?', const=DEFAULT_CLOCK_HZ, metavar='HZ',
+        '--clock',
+        type=float,
+        nargs='?',
+        const=DEFAULT_CLOCK_HZ,
+        metavar='HZ',
         help=f'publish the bag time on /clock at HZ (default {DEFAULT_CLOCK_HZ:g}); a recorded /clock is not replayed',
     )
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics (as in the bag)')
     parser.add_argument('--start-offset', type=float, default=0.0, metavar='S', help='skip the first S seconds')
     parser.add_argument(
-        '--wait-for-subscribers', action='store_true',
+        '--wait-for-subscribers',
+        action='store_true',
         help=f'start only when every played topic has a subscriber (at most {DEFAULT_SUBSCRIBER_TIMEOUT_S:g} s)',
     )
 

@@ -18,6 +18,7 @@ this process is gone (also where the parent-death signal is unavailable).
 >>> spec.ros_arguments(Path('/tmp/p.yaml'), '/vtol')
 ['--ros-args', '-r', '__node:=allocator', '-r', '__ns:=/vtol', '--params-file', '/tmp/p.yaml']
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -330,6 +331,7 @@ class Graph:
         """'' once, as ``probe`` sees the graph, each topic of ``publishers`` is published
         by every node named there and node ``subscriber`` is among its subscribers (node
         names in this graph's namespace unless absolute); else what is missing."""
+
         def names(endpoints: Iterable[Any]) -> set[str]:
             return {self.resolve_node(e.node_namespace, e.node_name) for e in endpoints}
 
@@ -355,8 +357,10 @@ class Graph:
         inside a callback when its context shuts down. The spawner thread and the
         parent pipe go last, once every node has exited."""
         leading = set(first)
-        for group in ([n for n in self.nodes if n.spec.name in leading],
-                      [n for n in self.nodes if n.spec.name not in leading]):
+        for group in (
+            [n for n in self.nodes if n.spec.name in leading],
+            [n for n in self.nodes if n.spec.name not in leading],
+        ):
             _stop_processes(group)
         for node in self.nodes:
             node.process.wait()

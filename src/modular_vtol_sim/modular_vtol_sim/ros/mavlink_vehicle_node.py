@@ -10,6 +10,7 @@ the first that speaks) is obeyed; streams stop once ``odom`` is older than
 callback failed recently (:class:`CallbackGuard`), WARN while odom is stale or after a
 rejected one. Parameters: ``config/params/mavlink_vehicle.yaml``.
 """
+
 from __future__ import annotations
 
 import time
@@ -20,12 +21,17 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from modular_vtol_allocator.mavlink.transport import LinkError
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import run_node
-from modular_vtol_allocator.mavlink.transport import LinkError
-from modular_vtol_sim.plant.mavlink_vehicle import DEFAULT_REQUEST_BUDGET, DEFAULT_STATE_TIMEOUT, DEFAULT_URL, VehicleEndpoint
+from modular_vtol_sim.plant.mavlink_vehicle import (
+    DEFAULT_REQUEST_BUDGET,
+    DEFAULT_STATE_TIMEOUT,
+    DEFAULT_URL,
+    VehicleEndpoint,
+)
 
 NODE_NAME = 'mavlink_vehicle'
 
@@ -52,8 +58,12 @@ class MavlinkVehicleNode(Node):
             raise ValueError('system_id must be in [1, 255]; state_rate, loop_rate, diagnostics_period > 0')
         self.world_frame, self.body_frame = value('world_frame'), value('body_frame')
         self.endpoint = VehicleEndpoint(
-            value('url'), system_id=system_id, state_rate=state_rate, gcs_system_id=int(value('gcs_system_id')),
-            state_timeout=float(value('state_timeout')), request_budget=float(value('request_message_budget')),
+            value('url'),
+            system_id=system_id,
+            state_rate=state_rate,
+            gcs_system_id=int(value('gcs_system_id')),
+            state_timeout=float(value('state_timeout')),
+            request_budget=float(value('request_message_budget')),
         )
         self.last_error = ''
         self.guard = CallbackGuard.for_node(self)
@@ -85,15 +95,21 @@ class MavlinkVehicleNode(Node):
             level, message = 'warn', 'odom rejected'
         else:
             level, message = 'ok', 'serving'
-        ground_station = '-' if endpoint.ground_station is None else f'system {endpoint.ground_station[1]} at {endpoint.ground_station[0]}'
+        ground_station = (
+            '-'
+            if endpoint.ground_station is None
+            else f'system {endpoint.ground_station[1]} at {endpoint.ground_station[0]}'
+        )
         values: dict[str, Any] = dict(vars(counters))
-        values.update({
-            'armed': endpoint.armed,
-            'ground station': ground_station,
-            'ground station components': sorted(endpoint.ground_stations),
-            'last error': self.last_error or '-',
-            **self.guard.status_values(),
-        })
+        values.update(
+            {
+                'armed': endpoint.armed,
+                'ground station': ground_station,
+                'ground station components': sorted(endpoint.ground_stations),
+                'last error': self.last_error or '-',
+                **self.guard.status_values(),
+            }
+        )
         status = make_status(f'{NODE_NAME}: endpoint', level, message, values, hardware_id=NODE_NAME)
         self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 

@@ -9,6 +9,7 @@ SIGINT/SIGTERM stop playback between messages. Before exiting the player waits (
 most :data:`ACK_TIMEOUT_S`) until reliable subscribers acknowledged every message.
 On exit: ``player: published N messages``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,16 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from modular_vtol_allocator.ros.node_main import stoppable_context
-from modular_vtol_sim.bags.reader import (
-    NS_PER_S, BagReadError, BagSummary, TopicSummary, iter_messages, playback_offset_s, read_summary,
-)
 from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.bags.reader import (
+    NS_PER_S,
+    BagReadError,
+    BagSummary,
+    TopicSummary,
+    iter_messages,
+    playback_offset_s,
+    read_summary,
+)
 from modular_vtol_sim.ros.bag_options import DEFAULT_SUBSCRIBER_TIMEOUT_S, add_play_arguments, check_play_arguments
 from modular_vtol_sim.ros.recorder_node import message_class
 from modular_vtol_sim.ros.topics import CLOCK
@@ -51,7 +58,8 @@ def publisher_qos(topic: TopicSummary) -> QoSProfile:
     reliable = not offered or all(q.reliability == QosReliability.RELIABLE for q in offered)
     latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=PUBLISHER_DEPTH,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=PUBLISHER_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
@@ -104,7 +112,10 @@ def played_topics(summary: BagSummary, requested: Sequence[str] | None, publish_
 
 
 def play_once(
-    node: PlayerNode, args: argparse.Namespace, topics: Sequence[str], stop: threading.Event,
+    node: PlayerNode,
+    args: argparse.Namespace,
+    topics: Sequence[str],
+    stop: threading.Event,
     clock_period_s: float | None,
 ) -> None:
     """Play the bag once (from ``--start-offset``) with its timing, or back to back."""
@@ -132,7 +143,10 @@ def play_once(
 
 
 def _wait_until(
-    due: float, stop: threading.Event, clock_period_s: float | None, next_tick: float,
+    due: float,
+    stop: threading.Event,
+    clock_period_s: float | None,
+    next_tick: float,
     tick: Callable[[float], None],
 ) -> float:
     """Sleep to wall time ``due`` (monotonic s), ticking the clock; returns the next tick."""

@@ -30,6 +30,7 @@ diagnostics). On exit the node prints one line on stdout::
 and when it subscribes to a topic, ``recorder: subscribed TOPIC TYPE`` (flushed), so
 a supervisor can wait for the subscriptions it needs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,8 +51,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.node_main import stoppable_context
-from modular_vtol_sim.bags.writer import BagStorageError, BagWriteError, BagWriter, StorageFormat, qos_time
 from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.bags.writer import BagStorageError, BagWriteError, BagWriter, StorageFormat, qos_time
 from modular_vtol_sim.ros.bag_options import RecordSettings, add_record_arguments
 from modular_vtol_sim.ros.topics import resolve
 
@@ -112,8 +113,10 @@ class RecorderNode(Node):
 
     def __init__(self, defaults: RecordSettings, *, namespace: str = '/', context: Any = None) -> None:
         super().__init__('recorder', namespace=namespace, context=context)
-        values = {name: self.declare_parameter(name, _parameter_default(getattr(defaults, name))).value
-                  for name in RecordSettings.__dataclass_fields__}
+        values = {
+            name: self.declare_parameter(name, _parameter_default(getattr(defaults, name))).value
+            for name in RecordSettings.__dataclass_fields__
+        }
         values['topics'] = tuple(t for t in values['topics'] if t)
         self.settings = RecordSettings(**values)
         self.bag: BagWriter | None = None
@@ -166,8 +169,11 @@ class RecorderNode(Node):
                 continue
             self.received[name] = 0
             self._recording[name] = self.create_subscription(
-                msg_class, name, self.guard.wrap(self._writer_for(name, handle)),
-                subscription_qos(publishers, self.settings.queue_depth), raw=True,
+                msg_class,
+                name,
+                self.guard.wrap(self._writer_for(name, handle)),
+                subscription_qos(publishers, self.settings.queue_depth),
+                raw=True,
             )
             print(f'recorder: subscribed {name} {types[0]}', flush=True)
 
@@ -220,8 +226,13 @@ def record(defaults: RecordSettings, *, namespace: str = '/', ros_args: Sequence
             settings = node.settings
             settings.check()
             try:
-                bag = BagWriter(settings.output, storage=StorageFormat(settings.storage), compress=settings.compress,
-                                split=settings.split_policy(), flush_interval_s=settings.flush_interval_s)
+                bag = BagWriter(
+                    settings.output,
+                    storage=StorageFormat(settings.storage),
+                    compress=settings.compress,
+                    split=settings.split_policy(),
+                    flush_interval_s=settings.flush_interval_s,
+                )
             except BagWriteError as exc:
                 raise CommandError(str(exc)) from None
             node.start(bag)

@@ -17,6 +17,7 @@ signal (:data:`STOP_SIGNALS`) reaches the runner (:class:`GraphInterrupted`). Th
 temporary folder (parameter files, the controlled vehicle) is removed as soon as every
 node has read it, so not even a SIGKILL of the runner leaves it behind after start-up.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,8 +36,8 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from modular_vtol_allocator.control.controller import PoseSetpoint, rotation_angle
-from modular_vtol_model.model.config import save_vehicle
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.config import save_vehicle
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import read_yaml_file
@@ -135,31 +136,47 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
     vehicle = str(Path(options.vehicle_file).resolve())
     scenario = str(Path(options.scenario_file).resolve()) if options.scenario_file else ''
     common = {'use_sim_time': True}
-    sim = load_node_parameters(options.params_dir / 'sim.yaml') | common | {
-        'vehicle_file': vehicle,
-        'scenario_file': scenario,
-        'real_time_factor': float(options.real_time_factor),
-        'lockstep': bool(options.lockstep),
-        'paused': True,  # released by run_graph once the graph (and the recorder) is connected
-    }
+    sim = (
+        load_node_parameters(options.params_dir / 'sim.yaml')
+        | common
+        | {
+            'vehicle_file': vehicle,
+            'scenario_file': scenario,
+            'real_time_factor': float(options.real_time_factor),
+            'lockstep': bool(options.lockstep),
+            'paused': True,  # released by run_graph once the graph (and the recorder) is connected
+        }
+    )
     controlled = str(controlled_vehicle_file.resolve())
-    controller = load_node_parameters(options.params_dir / 'controller.yaml') | common | {
-        'vehicle_file': controlled,
-        'mode': mode,
-    }
-    allocator = load_node_parameters(options.params_dir / 'allocator.yaml') | common | {
-        'vehicle_file': controlled,
-        'mode': mode,
-    }
+    controller = (
+        load_node_parameters(options.params_dir / 'controller.yaml')
+        | common
+        | {
+            'vehicle_file': controlled,
+            'mode': mode,
+        }
+    )
+    allocator = (
+        load_node_parameters(options.params_dir / 'allocator.yaml')
+        | common
+        | {
+            'vehicle_file': controlled,
+            'mode': mode,
+        }
+    )
     specs = [
         NodeSpec('modular_vtol_sim', 'sim_node', SIM_NODE, sim),
         NodeSpec('modular_vtol_allocator', 'controller_node', CONTROLLER_NODE, controller),
         NodeSpec('modular_vtol_allocator', 'allocator_node', ALLOCATOR_NODE, allocator),
     ]
     if options.record_dir is not None:
-        recorder = load_node_parameters(options.params_dir / 'recorder.yaml') | common | {
-            'output': str(Path(options.record_dir).resolve()),
-        }
+        recorder = (
+            load_node_parameters(options.params_dir / 'recorder.yaml')
+            | common
+            | {
+                'output': str(Path(options.record_dir).resolve()),
+            }
+        )
         specs.append(NodeSpec('modular_vtol_sim', 'recorder_node', RECORDER_NODE, recorder))
     return specs
 
@@ -175,7 +192,7 @@ def connection_expectations(recording: bool) -> dict[str, tuple[int, int]]:
     """(publishers, subscribers) each topic needs before the run starts."""
     extra = 1 if recording else 0
     return {
-        topics.ODOM: (1, 2 + extra),                 # controller and this runner
+        topics.ODOM: (1, 2 + extra),  # controller and this runner
         topics.POSE_SETPOINT: (1, 1 + extra),
         topics.WRENCH_SETPOINT: (1, 1 + extra),
         topics.MODULE_COMMANDS: (1, 1 + extra),
@@ -277,6 +294,7 @@ class RunMonitor:
 def _publishing_setpoint(monitor: RunMonitor, gaps: Callable[[], str]) -> Callable[[], str]:
     """``gaps`` for :meth:`Graph.wait_for` that publishes the setpoint at every look, so
     the controller has it as soon as it listens."""
+
     def publish_and_check() -> str:
         monitor.publish_setpoint()
         return gaps()
@@ -291,8 +309,9 @@ def _release_sim(graph: Graph, node: Any) -> None:
     from rclpy.parameter_client import AsyncParameterClient
 
     client = AsyncParameterClient(node, graph.resolve(SIM_NODE))
-    graph.wait_for(lambda: '' if client.services_are_ready() else f'no parameter service of {SIM_NODE}',
-                   CONNECT_TIMEOUT)
+    graph.wait_for(
+        lambda: '' if client.services_are_ready() else f'no parameter service of {SIM_NODE}', CONNECT_TIMEOUT
+    )
     answer = client.set_parameters([Parameter('paused', value=False)])
     graph.wait_for(lambda: '' if answer.done() else f'{SIM_NODE} did not answer the release', CONNECT_TIMEOUT)
     result = answer.result()
@@ -338,7 +357,12 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
 
 
 def _run(
-    options: RunOptions, mode: str, log: IO[str], workdir: Path, node: Any, monitor: RunMonitor,
+    options: RunOptions,
+    mode: str,
+    log: IO[str],
+    workdir: Path,
+    node: Any,
+    monitor: RunMonitor,
     stop_request: StopRequest,
 ) -> RunSummary:
     """The body of :func:`run_graph`: start, connect, release, watch, stop."""
@@ -355,19 +379,24 @@ def _run(
         # The sim starts paused: the loop closes (the controller answers the initial
         # state, the allocator the controller) while the plant holds t = 0.
         controller_listens = {topics.POSE_SETPOINT: (MONITOR_NODE,)}
-        graph.wait_for(_publishing_setpoint(monitor, lambda: graph.subscription_gaps(
-            node, CONTROLLER_NODE, controller_listens)), CONNECT_TIMEOUT)
+        graph.wait_for(
+            _publishing_setpoint(monitor, lambda: graph.subscription_gaps(node, CONTROLLER_NODE, controller_listens)),
+            CONNECT_TIMEOUT,
+        )
         for _ in range(SETPOINT_REPEATS):  # the controller's reader may match a moment after we see it
             monitor.publish_setpoint()
             time.sleep(POLL_SECONDS)
         recording = options.record_dir is not None
         expectations = connection_expectations(recording)
-        graph.wait_for(_publishing_setpoint(monitor, lambda: graph.connection_gaps(node, expectations)),
-                       CONNECT_TIMEOUT)
+        graph.wait_for(
+            _publishing_setpoint(monitor, lambda: graph.connection_gaps(node, expectations)), CONNECT_TIMEOUT
+        )
         if recording:
             recorded = recorded_publishers(next(spec for spec in specs if spec.name == RECORDER_NODE))
-            graph.wait_for(_publishing_setpoint(monitor, lambda: graph.subscription_gaps(
-                node, RECORDER_NODE, recorded)), CONNECT_TIMEOUT)
+            graph.wait_for(
+                _publishing_setpoint(monitor, lambda: graph.subscription_gaps(node, RECORDER_NODE, recorded)),
+                CONNECT_TIMEOUT,
+            )
         # Every node has read its parameter file and the vehicle by now (their
         # endpoints exist): the folder goes before the flight, whatever ends the run.
         shutil.rmtree(workdir, ignore_errors=True)

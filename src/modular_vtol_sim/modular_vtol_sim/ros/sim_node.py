@@ -21,6 +21,7 @@ subscription callbacks and the loop's publishing run behind a
 :class:`~modular_vtol_allocator.ros.callback_guard.CallbackGuard`: an exception is counted
 and reported (diagnostics ERROR while it is recent) and the loop goes on.
 """
+
 from __future__ import annotations
 
 import threading
@@ -32,8 +33,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -43,9 +44,9 @@ from std_msgs.msg import Float64MultiArray
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
+from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.config import load_vehicle
-from modular_vtol_model.errors import ModelError
 from modular_vtol_sim.plant.dynamics import Plant
 from modular_vtol_sim.plant.scenario import load_scenario
 
@@ -216,7 +217,10 @@ class SimNode(Node):
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = DiagnosticStatus(
-            level=level, name=f'{self.get_name()}: plant', message=message, hardware_id=self.vehicle.name,
+            level=level,
+            name=f'{self.get_name()}: plant',
+            message=message,
+            hardware_id=self.vehicle.name,
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
         msg = DiagnosticArray(status=[status])
@@ -276,7 +280,6 @@ def _spin_and_step(node: SimNode) -> None:
     finally:
         executor.shutdown(timeout_sec=SHUTDOWN_JOIN_SECONDS)
         spinner.join(timeout=SHUTDOWN_JOIN_SECONDS)
-
 
 
 def main(args: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ global. Frames follow REP-103 unless a frame id ends in ``_frd``/``_ned`` (see
 >>> TOPIC_TYPES['module_commands']
 'std_msgs/msg/Float64MultiArray'
 """
+
 from __future__ import annotations
 
 ODOM = 'odom'

@@ -6,6 +6,7 @@ ignored. ``--batch IN.csv --out OUT.csv`` allocates every row of IN.csv (header
 ``fx,fy,fz,tx,ty,tz``) with one allocator (warm-started) and prints median and p99
 solve times.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 
 #: Header of the batch input (body FRD wrench, N and N m).
 WRENCH_COLUMNS = ('fx', 'fy', 'fz', 'tx', 'ty', 'tz')
@@ -35,10 +36,15 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser('allocate', help='allocate a body wrench to module commands (FA-/VT-CCAP)')
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
     parser.add_argument(
-        '--wrench', type=float, nargs=6, metavar=('FX', 'FY', 'FZ', 'TX', 'TY', 'TZ'),
+        '--wrench',
+        type=float,
+        nargs=6,
+        metavar=('FX', 'FY', 'FZ', 'TX', 'TY', 'TZ'),
         help='target wrench, body FRD (N, N m); hover is 0 0 -M*g 0 0 0',
     )
-    parser.add_argument('--mode', choices=('fa', 'vt'), default='fa', help='fa: 6-D wrench (eq. 10); vt: thrust + torques (eq. 11)')
+    parser.add_argument(
+        '--mode', choices=('fa', 'vt'), default='fa', help='fa: 6-D wrench (eq. 10); vt: thrust + torques (eq. 11)'
+    )
     parser.add_argument('--batch', metavar='IN.csv', help='allocate every row of IN.csv (header fx,fy,fz,tx,ty,tz)')
     parser.add_argument('--out', metavar='OUT.csv', help='with --batch: where to write one row per input')
     parser.add_argument('--json', action='store_true', help='print one JSON object')

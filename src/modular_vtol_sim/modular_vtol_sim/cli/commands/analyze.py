@@ -13,6 +13,7 @@ Vehicles of more than :data:`~modular_vtol_model.analysis.attainable.MAX_EXACT_S
 modules get ranks, hover feasibility and limits (LPs) without the set geometry and
 margins; ``--plots`` and ``--failures`` need that geometry and are refused for them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from modular_vtol_model.analysis.summary import structural_summary
 from modular_vtol_model.analysis.attainable import MAX_EXACT_SET_MODULES, attainable_summary, exact_sets_affordable
+from modular_vtol_model.analysis.summary import structural_summary
+from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
-from modular_vtol_model.errors import CommandError
 
 #: Exit status when the command ran but a vehicle cannot hover (see cli.py).
 CANNOT_HOVER = 1
@@ -47,25 +48,50 @@ def add_failure_arguments(parser: argparse.ArgumentParser) -> None:
     """``--failures``, ``--failure-value``, ``--failure-pairs``."""
     from modular_vtol_model.analysis.failures import FailureValue
 
-    parser.add_argument('--failures', action='store_true',
-                        help='hover margins after each single module failure and stuck actuator (N-1 margin)')
-    parser.add_argument('--failure-value', choices=[v.value for v in FailureValue], default=FailureValue.THRUST_LOST.value,
-                        help='what a failed input does: thrust_lost (T = 0, module wrench 0) or stuck_at_hover '
-                             '(u = [T_hov, 0, 0, 0]); default thrust_lost')
+    parser.add_argument(
+        '--failures',
+        action='store_true',
+        help='hover margins after each single module failure and stuck actuator (N-1 margin)',
+    )
+    parser.add_argument(
+        '--failure-value',
+        choices=[v.value for v in FailureValue],
+        default=FailureValue.THRUST_LOST.value,
+        help='what a failed input does: thrust_lost (T = 0, module wrench 0) or stuck_at_hover '
+        '(u = [T_hov, 0, 0, 0]); default thrust_lost',
+    )
     parser.add_argument('--failure-pairs', action='store_true', help='with --failures: also every pair of modules')
 
 
 def add_disturbance_arguments(parser: argparse.ArgumentParser) -> None:
     """``--disturbance-force``, ``--disturbance-torque`` and the payload-search options."""
-    parser.add_argument('--disturbance-force', type=float, nargs=3, metavar=('FX', 'FY', 'FZ'),
-                        help='f_d, inertial NED (N); default 0. Exit status 1 if it cannot hover')
-    parser.add_argument('--disturbance-torque', type=float, nargs=3, metavar=('TX', 'TY', 'TZ'),
-                        help='tau_d, body FRD (N m); default 0. Exit status 1 if it cannot hover')
-    parser.add_argument('--payload-offset-z', type=float, default=0.0, metavar='M',
-                        help='max-payload search: payload on the body z axis, M below the module centroid '
-                             '(FRD, + down); default 0')
-    parser.add_argument('--payload-search-limit', type=float, metavar='KG',
-                        help='max-payload search: largest mass tried (default 10 x the modules\' mass)')
+    parser.add_argument(
+        '--disturbance-force',
+        type=float,
+        nargs=3,
+        metavar=('FX', 'FY', 'FZ'),
+        help='f_d, inertial NED (N); default 0. Exit status 1 if it cannot hover',
+    )
+    parser.add_argument(
+        '--disturbance-torque',
+        type=float,
+        nargs=3,
+        metavar=('TX', 'TY', 'TZ'),
+        help='tau_d, body FRD (N m); default 0. Exit status 1 if it cannot hover',
+    )
+    parser.add_argument(
+        '--payload-offset-z',
+        type=float,
+        default=0.0,
+        metavar='M',
+        help='max-payload search: payload on the body z axis, M below the module centroid ' '(FRD, + down); default 0',
+    )
+    parser.add_argument(
+        '--payload-search-limit',
+        type=float,
+        metavar='KG',
+        help="max-payload search: largest mass tried (default 10 x the modules' mass)",
+    )
 
 
 def analysis_inputs(args: argparse.Namespace) -> dict[str, Any]:
@@ -75,8 +101,9 @@ def analysis_inputs(args: argparse.Namespace) -> dict[str, Any]:
     values = [*force, *torque, args.payload_offset_z]
     if not np.all(np.isfinite(values)):
         raise CommandError('--disturbance-force, --disturbance-torque and --payload-offset-z must be finite')
-    if args.payload_search_limit is not None and not (np.isfinite(args.payload_search_limit)
-                                                     and args.payload_search_limit > 0):
+    if args.payload_search_limit is not None and not (
+        np.isfinite(args.payload_search_limit) and args.payload_search_limit > 0
+    ):
         raise CommandError(f'--payload-search-limit must be > 0, got {args.payload_search_limit:g}')
     return {
         'disturbance_force': force,
@@ -101,9 +128,14 @@ def run(args: argparse.Namespace) -> int:
     if args.failures:
         from modular_vtol_model.analysis.failures import failure_analysis
 
-        for vehicle, report in zip(vehicles, reports):
-            failures = failure_analysis(vehicle, args.failure_value, inputs['disturbance_force'],
-                                        inputs['disturbance_torque'], pairs=args.failure_pairs).as_dict()
+        for vehicle, report in zip(vehicles, reports, strict=False):
+            failures = failure_analysis(
+                vehicle,
+                args.failure_value,
+                inputs['disturbance_force'],
+                inputs['disturbance_torque'],
+                pairs=args.failure_pairs,
+            ).as_dict()
             report['n_minus_1_margin'] = failures['n_minus_1_margin']
             report['failures'] = failures
     if args.plots:
@@ -111,9 +143,10 @@ def run(args: argparse.Namespace) -> int:
 
         out = Path(args.plots)
         out.mkdir(parents=True, exist_ok=True)
-        for vehicle, report in zip(vehicles, reports):
-            report['plot'] = str(plot_vehicle_sets(vehicle, out, inputs['disturbance_force'],
-                                                   inputs['disturbance_torque']))
+        for vehicle, report in zip(vehicles, reports, strict=False):
+            report['plot'] = str(
+                plot_vehicle_sets(vehicle, out, inputs['disturbance_force'], inputs['disturbance_torque'])
+            )
     if args.json:
         print_json(reports[0] if len(reports) == 1 else reports, finite=True)
     else:
@@ -125,10 +158,12 @@ def run(args: argparse.Namespace) -> int:
 def require_exact_sets(paths: list[str], vehicles: list[Vehicle], what: str) -> None:
     """Refuse ``what`` (an option that needs the exact set geometry) up front for a vehicle
     beyond :data:`MAX_EXACT_SET_MODULES` modules."""
-    for path, vehicle in zip(paths, vehicles):
+    for path, vehicle in zip(paths, vehicles, strict=False):
         if not exact_sets_affordable(vehicle):
-            raise CommandError(f'{path}: {what} needs the exact attainable sets, computed for at most '
-                               f'{MAX_EXACT_SET_MODULES} modules; this vehicle has {vehicle.n_modules}')
+            raise CommandError(
+                f'{path}: {what} needs the exact attainable sets, computed for at most '
+                f'{MAX_EXACT_SET_MODULES} modules; this vehicle has {vehicle.n_modules}'
+            )
 
 
 def hover_status(args: argparse.Namespace, reports: list[dict[str, Any]]) -> int:
@@ -150,14 +185,17 @@ def format_report(report: dict[str, Any]) -> str:
     f_set, t_set = report['force_set'], report['torque_set']
     limits = report['max_disturbance_force']
     payload = report['max_payload_kg']
-    payload_text = (f"{payload:.3f} kg" if payload is not None
-                    else f"unbounded up to {report['max_payload_search_limit_kg']:.1f} kg")
+    payload_text = (
+        f'{payload:.3f} kg'
+        if payload is not None
+        else f"unbounded up to {report['max_payload_search_limit_kg']:.1f} kg"
+    )
     fd = ', '.join(f'{c:+.3f}' for c in hover['disturbance_force'])
     td = ', '.join(f'{c:+.3f}' for c in hover['disturbance_torque'])
     lines = [
         f"{report['name']}: {report['n_modules']} module(s), total mass {report['total_mass']:.3f} kg"
         f" (payload {report['payload_mass']:.3f} kg)",
-        f"  centre of mass (structure FRD)   [{com}] m",
+        f'  centre of mass (structure FRD)   [{com}] m',
         f"  hover thrust per module          {report['hover_thrust_per_module']:.3f} N",
         f"  rank B_FA / B_VT                 {report['rank_fa']} / {report['rank_vt']}",
         f"  fully actuated (12)              {yes_no[report['fully_actuated']]}",
@@ -167,14 +205,17 @@ def format_report(report: dict[str, Any]) -> str:
         + ('  (closer than the module diameter!)' if report['modules_overlap'] else ''),
         f"  Phi_f (14)                       {_set_shape(f_set, 'N^3')}",
         f"  Phi_tau (14)                     {_set_shape(t_set, '(N m)^3')}",
-        f"  disturbance f_d / tau_d          [{fd}] N / [{td}] N m",
+        f'  disturbance f_d / tau_d          [{fd}] N / [{td}] N m',
         f"  can hover (exact, eq. 23)        {yes_no[hover['feasible']]}"
-        + ('' if hover['feasible'] or not hover['eq22_necessary_condition']
-           else '  (eq. 22 holds, but force and torque are not jointly attainable)'),
+        + (
+            ''
+            if hover['feasible'] or not hover['eq22_necessary_condition']
+            else '  (eq. 22 holds, but force and torque are not jointly attainable)'
+        ),
         *_margin_lines(report),
         f"  max disturbance force +x/+y/+z   {_number(limits['+x'], 'N')} / {_number(limits['+y'], 'N')}"
         f" / {_number(limits['+z'], 'N')}",
-        f"  max balanced payload             {payload_text}",
+        f'  max balanced payload             {payload_text}',
     ]
     if 'plot' in report:
         lines.append(f"  plot                             {report['plot']}")
@@ -186,24 +227,31 @@ def format_report(report: dict[str, Any]) -> str:
 def _set_shape(summary: dict[str, Any], unit: str) -> str:
     if summary['volume'] is None:
         return f"dim {summary['dimension']} (geometry not computed beyond {MAX_EXACT_SET_MODULES} modules)"
-    return (f"volume {summary['volume']:.4g} {unit}, {summary['n_vertices']} vertices,"
-            f" {summary['n_facets']} facets, dim {summary['dimension']}")
+    return (
+        f"volume {summary['volume']:.4g} {unit}, {summary['n_vertices']} vertices,"
+        f" {summary['n_facets']} facets, dim {summary['dimension']}"
+    )
 
 
 def _margin_lines(report: dict[str, Any]) -> list[str]:
     """The hover-margin lines, or why they are absent (no exact sets)."""
     f_set, t_set = report['force_set'], report['torque_set']
     if not report['exact_sets']:
-        return [f"  hover margins                    not computed beyond {MAX_EXACT_SET_MODULES} modules"
-                f" (memberships by LP: force {'in' if report['hover']['force_in_set'] else 'outside'} Phi_f,"
-                f" torque {'in' if report['hover']['torque_in_set'] else 'outside'} Phi_tau)"]
+        return [
+            f"  hover margins                    not computed beyond {MAX_EXACT_SET_MODULES} modules"
+            f" (memberships by LP: force {'in' if report['hover']['force_in_set'] else 'outside'} Phi_f,"
+            f" torque {'in' if report['hover']['torque_in_set'] else 'outside'} Phi_tau)"
+        ]
     return [
         f"  hover margin force / torque      {f_set['hover_margin']:+.4f} N / {t_set['hover_margin']:+.4f} N m",
         f"  hover margin joint 6-D / VT 4-D  {report['wrench_hover_margin']:+.4f} / {report['vt_hover_margin']:+.4f}"
         + ('' if report['wrench_margin_exact'] else ' (6-D: upper bound)')
         + ('' if report['vt_margin_exact'] else ' (VT: upper bound)')
-        + (f"  (in the {report['wrench_set_dimension']}-D hull: {report['wrench_hover_margin_relative']:+.4f})"
-           if report['wrench_set_dimension'] < 6 else ''),
+        + (
+            f"  (in the {report['wrench_set_dimension']}-D hull: {report['wrench_hover_margin_relative']:+.4f})"
+            if report['wrench_set_dimension'] < 6
+            else ''
+        ),
     ]
 
 
@@ -213,13 +261,20 @@ def format_failures(failures: dict[str, Any]) -> str:
     header = f"  {'failure':<34} {'hover':>5} {'force N':>9} {'torque N m':>10} {'joint 6-D':>10} {'dim':>3}"
     rows = [f"  failures ({failures['failure_value']}):", header, '  ' + '-' * (len(header) - 2)]
     for case in [failures['intact'], *failures['failures']]:
-        rows.append(f"  {case['label']:<34} {yes_no[case['can_hover']]:>5} {case['force_margin']:>+9.4f}"
-                    f" {case['torque_margin']:>+10.4f} {case['wrench_margin']:>+10.4f} {case['wrench_set_dimension']:>3}"
-                    + ('' if case['wrench_margin_exact'] else ' (6-D: upper bound)'))
-    verdict = ('survives every single failure' if failures['survives_every_single_failure']
-               else 'CANNOT hover after some single failure')
-    rows.append(f"  N-1 margin (joint 6-D)           {failures['n_minus_1_margin']:+.4f}"
-                f"  (worst: {failures['n_minus_1_worst']}; {verdict})")
+        rows.append(
+            f"  {case['label']:<34} {yes_no[case['can_hover']]:>5} {case['force_margin']:>+9.4f}"
+            f" {case['torque_margin']:>+10.4f} {case['wrench_margin']:>+10.4f} {case['wrench_set_dimension']:>3}"
+            + ('' if case['wrench_margin_exact'] else ' (6-D: upper bound)')
+        )
+    verdict = (
+        'survives every single failure'
+        if failures['survives_every_single_failure']
+        else 'CANNOT hover after some single failure'
+    )
+    rows.append(
+        f"  N-1 margin (joint 6-D)           {failures['n_minus_1_margin']:+.4f}"
+        f"  (worst: {failures['n_minus_1_worst']}; {verdict})"
+    )
     if failures['n_minus_2_margin'] is not None:
         rows.append(f"  N-2 margin (module pairs)        {failures['n_minus_2_margin']:+.4f}")
     return '\n'.join(rows)

@@ -13,6 +13,7 @@ from ``odom``, module commands (thrust and vane angles), allocator saturation fr
 ``/diagnostics`` and ``disturbance_wrench``. Each topic is found by its last name
 (``/ring4/odom`` -> ``odom``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,12 +47,13 @@ def register(subparsers: Any) -> None:
     plot.add_argument('-o', '--output', required=True, metavar='OUT', help='PNG file to write')
     plot.set_defaults(handler=run_plot)
     reindex = sub.add_parser(
-        'reindex', help='repair a bag after a crash or a full disk and rebuild metadata.yaml (like ros2 bag reindex)',
+        'reindex',
+        help='repair a bag after a crash or a full disk and rebuild metadata.yaml (like ros2 bag reindex)',
         description='Repair a bag whose recorder was killed or ran out of disk space: move storage files left in '
-                    'the staging directory into the bag (sqlite3: rolled back to its last commit), rewrite an mcap '
-                    'without summary with every complete record plus a summary and index (written beside it and '
-                    'renamed, so a failed repair changes nothing), and rebuild metadata.yaml from the storage files. '
-                    'A sound bag keeps its storage files unchanged. Exit 0 on success, 2 with one line otherwise.',
+        'the staging directory into the bag (sqlite3: rolled back to its last commit), rewrite an mcap '
+        'without summary with every complete record plus a summary and index (written beside it and '
+        'renamed, so a failed repair changes nothing), and rebuild metadata.yaml from the storage files. '
+        'A sound bag keeps its storage files unchanged. Exit 0 on success, 2 with one line otherwise.',
     )
     reindex.add_argument('bag', metavar='DIR', help='rosbag2 directory (holding .mcap or .db3 files)')
     reindex.set_defaults(handler=run_reindex)
@@ -76,10 +78,15 @@ def run_reindex(args: argparse.Namespace) -> int:
         report = reindex(args.bag)
     except BagRepairError as exc:
         raise CommandError(str(exc)) from None
-    changes = [f'{label} {", ".join(names)}' for label, names in
-               (('recovered', report.recovered), ('repaired', report.repaired)) if names]
-    print(f'reindexed {report.path}: {report.message_count} messages in {len(report.files)} {report.storage.value} '
-          f'file(s){"; " + "; ".join(changes) if changes else ""}')
+    changes = [
+        f'{label} {", ".join(names)}'
+        for label, names in (('recovered', report.recovered), ('repaired', report.repaired))
+        if names
+    ]
+    print(
+        f'reindexed {report.path}: {report.message_count} messages in {len(report.files)} {report.storage.value} '
+        f'file(s){"; " + "; ".join(changes) if changes else ""}'
+    )
     return 0
 
 
@@ -193,10 +200,12 @@ def plot_series(series: BagSeries, output: str) -> int:
         panels.append(('disturbance force (N)', (t, v[:, :3]), ['fx', 'fy', 'fz']))
         panels.append(('disturbance torque (N m)', (t, v[:, 3:]), ['tx', 'ty', 'tz']))
     if not panels:
-        raise CommandError(f'nothing to plot: no odom, module_commands, /diagnostics or disturbance_wrench in '
-                           f'the bag (topics: {", ".join(series.topics) or "none"})')
+        raise CommandError(
+            f'nothing to plot: no odom, module_commands, /diagnostics or disturbance_wrench in '
+            f'the bag (topics: {", ".join(series.topics) or "none"})'
+        )
     fig, axes = plt.subplots(len(panels), 1, figsize=(10, 2.4 * len(panels)), sharex=True, squeeze=False)
-    for ax, (title, (t, v), labels) in zip(axes[:, 0], panels):
+    for ax, (title, (t, v), labels) in zip(axes[:, 0], panels, strict=False):
         values = v.reshape(len(t), -1)
         if title == 'allocator saturation':
             ax.step(t, values[:, 0], where='post', label=labels[0])

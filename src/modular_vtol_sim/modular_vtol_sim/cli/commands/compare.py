@@ -6,12 +6,12 @@ vehicle's Phi_f and Phi_tau. Exit status 1 when a disturbance is given and a veh
 cannot hover under it. The table and figure need the exact sets: vehicles beyond
 :data:`~modular_vtol_model.analysis.attainable.MAX_EXACT_SET_MODULES` modules are refused.
 """
+
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
-from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_sim.cli.commands.analyze import (
     add_disturbance_arguments,
     analysis_inputs,
@@ -19,6 +19,7 @@ from modular_vtol_sim.cli.commands.analyze import (
     hover_status,
     require_exact_sets,
 )
+from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 
 #: Columns of the table: header and how to format a report's value.
 COLUMNS = (
@@ -54,8 +55,12 @@ def register(subparsers: Any) -> None:
     parser.add_argument('config', nargs='+', metavar='CONFIG', help='vehicle YAML files')
     add_payload_arguments(parser)
     add_disturbance_arguments(parser)
-    parser.add_argument('--figure', default='attainable-compare.png', metavar='PNG',
-                        help='comparison figure to write (default attainable-compare.png)')
+    parser.add_argument(
+        '--figure',
+        default='attainable-compare.png',
+        metavar='PNG',
+        help='comparison figure to write (default attainable-compare.png)',
+    )
     parser.add_argument('--json', action='store_true', help='print the reports as a JSON list instead of the table')
     parser.set_defaults(handler=run)
 
@@ -64,7 +69,7 @@ def format_table(reports: list[dict[str, Any]]) -> str:
     """The comparison as a Markdown pipe table."""
     rows = [[header for header, _ in COLUMNS]] + [[cell(r) for _, cell in COLUMNS] for r in reports]
     widths = [max(len(row[i]) for row in rows) for i in range(len(COLUMNS))]
-    lines = ['| ' + ' | '.join(c.ljust(w) for c, w in zip(row, widths)) + ' |' for row in rows]
+    lines = ['| ' + ' | '.join(c.ljust(w) for c, w in zip(row, widths, strict=False)) + ' |' for row in rows]
     lines.insert(1, '|' + '|'.join('-' * (w + 2) for w in widths) + '|')
     return '\n'.join(lines)
 
@@ -84,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
         print(format_table(reports))
         f_d = ', '.join(f'{c:g}' for c in inputs['disturbance_force'])
         tau_d = ', '.join(f'{c:g}' for c in inputs['disturbance_torque'])
-        print(f'\nmargins: signed distance of the hover wrench to the boundary (eq. 21, f_d = [{f_d}] N, '
-              f'tau_d = [{tau_d}] N m); 6-D is 0 when rank B_FA < 6. figure: {figure}')
+        print(
+            f'\nmargins: signed distance of the hover wrench to the boundary (eq. 21, f_d = [{f_d}] N, '
+            f'tau_d = [{tau_d}] N m); 6-D is 0 when rank B_FA < 6. figure: {figure}'
+        )
     return hover_status(args, reports)

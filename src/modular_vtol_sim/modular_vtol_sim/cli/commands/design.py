@@ -7,6 +7,7 @@ diameter), by differential evolution seeded with the ring and the stack
 (:mod:`modular_vtol_model.analysis.design`). Writes the best vehicle file and prints a report
 comparing it with the ring and the stack of the same N. Deterministic for a ``--seed``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from modular_vtol_sim.cli.common import print_json
 from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.cli.common import print_json
 
 
 def register(subparsers: Any) -> None:
@@ -27,25 +28,61 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser('design', help='search module positions and yaws for the best hover margin')
     parser.add_argument('--modules', type=int, required=True, metavar='N', help='number of modules')
     parser.add_argument('-o', '--output', required=True, metavar='YAML', help='where to write the best vehicle')
-    parser.add_argument('--module', metavar='CONFIG', help="take the module parameters from this vehicle file "
-                                                             "(default the prototype of Section V-A)")
-    parser.add_argument('--objective', choices=[o.value for o in Objective], default=Objective.WRENCH_MARGIN.value,
-                        help='what to maximise (default wrench_margin, the joint 6-D hover margin)')
-    parser.add_argument('--failure-value', choices=[v.value for v in FailureValue], default=FailureValue.THRUST_LOST.value,
-                        help='for n_minus_1_margin: thrust_lost (default) or stuck_at_hover')
+    parser.add_argument(
+        '--module',
+        metavar='CONFIG',
+        help='take the module parameters from this vehicle file ' '(default the prototype of Section V-A)',
+    )
+    parser.add_argument(
+        '--objective',
+        choices=[o.value for o in Objective],
+        default=Objective.WRENCH_MARGIN.value,
+        help='what to maximise (default wrench_margin, the joint 6-D hover margin)',
+    )
+    parser.add_argument(
+        '--failure-value',
+        choices=[v.value for v in FailureValue],
+        default=FailureValue.THRUST_LOST.value,
+        help='for n_minus_1_margin: thrust_lost (default) or stuck_at_hover',
+    )
     parser.add_argument('--keep-planar', action='store_true', help='all modules at z = 0')
-    parser.add_argument('--radius', type=float, default=DEFAULT_RADIUS, metavar='M',
-                        help=f'largest horizontal distance of a module from the origin (default {DEFAULT_RADIUS} m)')
-    parser.add_argument('--height', type=float, default=DEFAULT_HEIGHT, metavar='M',
-                        help=f'largest |z| of a module (default {DEFAULT_HEIGHT} m)')
+    parser.add_argument(
+        '--radius',
+        type=float,
+        default=DEFAULT_RADIUS,
+        metavar='M',
+        help=f'largest horizontal distance of a module from the origin (default {DEFAULT_RADIUS} m)',
+    )
+    parser.add_argument(
+        '--height',
+        type=float,
+        default=DEFAULT_HEIGHT,
+        metavar='M',
+        help=f'largest |z| of a module (default {DEFAULT_HEIGHT} m)',
+    )
     parser.add_argument('--min-spacing', type=float, metavar='M', help='smallest module spacing (default the diameter)')
     parser.add_argument('--payload-mass', type=float, metavar='KG', help='payload mass (ignored by max_payload)')
-    parser.add_argument('--payload-position', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
-                        help='payload position, structure frame FRD (m); default the origin')
-    parser.add_argument('--disturbance-force', type=float, nargs=3, metavar=('FX', 'FY', 'FZ'),
-                        help='f_d to hover against, inertial NED (N)')
-    parser.add_argument('--disturbance-torque', type=float, nargs=3, metavar=('TX', 'TY', 'TZ'),
-                        help='tau_d to hover against, body FRD (N m)')
+    parser.add_argument(
+        '--payload-position',
+        type=float,
+        nargs=3,
+        metavar=('X', 'Y', 'Z'),
+        help='payload position, structure frame FRD (m); default the origin',
+    )
+    parser.add_argument(
+        '--disturbance-force',
+        type=float,
+        nargs=3,
+        metavar=('FX', 'FY', 'FZ'),
+        help='f_d to hover against, inertial NED (N)',
+    )
+    parser.add_argument(
+        '--disturbance-torque',
+        type=float,
+        nargs=3,
+        metavar=('TX', 'TY', 'TZ'),
+        help='tau_d to hover against, body FRD (N m)',
+    )
     parser.add_argument('--population', type=int, default=20, help='population size (default 20)')
     parser.add_argument('--generations', type=int, default=30, help='generations (default 30)')
     parser.add_argument('--seed', type=int, default=0, help='random seed (default 0): same seed, same design')
@@ -55,16 +92,21 @@ def register(subparsers: Any) -> None:
 
 def design_space(args: argparse.Namespace) -> Any:
     """The :class:`~modular_vtol_model.analysis.design.DesignSpace` of the parsed options."""
-    from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_model.analysis.design import DesignSpace, Objective
+    from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_model.model.generate import PROTOTYPE_MODULE
     from modular_vtol_model.model.vehicle import Payload
 
     module = load_vehicle(args.module).module if args.module else PROTOTYPE_MODULE
     if args.modules < 1:
         raise CommandError(f'--modules must be >= 1, got {args.modules}')
-    numbers = [args.radius, args.height, *(args.payload_position or []), *(args.disturbance_force or []),
-               *(args.disturbance_torque or [])]
+    numbers = [
+        args.radius,
+        args.height,
+        *(args.payload_position or []),
+        *(args.disturbance_force or []),
+        *(args.disturbance_torque or []),
+    ]
     if not all(math.isfinite(x) for x in numbers):
         raise CommandError('--radius, --height, --payload-position and the disturbances must be finite')
     position = np.zeros(3) if args.payload_position is None else np.asarray(args.payload_position, dtype=float)
@@ -78,9 +120,14 @@ def design_space(args: argparse.Namespace) -> Any:
     elif args.payload_position is not None:
         raise CommandError('--payload-position needs --payload-mass (or --objective max_payload)')
     return DesignSpace(
-        module=module, n_modules=args.modules, radius=args.radius, height=args.height,
-        keep_planar=args.keep_planar, min_spacing=args.min_spacing,
-        payload=payload, payload_position=position,
+        module=module,
+        n_modules=args.modules,
+        radius=args.radius,
+        height=args.height,
+        keep_planar=args.keep_planar,
+        min_spacing=args.min_spacing,
+        payload=payload,
+        payload_position=position,
         disturbance_force=np.zeros(3) if args.disturbance_force is None else args.disturbance_force,
         disturbance_torque=np.zeros(3) if args.disturbance_torque is None else args.disturbance_torque,
         failure_value=args.failure_value,
@@ -110,14 +157,20 @@ def candidate_report(space: Any, vehicle: Any, value: float | None) -> dict[str,
 
 def run(args: argparse.Namespace) -> int:
     """Search, write the best vehicle, print the comparison."""
-    from modular_vtol_model.model.config import save_vehicle
     from modular_vtol_model.analysis.design import design_search
+    from modular_vtol_model.model.config import save_vehicle
     from modular_vtol_sim.cli.progress import ProgressBar
 
     space = design_space(args)
     bar = ProgressBar(args.generations, f'design N={args.modules}')
-    result = design_search(space, args.objective, population=args.population, generations=args.generations,
-                           seed=args.seed, progress=lambda g, total, best: bar.update(g, f'best {best:+.4f}'))
+    result = design_search(
+        space,
+        args.objective,
+        population=args.population,
+        generations=args.generations,
+        seed=args.seed,
+        progress=lambda g, total, best: bar.update(g, f'best {best:+.4f}'),
+    )
     bar.close()
     save_vehicle(result.vehicle, args.output)
     report = {
@@ -141,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
 
 def format_report(report: dict[str, Any]) -> str:
     """A comparison table of the design, the ring and the stack."""
+
     def number(value: float | None) -> str:
         return '-' if value is None else f'{value:+.4f}'
 

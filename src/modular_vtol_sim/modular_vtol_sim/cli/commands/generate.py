@@ -1,4 +1,5 @@
 """``modular-vtol generate ring|stack``: write a standard formation as a vehicle file."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,12 +13,15 @@ from modular_vtol_model.model.config import load_vehicle, save_vehicle
 def register(subparsers: Any) -> None:
     """Add the ``generate`` subcommand."""
     parser = subparsers.add_parser('generate', help='write a ring or stack vehicle file')
-    parser.add_argument('shape', choices=['ring', 'stack'], help='ring: planar circle (eq. 18); stack: one axis (eq. 16)')
+    parser.add_argument(
+        'shape', choices=['ring', 'stack'], help='ring: planar circle (eq. 18); stack: one axis (eq. 16)'
+    )
     parser.add_argument('--modules', type=int, required=True, metavar='N', help='number of modules')
     parser.add_argument('--radius', type=float, default=0.7, metavar='M', help='ring radius r (m), default 0.7')
     parser.add_argument('--spacing', type=float, default=1.4, metavar='M', help='stack spacing (m), default 1.4')
     parser.add_argument(
-        '--module-from', metavar='CONFIG',
+        '--module-from',
+        metavar='CONFIG',
         help='copy the module parameters from this vehicle file (default: the prototype of Section V-A)',
     )
     parser.add_argument('--name', help='vehicle name (default ringN / stackN)')

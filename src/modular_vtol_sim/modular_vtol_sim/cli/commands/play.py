@@ -3,6 +3,7 @@ possible), optionally looping and publishing ``/clock``.
 
 The same options are those of ``ros2 run modular_vtol_sim player_node``.
 """
+
 from __future__ import annotations
 
 import argparse

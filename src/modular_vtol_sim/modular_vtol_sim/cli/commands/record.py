@@ -13,6 +13,7 @@ interval writes more often, in smaller pieces (with ``--compress``, a little les
 compression); a longer one the reverse. A full disk stops the recorder with one
 error line naming the bag and exit status 2, the bag closed with what was flushed.
 """
+
 from __future__ import annotations
 
 import argparse

@@ -7,6 +7,7 @@ run: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP. In every case all
 nodes are stopped first (SIGINT, so the recorder closes its bag) and the temporary
 folder is gone; no node outlives the runner, even a SIGKILLed one.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,27 +16,35 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_sim.cli.common import print_json
-from modular_vtol_model.errors import CommandError
 
 
 def register(subparsers: Any) -> None:
     """Add the ``run`` subcommand."""
     parser = subparsers.add_parser(
-        'run', help='run sim, controller and allocator nodes as a ROS 2 graph',
+        'run',
+        help='run sim, controller and allocator nodes as a ROS 2 graph',
         description='Run sim, controller and allocator (and the recorder) as node processes. Exit status: 0 done, '
-                    '2 bad input or a node ended, 128 + N on signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), '
-                    'always with every node stopped and the bag closed.',
+        '2 bad input or a node ended, 128 + N on signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), '
+        'always with every node stopped and the bag closed.',
     )
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
-    parser.add_argument('--duration', type=float, metavar='S', help="simulated seconds (default: the scenario's, or 10)")
+    parser.add_argument(
+        '--duration', type=float, metavar='S', help="simulated seconds (default: the scenario's, or 10)"
+    )
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, payload)')
     parser.add_argument('--record', metavar='BAG_DIR', help='record the project topics to this rosbag2 directory')
     parser.add_argument('--namespace', default='/vtol', help='vehicle namespace (default /vtol)')
     parser.add_argument('--mode', choices=['fa', 'vt'], help='allocation mode (default: fa if rank B_FA = 6)')
-    parser.add_argument('--real-time-factor', type=float, default=1.0, metavar='R',
-                        help='1 = wall clock (default), 0 = as fast as possible')
+    parser.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=1.0,
+        metavar='R',
+        help='1 = wall clock (default), 0 = as fast as possible',
+    )
     parser.add_argument('--lockstep', action='store_true', help='the sim waits for each command (no command missed)')
     parser.add_argument('--params-dir', type=Path, metavar='DIR', help='ROS parameter files (default config/params)')
     parser.add_argument('--json', action='store_true', help='print the summary as JSON')
@@ -45,9 +54,9 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Start the graph, run it, stop it, print the summary."""
     from modular_vtol_allocator.control.controller import select_mode
+    from modular_vtol_sim.plant.scenario import Scenario, load_scenario
     from modular_vtol_sim.ros.graph import GraphError, GraphInterrupted
     from modular_vtol_sim.ros.runner import RunOptions, run_graph
-    from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
     # Files are validated here, naming the field, before any process starts.
     vehicle = load_vehicle(args.config)

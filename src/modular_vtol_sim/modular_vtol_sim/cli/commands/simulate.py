@@ -5,6 +5,7 @@ DDS (:mod:`modular_vtol_sim.loop.closed_loop`). Exit status 0, or 1 when the run
 (position error over the scenario's threshold, or non-finite); saturation alone is
 reported, not an error.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -14,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from modular_vtol_allocator.control.controller import DEFAULT_GAINS, load_controller_gains
+from modular_vtol_model.errors import CommandError
 from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
-from modular_vtol_model.errors import CommandError
 from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
 #: Exit status of a run that diverged (cli.py: "the command ran, its answer is negative").
@@ -42,7 +43,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument('--duration', type=float, metavar='S', help="simulated time (s); default the scenario's")
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, actuators, ...)')
     parser.add_argument(
-        '--params', metavar='FILE', help='controller parameter file (default: the gains of config/params/controller.yaml)'
+        '--params',
+        metavar='FILE',
+        help='controller parameter file (default: the gains of config/params/controller.yaml)',
     )
     add_payload_arguments(parser)
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')

@@ -5,35 +5,65 @@ random gusts, payloads and single failures (:mod:`modular_vtol_sim.loop.sweep`) 
 ``--workers`` processes, with a progress bar; writes one CSV row per run and a summary
 plot (success rate, error distributions) and prints the summary. Exit status 0.
 """
+
 from __future__ import annotations
 
 import argparse
 import math
 from typing import Any
 
-from modular_vtol_sim.cli.common import print_json
 from modular_vtol_model.errors import CommandError
+from modular_vtol_sim.cli.common import print_json
 
 
 def register(subparsers: Any) -> None:
     """Add the ``sweep`` subcommand."""
-    parser = subparsers.add_parser('sweep', help='closed-loop runs over random gusts, payloads and failures, in parallel')
+    parser = subparsers.add_parser(
+        'sweep', help='closed-loop runs over random gusts, payloads and failures, in parallel'
+    )
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (default: hover 1 m up)')
     parser.add_argument('--runs', type=int, required=True, metavar='K', help='number of runs')
     parser.add_argument('--workers', type=int, default=1, metavar='W', help='worker processes (default 1)')
     parser.add_argument('--seed', type=int, default=0, help='base seed (default 0); run k draws from (seed, k)')
     parser.add_argument('--duration', type=float, metavar='S', help="simulated time per run (default the scenario's)")
-    parser.add_argument('--gust-std', type=float, nargs=2, default=(0.0, 0.5), metavar=('LOW', 'HIGH'),
-                        help='range of the gust force std on x, y (N, world NED; z gets half); default 0 0.5')
-    parser.add_argument('--payload-mass', type=float, nargs=2, default=(0.0, 1.0), metavar=('LOW', 'HIGH'),
-                        help='range of the payload mass (kg); default 0 1')
-    parser.add_argument('--payload-offset', type=float, default=0.05, metavar='M',
-                        help='largest sideways payload offset from the module centroid (m); default 0.05')
-    parser.add_argument('--failure-fraction', type=float, default=0.5, metavar='P',
-                        help='probability of a single failure (module or actuator stuck at hover); default 0.5')
-    parser.add_argument('--success-error', type=float, default=0.3, metavar='M',
-                        help='largest final position error of a successful run (m); default 0.3')
+    parser.add_argument(
+        '--gust-std',
+        type=float,
+        nargs=2,
+        default=(0.0, 0.5),
+        metavar=('LOW', 'HIGH'),
+        help='range of the gust force std on x, y (N, world NED; z gets half); default 0 0.5',
+    )
+    parser.add_argument(
+        '--payload-mass',
+        type=float,
+        nargs=2,
+        default=(0.0, 1.0),
+        metavar=('LOW', 'HIGH'),
+        help='range of the payload mass (kg); default 0 1',
+    )
+    parser.add_argument(
+        '--payload-offset',
+        type=float,
+        default=0.05,
+        metavar='M',
+        help='largest sideways payload offset from the module centroid (m); default 0.05',
+    )
+    parser.add_argument(
+        '--failure-fraction',
+        type=float,
+        default=0.5,
+        metavar='P',
+        help='probability of a single failure (module or actuator stuck at hover); default 0.5',
+    )
+    parser.add_argument(
+        '--success-error',
+        type=float,
+        default=0.3,
+        metavar='M',
+        help='largest final position error of a successful run (m); default 0.3',
+    )
     parser.add_argument('--params', metavar='FILE', help='controller parameter file')
     parser.add_argument('--csv', default='sweep.csv', metavar='FILE', help='per-run CSV (default sweep.csv)')
     parser.add_argument('--plot', default='sweep.png', metavar='PNG', help='summary plot (default sweep.png)')
@@ -47,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
     from modular_vtol_allocator.control.controller import DEFAULT_GAINS, load_controller_gains
     from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_sim.cli.progress import ProgressBar
-    from modular_vtol_sim.plant.scenario import Scenario, load_scenario
     from modular_vtol_sim.loop.sweep import SweepSpec, plot_sweep, run_sweep, summarise_sweep, write_csv
+    from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
     if args.workers < 1:
         raise CommandError(f'--workers must be >= 1, got {args.workers}')
@@ -58,19 +88,31 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario) if args.scenario else Scenario(name='hover')
     gains = load_controller_gains(args.params) if args.params else DEFAULT_GAINS
     spec = SweepSpec(
-        runs=args.runs, seed=args.seed, gust_std=tuple(args.gust_std), payload_mass=tuple(args.payload_mass),
-        payload_offset=args.payload_offset, failure_fraction=args.failure_fraction, duration=args.duration,
+        runs=args.runs,
+        seed=args.seed,
+        gust_std=tuple(args.gust_std),
+        payload_mass=tuple(args.payload_mass),
+        payload_offset=args.payload_offset,
+        failure_fraction=args.failure_fraction,
+        duration=args.duration,
         success_error=args.success_error,
     )
     bar = ProgressBar(args.runs, f'sweep {vehicle.name}')
-    rows = run_sweep(vehicle, scenario, spec, gains, workers=args.workers,
-                     progress=lambda done, total: bar.update(done))
+    rows = run_sweep(
+        vehicle, scenario, spec, gains, workers=args.workers, progress=lambda done, total: bar.update(done)
+    )
     bar.close()
     write_csv(rows, args.csv)
-    summary = {'vehicle': vehicle.name, 'scenario': scenario.name, 'seed': args.seed, 'workers': args.workers,
-               'csv': args.csv, **summarise_sweep(rows)}
+    summary = {
+        'vehicle': vehicle.name,
+        'scenario': scenario.name,
+        'seed': args.seed,
+        'workers': args.workers,
+        'csv': args.csv,
+        **summarise_sweep(rows),
+    }
     if not args.no_plot:
-        plot_sweep(rows, args.plot, title=f"{vehicle.name} / {scenario.name}: {len(rows)} runs, seed {args.seed}")
+        plot_sweep(rows, args.plot, title=f'{vehicle.name} / {scenario.name}: {len(rows)} runs, seed {args.seed}')
         summary['plot'] = args.plot
     if args.json:
         print_json(summary)
@@ -81,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
 def format_summary(summary: dict[str, Any]) -> str:
     """A human-readable block."""
+
     def rate(value: float | None) -> str:
         return '-' if value is None else f'{value:.0%}'
 

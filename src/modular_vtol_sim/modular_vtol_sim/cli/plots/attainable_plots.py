@@ -4,6 +4,7 @@ The paper's Figures 3-6 for the preset vehicles, and one comparison figure acros
 vehicles. Exact facets come from :mod:`modular_vtol_model.analysis.zonotope`; this module only
 draws them. Body FRD axes; the z axis is drawn pointing down, as in the frame.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -20,8 +21,8 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noq
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
 from modular_vtol_model.analysis.hover import force_set, hover_feasibility, torque_set  # noqa: E402
-from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
 from modular_vtol_model.analysis.zonotope import Zonotope  # noqa: E402
+from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
 
 #: Direction of the light for the facet shading (axes coordinates, unit).
 LIGHT = np.array([-0.4, -0.5, -0.77]) / np.linalg.norm([-0.4, -0.5, -0.77])
@@ -41,15 +42,22 @@ def draw_zonotope(ax, z: Zonotope, colour: NDArray[np.float64], point: ArrayLike
         polygons = [faces.vertices[f] for f in faces.facets]
         shade = 0.45 + 0.55 * np.clip(-(faces.normals @ LIGHT), 0.0, 1.0)
         colours = np.clip(shade[:, None] * colour[None, :], 0.0, 1.0)
-        ax.add_collection3d(Poly3DCollection(polygons, facecolors=colours, edgecolors=(0.1, 0.1, 0.1, 0.6),
-                                             linewidths=0.3, alpha=0.55))
+        ax.add_collection3d(
+            Poly3DCollection(polygons, facecolors=colours, edgecolors=(0.1, 0.1, 0.1, 0.6), linewidths=0.3, alpha=0.55)
+        )
     elif faces.dimension == 2:
         ax.add_collection3d(Poly3DCollection([faces.vertices], facecolors=[colour], alpha=0.55))
     elif faces.dimension == 1:
         ax.add_collection3d(Line3DCollection([faces.vertices], colors=[colour], linewidths=2))
     inside = z.contains(p)
-    ax.scatter(*p, color='crimson' if inside else 'black', marker='o' if inside else 'x', s=40,
-               depthshade=False, label='hover' if inside else 'hover (not attainable)')
+    ax.scatter(
+        *p,
+        color='crimson' if inside else 'black',
+        marker='o' if inside else 'x',
+        s=40,
+        depthshade=False,
+        label='hover' if inside else 'hover (not attainable)',
+    )
     lo = np.minimum(faces.vertices.min(axis=0), p)
     hi = np.maximum(faces.vertices.max(axis=0), p)
     span = np.maximum(hi - lo, 1e-9)
@@ -89,8 +97,11 @@ def plot_vehicle_sets(
     ax_f.set_title(_title(forces, r'(a) $\Phi_f$', report.force_margin), fontsize=8)
     ax_t.set_title(_title(torques, r'(b) $\Phi_\tau$', report.torque_margin), fontsize=8)
     verdict = 'can hover' if report.feasible else 'cannot hover'
-    fig.suptitle(f'{vehicle.name}: N = {vehicle.n_modules}, rank B_FA / B_VT = {vehicle.ranks()[0]} / '
-                 f'{vehicle.ranks()[1]}, {verdict}', fontsize=9)
+    fig.suptitle(
+        f'{vehicle.name}: N = {vehicle.n_modules}, rank B_FA / B_VT = {vehicle.ranks()[0]} / '
+        f'{vehicle.ranks()[1]}, {verdict}',
+        fontsize=9,
+    )
     fig.subplots_adjust(left=0.0, right=0.97, bottom=0.08, top=0.85, wspace=0.12)
     path = Path(out_dir) / f'{vehicle.name}_attainable.png'
     fig.savefig(path, dpi=DPI)
@@ -106,10 +117,11 @@ def plot_comparison(vehicles: Sequence[Vehicle], path: str | Path) -> Path:
     sets = [(force_set(v), torque_set(v), v.hover_wrench()) for v in vehicles]
     for row, (colour, units, symbol) in enumerate(((FORCE_COLOUR, 'N', 'f'), (TORQUE_COLOUR, 'N m', r'$\tau$'))):
         # common half-ranges about each set's own centre, so sizes compare by eye
-        spans = np.array([(s[row].faces3d().vertices.max(axis=0) - s[row].faces3d().vertices.min(axis=0))
-                          for s in sets])
+        spans = np.array(
+            [(s[row].faces3d().vertices.max(axis=0) - s[row].faces3d().vertices.min(axis=0)) for s in sets]
+        )
         half = spans.max(axis=0) / 2 * 1.05
-        for col, (vehicle, s) in enumerate(zip(vehicles, sets)):
+        for col, (vehicle, s) in enumerate(zip(vehicles, sets, strict=False)):
             ax = fig.add_subplot(2, n, row * n + col + 1, projection='3d')
             z = s[row]
             point = s[2][:3] if row == 0 else s[2][3:]
