@@ -234,7 +234,8 @@ def _stats(times: NDArray[np.float64]) -> tuple[float, float]:
 
 def print_allocation_table(sizes: list[int], samples: int, repeats: int) -> None:
     print(
-        f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, fastest of {repeats} runs per wrench'
+        f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, '
+        f'fastest of {repeats} runs per wrench'
     )
     print(f"{'N':>3} {'solver':<13} {'median us':>8} {'p99 us':>10} {'max err':>10} {'max |Bw-t| (attainable)':>25}")
     for n in sizes:
@@ -282,7 +283,7 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
         if separate_process:
             process = subprocess.Popen(
                 [
-                    '.venv/lib/modular_vtol_allocator/ros/allocator_node',
+                    '.venv/lib/modular_vtol_allocator/allocator_node',
                     '--ros-args',
                     '--params-file',
                     'config/params/allocator.yaml',
@@ -354,9 +355,12 @@ def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> 
         where = 'separate processes' if separate_process else 'in-process'
         if lat.size and to_commands.size:
             print(
-                f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, {lat.size} answered; '
-                f'setpoint -> module_commands median {np.median(to_commands):.0f} us, p99 {np.percentile(to_commands, 99):.0f} us, '
-                f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us'
+                f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, '
+                f'{lat.size} answered; '
+                f'setpoint -> module_commands median {np.median(to_commands):.0f} us, '
+                f'p99 {np.percentile(to_commands, 99):.0f} us, '
+                f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, '
+                f'p99 {np.percentile(lat, 99):.0f} us'
             )
         else:
             print(f'node ({where}, {executor_kind} executor): no answers')

@@ -106,17 +106,17 @@ def main() -> None:
     for n in RINGS:
         vehicle = ring(n)
         m = 4 * n
-        t_ours, (f, t) = best_time(lambda: ours(vehicle), 7 if n < 32 else 5)
+        t_ours, (f, t) = best_time(lambda vehicle=vehicle: ours(vehicle), 7 if n < 32 else 5)
         q_cell = speed_q = c_cell = speed_c = '-'
         check = 'volumes exact (no brute force)'
         if m <= QHULL_MAX_DIMS:
-            t_q, (hf, ht) = best_time(lambda: qhull(vehicle), 3 if m <= 12 else 1)
+            t_q, (hf, ht) = best_time(lambda vehicle=vehicle: qhull(vehicle), 3 if m <= 12 else 1)
             q_cell, speed_q = f'{1e3 * t_q:.1f}', f'{t_q / t_ours:.1f}'
             rel = max(abs(f.volume - hf.volume) / hf.volume, abs(t.volume - ht.volume) / ht.volume)
             same_v = f.n_vertices == len(hf.vertices) and t.n_vertices == len(ht.vertices)
             check = f'vol rel diff {rel:.1e}, vertices {"equal" if same_v else "DIFFER"}'
         if m <= CDD_MAX_DIMS and cdd_note == 'pycddlib installed':
-            t_c, counts = best_time(lambda: cdd_facets(vehicle), 1)
+            t_c, counts = best_time(lambda vehicle=vehicle: cdd_facets(vehicle), 1)
             c_cell, speed_c = f'{1e3 * t_c:.1f}', f'{t_c / t_ours:.1f}'
             check += f', cdd facets {"equal" if counts == (f.n_facets, t.n_facets) else f"{counts}"}'
         print(

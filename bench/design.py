@@ -3,7 +3,8 @@
 1. Evaluations per second of the margin objectives (:mod:`modular_vtol_model.analysis.design`) on
    random feasible 3-D designs of N = 3, 6, 12 modules (uncached; m generators after
    merging, C(m, 5) facet subsets): ``wrench_margin`` (the exact 6-D hover margin from
-   the zonotope's facets) and ``n_minus_1_margin`` (N of them, one per lost module). The peer, in the same run, is brute force for N = 3:
+   the zonotope's facets) and ``n_minus_1_margin`` (N of them, one per lost module). The
+   peer, in the same run, is brute force for N = 3:
    scipy ``ConvexHull`` of all 2^(4N) box corners mapped through B_FA (qhull in 6-D),
    whose facets give the same margin (checked).
 2. A whole search: ``design_search`` for N = 3 planar and N = 4, default budget.
@@ -81,7 +82,7 @@ def bench_objectives() -> None:
         rate, _ = time_objective(space, designs, Objective.WRENCH_MARGIN)
         n1 = N_MINUS_1_SAMPLES[n]
         n1_rate = time_objective(space, designs[:n1], Objective.N_MINUS_1_MARGIN)[0] if n1 else None
-        peer, speedup, check = '-', '-', 'no brute force (2^%d corners)' % (4 * n)
+        peer, speedup, check = '-', '-', f'no brute force (2^{4 * n} corners)'
         if n == 3:
             start = time.perf_counter()
             peer_values = [qhull_margin(v) for v in designs[:5]]

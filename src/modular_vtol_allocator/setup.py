@@ -16,7 +16,9 @@ setup(
     zip_safe=True,
     maintainer='modular-vtol developers',
     maintainer_email='dev@modular-vtol.org',
-    description='Constrained control allocation, pose controller and MAVLink bridge for modular ducted-fan aerial robots.',
+    description=(
+        'Constrained control allocation, pose controller and MAVLink bridge for modular ducted-fan aerial robots.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -136,8 +136,10 @@ def test_random_wrenches_match_references(mode: AllocationMode, vehicle: Vehicle
             # The saturated level is minimised with the lower levels (weight
             # LOWER_LEVEL_WEIGHT) and W_u (PREFERENCE_WEIGHT) as small terms, so its squared
             # error exceeds the optimum by at most what those terms gain over a minimiser.
-            def small_terms(x: np.ndarray) -> float:
-                lower_part = float(np.sum((b[lower_levels] @ x - t[lower_levels]) ** 2))
+            def small_terms(
+                x: np.ndarray, b_lower: np.ndarray = b[lower_levels], t_lower: np.ndarray = t[lower_levels]
+            ) -> float:
+                lower_part = float(np.sum((b_lower @ x - t_lower) ** 2))
                 return LOWER_LEVEL_WEIGHT * lower_part + PREFERENCE_WEIGHT * float(np.sum((weights * (x - hover)) ** 2))
 
             best_top = float(np.linalg.norm(b[top] @ best - t[top]))

@@ -183,7 +183,14 @@ def test_nan_and_wrong_frame_are_rejected_and_last_output_held(running) -> None:
         probe.send(_flu(target))
         time.sleep(0.05)
     assert probe.wait_for(lambda: len(probe.commands) > 0)
-    time.sleep(0.2)
+    # One marker setpoint, then wait for its commands: setpoints and commands each go
+    # through one reliable writer-reader pair, in order, so every earlier answer is in.
+    from modular_vtol_allocator.allocation.allocator import Allocator
+
+    marker = target + np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0])
+    expected = Allocator(vehicle).allocate(marker).commands
+    probe.send(_flu(marker))
+    assert probe.wait_for(lambda: np.allclose(_commands(probe.commands[-1]), expected, atol=1e-6))
     with probe.lock:
         before = len(probe.commands)
         good = _commands(probe.commands[-1])

@@ -18,6 +18,9 @@ import time
 
 #: Modules in the test ``module_commands``.
 N_MODULES = 3
+#: Longest wait for the subscribers, and for them to acknowledge the last messages (s).
+MATCH_TIMEOUT_S = 20.0
+ACK_TIMEOUT_S = 10.0
 
 
 def expected_values(i: int) -> dict[str, list[float]]:
@@ -48,6 +51,7 @@ def main() -> int:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
+    from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
@@ -71,11 +75,9 @@ def main() -> int:
         {'odom': odom, 'module_commands': commands, 'disturbance_wrench': disturbance, 'diagnostics': diagnostics}[name]
         for name in args.wait_for
     ]
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
     while any(p.get_subscription_count() < 1 for p in waited) and time.monotonic() < deadline:
         time.sleep(0.01)
-    # Both ends of each match (the subscriber may see the publisher a little later).
-    time.sleep(0.5)
     period = 1.0 / args.rate_hz
     start = time.monotonic()
     i = 0
@@ -107,8 +109,9 @@ def main() -> int:
             delay = start + i * period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        # Let the last messages reach reliable subscribers before the participant goes.
-        time.sleep(0.5)
+        # The last messages acknowledged by every reliable subscriber before the participant goes.
+        for publisher in (odom, commands, diagnostics):
+            publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
     finally:
         print(f'publisher: published {i}', flush=True)
         node.destroy_node()

@@ -25,8 +25,6 @@ TOPICS = {
 }
 #: Longest wait for the subscribers (s).
 MATCH_TIMEOUT_S = 30.0
-#: After every publisher matched, time for the subscriber side to match too (s).
-SETTLE_S = 0.5
 
 
 def read_ticks(log: Path) -> dict[int, int]:
@@ -64,7 +62,6 @@ def main() -> int:
     deadline = time.monotonic() + MATCH_TIMEOUT_S
     while any(p.get_subscription_count() < 1 for p in publishers) and time.monotonic() < deadline and not stop:
         time.sleep(0.01)
-    time.sleep(SETTLE_S)
     period = 1.0 / args.rate_hz
     stamps: list[int] = []
     start = time.monotonic()

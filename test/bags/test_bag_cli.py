@@ -11,7 +11,7 @@ from bags_support import msgtype_of, sample_messages
 from rclpy.serialization import serialize_message
 
 from modular_vtol_sim.bags.writer import BagWriter
-from modular_vtol_sim.cli.commands.bag import extract_series, rpy_from_quaternion
+from modular_vtol_sim.cli.commands.bag import extract_series, rpy_from_quaternion, series_figure
 from modular_vtol_sim.cli.main import main
 
 ROUNDS = 20
@@ -83,6 +83,37 @@ def test_bag_plot_writes_a_png_with_every_panel(
     assert main(['bag', 'plot', str(sample_bag), '-o', str(out)]) == 0
     assert out.read_bytes()[:8] == PNG_MAGIC
     assert '7 panel(s)' in capsys.readouterr().out
+
+
+def test_bag_figure_plots_the_recorded_values_per_panel(sample_bag: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    t = np.arange(ROUNDS) * PERIOD_NS / 1e9
+    a = 0.1 * np.arange(ROUNDS) + 1e-7
+    i = np.arange(ROUNDS)
+    zero = np.zeros(ROUNDS)
+    # what sample_messages wrote, per panel: y label and the y data of each line
+    expected = [
+        ('position (m)', [a, -a, 2 * a]),
+        ('attitude (deg)', [zero, zero, np.degrees(a)]),
+        ('module thrust T (N)', [a * 4 * m for m in range(4)]),
+        ('vane angles (deg)', [np.degrees(a * (4 * m + k)) for m in range(4) for k in (1, 2, 3)]),
+        ('allocator saturation', [i % 2]),
+        ('disturbance force (N)', [0.5 * i, zero, zero]),
+        ('disturbance torque (N m)', [zero, zero, -0.01 * i]),
+    ]
+    fig = series_figure(extract_series(str(sample_bag)))
+    try:
+        assert len(fig.axes) == len(expected)
+        for ax, (ylabel, lines) in zip(fig.axes, expected, strict=True):
+            assert ax.get_ylabel() == ylabel
+            assert len(ax.lines) == len(lines)
+            for line, y in zip(ax.lines, lines, strict=True):
+                np.testing.assert_allclose(line.get_xdata(), t, atol=1e-12)
+                np.testing.assert_allclose(line.get_ydata(), y, atol=1e-9)
+        assert [ax.get_xlabel() for ax in fig.axes] == [''] * (len(expected) - 1) + ['time since first message (s)']
+    finally:
+        plt.close(fig)
 
 
 def test_bag_plot_without_plottable_topics_is_a_user_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

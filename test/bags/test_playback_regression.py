@@ -12,7 +12,9 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -48,12 +50,10 @@ TRAJECTORY_TOLERANCE_M = 0.02
 #: odom period of the sim (publish_rate 200 Hz of reference_sim.yaml), ns.
 SIM_PUBLISH_PERIOD_NS = 5_000_000
 PROCESS_TIMEOUT_S = 60.0
-#: Seconds allowed, once both endpoints are on the graph, for DDS to match them.
-MATCH_SETTLE_S = 1.0
-#: Seconds between the player's exit and stopping the node: the player's acks say its
-#: last messages reached the node's reader, not that the node answered them and the
-#: recorder got the answers (a fresh-clone run once recorded 315 of 320 commands).
-DRAIN_S = 1.0
+#: Polling period of the waits on the graph and on the probe's count (s).
+POLL_S = 0.02
+#: Name of the node ``modular-vtol record`` runs.
+RECORDER_NODE = 'recorder'
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -70,11 +70,18 @@ def replay_through(
     bag: Path,
     tmp_path: Path,
     context,
+    message_type: type,
+    drained: Callable[[int, int, int], bool],
     overrides: dict | None = None,
 ) -> int:
     """Start the node (its parameter file with repository-relative files made absolute),
     record ``recorded``, play the reference bag's ``played`` into the node; returns the
-    number of messages played."""
+    number of messages played.
+
+    A probe in this process counts the node's messages on ``recorded``. The player's acks
+    say its last messages reached the node's reader, not that the node answered them and
+    the recorder got the answers (a fresh-clone run once recorded 315 of 320 commands), so
+    the node is stopped only once ``drained(n_played, count_at_player_exit, count)`` holds."""
     data = yaml.safe_load(params.read_text())
     for node in data.values():
         values = node['ros__parameters']
@@ -109,10 +116,11 @@ def replay_through(
         text=True,
         env=env,
     )
+    probe = Probe(context, recorded, message_type)
     try:
         line = recorder.stdout.readline()
         assert f'recorder: subscribed {recorded}' in line, line + recorder.stderr.read()
-        wait_until_matched(context, recorded)
+        probe.wait_until_matched(name)
         player = subprocess.run(
             python_command(
                 '-m',
@@ -130,39 +138,74 @@ def replay_through(
             check=False,
         )
         assert player.returncode == 0, player.stderr
-        time.sleep(DRAIN_S)
+        n_played = int(player.stdout.rsplit('published', 1)[1].split()[0])
+        at_exit = probe.count
+        wait_until(
+            lambda: drained(n_played, at_exit, probe.count),
+            lambda: f'{recorded}: {probe.count} messages from the node after {n_played} played',
+        )
         node.send_signal(signal.SIGINT)
         node.communicate(timeout=PROCESS_TIMEOUT_S)
         recorder.send_signal(signal.SIGINT)
         recorder.communicate(timeout=PROCESS_TIMEOUT_S)
         assert recorder.returncode == 0
     finally:
+        probe.close()
         for process in (node, recorder):
             process.kill()
-    return int(player.stdout.rsplit('published', 1)[1].split()[0])
+    return n_played
 
 
-def wait_until_matched(context, topic: str) -> None:
-    """Wait until the node's publisher and the recorder's subscription on ``topic`` see
-    each other: the recorder's line says it subscribed, not that DDS matched the two
-    endpoints, and on a loaded machine discovery can take a few hundred ms, during which
-    the first answers would be lost."""
-    import rclpy
+def wait_until(condition: Callable[[], bool], describe: Callable[[], str]) -> None:
+    """Poll ``condition`` until it holds; fail with ``describe()`` after PROCESS_TIMEOUT_S."""
+    deadline = time.monotonic() + PROCESS_TIMEOUT_S
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'{describe()} (after {PROCESS_TIMEOUT_S:g} s)')
+        time.sleep(POLL_S)
 
-    probe = rclpy.create_node('replay_probe', context=context)
-    try:
-        deadline = time.monotonic() + PROCESS_TIMEOUT_S
-        while time.monotonic() < deadline:
-            pubs = probe.get_publishers_info_by_topic(topic)
-            subs = probe.get_subscriptions_info_by_topic(topic)
-            if pubs and subs:
-                break
-            time.sleep(0.05)
-        else:
-            raise AssertionError(f'{topic}: no publisher and subscriber after {PROCESS_TIMEOUT_S:g} s')
-        time.sleep(MATCH_SETTLE_S)
-    finally:
-        probe.destroy_node()
+
+class Probe:
+    """A node of this process with a reliable subscription on ``topic`` that counts the
+    messages it receives, spun in a background thread."""
+
+    def __init__(self, context, topic: str, message_type: type) -> None:  # noqa: ANN001
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        self.topic = topic
+        self.count = 0
+        self.node = rclpy.create_node('replay_probe', context=context)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+        self.subscription = self.node.create_subscription(message_type, topic, self._received, qos)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _received(self, _msg) -> None:  # noqa: ANN001
+        self.count += 1
+
+    def wait_until_matched(self, node_name: str) -> None:
+        """Wait until the graph shows ``node_name``'s publisher and the recorder's
+        subscription on the topic, and the probe's own subscription is matched to a
+        publisher: the recorder's line says it subscribed, not that discovery is done, and
+        on a loaded machine it can take a few hundred ms, during which answers are lost."""
+
+        def matched() -> bool:
+            publishers = {i.node_name for i in self.node.get_publishers_info_by_topic(self.topic)}
+            subscribers = {i.node_name for i in self.node.get_subscriptions_info_by_topic(self.topic)}
+            return (
+                node_name in publishers and RECORDER_NODE in subscribers and self.subscription.get_publisher_count() > 0
+            )
+
+        wait_until(matched, lambda: f'{self.topic}: {node_name} and {RECORDER_NODE} not matched')
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join(timeout=PROCESS_TIMEOUT_S)
+        self.node.destroy_node()
 
 
 def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
@@ -173,7 +216,20 @@ def test_replayed_setpoints_give_the_recorded_commands(ros_context, tmp_path: Pa
     assert len(recorded) >= n_setpoints > 100
     reference = recorded[-n_setpoints:]
     replay = tmp_path / 'replay'
-    played = replay_through(ALLOCATOR_EXE, ALLOCATOR_PARAMS, SETPOINTS, COMMANDS, replay, tmp_path, ros_context)
+    from std_msgs.msg import Float64MultiArray
+
+    played = replay_through(
+        ALLOCATOR_EXE,
+        ALLOCATOR_PARAMS,
+        SETPOINTS,
+        COMMANDS,
+        replay,
+        tmp_path,
+        ros_context,
+        Float64MultiArray,
+        # one command answers each setpoint
+        lambda n_played, _at_exit, count: count >= n_played,
+    )
     assert played == n_setpoints
     replayed = commands_of(replay)
     assert replayed.shape == reference.shape
@@ -194,7 +250,22 @@ def trajectory_of(bag: Path) -> dict[int, np.ndarray]:
 def test_replayed_commands_give_the_recorded_trajectory(ros_context, tmp_path: Path) -> None:  # noqa: ANN001
     reference = trajectory_of(REFERENCE_BAG)
     replay = tmp_path / 'replay'
-    replay_through(SIM_EXE, SIM_PARAMS, COMMANDS, ODOM, replay, tmp_path, ros_context, {'use_sim_time': True})
+    from nav_msgs.msg import Odometry
+
+    replay_through(
+        SIM_EXE,
+        SIM_PARAMS,
+        COMMANDS,
+        ODOM,
+        replay,
+        tmp_path,
+        ros_context,
+        Odometry,
+        # the sim publishes odom on its own clock: one odom after the player's exit has
+        # followed the last command
+        lambda _n_played, at_exit, count: count > at_exit,
+        {'use_sim_time': True},
+    )
     replayed = trajectory_of(replay)
     compared = [t for t in sorted(set(reference) & set(replayed)) if 0 < t <= TRAJECTORY_HORIZON_NS]
     assert len(compared) == TRAJECTORY_HORIZON_NS // SIM_PUBLISH_PERIOD_NS

@@ -82,6 +82,32 @@ def stop(process: subprocess.Popen[str], sig: int) -> tuple[str, str]:
     return out, err
 
 
+def closed_split_messages(bag: Path) -> int:
+    """Messages in the split files the recorder has closed (all but the newest); 0 while
+    one of them cannot be read yet."""
+    files = sorted(bag.glob('*.mcap'), key=lambda f: int(re.search(r'(\d+)\.mcap$', f.name).group(1)))
+    total = 0
+    for file in files[:-1]:
+        try:
+            with file.open('rb') as stream:
+                summary = make_reader(stream).get_summary()
+        except Exception:  # still being finalised: not closed yet
+            return 0
+        if summary is None or summary.statistics is None:
+            return 0
+        total += summary.statistics.message_count
+    return total
+
+
+def wait_until(condition, what: str, timeout: float = PROCESS_TIMEOUT_S) -> None:  # noqa: ANN001
+    """Poll ``condition`` every 20 ms for up to ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'no {what} after {timeout:g} s')
+        time.sleep(0.02)
+
+
 def mcap_messages(bag: Path) -> list[tuple[str, int, dict]]:
     values = []
     for file in sorted(bag.glob('*.mcap')):
@@ -209,7 +235,7 @@ def test_sigterm_mid_recording_leaves_a_readable_bag_of_every_received_message(t
     publisher = start_publisher(0, 500.0, 'odom', 'module_commands')
     try:
         wait_subscribed(recorder, 2)
-        time.sleep(1.5)
+        wait_until(lambda: closed_split_messages(bag) > 500, 'two split files holding over 500 messages')
         assert publisher.poll() is None, 'the publisher must still be publishing'
         out, _ = stop(recorder, signal.SIGTERM)
         publisher.send_signal(signal.SIGTERM)

@@ -95,6 +95,76 @@ def test_plots_are_written_for_every_preset(vehicles_dir, tmp_path, capsys) -> N
         assert data.startswith(PNG_SIGNATURE) and 20_000 < len(data) < 300_000
 
 
+def _box_image(vehicle, matrix) -> np.ndarray:
+    """Every vertex of the actuator box mapped by ``matrix``: the set's points, brute force."""
+    lower, upper = vehicle.wrench_box()
+    return np.array(list(itertools.product(*zip(lower, upper, strict=False)))) @ matrix.T
+
+
+def test_sets_figure_draws_both_sets_framed_on_their_extent_with_hover(vehicles_dir) -> None:
+    import matplotlib.pyplot as plt
+
+    from modular_vtol_sim.cli.plots.attainable_plots import vehicle_sets_figure
+
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    hover = vehicle.hover_wrench()
+    fig = vehicle_sets_figure(vehicle)
+    try:
+        assert len(fig.axes) == 2
+        panels = (('f', 'N', vehicle.force_matrix, hover[:3]), (r'$\tau$', 'N m', vehicle.torque_matrix, hover[3:]))
+        for ax, (symbol, units, matrix, point) in zip(fig.axes, panels, strict=True):
+            assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_zlabel()) == (
+                f'{symbol}x ({units})',
+                f'{symbol}y ({units})',
+                f'{symbol}z ({units}, down)',
+            )
+            assert len(ax.lines) == 0 and len(ax.collections) == 2  # the shaded set and the hover marker
+            marker = ax.collections[1]
+            assert marker.get_label() == 'hover'  # attainable
+            np.testing.assert_allclose(np.ravel(marker._offsets3d), point, atol=1e-12)
+            points = np.vstack([_box_image(vehicle, matrix), point])
+            lo, hi = points.min(axis=0), points.max(axis=0)
+            pad = 0.05 * (hi - lo).max()
+            np.testing.assert_allclose(ax.get_xlim(), (lo[0] - pad, hi[0] + pad), rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(ax.get_ylim(), (lo[1] - pad, hi[1] + pad), rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(ax.get_zlim(), (hi[2] + pad, lo[2] - pad), rtol=1e-9, atol=1e-9)  # z down
+        assert fig.axes[0].get_title().startswith('(a) $\\Phi_f$')
+        assert fig.axes[1].get_title().startswith('(b) $\\Phi_\\tau$')
+    finally:
+        plt.close(fig)
+
+
+def test_comparison_figure_has_a_force_and_a_torque_panel_per_vehicle(vehicles_dir) -> None:
+    import matplotlib.pyplot as plt
+
+    from modular_vtol_sim.cli.plots.attainable_plots import comparison_figure
+
+    names = ('planar2', 'planar3')
+    vehicles = [load_vehicle(vehicles_dir / f'{name}.yaml') for name in names]
+    fig = comparison_figure(vehicles)
+    try:
+        assert len(fig.axes) == 2 * len(vehicles)
+        for row, (symbol, units, label) in enumerate((('f', 'N', '$\\Phi_f$'), (r'$\tau$', 'N m', '$\\Phi_\\tau$'))):
+            axes = fig.axes[row * len(vehicles) : (row + 1) * len(vehicles)]
+            images = [_box_image(v, v.force_matrix if row == 0 else v.torque_matrix) for v in vehicles]
+            half = np.max([p.max(axis=0) - p.min(axis=0) for p in images], axis=0) / 2 * 1.05
+            for ax, vehicle, points in zip(axes, vehicles, images, strict=True):
+                assert ax.get_title().startswith(f'{vehicle.name} {label}\nvolume ')
+                assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_zlabel()) == (
+                    f'{symbol}x ({units})',
+                    f'{symbol}y ({units})',
+                    f'{symbol}z ({units}, down)',
+                )
+                hover = vehicle.hover_wrench()[3 * row : 3 * row + 3]
+                np.testing.assert_allclose(np.ravel(ax.collections[1]._offsets3d), hover, atol=1e-12)
+                centre = (points.max(axis=0) + points.min(axis=0)) / 2  # a zonotope is centrally symmetric
+                np.testing.assert_allclose(ax.get_xlim(), centre[0] + np.array([-1, 1]) * half[0], atol=1e-9)
+                np.testing.assert_allclose(ax.get_ylim(), centre[1] + np.array([-1, 1]) * half[1], atol=1e-9)
+                np.testing.assert_allclose(ax.get_zlim(), centre[2] + np.array([1, -1]) * half[2], atol=1e-9)
+    finally:
+        plt.close(fig)
+
+
 def test_compare_prints_a_table_and_writes_one_figure(vehicles_dir, tmp_path, capsys) -> None:
     figure = tmp_path / 'compare.png'
     paths = [str(vehicles_dir / f'{name}.yaml') for name in PRESETS]

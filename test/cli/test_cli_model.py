@@ -136,7 +136,8 @@ def test_installed_command_reports_user_error_without_traceback(tmp_path):
     assert result.returncode == 2
     assert 'Traceback' not in result.stderr
     assert result.stderr.strip().splitlines() == [
-        f"modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: did not find expected ',' or ']'"
+        f'modular-vtol analyze: error: {bad}: <yaml>: invalid YAML at line 2, column 1: '
+        "did not find expected ',' or ']'"
     ]
 
 

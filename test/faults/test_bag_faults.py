@@ -27,7 +27,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from modular_vtol_sim.bags.reader import iter_messages
@@ -130,7 +130,7 @@ def test_a_bag_cut_inside_its_last_write_keeps_every_whole_chunk(
     file = killed / 'live_0.mcap'
     last_write = sizes[-1] - sizes[-2]
     os.truncate(file, sizes[-1] - (last_write // 2 if cut_back == 'half' else int(cut_back)))
-    with pytest.raises(Exception):
+    with pytest.raises(ReaderError):
         with Reader(killed) as reader:
             list(reader.messages())
     report = reindex(killed)

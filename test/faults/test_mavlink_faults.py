@@ -35,7 +35,9 @@ from harness import (  # noqa: E402
     Client,
     GraphProbe,
     drive,
+    drive_observed,
     expected_pwm,
+    first_change,
     first_release_after,
     is_release,
     make_bridge,
@@ -45,7 +47,7 @@ from harness import (  # noqa: E402
     wait_for,
 )
 
-from modular_vtol_allocator.mavlink.bridge import ERROR, WARN, MavlinkBridge  # noqa: E402
+from modular_vtol_allocator.mavlink.bridge import ERROR, WARN, MavlinkBridge, OutputMode  # noqa: E402
 from modular_vtol_model.model import frames  # noqa: E402
 from modular_vtol_sim.plant.mavlink_vehicle import (  # noqa: E402
     MIN_MESSAGE_INTERVAL_US,
@@ -129,14 +131,24 @@ def test_link_loss_sends_the_failsafe_although_a_spoofer_keeps_talking(emulators
         with autopilot.lock:
             autopilot.silent = True  # the autopilot stops talking; its impostor does not
         lost = time.monotonic()
-        drive(bridge, FAST_LINK.link_timeout + 2 * SLACK, COMMANDS, until=lambda: autopilot.rc_outputs() == {})
+        observed = drive_observed(
+            bridge,
+            FAST_LINK.link_timeout + 2 * SLACK,
+            lambda: bridge.outputs['fc'].mode,
+            COMMANDS,
+            until=lambda: autopilot.rc_outputs() == {},
+        )
         released = first_release_after(autopilot, lost, 4)
         report = link_report(bridge)
     finally:
         bridge.close()
     assert released is not None, 'no failsafe reached the autopilot'
     assert released - link.last_heartbeat > FAST_LINK.link_timeout  # the spoofer's heartbeats kept nothing up
-    assert released - lost < FAST_LINK.link_timeout + SLACK
+    # Down on the bridge's first clock reading past the link timeout since the autopilot's
+    # last heartbeat, not before.
+    before, at = first_change(observed, OutputMode.FAILSAFE)
+    assert at - link.last_heartbeat > FAST_LINK.link_timeout
+    assert before is None or before - link.last_heartbeat <= FAST_LINK.link_timeout
     assert spoofer.counters.received == 0
     assert report.level == ERROR and 'link down' in report.message
 
@@ -154,12 +166,18 @@ def test_stale_commands_send_the_failsafe(emulators):
         )
         last_command = time.monotonic()
         bridge.submit(COMMANDS, last_command)
-        drive(bridge, timeout + 2 * SLACK, until=lambda: autopilot.rc_outputs() == {})
+        observed = drive_observed(
+            bridge, timeout + 2 * SLACK, lambda: bridge.outputs['fc'].mode, until=lambda: autopilot.rc_outputs() == {}
+        )
         released = first_release_after(autopilot, last_command, 4)
     finally:
         bridge.close()
     assert released is not None, 'no failsafe reached the autopilot'
-    assert timeout < released - last_command < timeout + SLACK
+    assert released - last_command > timeout
+    # The failsafe came on the bridge's first clock reading past the timeout, not before.
+    before, at = first_change(observed, OutputMode.FAILSAFE)
+    assert at - last_command > timeout
+    assert before is None or before - last_command <= timeout
 
 
 # ----- the bridge: plausible telemetry only ---------------------------------------------------

@@ -131,6 +131,37 @@ def drive(
     return elapsed
 
 
+def drive_observed(
+    bridge: MavlinkBridge,
+    seconds: float,
+    observe: Callable[[], Any],
+    commands: np.ndarray | None = None,
+    until: Callable[[], bool] | None = None,
+    rate: float = 200.0,
+) -> list[tuple[float, Any]]:
+    """:func:`drive` with the clock handed to the bridge: ``(now, observe())`` after each
+    step, so a test can check on which of the bridge's own clock readings a change came."""
+    observed: list[tuple[float, Any]] = []
+    deadline = time.monotonic() + seconds
+    while (now := time.monotonic()) < deadline:
+        if commands is not None:
+            bridge.submit(commands, now)
+        bridge.step(now)
+        observed.append((now, observe()))
+        if until is not None and until():
+            break
+        time.sleep(1.0 / rate)
+    return observed
+
+
+def first_change(observed: list[tuple[float, Any]], value: Any) -> tuple[float | None, float]:
+    """The clock readings of the last step before ``observe()`` first gave ``value`` (None
+    if that was the first step) and of that step; fails if it never did."""
+    index = next((i for i, (_, v) in enumerate(observed) if v == value), None)
+    assert index is not None, f'never observed {value!r}'
+    return (observed[index - 1][0] if index > 0 else None), observed[index][0]
+
+
 def expected_pwm(row: list[float]) -> list[int]:
     """PWM of one module row under THRUST/VANE (direction +1)."""
     thrust, *vanes = row

@@ -7,7 +7,19 @@ import time
 
 import numpy as np
 import pytest
-from harness import COMMAND_ROW, FAST_LINK, REPO, drive, expected_pwm, make_bridge, single_link_map
+from harness import (
+    COMMAND_ROW,
+    FAST_LINK,
+    REPO,
+    drive,
+    drive_observed,
+    expected_pwm,
+    first_change,
+    is_release,
+    make_bridge,
+    single_link_map,
+    wait_for,
+)
 from pymavlink.dialects.v20 import common as mavlink2
 
 from modular_vtol_allocator.mavlink.bridge import ERROR, OK, OutputMode
@@ -17,6 +29,8 @@ from modular_vtol_allocator.mavlink.telemetry import rotation_from_wxyz
 
 #: Generous slack on top of a configured timeout (s): scheduling on 2 shared cores.
 SLACK = 1.0
+#: Extra time allowed for a wait on a loaded machine (s): only a deadline, never asserted.
+PROCESS_SLACK = 10.0
 COMMANDS = np.array([COMMAND_ROW])
 
 
@@ -126,14 +140,21 @@ def test_stale_commands_reach_the_failsafe_within_the_timeout(emulators, failsaf
             bridge, 3.0, COMMANDS, until=lambda: emulator.rc_outputs() == dict(enumerate(expected_pwm(COMMAND_ROW), 1))
         )
         drive(bridge, 0.2, COMMANDS)
-        last_command = time.monotonic()
-        drive(bridge, timeout + 2 * SLACK, until=lambda: emulator.rc_outputs() == expected)
-        reached = time.monotonic() - last_command
+        last_command = bridge.last_command_time
+        observed = drive_observed(
+            bridge,
+            timeout + 2 * SLACK + PROCESS_SLACK,
+            lambda: bridge.outputs['fc'].mode,
+            until=lambda: bridge.outputs['fc'].mode is OutputMode.FAILSAFE and emulator.rc_outputs() == expected,
+        )
         reports = {r.name: r for r in bridge.reports()}
     finally:
         bridge.close()
     assert emulator.rc_outputs() == expected
-    assert reached < timeout + SLACK
+    # The failsafe came on the bridge's first clock reading past the timeout, not before.
+    before, at = first_change(observed, OutputMode.FAILSAFE)
+    assert at - last_command > timeout
+    assert before is None or before - last_command <= timeout
     link_report = reports['mavlink link fc']
     assert link_report.level == ERROR and 'stale commands' in link_report.message
     assert reports['mavlink module_commands'].level == ERROR
@@ -165,11 +186,14 @@ def test_link_loss_reaches_the_failsafe_within_the_link_timeout(emulators):
         drive(bridge, 3.0, COMMANDS, until=lambda: bool(emulator.rc_outputs()))
         with emulator.lock:
             emulator.silent = True  # the autopilot stops talking (cable, radio, crash)
-        lost = time.monotonic()
-        took = drive(
-            bridge, FAST_LINK.link_timeout + 2 * SLACK, COMMANDS, until=lambda: output.mode is OutputMode.FAILSAFE
+        observed = drive_observed(
+            bridge,
+            FAST_LINK.link_timeout + 2 * SLACK + PROCESS_SLACK,
+            lambda: output.mode,
+            COMMANDS,
+            until=lambda: output.mode is OutputMode.FAILSAFE,
         )
-        silent_for = lost + took - bridge.link('fc').last_heartbeat  # since the last heartbeat heard
+        last_heartbeat = bridge.link('fc').last_heartbeat
         report = {r.name: r for r in bridge.reports()}['mavlink link fc']
         with emulator.lock:
             emulator.silent = False
@@ -177,8 +201,11 @@ def test_link_loss_reaches_the_failsafe_within_the_link_timeout(emulators):
         recovered = output.mode
     finally:
         bridge.close()
-    assert silent_for > FAST_LINK.link_timeout  # not before the timeout
-    assert took < FAST_LINK.link_timeout + SLACK
+    # Down on the bridge's first clock reading past the link timeout since the last
+    # heartbeat heard, not before.
+    before, at = first_change(observed, OutputMode.FAILSAFE)
+    assert at - last_heartbeat > FAST_LINK.link_timeout
+    assert before is None or before - last_heartbeat <= FAST_LINK.link_timeout
     assert report.level == ERROR and 'link down' in report.message
     assert recovered is OutputMode.ACTIVE
 
@@ -189,8 +216,14 @@ def test_autopilot_drops_overrides_after_rc_override_time_when_the_bridge_dies(e
     drive(bridge, 3.0, COMMANDS, until=lambda: bool(emulator.rc_outputs()))
     bridge.close()  # no failsafe message at all: the autopilot's own timeout must act
     assert emulator.rc_outputs() != {}
-    time.sleep(0.5 + 0.2)
-    assert emulator.rc_outputs() == {}
+    assert wait_for(lambda: emulator.rc_outputs() == {}, 0.5 + SLACK + PROCESS_SLACK)
+    with emulator.lock:
+        last_set = max(t for _, t in emulator.overrides.values())
+        releases = [values for _, values in emulator.override_log if is_release(values, 4)]
+    assert releases == []  # dropped by the autopilot's timeout, not released by the bridge
+    # ... and exactly rc_override_time after the last override, on the emulator's clock.
+    assert emulator.rc_outputs(now=last_set + 0.5 - 1e-3) != {}
+    assert emulator.rc_outputs(now=last_set + 0.5 + 1e-3) == {}
 
 
 @pytest.mark.parametrize('allow', [False, True])

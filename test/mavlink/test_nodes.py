@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ BRIDGE_SCRIPT = Path(sys.prefix) / 'lib' / 'modular_vtol_allocator' / 'mavlink_b
 
 
 def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
 
     from modular_vtol_allocator.ros import messages as rm
@@ -44,10 +44,25 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     tester.executor.add_node(node)
     message = rm.module_commands_to_msg(np.array([COMMAND_ROW]))
     link_status = 'mavlink_bridge: mavlink link fc'
+    # the node's clock (its diagnostics stamps) when each good command left, and the
+    # stamp and link level of every diagnostics array
+    sent: list[int] = []
+    reported: list[tuple[int, bytes]] = []
+
+    def send() -> None:
+        tester.commands.publish(message)
+        sent.append(node.get_clock().now().nanoseconds)
+
+    def on_diagnostics(msg) -> None:  # noqa: ANN001
+        level = next((s.level for s in msg.status if s.name == link_status), None)
+        if level is not None:
+            reported.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, level))
+
+    tester.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
     try:
         tester.spin(
             15.0,
-            lambda: tester.commands.publish(message),
+            send,
             until=lambda: bool(
                 emulator.rc_outputs()
                 and tester.odom
@@ -60,13 +75,11 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
         ok_status = tester.status.get(link_status)
         bad = rm.module_commands_to_msg(np.zeros((2, 4)))  # 2 modules for a 1-module map
         tester.commands.publish(bad)
-        stopped = time.monotonic()
         tester.spin(
             timeout + 2 * SLACK,
             until=lambda: emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
             and tester.status[link_status].level == b'\x02',
         )
-        took = time.monotonic() - stopped
         error_status = tester.status[link_status]
         commands_status = {kv.key: kv.value for kv in tester.status['mavlink_bridge: mavlink module_commands'].values}
     finally:
@@ -81,7 +94,11 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     np.testing.assert_allclose([p.x, p.y, p.z], frames.ned_to_enu(emulator.telemetry.position), atol=1e-6)
     np.testing.assert_allclose(rm.module_commands_from_msg(active_feedback, 1)[0], COMMAND_ROW, atol=2e-3)
     assert emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
-    assert took < timeout + SLACK + 0.2  # + the 0.1 s diagnostics period and one loop period
+    # Never before the timeout since the last good command left (on the node's clock); that
+    # the failsafe starts on the bridge's first step past it is checked on the bridge core,
+    # with its own clock, in test_bridge_emulator.py.
+    first_error = next(stamp for stamp, level in reported if level == b'\x02')
+    assert first_error - sent[-1] >= timeout * 1e9
     assert 'stale commands' in error_status.message
     assert commands_status['rejected'] == '1'
 

@@ -12,8 +12,12 @@ from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
 from modular_vtol_allocator.mavlink.telemetry import TelemetryDecoder
+from modular_vtol_model.model.frames import euler_from_rotation
 from modular_vtol_model.model.state import RigidBodyState
-from modular_vtol_sim.plant.mavlink_vehicle import VehicleEndpoint, euler_zyx
+from modular_vtol_sim.plant.mavlink_vehicle import VehicleEndpoint
+
+#: Longest wait for a datagram over 127.0.0.1 (s): a deadline, the waits end on their condition.
+WAIT_S = 10.0
 
 
 def serve(endpoint, client, seconds, until=None, state=None):
@@ -26,6 +30,17 @@ def serve(endpoint, client, seconds, until=None, state=None):
         client.receive()
         if until is not None and until():
             return
+
+
+def serve_clocked(endpoint, client, seconds, state, step=0.01):
+    """Service the endpoint on its own clock: ``seconds`` of it in ``step`` s turns from
+    now, however long the machine takes; every datagram sent is read by the client."""
+    start = time.monotonic()
+    for k in range(int(round(seconds / step))):
+        now = start + k * step
+        endpoint.update_state(state, now)
+        endpoint.service(now)
+        client.drain()
 
 
 def check_state(messages):
@@ -44,7 +59,8 @@ def test_endpoint_serves_the_state_to_a_client():
     client = Client()
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{client.port}', system_id=3, state_rate=50.0)
     try:
-        serve(endpoint, client, 0.3)  # heartbeat only: no state yet
+        serve(endpoint, client, WAIT_S, until=lambda: {'HEARTBEAT', 'SYS_STATUS'} <= set(client.kinds()))
+        # heartbeat only: no state yet
         assert set(client.kinds()) == {'HEARTBEAT', 'SYS_STATUS'}
         heartbeat = client.messages[0]
         assert heartbeat.get_srcSystem() == 3 and not heartbeat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
@@ -69,11 +85,15 @@ def test_endpoint_serves_the_state_to_a_client():
             )
         )
         client.messages.clear()
-        serve(endpoint, client, 1.0, state=STATE)
+        serve(endpoint, client, WAIT_S, until=lambda: 'COMMAND_ACK' in client.kinds(), state=STATE)
+        client.drain()
         acks = [m for m in client.messages if m.get_type() == 'COMMAND_ACK']
         assert [(a.command, a.result) for a in acks] == [
             (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_ACCEPTED)
         ]
+        # One second of the endpoint's own clock: the rates are the endpoint's, not the machine's.
+        client.messages.clear()
+        serve_clocked(endpoint, client, 1.0, STATE)
         assert 3 <= client.kinds()['ATTITUDE_QUATERNION'] <= 7
         assert client.kinds()['LOCAL_POSITION_NED'] >= 40
     finally:
@@ -87,11 +107,11 @@ def test_endpoint_rejects_non_finite_states_and_arms_only_with_a_state():
     bad = RigidBodyState(STATE.position * math.nan, STATE.velocity, STATE.rotation, STATE.angular_velocity)
     try:
         assert endpoint.update_state(bad) is False and endpoint.counters.rejected_states == 1
-        serve(endpoint, client, 0.1)
+        serve(endpoint, client, WAIT_S, until=lambda: client.peer is not None)  # the client learns the endpoint
         client.mav.send(
             mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         )
-        serve(endpoint, client, 0.3, until=lambda: 'COMMAND_ACK' in client.kinds())
+        serve(endpoint, client, WAIT_S, until=lambda: 'COMMAND_ACK' in client.kinds())
         ack = [m for m in client.messages if m.get_type() == 'COMMAND_ACK'][0]
         assert ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED  # no state: no arming
         assert not endpoint.armed
@@ -102,7 +122,7 @@ def test_endpoint_rejects_non_finite_states_and_arms_only_with_a_state():
 
 
 def test_euler_angles_of_attitude():
-    roll, pitch, yaw = euler_zyx(Rotation.from_euler('ZYX', [-2.0, 0.3, 0.2]).as_matrix())
+    roll, pitch, yaw = euler_from_rotation(Rotation.from_euler('ZYX', [-2.0, 0.3, 0.2]).as_matrix())
     assert (roll, pitch, yaw) == pytest.approx((0.2, 0.3, -2.0))
 
 

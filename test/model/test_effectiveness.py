@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from modular_vtol_model.model.effectiveness import (
@@ -90,8 +90,7 @@ def well_separated(points, minimum=1e-3):
 @given(centred_formations())
 def test_assumption1_implies_vectored_thrust(formation):
     points, yaws = formation
-    if not well_separated(points):
-        return
+    assume(well_separated(points))
     vehicle = Vehicle(PROTOTYPE_MODULE, points, yaws)
     assert vehicle.assumption1()
     assert vehicle.ranks()[1] == 4
@@ -118,8 +117,7 @@ def test_all_h_equal_d_keeps_vectored_thrust_only_off_a_line(modules, d, colline
         psi = np.where(np.arange(psi.size) % 2 == 0, psi[0], psi[0] + np.pi)
     xy = -r[:, None] * np.stack([np.cos(psi), np.sin(psi)], axis=1)
     spread = np.linalg.svd(xy - xy.mean(axis=0), compute_uv=False)[-1]
-    if not collinear and spread < 1e-3:
-        return  # nearly collinear by chance: neither case cleanly
+    assume(collinear or spread >= 1e-3)  # nearly collinear by chance: neither case cleanly
     assert (ranks(psi, r, [d] * psi.size, d)[1] < 4) == collinear
 
 
@@ -169,8 +167,7 @@ def resultant_from_module_forces(vehicle, w_bar):
 )
 def test_fa_matrix_equals_sum_of_module_forces_and_moments(formation, payload_mass, payload_position, seed):
     points, yaws = formation
-    if not well_separated(points):
-        return
+    assume(well_separated(points))
     payload = Payload(payload_mass, np.array(payload_position)) if payload_mass > 0 else None
     vehicle = Vehicle(PROTOTYPE_MODULE, points, yaws, payload=payload)
     w_bar = np.random.default_rng(seed).normal(size=4 * vehicle.n_modules)

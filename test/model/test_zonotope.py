@@ -341,9 +341,9 @@ def test_bad_input_is_rejected() -> None:
     with pytest.raises(ModelError, match='box bounds must have shape'):
         Zonotope.from_box(np.eye(2), [0, 0, 0], [1, 1, 1])
     z = Zonotope.from_box(np.eye(2), [0, 0], [1, 1])
-    with pytest.raises(ModelError, match='point must have 2 components'):
+    with pytest.raises(ModelError, match='point must be 2 finite numbers'):
         z.contains([0.0])
-    with pytest.raises(ModelError, match='must be finite'):
+    with pytest.raises(ModelError, match='point must be 2 finite numbers'):
         z.signed_distance([np.nan, 0.0])
     with pytest.raises(ModelError, match='faces3d needs a set in R'):
         z.faces3d()

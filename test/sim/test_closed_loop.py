@@ -12,7 +12,7 @@ import pytest
 from modular_vtol_allocator.control.controller import DEFAULT_GAINS
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.analysis.hover import max_disturbance_force
-from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
 from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 
 SCENARIOS = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
@@ -147,6 +147,52 @@ def test_simulate_command_json_plot_and_exit_status(vehicles_dir, tmp_path, caps
     assert 'no such file' in capsys.readouterr().err
 
 
+def test_simulate_figure_plots_the_result_series():
+    import matplotlib.pyplot as plt
+
+    from modular_vtol_sim.cli.commands.simulate import build_plot
+
+    k, n = 6, 2
+    t = 0.01 * np.arange(k)
+    yaw = 0.1 * np.arange(k)
+    rotation = np.zeros((k, 3, 3))
+    rotation[:, 0, 0], rotation[:, 0, 1] = np.cos(yaw), -np.sin(yaw)
+    rotation[:, 1, 0], rotation[:, 1, 1] = np.sin(yaw), np.cos(yaw)
+    rotation[:, 2, 2] = 1.0
+    setpoint = np.array([1.0, -2.0, -3.0])
+    position = setpoint + np.stack([t, -t, 2 * t], axis=1)
+    commands = np.arange(k * n * 4, dtype=float).reshape(k, n, 4) * 0.01
+    disturbance = np.zeros((k, 6))
+    disturbance[:, 0], disturbance[:, 2] = 0.5 * t, -t
+    result = SimulationResult(
+        time=t, position=position, velocity=np.zeros((k, 3)), rotation=rotation,
+        attitude_error_deg=np.zeros(k), tilt_deg=np.zeros(k), commands=commands,
+        desired_wrench=np.zeros((k, 6)), achieved_wrench=np.zeros((k, 6)), true_wrench=np.zeros((k, 6)),
+        disturbance=disturbance, saturated=np.zeros(k, dtype=bool), setpoint=setpoint,
+        summary={'saturated_intervals': [(0.01, 0.03)], 'saturated_fraction': 0.4, 'diverged': False},
+    )  # fmt: skip
+    zero = np.zeros(k)
+    expected = [  # (x label, y label, y data of each line), the twin axis of the vanes last
+        ('', 'position error (m)', [t, -t, 2 * t]),
+        ('', 'attitude (deg)', [zero, zero, np.degrees(yaw)]),
+        ('', 'thrust command (N)', [commands[:, i, 0] for i in range(n)]),
+        ('time (s)', 'disturbance force (N)', [0.5 * t, zero, -t]),
+        ('', 'vane commands (deg, dotted)', [np.degrees(commands[:, i, a]) for i in range(n) for a in (1, 2, 3)]),
+    ]
+    fig = build_plot(result)
+    try:
+        assert len(fig.axes) == len(expected)
+        for ax, (xlabel, ylabel, lines) in zip(fig.axes, expected, strict=True):
+            assert (ax.get_xlabel(), ax.get_ylabel()) == (xlabel, ylabel)
+            assert len(ax.lines) == len(lines)
+            for line, y in zip(ax.lines, lines, strict=True):
+                np.testing.assert_allclose(line.get_xdata(), t)
+                np.testing.assert_allclose(line.get_ydata(), y, atol=1e-12)
+        assert [line.get_label() for line in fig.axes[0].lines] == ['x (NED)', 'y (NED)', 'z (NED)']
+    finally:
+        plt.close(fig)
+
+
 _NO_ROS_PROGRAM = r"""
 import importlib, importlib.abc, sys
 BLOCKED = ('rclpy', 'rosidl', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'geometry_msgs',
@@ -159,12 +205,13 @@ class Block(importlib.abc.MetaPathFinder):
         return None
 
 sys.meta_path.insert(0, Block())
-for name in ('modular_vtol_sim.plant.dynamics', 'modular_vtol_sim.plant.actuators', 'modular_vtol_sim.plant.disturbances',
-             'modular_vtol_sim.plant.scenario', 'modular_vtol_sim.loop.closed_loop', 'modular_vtol_sim.cli.commands.simulate',
+for name in ('modular_vtol_sim.plant.dynamics', 'modular_vtol_sim.plant.actuators',
+             'modular_vtol_sim.plant.disturbances', 'modular_vtol_sim.plant.scenario',
+             'modular_vtol_sim.loop.closed_loop', 'modular_vtol_sim.cli.commands.simulate',
              'modular_vtol_allocator.control.controller'):
     importlib.import_module(name)
 from modular_vtol_model import load_vehicle
-from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
 from modular_vtol_sim.plant.scenario import scenario_from_mapping
 summary = run_closed_loop(load_vehicle(sys.argv[1]), scenario_from_mapping({'duration': 0.5})).summary
 assert not summary['diverged'], summary

@@ -10,17 +10,12 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from modular_vtol_model import load_vehicle
+from modular_vtol_model.model.frames import rotation_from_euler
+from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Payload
 from modular_vtol_sim.plant.actuators import ActuatorOptions
 from modular_vtol_sim.plant.disturbances import DisturbanceSet, SinusoidDisturbance, StepDisturbance
-from modular_vtol_sim.plant.dynamics import (
-    DivergenceError,
-    GroundPlane,
-    Plant,
-    RigidBody,
-    RigidBodyState,
-    rotation_from_euler,
-)
+from modular_vtol_sim.plant.dynamics import DivergenceError, GroundPlane, Plant, RigidBody
 
 #: solve_ivp reference tolerances (rtol 1e-10).
 REFERENCE_RTOL = 1e-10

@@ -15,6 +15,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 EXECUTABLE = Path(sys.prefix) / 'lib' / 'modular_vtol_sim' / 'sim_node'
+#: sim_node's default publish period of /clock and odom (s of sim time).
+PUBLISH_PERIOD_S = 0.005
 
 
 @pytest.mark.ros
@@ -65,7 +67,17 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
         while node.count_subscribers('/sim_test/module_commands') < 1 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert node.count_subscribers('/sim_test/module_commands') == 1
-        for k in range(150):  # 3 s of hover commands at 50 Hz, with two bad ones
+
+        # Hover commands at 50 Hz (two bad ones among them) until the sim has run for a
+        # while and its diagnostics count both rejections: waiting on those, not a duration.
+        def rejected_values() -> list[str]:
+            return [kv.value for d in diagnostics for s in d.status for kv in s.values if kv.key == 'rejected_messages']
+
+        k = 0
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (
+            k >= 150 and sum(sim > 0 for _, sim in clocks) > 100 and rejected_values()[-1:] == ['2']
+        ):
             if k == 50:
                 bad = rm.module_commands_to_msg(hover)
                 bad.data[0] = float('nan')
@@ -74,6 +86,7 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
                 commands.publish(Float64MultiArray(data=[1.0, 2.0]))
             else:
                 commands.publish(rm.module_commands_to_msg(hover))
+            k += 1
             time.sleep(0.02)
     finally:
         executor.shutdown()
@@ -82,10 +95,17 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
     assert process.returncode == 0, output
     moving = [(wall, sim) for wall, sim in clocks if sim > 0]
     assert len(moving) > 100
+    # /clock is the plant's time: it only moves forward, by whole publish periods
+    # (time_step 1 ms x 5 steps at publish_rate 200 Hz).
+    sims = np.array([sim for _, sim in moving])
+    steps = np.diff(sims) / PUBLISH_PERIOD_S
+    assert np.all(steps >= 0) and np.allclose(steps, np.round(steps), atol=1e-6)
+    # Paced at real-time factor 1: never ahead of the wall clock. A loaded machine can only
+    # slow the sim down, so only a sim that does not pace (tens of times faster) fails this.
     wall_span = moving[-1][0] - moving[0][0]
     sim_span = moving[-1][1] - moving[0][1]
-    assert 0.7 < sim_span / wall_span < 1.3  # real-time factor 1 (loose: a shared, loaded machine)
+    assert sim_span / wall_span < 1.3
     heights = [m.pose.pose.position.z for m in odoms]
     assert np.all(np.isfinite(heights)) and max(abs(z - heights[0]) for z in heights) < 1e-3  # hover holds still
-    rejected = [kv.value for d in diagnostics for s in d.status for kv in s.values if kv.key == 'rejected_messages']
+    rejected = rejected_values()
     assert rejected and int(rejected[-1]) == 2

@@ -6,6 +6,7 @@ from __future__ import annotations
 import concurrent.futures
 import csv
 import json
+import math
 import multiprocessing
 from dataclasses import dataclass
 
@@ -220,6 +221,45 @@ def test_csv_and_summary(tmp_path) -> None:
     summary = summarise_sweep(rows)
     assert summary['success_rate'] == 0.5 and summary['success_rate_intact'] == 1.0
     assert summary['success_rate_failed'] == 0.0 and summary['max_error_max'] == 0.9
+
+
+def test_sweep_figure_plots_rates_errors_and_gusts() -> None:
+    import matplotlib.pyplot as plt
+
+    from modular_vtol_sim.loop.sweep import sweep_figure
+
+    # (failure, success, final error, max error, gust std): 2 of 3 intact runs and 0 of 2 failed succeed
+    runs = [
+        ('none', True, 0.1, 0.2, 0.0),
+        ('none', True, 0.2, 0.4, 0.5),
+        ('none', False, 0.3, 1.5, 1.0),
+        ('module 0 stuck at hover', False, 0.8, 2.0, 0.5),
+        ('module 1 stuck at hover', False, float('nan'), float('inf'), 1.0),
+    ]
+    rows = [
+        {**{k: 0 for k in CSV_COLUMNS}, 'run': i, 'failure': f, 'success': ok, 'diverged': not math.isfinite(e),
+         'final_error': e, 'max_error': m, 'gust_std': g}
+        for i, (f, ok, e, m, g) in enumerate(runs)
+    ]  # fmt: skip
+    fig = sweep_figure(rows, title='five runs')
+    try:
+        rates, errors, gusts = fig.axes
+        assert len(fig.axes) == 3 and fig.texts[0].get_text() == 'five runs'
+        assert (rates.get_xlabel(), rates.get_ylabel()) == ('', 'success rate')
+        assert [tick.get_text() for tick in rates.get_xticklabels()] == ['all', 'intact', 'failed']
+        np.testing.assert_allclose([bar.get_height() for bar in rates.patches], [2 / 5, 2 / 3, 0.0])
+        assert (errors.get_xlabel(), errors.get_ylabel()) == ('position error (m)', 'runs')
+        # two histograms (final, max) over the finite errors: 4 final and 4 max values
+        bars = errors.patches
+        half = len(bars) // 2
+        assert sum(b.get_height() for b in bars[:half]) == 4 and sum(b.get_height() for b in bars[half:]) == 4
+        assert (gusts.get_xlabel(), gusts.get_ylabel()) == ('gust force std (N)', 'max position error (m)')
+        intact, failed = gusts.collections
+        assert (intact.get_label(), failed.get_label()) == ('intact', 'failed')
+        np.testing.assert_allclose(intact.get_offsets(), [[0.0, 0.2], [0.5, 0.4], [1.0, 1.5]])
+        np.testing.assert_allclose(failed.get_offsets(), [[0.5, 2.0], [1.0, np.inf]])
+    finally:
+        plt.close(fig)
 
 
 def test_sweep_command_writes_csv_and_plot(vehicles_dir, tmp_path, capsys) -> None:

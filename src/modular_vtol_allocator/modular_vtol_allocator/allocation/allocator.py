@@ -109,6 +109,8 @@ from modular_vtol_allocator.allocation.priorities import (
 from modular_vtol_allocator.allocation.rate_limits import RateLimits, limited_box
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.effectiveness import RANK_RELATIVE_TOLERANCE
+from modular_vtol_model.model.module import stacked_gain
+from modular_vtol_model.model.validation import finite_array, finite_number
 from modular_vtol_model.model.vehicle import Vehicle
 
 #: Largest residual ||w* - B w_bar|| (N, N m, 2-norm over the assigned components) of
@@ -273,6 +275,11 @@ class Allocator:
             or priorities.
     """
 
+    #: The normal of a face of B(box) that the last target lay beyond, if one was found.
+    _separating: NDArray[np.float64] | None
+    #: The priority level the last allocation saturated at, if any (tried first on the next).
+    _last_saturated_level: int | None
+
     def __init__(
         self,
         vehicle: Vehicle,
@@ -290,7 +297,7 @@ class Allocator:
         n = vehicle.n_modules
         self.n_modules = n
         module = vehicle.module
-        self._gain = np.tile(np.diag(module.gain(vehicle.hover_thrust)), n)  # (4N,) diag of K(T_hov)
+        self._gain = stacked_gain(module, vehicle.hover_thrust, n)  # (4N,) diag of K(T_hov)
         self._lower, self._upper = vehicle.wrench_box()
         self._fa = np.ascontiguousarray(vehicle.fa_matrix)
         self._rows = np.array(ALLOCATED_COMPONENTS[self.mode])
@@ -346,7 +353,7 @@ class Allocator:
 
     def reset(self, commands: ArrayLike | None = None) -> None:
         """Forget the last allocation: rate limits start again from ``commands`` (N, 4), default hover."""
-        start = self.hover_commands() if commands is None else _finite_array(commands, (self.n_modules, 4), 'commands')
+        start = self.hover_commands() if commands is None else finite_array(commands, (self.n_modules, 4), 'commands')
         self._previous = start.reshape(-1) * self._gain
 
     def set_failed_modules(self, modules: Iterable[int], commands: ArrayLike | None = None) -> None:
@@ -370,7 +377,7 @@ class Allocator:
         if commands is None:
             held = np.array([last[i] for i in indices]).reshape(len(indices), ACTUATORS_PER_MODULE)
         else:
-            held = _finite_array(commands, (len(indices), ACTUATORS_PER_MODULE), 'failed module commands')
+            held = finite_array(commands, (len(indices), ACTUATORS_PER_MODULE), 'failed module commands')
         self._failed_modules = indices
         self._failed_commands = held
         self._rebuild_fixed()
@@ -382,9 +389,7 @@ class Allocator:
         if not 0 <= i < self.n_modules:
             raise ModelError(f'module index {i} out of range 0..{self.n_modules - 1}')
         j = _actuator_index(actuator)
-        held = float(self.last_commands()[i, j] if value is None else value)
-        if not np.isfinite(held):
-            raise ModelError(f'stuck actuator value must be finite, got {held}')
+        held = finite_number(self.last_commands()[i, j] if value is None else value, 'stuck actuator value')
         self._stuck[(i, j)] = held
         self._rebuild_fixed()
 
@@ -572,7 +577,8 @@ class Allocator:
         w = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
         if w is not None and self._prefix_rows[-1] is not None and _norm(self._b_free @ w - t) > EXACT_TOLERANCE:
             w = None
-        self._box_was_active = w is not None and bool(self._prefix_steps[-1].active_bounds())
+        last_step = self._prefix_steps[-1]
+        self._box_was_active = w is not None and last_step is not None and bool(last_step.active_bounds())
         return w
 
     def _solve(
@@ -847,7 +853,7 @@ class Allocator:
         # Stage 2: min ||W_u (w - w_pref)||^2  s.t.  B w = achieved, box.
         hessian = np.diag(weights**2)
         self._preference_qp = BoxQP(hessian, b)
-        self._separating: NDArray[np.float64] | None = None
+        self._separating = None
         # The same problem tried before stage 1 on targets that may be attainable: few
         # iterations and no retry, since on an unattainable target it cannot finish.
         self._direct_qp = BoxQP(hessian, b, max_iterations=DIRECT_ATTEMPT_ITERATIONS, retry=False)
@@ -902,7 +908,7 @@ class Allocator:
         below as soft rows ``S^1/2 (B_rest w - t_rest)`` of softness PREFERENCE_WEIGHT.
         """
         self._squared_weights = squared
-        self._last_saturated_level: int | None = None
+        self._last_saturated_level = None
         self._box_was_active = False
         diagonal = weights**2
         self._prefix_rows, self._prefix_bases, self._prefix_steps = [], [], []
@@ -960,10 +966,8 @@ def _norm(v: NDArray[np.float64]) -> float:
 def _positive(
     value: ArrayLike | None, default: NDArray[np.float64], shape: tuple[int, ...], name: str
 ) -> NDArray[np.float64]:
-    array = default.copy() if value is None else np.asarray(value, dtype=float)
-    if array.shape != shape:
-        raise ModelError(f'{name} must have shape {shape}, got {array.shape}')
-    if not (np.isfinite(array).all() and (array > 0).all()):
+    array = finite_array(default if value is None else value, shape, name)
+    if not (array > 0).all():
         raise ModelError(f'{name} must be finite and > 0, got {array.tolist()}')
     return array
 
@@ -977,15 +981,9 @@ def _per_module(
         array = np.tile(array, (n, 1))
     if array.shape != (n, ACTUATORS_PER_MODULE):
         raise ModelError(f'{name} must have shape (4,) or ({n}, 4), got {array.shape}')
-    if not np.isfinite(array).all() or (positive and not (array > 0).all()):
-        raise ModelError(f'{name} must be finite{" and > 0" if positive else ""}, got {array.tolist()}')
-    return array.copy()
-
-
-def _finite_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
-    array = np.asarray(value, dtype=float)
-    if array.shape != shape or not np.isfinite(array).all():
-        raise ModelError(f'{name} must be finite with shape {shape}, got {array.tolist()!r}')
+    array = finite_array(array, (n, ACTUATORS_PER_MODULE), name)
+    if positive and not (array > 0).all():
+        raise ModelError(f'{name} must be finite and > 0, got {array.tolist()}')
     return array
 
 

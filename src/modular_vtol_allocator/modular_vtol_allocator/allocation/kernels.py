@@ -55,8 +55,9 @@ def minimum_norm_allocation(
 
     ``target`` (6,) is the body wrench, ``rows`` the components the mode assigns (t =
     target[rows]); for a rank-deficient B, ``r0 + range_gap t`` (m,) is ``B w - t`` and
-    its norm must stay within ``tolerance`` (``range_gap`` has 0 rows for full row rank). ``full`` (4N) enters holding the fixed inputs' wrenches and leaves
-    with w in its ``free`` entries; ``commands`` (N, 4) gets ``full / gain`` row by row
+    its norm must stay within ``tolerance`` (``range_gap`` has 0 rows for full row rank).
+    ``full`` (4N) enters holding the fixed inputs' wrenches and leaves with w in its
+    ``free`` entries; ``commands`` (N, 4) gets ``full / gain`` row by row
     (the caller restores the fixed inputs' exact values), ``achieved`` (6) ``B_FA full``.
 
     Returns the residual ``||t - achieved[rows]||``, or NOT_IN_BOX (nothing is written

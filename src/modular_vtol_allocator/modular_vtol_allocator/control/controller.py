@@ -59,7 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.model.vehicle import Vehicle
-from modular_vtol_model.model.yaml_fields import read_yaml_file
+from modular_vtol_model.model.yaml_fields import mapping, number, read_yaml_file
 
 #: Node name under which config/params/controller.yaml keeps the gains.
 NODE_NAME = 'controller_node'
@@ -190,8 +190,7 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
         ConfigError: unknown parameter, wrong type, non-finite, negative, or
             out-of-range value.
     """
-    if not isinstance(data, Mapping):
-        raise ConfigError(source, '<root>', 'must be a mapping')
+    data = mapping(data, source, '<root>')
     node_key = next((key for key in NODE_KEYS if key in data), None)
     if node_key is not None:
         node = data[node_key]
@@ -200,8 +199,7 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
         data = node[ROS_PARAMETERS]
     elif ROS_PARAMETERS in data:
         data = data[ROS_PARAMETERS]
-    if not isinstance(data, Mapping):
-        raise ConfigError(source, ROS_PARAMETERS, 'must be a mapping')
+    data = mapping(data, source, ROS_PARAMETERS)
     values: dict[str, Any] = {}
     for name, value in flatten_parameters(data).items():
         if name == 'use_sim_time':  # a standard ROS parameter, not a gain
@@ -216,7 +214,7 @@ def gains_from_parameters(data: Mapping[str, Any], source: str = '<parameters>')
         elif attr in _VECTOR_FIELDS:
             values[attr] = _gain_vector(value, source, name)
         else:
-            values[attr] = _gain_number(value, source, name, positive=True)
+            values[attr] = number(value, source, name, positive=True)
     if 'max_tilt' in values and not values['max_tilt'] < math.pi / 2:
         raise ConfigError(source, 'max_tilt', f"must be below pi/2 rad, got {values['max_tilt']:g}")
     return ControllerGains(**values)
@@ -247,23 +245,12 @@ def load_controller_gains(path: str | Path) -> ControllerGains:
     return gains_from_parameters(data, str(path))
 
 
-def _gain_number(value: Any, source: str, name: str, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(source, name, f'must be a number, got {type(value).__name__}')
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(source, name, f'must be finite, got {number}')
-    if number < 0 or (positive and number == 0):
-        raise ConfigError(source, name, f"must be {'> 0' if positive else '>= 0'}, got {number:g}")
-    return number
-
-
 def _gain_vector(value: Any, source: str, name: str) -> NDArray[np.float64]:
     if isinstance(value, (list, tuple)):
         if len(value) != 3:
             raise ConfigError(source, name, f'must be one number or 3, got {len(value)}')
-        return np.array([_gain_number(v, source, f'{name}[{k}]') for k, v in enumerate(value)])
-    return _triple(_gain_number(value, source, name))
+        return np.array([number(v, source, f'{name}[{k}]', non_negative=True) for k, v in enumerate(value)])
+    return _triple(number(value, source, name, non_negative=True))
 
 
 @dataclass(frozen=True, eq=False)

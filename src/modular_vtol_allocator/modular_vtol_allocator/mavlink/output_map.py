@@ -403,9 +403,11 @@ def _link(
         raise ConfigError(source, f'{prefix}.channels', f'outputs used twice: {duplicates}')
     unused = set(overrides) - {(o.module, o.actuator) for o in outputs}
     if unused:
-        module, actuator = sorted(unused)[0]
+        stray_module, stray_actuator = sorted(unused)[0]
         raise ConfigError(
-            source, f'{prefix}.overrides', f'module {module} {ACTUATORS[actuator]} is not an output of this link'
+            source,
+            f'{prefix}.overrides',
+            f'module {stray_module} {ACTUATORS[stray_actuator]} is not an output of this link',
         )
     return LinkSpec(
         name=name,
@@ -466,10 +468,7 @@ def _enum(kind: type[Enum], value: Any, source: str, field: str) -> Any:
 
 
 def _pwm(value: Any, source: str, field: str) -> float:
-    pwm = number(value, source, field)
-    if not PWM_LIMITS[0] <= pwm <= PWM_LIMITS[1]:
-        raise ConfigError(source, field, f'must be in [{PWM_LIMITS[0]:g}, {PWM_LIMITS[1]:g}] us, got {pwm:g}')
-    return pwm
+    return number(value, source, field, bounds=PWM_LIMITS, unit='us')
 
 
 def _integer(value: Any, source: str, field: str, low: int, high: int) -> int:

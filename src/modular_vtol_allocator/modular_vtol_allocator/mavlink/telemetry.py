@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_model.model.validation import finite_vector
 
 #: Oldest LOCAL_POSITION_NED paired with an attitude (s): two periods of a 10 Hz stream.
 POSITION_MAX_AGE = 0.2
@@ -85,7 +86,7 @@ def _bounded(vector: np.ndarray, limit: float, what: str) -> np.ndarray:
 
 
 def _unit_quaternion(values: list[float], what: str) -> np.ndarray:
-    q = _finite(values, what)
+    q = finite_vector(values, 4, what, error=TelemetryError)
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise TelemetryError(f'{what} has norm {norm:.3g}, not 1')
@@ -105,13 +106,6 @@ def wxyz_from_rotation(rotation: np.ndarray) -> list[float]:
     """MAVLink quaternion ``[w, x, y, z]`` of a (3, 3) body FRD -> world NED rotation."""
     x, y, z, w = frames.matrix_to_quaternion(rotation)
     return [float(w), float(x), float(y), float(z)]
-
-
-def _finite(values: list[float], what: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(array)):
-        raise TelemetryError(f'{what} is not finite')
-    return array
 
 
 class TelemetryDecoder:
@@ -145,13 +139,25 @@ class TelemetryDecoder:
         return None
 
     def _position_of(self, values: list[float], kind: str) -> np.ndarray:
-        return _bounded(_finite(values, f'{kind} position'), self.limits.max_position, f'{kind} distance (m)')
+        return _bounded(
+            finite_vector(values, 3, f'{kind} position', error=TelemetryError),
+            self.limits.max_position,
+            f'{kind} distance (m)',
+        )
 
     def _velocity_of(self, values: list[float], kind: str) -> np.ndarray:
-        return _bounded(_finite(values, f'{kind} velocity'), self.limits.max_speed, f'{kind} speed (m/s)')
+        return _bounded(
+            finite_vector(values, 3, f'{kind} velocity', error=TelemetryError),
+            self.limits.max_speed,
+            f'{kind} speed (m/s)',
+        )
 
     def _rates_of(self, values: list[float], kind: str) -> np.ndarray:
-        return _bounded(_finite(values, f'{kind} rates'), self.limits.max_angular_rate, f'{kind} angular rate (rad/s)')
+        return _bounded(
+            finite_vector(values, 3, f'{kind} rates', error=TelemetryError),
+            self.limits.max_angular_rate,
+            f'{kind} angular rate (rad/s)',
+        )
 
     def _odometry(self, msg: mavlink2.MAVLink_message) -> RigidBodyState:
         if msg.frame_id not in WORLD_FRAMES:

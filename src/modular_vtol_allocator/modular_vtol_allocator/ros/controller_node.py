@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -34,6 +34,7 @@ from modular_vtol_allocator.control.controller import (
 )
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_model.model.config import load_vehicle
 
@@ -159,11 +160,11 @@ class ControllerNode(Node):
         self.published += 1
 
     def _publish_diagnostics(self) -> None:
-        level = DiagnosticStatus.WARN if self.rejected else DiagnosticStatus.OK
+        level = 'warn' if self.rejected else 'ok'
         if self.guard.recent():
-            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+            level, message = 'error', f'callback failed: {self.guard.last_failure}'
         elif self.setpoint is None:
-            level, message = DiagnosticStatus.WARN, 'waiting for odom'
+            level, message = 'warn', 'waiting for odom'
         else:
             message = 'integral frozen (allocator saturated)' if self.saturated else 'tracking'
         values = {
@@ -174,16 +175,8 @@ class ControllerNode(Node):
             'last_rejection': self.last_rejection,
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
-        status = DiagnosticStatus(
-            level=level,
-            name=f'{self.get_name()}: pose control',
-            message=message,
-            hardware_id=self.vehicle.name,
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        status = make_status(f'{self.get_name()}: pose control', level, message, values, hardware_id=self.vehicle.name)
+        self.diag_pub.publish(make_array([status], self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> int:

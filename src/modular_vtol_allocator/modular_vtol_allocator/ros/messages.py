@@ -23,6 +23,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_model.model.validation import finite_array, finite_vector
 
 #: Default REP-103 frame ids.
 BODY_FRAME = 'base_link'
@@ -68,10 +69,10 @@ def seconds_to_stamp(seconds: float) -> Time:
     return Time(sec=int(sec), nanosec=nanosec)
 
 
-def _finite(values: NDArray[np.float64], what: str) -> NDArray[np.float64]:
-    if not np.isfinite(values).all():
-        raise MessageError(f'{what} contains NaN or Inf')
-    return values
+def _refused(problem: str) -> MessageError:
+    """The error of a field the model's finite checks refused (NaN, Inf or the wrong size),
+    naming NaN and Inf as the diagnostics of every node do."""
+    return MessageError(f'{problem} (NaN and Inf are refused)')
 
 
 def body_frame_is_frd(frame_id: str, body_frame: str) -> bool:
@@ -100,7 +101,7 @@ def wrench_from_msg(msg: WrenchStamped, body_frame: str = BODY_FRAME) -> NDArray
     """A body wrench ``[fx, fy, fz, tx, ty, tz]`` in FRD (N, N m), (6,)."""
     frd = body_frame_is_frd(msg.header.frame_id, body_frame)
     f, t = msg.wrench.force, msg.wrench.torque
-    wrench = _finite(np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=float), 'wrench')
+    wrench = finite_vector([f.x, f.y, f.z, t.x, t.y, t.z], 6, 'wrench', error=_refused)
     if frd:
         return wrench
     return np.concatenate([frames.flu_to_frd(wrench[:3]), frames.flu_to_frd(wrench[3:])])
@@ -114,7 +115,7 @@ def wrench_to_msg(
     ``out``: a message to fill and return instead of a new one (a node publishing at
     1 kHz reuses one; publishing copies it, and building a message costs ~30 us).
     """
-    w = _finite(np.asarray(wrench_frd, dtype=float), 'wrench')
+    w = finite_array(wrench_frd, (6,), 'wrench', error=_refused)
     if not frames.is_frd_frame(frame_id):
         w = np.concatenate([frames.frd_to_flu(w[:3]), frames.frd_to_flu(w[3:])])
     msg = WrenchStamped() if out is None else out
@@ -130,9 +131,10 @@ def module_commands_to_msg(commands: NDArray[np.float64], out: Float64MultiArray
     """``module_commands``: (N, 4) rows [T (N), alpha_x, alpha_y, alpha_z (rad)], row-major,
     layout dims [modules N][thrust, vane_x, vane_y, vane_z]; ``out``: a message to fill
     (as in :func:`wrench_to_msg`)."""
-    c = _finite(np.asarray(commands, dtype=float), 'module commands')
+    c = np.asarray(commands, dtype=float)
     if c.ndim != 2 or c.shape[1] != ACTUATORS_PER_MODULE:
         raise MessageError(f'module commands must have shape (N, 4), got {c.shape}')
+    c = finite_array(c, c.shape, 'module commands', error=_refused)
     msg = Float64MultiArray() if out is None else out
     n = c.shape[0]
     dims = msg.layout.dim
@@ -150,7 +152,7 @@ def module_commands_from_msg(msg: Float64MultiArray, n_modules: int) -> NDArray[
     data = np.asarray(msg.data, dtype=float)
     if data.size != n_modules * ACTUATORS_PER_MODULE:
         raise MessageError(f'module commands have {data.size} values, expected {n_modules} x 4')
-    return _finite(data, 'module commands').reshape(n_modules, ACTUATORS_PER_MODULE)
+    return finite_vector(data, None, 'module commands', error=_refused).reshape(n_modules, ACTUATORS_PER_MODULE)
 
 
 # ----- odometry and poses -----------------------------------------------------------------
@@ -173,8 +175,10 @@ def odometry_to_msg(
     body_velocity = state.body_velocity()
     linear = body_velocity if frd else frames.frd_to_flu(body_velocity)
     angular = state.angular_velocity if frd else frames.frd_to_flu(state.angular_velocity)
-    for name, values in (('position', position), ('velocity', linear), ('rate', angular), ('attitude', rotation)):
-        _finite(np.asarray(values), name)
+    position = finite_vector(position, 3, 'position', error=_refused)
+    linear = finite_vector(linear, 3, 'velocity', error=_refused)
+    angular = finite_vector(angular, 3, 'rate', error=_refused)
+    rotation = finite_array(rotation, (3, 3), 'attitude', error=_refused)
     q = frames.matrix_to_quaternion(rotation)
     msg = Odometry()
     msg.header.stamp = stamp
@@ -194,14 +198,14 @@ def odometry_from_msg(msg: Odometry, world_frame: str = WORLD_FRAME, body_frame:
     ned = world_frame_is_ned(msg.header.frame_id, world_frame)
     frd = body_frame_is_frd(msg.child_frame_id, body_frame)
     p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    position = _finite(np.array([p.x, p.y, p.z], dtype=float), 'position')
+    position = finite_vector([p.x, p.y, p.z], 3, 'position', error=_refused)
     try:
         rotation = frames.quaternion_to_matrix([o.x, o.y, o.z, o.w])
     except ValueError as exc:
         raise MessageError(str(exc)) from None
     tw = msg.twist.twist
-    linear = _finite(np.array([tw.linear.x, tw.linear.y, tw.linear.z], dtype=float), 'velocity')
-    angular = _finite(np.array([tw.angular.x, tw.angular.y, tw.angular.z], dtype=float), 'rate')
+    linear = finite_vector([tw.linear.x, tw.linear.y, tw.linear.z], 3, 'velocity', error=_refused)
+    angular = finite_vector([tw.angular.x, tw.angular.y, tw.angular.z], 3, 'rate', error=_refused)
     if not frd:
         rotation = rotation @ frames.FRD_FLU
         linear, angular = frames.flu_to_frd(linear), frames.flu_to_frd(angular)
@@ -219,7 +223,7 @@ def pose_from_msg(msg: PoseStamped, world_frame: str = WORLD_FRAME) -> tuple[NDA
     """
     ned = world_frame_is_ned(msg.header.frame_id, world_frame)
     p, o = msg.pose.position, msg.pose.orientation
-    position = _finite(np.array([p.x, p.y, p.z], dtype=float), 'position')
+    position = finite_vector([p.x, p.y, p.z], 3, 'position', error=_refused)
     try:
         rotation = frames.quaternion_to_matrix([o.x, o.y, o.z, o.w])
     except ValueError as exc:
@@ -241,11 +245,13 @@ def pose_to_msg(
     rotation = np.asarray(rotation_ned_frd, dtype=float)
     if not ned:
         rotation = frames.attitude_ned_frd_to_enu_flu(rotation)
-    q = frames.matrix_to_quaternion(_finite(rotation, 'attitude'))
+    q = frames.matrix_to_quaternion(finite_array(rotation, (3, 3), 'attitude', error=_refused))
     msg = PoseStamped()
     msg.header.stamp = stamp
     msg.header.frame_id = world_frame
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in _finite(position, 'position'))
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (
+        float(v) for v in finite_vector(position, 3, 'position', error=_refused)
+    )
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = (
         float(v) for v in q
     )

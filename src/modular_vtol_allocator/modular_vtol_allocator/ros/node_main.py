@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.context import Context
@@ -51,6 +51,10 @@ PARENT_PIPE_ENV = 'MODULAR_VTOL_PARENT_PIPE_FD'
 #: Seconds an orphaned node gets to stop on its own SIGTERM before it SIGKILLs itself:
 #: the runner's own grace per signal (``graph.STOP_GRACE_SECONDS``).
 ORPHAN_STOP_GRACE_S = 5.0
+
+
+#: The node class a :func:`run_node` call builds and spins.
+NodeT = TypeVar('NodeT', bound=Node)
 
 
 class StopRequest(threading.Event):
@@ -96,10 +100,10 @@ def _record_stop_request(signum: int, frame: FrameType | None) -> None:
 
 
 def run_node(
-    make_node: Callable[[], Node],
+    make_node: Callable[[], NodeT],
     name: str,
     args: list[str] | None = None,
-    spin: Callable[[Node], Any] | None = None,
+    spin: Callable[[NodeT], Any] | None = None,
     configuration_errors: tuple[type[Exception], ...] = (),
 ) -> int:
     """Run a node until shutdown and return the process exit status.
@@ -116,8 +120,9 @@ def run_node(
         signal.signal(signum, _record_stop_request)
     rclpy.init(args=args)
     watch_parent()
-    node = None
+    node: NodeT | None = None
     status = 0
+    bad_configuration: tuple[type[Exception], ...] = (ValueError, ParameterException, *configuration_errors)
     try:
         node = make_node()
         # Start-up made every long-lived object (modules, messages, solvers): freeze them
@@ -131,7 +136,7 @@ def run_node(
             spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException, *configuration_errors) as exc:
+    except bad_configuration as exc:
         rclpy.logging.get_logger(name).fatal(str(exc))
         status = BAD_CONFIGURATION
     except Exception:

@@ -52,6 +52,7 @@ from modular_vtol_model.analysis.hover import hover_feasible, wrench_set
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.generate import ring, stack
 from modular_vtol_model.model.module import ModuleParams
+from modular_vtol_model.model.validation import finite_vector
 from modular_vtol_model.model.vehicle import GEOMETRY_TOLERANCE, Payload, Vehicle
 
 #: Default horizontal reach of a module from the structure origin (m): the paper's
@@ -136,26 +137,30 @@ class DesignSpace:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ModelError(f'{name} must be finite and >= 0, got {value}')
-        spacing = self.module.diameter if self.min_spacing is None else float(self.min_spacing)
+        spacing = self.spacing
         if not (math.isfinite(spacing) and spacing > GEOMETRY_TOLERANCE):
             raise ModelError(f'the minimum spacing must be > 0, got {spacing}')
         object.__setattr__(self, 'min_spacing', spacing)
         for name in ('disturbance_force', 'disturbance_torque'):
-            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ModelError(f'{name.replace("_", " ")} must be 3 finite numbers')
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, finite_vector(getattr(self, name), 3, name.replace('_', ' ')))
         object.__setattr__(self, 'failure_value', parse_failure_value(self.failure_value))
-        where = self.payload_position
-        if where is None:
-            where = np.zeros(3) if self.payload is None else self.payload.position
-        where = np.asarray(where, dtype=float).reshape(-1)
-        if where.shape != (3,) or not np.all(np.isfinite(where)):
-            raise ModelError('payload position must be 3 finite numbers')
-        object.__setattr__(self, 'payload_position', where)
+        object.__setattr__(self, 'payload_position', finite_vector(self.payload_point, 3, 'payload position'))
         limit = self.payload_search_limit
         if limit is not None and not (math.isfinite(limit) and limit > 0):
             raise ModelError(f'payload search limit must be > 0, got {limit}')
+
+    @property
+    def spacing(self) -> float:
+        """The minimum spacing in force (m): ``min_spacing``, or the module diameter if unset."""
+        return self.module.diameter if self.min_spacing is None else float(self.min_spacing)
+
+    @property
+    def payload_point(self) -> NDArray[np.float64]:
+        """Where ``max_payload`` puts the payload, (3,) structure FRD (m): ``payload_position``,
+        or the payload's position, else the origin."""
+        if self.payload_position is not None:
+            return self.payload_position
+        return np.zeros(3) if self.payload is None else np.asarray(self.payload.position, dtype=np.float64)
 
     @property
     def per_module(self) -> int:
@@ -201,14 +206,14 @@ class DesignSpace:
             return 0.0
         gaps = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
         i, j = np.triu_indices(positions.shape[0], 1)
-        return float(np.clip(self.min_spacing - gaps[i, j], 0.0, None).sum())
+        return float(np.clip(self.spacing - gaps[i, j], 0.0, None).sum())
 
     def inside(self, vehicle: Vehicle) -> bool:
         """Whether ``vehicle`` lies in the design space and keeps the spacing (and (5))."""
         pos = vehicle.positions
         reach = np.hypot(pos[:, 0], pos[:, 1]).max() <= self.radius + GEOMETRY_TOLERANCE
         height = np.abs(pos[:, 2]).max() <= (0.0 if self.keep_planar else self.height) + GEOMETRY_TOLERANCE
-        return bool(reach and height and vehicle.min_module_spacing() >= self.min_spacing - GEOMETRY_TOLERANCE)
+        return bool(reach and height and vehicle.min_module_spacing() >= self.spacing - GEOMETRY_TOLERANCE)
 
     def ring(self) -> Vehicle:
         """N modules on a circle of radius ``radius`` about the origin, x axes at the centre."""
@@ -217,7 +222,7 @@ class DesignSpace:
 
     def stack(self) -> Vehicle:
         """N modules on the z axis, ``2 height / (N - 1)`` apart (at least ``min_spacing``)."""
-        spacing = max(2.0 * self.height / max(self.n_modules - 1, 1), self.min_spacing)
+        spacing = max(2.0 * self.height / max(self.n_modules - 1, 1), self.spacing)
         v = stack(self.module, self.n_modules, spacing)
         return self.vehicle(v.positions, v.yaws, name=f'stack{self.n_modules}')
 
@@ -265,7 +270,7 @@ def objective_value(space: DesignSpace, vehicle: Vehicle, objective: Objective |
         return wrench_set(vehicle).signed_distance(vehicle.hover_wrench(f_d, tau_d))
     if kind is Objective.N_MINUS_1_MARGIN:
         return n_minus_1_module_margin(vehicle, space.failure_value, f_d, tau_d)
-    return max_payload_at(vehicle, space.payload_position, f_d, tau_d, space.payload_search_limit)
+    return max_payload_at(vehicle, space.payload_point, f_d, tau_d, space.payload_search_limit)
 
 
 class CachedObjective:

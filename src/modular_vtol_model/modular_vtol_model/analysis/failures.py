@@ -49,6 +49,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_model.analysis.zonotope import Zonotope
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.module import stacked_gain
+from modular_vtol_model.model.validation import finite_vector
 from modular_vtol_model.model.vehicle import Vehicle
 
 #: Inputs (and wrench entries) per module: ``[T, alpha_x, alpha_y, alpha_z]`` / ``[T, Fx, Fy, tau_z]``.
@@ -149,7 +151,7 @@ class Failure:
         """(columns (k,), fixed entries of w_bar (k,)): ``w = K(T_hov) u`` (eq. 3)."""
         fixed = self.fixed_inputs(vehicle)
         columns = np.array(sorted(fixed), dtype=np.int64)
-        gain = np.tile(np.diag(vehicle.module.gain(vehicle.hover_thrust)), vehicle.n_modules)
+        gain = stacked_gain(vehicle.module, vehicle.hover_thrust, vehicle.n_modules)
         values = np.array([fixed[c] for c in columns]) * gain[columns] if columns.size else np.zeros(0)
         return columns, values
 
@@ -248,7 +250,8 @@ def failure_margins(
     """Hover feasibility and margins of ``vehicle`` (payload via ``with_payload``) after
     ``failure``, under f_d (inertial NED, N) and tau_d (body FRD, N m)."""
     wrench = vehicle.hover_wrench(
-        _finite3(disturbance_force, 'disturbance force'), _finite3(disturbance_torque, 'disturbance torque')
+        finite_vector(disturbance_force, 3, 'disturbance force'),
+        finite_vector(disturbance_torque, 3, 'disturbance torque'),
     )
     lower, upper = failed_box(vehicle, failure)
     joint = Zonotope.from_box(vehicle.fa_matrix, lower, upper)
@@ -370,13 +373,6 @@ def n_minus_1_module_margin(
     actuators): the design search's ``n_minus_1_margin`` objective, N zonotopes."""
     cases = single_failures(vehicle, value, actuators=False)
     return min(failure_margins(vehicle, f, disturbance_force, disturbance_torque).wrench_margin for f in cases)
-
-
-def _finite3(value: ArrayLike, name: str) -> NDArray[np.float64]:
-    v = np.asarray(value, dtype=float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ModelError(f'{name} must be 3 finite numbers')
-    return v
 
 
 __all__ = [

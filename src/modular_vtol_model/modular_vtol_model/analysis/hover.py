@@ -35,6 +35,7 @@ from scipy.optimize import linprog
 
 from modular_vtol_model.analysis.zonotope import Zonotope
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.validation import finite_number, finite_vector
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 
 #: Relative resolution of the payload bisection (fraction of the search limit): far
@@ -108,13 +109,13 @@ def _slice_lp(
 def force_attainable(vehicle: Vehicle, force: ArrayLike) -> bool:
     """Whether ``force`` is in Phi_f (eq. 14), by one LP: no facets, so it suits vehicles
     of any size (:meth:`Zonotope.contains` enumerates generator pairs first)."""
-    f = _finite(force, 3, 'force')
+    f = finite_vector(force, 3, 'force')
     return _box_lp(vehicle, [vehicle.force_matrix], [f], np.zeros(4 * vehicle.n_modules))[0]
 
 
 def torque_attainable(vehicle: Vehicle, torque: ArrayLike) -> bool:
     """Whether ``torque`` is in Phi_tau (eq. 14), by one LP (see :func:`force_attainable`)."""
-    tau = _finite(torque, 3, 'torque')
+    tau = finite_vector(torque, 3, 'torque')
     return _box_lp(vehicle, [vehicle.torque_matrix], [tau], np.zeros(4 * vehicle.n_modules))[0]
 
 
@@ -123,16 +124,16 @@ def force_slice_contains(vehicle: Vehicle, torque: ArrayLike, force: ArrayLike) 
 
     Decided by an LP on w_bar; equivalent to ``[force; torque]`` in :func:`wrench_set`.
     """
-    tau = _finite(torque, 3, 'torque')
-    f = _finite(force, 3, 'force')
+    tau = finite_vector(torque, 3, 'torque')
+    f = finite_vector(force, 3, 'force')
     return _slice_lp(vehicle, tau, np.zeros(4 * vehicle.n_modules), f)[0]
 
 
 def force_slice_support(vehicle: Vehicle, torque: ArrayLike, direction: ArrayLike) -> float | None:
     """Support function of Phi_f(tau*) (eq. 23) in ``direction`` (N per unit of direction);
     None when ``torque`` is not attainable at all."""
-    tau = _finite(torque, 3, 'torque')
-    d = _finite(direction, 3, 'direction')
+    tau = finite_vector(torque, 3, 'torque')
+    d = finite_vector(direction, 3, 'direction')
     feasible, value = _slice_lp(vehicle, tau, -(d @ vehicle.force_matrix), None)
     return -value if feasible else None
 
@@ -177,8 +178,8 @@ def hover_feasibility(
 ) -> HoverFeasibility:
     """Hover feasibility and margins under (f_d, tau_d) (eqs. 21-23); payload via
     ``vehicle.with_payload``. f_d is inertial NED (N), tau_d body FRD (N m)."""
-    f_d = _finite(disturbance_force, 3, 'disturbance force')
-    tau_d = _finite(disturbance_torque, 3, 'disturbance torque')
+    f_d = finite_vector(disturbance_force, 3, 'disturbance force')
+    tau_d = finite_vector(disturbance_torque, 3, 'disturbance torque')
     wrench = vehicle.hover_wrench(f_d, tau_d)
     forces, torques, joint = force_set(vehicle), torque_set(vehicle), wrench_set(vehicle)
     force_in, torque_in = forces.contains(wrench[:3]), torques.contains(wrench[3:])
@@ -211,7 +212,8 @@ def hover_feasible(
     no LP is needed.
     """
     wrench = vehicle.hover_wrench(
-        _finite(disturbance_force, 3, 'disturbance force'), _finite(disturbance_torque, 3, 'disturbance torque')
+        finite_vector(disturbance_force, 3, 'disturbance force'),
+        finite_vector(disturbance_torque, 3, 'disturbance torque'),
     )
     if _centre_hovers(vehicle, wrench):
         return True
@@ -238,12 +240,12 @@ def max_disturbance_force(
     The feasible s form an interval (the set is convex), so this is one LP:
     max s subject to ``B_f w + s u = -M_m g e3``, ``B_tau w = -tau_d``, w in Omega_w_bar.
     """
-    u = _finite(direction, 3, 'direction')
+    u = finite_vector(direction, 3, 'direction')
     norm = float(np.linalg.norm(u))
     if norm == 0.0:
         raise ModelError('the disturbance direction must be non-zero')
     u = u / norm
-    tau_d = _finite(disturbance_torque, 3, 'disturbance torque')
+    tau_d = finite_vector(disturbance_torque, 3, 'disturbance torque')
     if not hover_feasible(vehicle, np.zeros(3), tau_d):
         return None
     lower, upper = vehicle.wrench_box()
@@ -299,8 +301,7 @@ def max_balanced_payload(
     Note that with no disturbance a balanced payload never prevents hover in this model
     (the box is centred at T_hov), so the answer is None unless (f_d, tau_d) is given.
     """
-    if not math.isfinite(offset_z):
-        raise ModelError('payload offset must be finite')
+    finite_number(offset_z, 'payload offset')
     limit = PAYLOAD_LIMIT_FACTOR * vehicle.n_modules * vehicle.module.mass if search_limit is None else search_limit
     if not (math.isfinite(limit) and limit > 0):
         raise ModelError(f'payload search limit must be > 0, got {limit:g}')
@@ -325,13 +326,6 @@ def max_balanced_payload(
         middle = 0.5 * (good + bad)
         good, bad = (middle, bad) if feasible(middle) else (good, middle)
     return PayloadLimit(mass=good, search_limit=limit, position=position)
-
-
-def _finite(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
-    v = np.asarray(value, dtype=float).reshape(-1)
-    if v.shape != (size,) or not np.all(np.isfinite(v)):
-        raise ModelError(f'{name} must be {size} finite numbers')
-    return v
 
 
 __all__ = [

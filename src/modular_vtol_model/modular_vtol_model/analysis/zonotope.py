@@ -54,6 +54,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.validation import finite_vector
 
 #: Generators shorter than this fraction of the longest are dropped as zero: a column
 #: scaled by a zero-width box side, or a structural zero of A at round-off (1e-16).
@@ -206,7 +207,7 @@ class Zonotope:
 
     def support(self, direction: ArrayLike) -> float:
         """h(d) = max_{z in Z} d.z = d.c + sum_k |d.g_k| (any d, not only unit)."""
-        d = _vector(direction, self.ambient_dim, 'direction')
+        d = finite_vector(direction, self.ambient_dim, 'direction')
         return float(d @ self.center + np.abs(d @ self.generators).sum())
 
     # ----- H-representation ---------------------------------------------------------------
@@ -254,7 +255,7 @@ class Zonotope:
     # ----- membership and distance --------------------------------------------------------
     def _split(self, point: ArrayLike) -> tuple[NDArray[np.float64], float]:
         """(coordinates in the hull (r,), distance of the point from the hull)."""
-        q = _vector(point, self.ambient_dim, 'point') - self.center
+        q = finite_vector(point, self.ambient_dim, 'point') - self.center
         y = self.basis.T @ q
         return y, float(np.linalg.norm(q - self.basis @ y))
 
@@ -274,7 +275,7 @@ class Zonotope:
 
     def distance(self, point: ArrayLike) -> float:
         """Euclidean distance from ``point`` to the set (0 inside), by bounded least squares."""
-        q = _vector(point, self.ambient_dim, 'point') - self.center
+        q = finite_vector(point, self.ambient_dim, 'point') - self.center
         if self.n_generators == 0:
             return float(np.linalg.norm(q))
         result = lsq_linear(self.generators, q, bounds=(-1.0, 1.0), method='bvls')
@@ -368,15 +369,6 @@ def control_authority_margin(matrix: ArrayLike, lower: ArrayLike, upper: ArrayLi
 
 
 # ----- helpers -------------------------------------------------------------------------------
-def _vector(value: ArrayLike, k: int, name: str) -> NDArray[np.float64]:
-    v = np.asarray(value, dtype=float).reshape(-1)
-    if v.shape != (k,):
-        raise ModelError(f'{name} must have {k} components, got {v.size}')
-    if not np.all(np.isfinite(v)):
-        raise ModelError(f'{name} must be finite')
-    return v
-
-
 def _drop_zero(g: NDArray[np.float64]) -> NDArray[np.float64]:
     norms = np.linalg.norm(g, axis=0)
     if norms.size == 0 or norms.max() == 0.0:
@@ -405,12 +397,12 @@ def _merge_parallel(g: NDArray[np.float64]) -> NDArray[np.float64]:
     opposite[i[close], j[close]] = opposite[j[close], i[close]] = sign[close] < 0
     assigned = np.zeros(m, dtype=bool)
     merged = []
-    for i in range(m):
-        if assigned[i]:
+    for column in range(m):
+        if assigned[column]:
             continue
-        group = parallel[i] & ~assigned
+        group = parallel[column] & ~assigned
         assigned |= group
-        merged.append(g[:, group] @ np.where(opposite[i, group], -1.0, 1.0))
+        merged.append(g[:, group] @ np.where(opposite[column, group], -1.0, 1.0))
     return np.stack(merged, axis=1)
 
 
@@ -425,7 +417,7 @@ def _range_basis(g: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _subsets(m: int, size: int, limit: int | None = None) -> Iterator[NDArray[np.int64]]:
     """All size-subsets (size >= 1) of range(m) as (batch, size) index arrays, lexicographic."""
-    combos = itertools.combinations(range(m), size)
+    combos: Iterator[tuple[int, ...]] = itertools.combinations(range(m), size)
     if limit is not None:
         combos = itertools.islice(combos, limit)
     while True:
@@ -583,8 +575,8 @@ def _solid_faces(c: NDArray[np.float64], g: NDArray[np.float64]) -> Faces3D:
             abs_sums.append(abs_sum)
     signs = np.concatenate(sign_blocks)
     normal = np.concatenate(normals)
-    keys = np.packbits(signs > 0, axis=1)
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
+    packed = np.packbits(signs > 0, axis=1)
+    keys = np.ascontiguousarray(packed).view(np.dtype((np.void, packed.shape[1]))).ravel()
     _, first_seen, inverse = np.unique(keys, return_index=True, return_inverse=True)
     vertices = c + signs[first_seen].astype(float) @ g.T
     bounds = np.concatenate([[0], np.cumsum(np.concatenate(sizes))])
@@ -620,8 +612,8 @@ def _coplanar_planes(
     if multi.size == 0 and not np.any(sliver & (counts > 2)):
         return np.arange(n_pairs), in_plane
     multi = multi[np.argsort(-sines[multi], kind='stable')]
-    keys = np.packbits(in_plane[multi], axis=1)
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
+    packed = np.packbits(in_plane[multi], axis=1)
+    keys = np.ascontiguousarray(packed).view(np.dtype((np.void, packed.shape[1]))).ravel()
     distinct = multi[np.unique(keys, return_index=True)[1]]  # the best pair of each set
     pair_index = np.full((m, m), -1, dtype=np.int64)
     pair_index[first, second] = np.arange(n_pairs)
@@ -660,8 +652,8 @@ def _coplanar_planes(
     # the remaining slivers holding other generators: one plane per distinct set
     grouped = np.flatnonzero(alone & sliver & (counts > 2))
     grouped = grouped[np.argsort(-sines[grouped], kind='stable')]
-    keys = np.packbits(in_plane[grouped], axis=1)
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1]))).ravel()
+    packed = np.packbits(in_plane[grouped], axis=1)
+    keys = np.ascontiguousarray(packed).view(np.dtype((np.void, packed.shape[1]))).ravel()
     sliver_reps = grouped[np.unique(keys, return_index=True)[1]]
     alone[grouped] = False
     reps = np.concatenate([np.flatnonzero(alone), cluster_reps, sliver_reps])

@@ -60,7 +60,7 @@ import numpy as np
 import yaml
 
 from modular_vtol_model.errors import ConfigError, ModelError
-from modular_vtol_model.model.effectiveness import yaw_rotation
+from modular_vtol_model.model.frames import yaw_rotation
 from modular_vtol_model.model.module import DEFAULT_COP_OFFSET, DEFAULT_DIAMETER, STANDARD_GRAVITY, ModuleParams
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
@@ -189,7 +189,16 @@ def _module(value: Any, source: str) -> ModuleParams:
         kwargs['inertia'] = _inertia(data['inertia'], source)
     if data.get('max_thrust') is not None:
         kwargs['max_thrust'] = _module_number(data['max_thrust'], source, 'max_thrust')
-    return ModuleParams(cop_offset=cop_offset, diameter=diameter, **values, **kwargs)
+    return ModuleParams(
+        mass=values['mass'],
+        thrust_range=values['thrust_range'],
+        vane_limit=values['vane_limit'],
+        k_lift=values['k_lift'],
+        k_lift_yaw=values['k_lift_yaw'],
+        cop_offset=cop_offset,
+        diameter=diameter,
+        **kwargs,
+    )
 
 
 def _module_number(value: Any, source: str, key: str) -> float:

@@ -24,6 +24,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_model.model.frames import yaw_rotation
+
 #: Relative tolerance on singular values for the ranks of (12)-(13). Entries of B are
 #: lengths of order 0.1-10 m and ones; a structural rank loss leaves singular values
 #: at round-off (1e-16 of the largest) while genuine ones of a module set closer than
@@ -39,12 +41,6 @@ FORCE_MAP = np.array(
     ]
 )
 FORCE_MAP.setflags(write=False)
-
-
-def yaw_rotation(psi: float) -> NDArray[np.float64]:
-    """R_psi, rotation by psi about z (below eq. 5), shape (3, 3)."""
-    c, s = np.cos(psi), np.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def torque_map(r: float, h: float, d: float) -> NDArray[np.float64]:

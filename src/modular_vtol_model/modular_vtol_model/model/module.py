@@ -2,7 +2,9 @@
 
 A module's input is ``u = [T, alpha_x, alpha_y, alpha_z]`` (thrust in N, vane angles in
 rad) and its wrench, in its own FRD frame, is ``w = [T, F_x, F_y, tau_z] = K(T) u``
-with ``K(T) = diag(1, kL T, kL T, kL' T)`` (eqs. 2-3), linearised at ``T_hov``.
+with ``K(T) = diag(1, kL T, kL T, kL' T)`` (eqs. 2-3), linearised at ``T_hov``
+(:func:`stacked_gain` for a formation). :func:`module_wrench` evaluates eq. (2) at
+the actual thrust instead, as the plant does.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 #: Default vertical distance (m) from a module's centre of mass down to the vanes'
 #: centre of pressure. The paper gives no value; 0.1 m suits the prototype of [12].
@@ -92,3 +94,34 @@ class ModuleParams:
         lower, upper = self.input_box(hover_thrust)
         gain = np.diag(self.gain(hover_thrust))
         return gain * lower, gain * upper
+
+
+def module_wrench(params: ModuleParams, inputs: ArrayLike) -> NDArray[np.float64]:
+    """Module wrenches of eq. (2) at the actual thrust, ``w = [T, kL T alpha_x, kL T alpha_y,
+    kL' T alpha_z]`` (N, N, N, N m; each in its module's FRD frame), for inputs (N, 4) of
+    rows ``[T, alpha_x, alpha_y, alpha_z]`` (N, rad); returns (N, 4). Unlike ``K(T_hov) u``
+    it is not linearised: the lateral forces scale with the thrust actually produced.
+
+    >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.2, k_lift_yaw=0.1)
+    >>> module_wrench(m, [[10.0, 0.1, -0.2, 0.3]]).round(12).tolist()
+    [[10.0, 0.2, -0.4, 0.3]]
+    """
+    u = np.asarray(inputs, dtype=float)
+    thrust = u[..., 0]
+    wrench = np.empty_like(u)
+    wrench[..., 0] = thrust
+    wrench[..., 1] = params.k_lift * u[..., 1] * thrust
+    wrench[..., 2] = params.k_lift * u[..., 2] * thrust
+    wrench[..., 3] = params.k_lift_yaw * u[..., 3] * thrust
+    return wrench
+
+
+def stacked_gain(params: ModuleParams, thrust: float, n_modules: int) -> NDArray[np.float64]:
+    """Diagonal of blockdiag(K(T), ..., K(T)) for ``n_modules`` modules at thrust T (eq. 3),
+    shape (4 n_modules,): the map from stacked inputs u_bar to w_bar (eq. 6).
+
+    >>> m = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.2, k_lift_yaw=0.1)
+    >>> stacked_gain(m, 10.0, 2).tolist()
+    [1.0, 2.0, 2.0, 1.0, 1.0, 2.0, 2.0, 1.0]
+    """
+    return np.tile(np.diag(params.gain(thrust)), n_modules)

@@ -34,4 +34,4 @@ class RigidBodyState:
 
     def body_velocity(self) -> NDArray[np.float64]:
         """v expressed in the body frame, R^T v (FRD, m/s), (3,)."""
-        return np.asarray(self.rotation, dtype=float).T @ np.asarray(self.velocity, dtype=float)
+        return np.asarray(self.rotation, dtype=np.float64).T @ np.asarray(self.velocity, dtype=np.float64)

@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import effectiveness
+from modular_vtol_model.model.frames import yaw_rotation
 from modular_vtol_model.model.module import STANDARD_GRAVITY, ModuleParams
 
 #: Lengths below this (m) count as zero: coincident modules in (5), a module on the
@@ -120,10 +121,7 @@ class Vehicle:
         if np.any(r_a < 0):
             raise ModelError('r_i must be >= 0 (Definition 1)')
         positions = np.stack(
-            [
-                -effectiveness.yaw_rotation(p) @ np.array([ri, 0.0, hi])
-                for p, ri, hi in zip(psi_a, r_a, h_a, strict=False)
-            ]
+            [-yaw_rotation(p) @ np.array([ri, 0.0, hi]) for p, ri, hi in zip(psi_a, r_a, h_a, strict=False)]
         )
         return cls(module, positions, psi_a, payload=payload, gravity=gravity, name=name)
 
@@ -146,12 +144,13 @@ class Vehicle:
     @cached_property
     def module_centroid(self) -> NDArray[np.float64]:
         """Centroid of the module centres of mass, structure frame (3,)."""
-        return self.positions.mean(axis=0)
+        centroid: NDArray[np.float64] = self.positions.mean(axis=0)
+        return centroid
 
     @cached_property
     def center_of_mass(self) -> NDArray[np.float64]:
         """Centre of mass of modules plus payload, structure frame (3,)."""
-        weighted = self.module.mass * self.positions.sum(axis=0)
+        weighted: NDArray[np.float64] = self.module.mass * self.positions.sum(axis=0)
         if self.payload:
             weighted = weighted + self.payload.mass * np.asarray(self.payload.position, dtype=float)
         return weighted / self.total_mass
@@ -167,7 +166,7 @@ class Vehicle:
         plus parallel axis) and the payload as a point mass (eq. 9)."""
         total = np.zeros((3, 3))
         for p, yaw in zip(self.positions_about_com, self.yaws, strict=False):
-            rot = effectiveness.yaw_rotation(yaw)
+            rot = yaw_rotation(yaw)
             total += rot @ self.module.inertia @ rot.T + _point_inertia(self.module.mass, p)
         if self.payload:
             offset = np.asarray(self.payload.position, dtype=float) - self.center_of_mass
@@ -246,7 +245,8 @@ class Vehicle:
     def centroid_offset(self) -> NDArray[np.float64]:
         """sum_i R_psi_i l_i / N: the module centroid relative to the centre of mass, negated
         (eqs. 15, 20), (3,)."""
-        return -self.positions_about_com.mean(axis=0)
+        centroid: NDArray[np.float64] = self.positions_about_com.mean(axis=0)
+        return -centroid
 
     def assumption1(self) -> bool:
         """Assumption 1 (eq. 15): the centre of mass is the module centroid."""

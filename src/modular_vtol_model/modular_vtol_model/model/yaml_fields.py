@@ -46,7 +46,7 @@ MAX_INTEGER_DIGITS = 20
 _MERGE_TAG = 'tag:yaml.org,2002:merge'
 
 
-class _StrictLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ignore[misc]
+class _StrictLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ignore[misc]  # PyYAML has no stubs: base is Any
     """PyYAML's safe loader (libyaml's parser when present), refusing duplicate keys and
     oversized integers with their line."""
 
@@ -67,7 +67,8 @@ class _StrictLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # type: ign
                     None, None, f'duplicate key {key!r} (first at line {first_line[key] + 1})', key_node.start_mark
                 )
             first_line[key] = key_node.start_mark.line
-        return super().construct_mapping(node, deep=deep)
+        mapping: dict[Any, Any] = super().construct_mapping(node, deep=deep)
+        return mapping
 
     def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
         """An integer of at most :data:`MAX_INTEGER_DIGITS` digits."""

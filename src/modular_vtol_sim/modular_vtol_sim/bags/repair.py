@@ -73,6 +73,10 @@ ZSTD_MAGIC = b'\x28\xb5\x2f\xfd'
 MCAP_FOOTER_BYTES = 29
 #: What a damaged mcap record can raise while it is parsed or decompressed.
 MCAP_RECORD_ERRORS: tuple[type[Exception], ...] = (McapError, struct.error, ValueError, EOFError, zstandard.ZstdError)
+#: What ends the reading of an mcap file's records: its end, or a damaged record.
+MCAP_RECORDS_END: tuple[type[Exception], ...] = (StopIteration, *MCAP_RECORD_ERRORS)
+#: What opening a repaired mcap file for reading can raise when it is still damaged.
+MCAP_OPEN_ERRORS: tuple[type[Exception], ...] = (ReaderError, OSError, *MCAP_RECORD_ERRORS)
 _SPLIT_INDEX = re.compile(r'_(\d+)$')
 
 
@@ -226,7 +230,7 @@ def _complete_records(file: Path) -> Iterator[Any]:
             try:
                 record = next(records)
                 inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
-            except (StopIteration, *MCAP_RECORD_ERRORS):
+            except MCAP_RECORDS_END:
                 return
             if isinstance(record, Chunk):
                 yield record
@@ -303,7 +307,7 @@ def _mcap_reader(file: Path) -> McapReader:
     reader = McapReader(file)
     try:
         reader.open()
-    except (ReaderError, OSError, *MCAP_RECORD_ERRORS) as exc:
+    except MCAP_OPEN_ERRORS as exc:
         raise BagRepairError(f'{file}: unreadable after repair: {exc}') from None
     return reader
 

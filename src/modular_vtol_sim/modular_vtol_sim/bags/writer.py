@@ -64,7 +64,7 @@ from enum import Enum
 from io import BytesIO
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, NoReturn, Protocol, cast
+from typing import IO, Any, Final, NoReturn, Protocol, cast
 
 import yaml
 from rosbags.interfaces import Connection, Qos, QosTime
@@ -78,7 +78,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 #: rosbag2 metadata version written (Jazzy's).
-METADATA_VERSION = 9
+METADATA_VERSION: Final = 9
 #: Name of the metadata file in the bag directory.
 METADATA_FILE = 'metadata.yaml'
 #: Directory inside the bag where a storage file lives until complete (sqlite3 always;
@@ -211,7 +211,9 @@ class _FlushingMcapWriter(McapWriter):
         file = self.bio
         file.flush()
         self.tail = _McapTail(file, file.tell())
-        self.bio = self.tail
+        # rosbags types bio as the BufferedWriter it opened; it only writes and tells
+        # through it, which the in-memory tail provides.
+        self.bio = self.tail  # type: ignore[assignment]
         self.commits = 0
         self.tail.commit(final=False)
 

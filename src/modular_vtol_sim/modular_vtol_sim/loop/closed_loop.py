@@ -38,24 +38,23 @@ from modular_vtol_allocator.control.controller import (
     ControllerGains,
     ControlMode,
     PoseController,
-    rotation_angle,
     select_mode,
 )
 from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_sim.loop import metrics
 from modular_vtol_sim.plant.scenario import Scenario
 
 #: Part of a controller tick ignored when the duration is rounded up to whole ticks:
 #: absorbs the round-off of ``duration / tick`` (10 s / 5 ms is 2000.0000000000002).
 TICK_ROUNDING = 1e-9
 
-#: Allocator status meaning the asked wrench was not achieved (anti-windup and reports).
-SATURATED = 'saturated'
-
 
 class AllocationResult(Protocol):
     """What :meth:`Allocator.allocate` returns (modular_vtol_allocator.allocation.allocator)."""
 
-    status: str
+    @property
+    def status(self) -> str: ...  # read-only, so that a str subclass (AllocationStatus) fits
+
     commands: NDArray[np.float64]  # (N, 4) [T, alpha_x, alpha_y, alpha_z]
     achieved_wrench: NDArray[np.float64]  # (6,) body FRD
     residual: float
@@ -170,7 +169,7 @@ def run_closed_loop(
         rec_wt[k] = plant.true_wrench
         rec_d[k] = plant.disturbances.evaluate(plant.time)
         samples = k + 1
-        error = float(np.linalg.norm(s.position - setpoint.position))
+        error = float(metrics.position_error(s.position, setpoint.position))
         if plant.diverged or not math.isfinite(error) or error > scenario.divergence_threshold:
             diverged = True
             break
@@ -180,7 +179,7 @@ def run_closed_loop(
         t0 = time.perf_counter()
         result = alloc.allocate(wrench)
         solve_time += time.perf_counter() - t0
-        saturated = result.status == SATURATED
+        saturated = result.status == metrics.SATURATED_STATUS
         commands = np.asarray(result.commands, dtype=float)
         try:
             plant.set_commands(commands)
@@ -194,10 +193,8 @@ def run_closed_loop(
 
     sl = slice(0, samples)
     rot = rec_r[sl]
-    att = np.array(
-        [math.degrees(rotation_angle(r, setpoint.rotation)) if np.all(np.isfinite(r)) else math.nan for r in rot]
-    )
-    tilt = np.degrees(np.arccos(np.clip(rot[:, 2, 2], -1.0, 1.0)))
+    att = metrics.attitude_error_deg(rot, setpoint.rotation)
+    tilt = metrics.tilt_deg(rot)
     result_ = SimulationResult(
         time=rec_t[sl], position=rec_p[sl], velocity=rec_v[sl], rotation=rot, attitude_error_deg=att, tilt_deg=tilt,
         commands=rec_u[sl], desired_wrench=rec_wd[sl], achieved_wrench=rec_wa[sl], true_wrench=rec_wt[sl],
@@ -223,7 +220,7 @@ def run_closed_loop(
 
 
 def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
-    """Summary metrics of a run.
+    """Summary metrics of a run (definitions: :mod:`modular_vtol_sim.loop.metrics`).
 
     Keys: ``final_position_error`` (m), ``max_position_error`` (m),
     ``max_attitude_error_deg`` (deg, from the setpoint attitude), ``max_tilt_deg``,
@@ -231,7 +228,7 @@ def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
     ``saturated_intervals`` ([start, end] s), ``max_disturbance_force`` (N),
     ``diverged`` (position error over the threshold, or non-finite).
     """
-    error = np.linalg.norm(result.position - result.setpoint, axis=1)
+    error = metrics.position_error(result.position, result.setpoint)
     finite = np.isfinite(error)
     sat = result.saturated[:-1] if len(result.saturated) > 1 else result.saturated
     intervals: list[list[float]] = []
@@ -250,7 +247,7 @@ def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
         'max_attitude_error_deg': float(np.nanmax(result.attitude_error_deg)),
         'final_attitude_error_deg': float(result.attitude_error_deg[-1]),
         'max_tilt_deg': float(np.nanmax(result.tilt_deg)),
-        'saturated_fraction': float(np.mean(sat)) if len(sat) else 0.0,
+        'saturated_fraction': metrics.saturated_fraction(sat, empty=0.0),
         'saturated_intervals': intervals,
         'max_disturbance_force': float(np.nanmax(np.linalg.norm(result.disturbance[:, :3], axis=1))),
         'diverged': bool(diverged or not finite.all()),

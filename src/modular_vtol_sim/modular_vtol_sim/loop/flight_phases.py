@@ -4,8 +4,9 @@ A scenario's disturbance windows split a flight into phases. From a bag's ``odom
 (position, attitude), ``wrench_setpoint`` and ``achieved_wrench`` (matched by header
 stamp: the allocator stamps its answer with the setpoint's stamp), each phase gets its
 largest position error, largest tilt, and the fraction of allocations that were
-saturated (achieved differs from requested by more than :data:`SATURATION_TOLERANCE`).
-Times are the messages' header stamps: simulated time.
+saturated (achieved differs from requested by more than
+:data:`~modular_vtol_sim.loop.metrics.SATURATION_TOLERANCE`), as defined in
+:mod:`modular_vtol_sim.loop.metrics`. Times are the messages' header stamps: simulated time.
 """
 
 from __future__ import annotations
@@ -20,11 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from modular_vtol_model.model import frames
+from modular_vtol_sim.loop import metrics
 from modular_vtol_sim.ros import topics
-
-#: |achieved - requested| (N, N m) above which an allocation counts as saturated: the
-#: allocator is exact to 1e-6 when the wrench is attainable.
-SATURATION_TOLERANCE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -80,7 +78,9 @@ def flight_figures(bag: str | Path, phases: Sequence[Phase], setpoint_ned: NDArr
 
     wanted = (topics.ODOM, topics.WRENCH_SETPOINT, topics.ACHIEVED_WRENCH)
     names = [t.name for t in read_summary(bag).topics if topics.basename(t.name) in wanted]
-    odom_t, errors, tilts = [], [], []
+    odom_t: list[float] = []
+    positions: list[NDArray[np.float64]] = []  # world NED (m)
+    attitudes: list[NDArray[np.float64]] = []  # body FLU -> world ENU
     requested: dict[float, NDArray[np.float64]] = {}
     achieved: dict[float, NDArray[np.float64]] = {}
     for topic, _, msg in iter_decoded(bag, names):
@@ -88,19 +88,21 @@ def flight_figures(bag: str | Path, phases: Sequence[Phase], setpoint_ned: NDArr
         t = _seconds(msg.header.stamp)
         if kind == topics.ODOM:
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
-            position_ned = frames.enu_to_ned([p.x, p.y, p.z])
-            up_flu = frames.quaternion_to_matrix([q.x, q.y, q.z, q.w])[:, 2]  # body up in ENU
             odom_t.append(t)
-            errors.append(float(np.linalg.norm(position_ned - setpoint_ned)))
-            tilts.append(math.degrees(math.acos(max(-1.0, min(1.0, up_flu[2])))))
+            positions.append(frames.enu_to_ned([p.x, p.y, p.z]))
+            attitudes.append(frames.quaternion_to_matrix([q.x, q.y, q.z, q.w]))
         elif kind == topics.WRENCH_SETPOINT:
             requested[t] = _wrench(msg)
         else:
             achieved[t] = _wrench(msg)
     times = np.asarray(odom_t)
+    errors = metrics.position_error(np.reshape(positions, (-1, 3)), setpoint_ned)
+    tilts = metrics.tilt_deg(np.reshape(attitudes, (-1, 3, 3)))
     matched = sorted(set(requested) & set(achieved))
     sat_t = np.asarray(matched)
-    saturated = np.array([np.max(np.abs(achieved[t] - requested[t])) > SATURATION_TOLERANCE for t in matched])
+    saturated = metrics.saturated_by_residual(
+        np.reshape([achieved[t] for t in matched], (-1, 6)), np.reshape([requested[t] for t in matched], (-1, 6))
+    )
     figures = []
     for phase in phases:
         in_phase = (times >= phase.start) & (times < phase.end)
@@ -108,9 +110,9 @@ def flight_figures(bag: str | Path, phases: Sequence[Phase], setpoint_ned: NDArr
         figures.append(
             PhaseFigures(
                 phase=phase,
-                max_position_error=float(np.max(np.asarray(errors)[in_phase])) if in_phase.any() else math.nan,
-                max_tilt_deg=float(np.max(np.asarray(tilts)[in_phase])) if in_phase.any() else math.nan,
-                saturated_fraction=float(np.mean(saturated[in_sat])) if in_sat.any() else math.nan,
+                max_position_error=float(np.max(errors[in_phase])) if in_phase.any() else math.nan,
+                max_tilt_deg=float(np.max(tilts[in_phase])) if in_phase.any() else math.nan,
+                saturated_fraction=metrics.saturated_fraction(saturated[in_sat]),
                 samples=int(in_phase.sum()),
             )
         )

@@ -338,6 +338,15 @@ def summarise_sweep(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def plot_sweep(rows: Sequence[dict[str, Any]], path: str | Path, title: str = '') -> None:
     """Success rate (intact / failed), final and max error distributions, error vs gust: one PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = sweep_figure(rows, title)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def sweep_figure(rows: Sequence[dict[str, Any]], title: str = '') -> Any:
+    """The matplotlib Figure that :func:`plot_sweep` writes (Agg backend); the caller closes it."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -368,8 +377,7 @@ def plot_sweep(rows: Sequence[dict[str, Any]], path: str | Path, title: str = ''
         ax.grid(True, alpha=0.3)
     fig.suptitle(title or f"{summary['runs']} runs, success {summary['success_rate']:.0%}")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
 
 
 __all__ = [
@@ -384,5 +392,6 @@ __all__ = [
     'run_sweep',
     'run_task',
     'summarise_sweep',
+    'sweep_figure',
     'write_csv',
 ]

@@ -8,8 +8,9 @@ Per module the command is ``u = [T, alpha_x, alpha_y, alpha_z]`` (N, rad). The m
    ``T_dot = (T_cmd - T) / tau`` (discretised exactly: ``T += (T_cmd - T)(1 - e^{-dt/tau})``);
 3. moves the vanes towards their command at most ``vane_rate_limit * dt`` per step;
 4. evaluates eq. (2) with the **actual** thrust, ``w_i = [T, kL alpha_x T, kL alpha_y T,
-   kL' alpha_z T]`` (not the linearised ``K(T_hov) u`` the allocator uses), and maps
-   ``w_bar`` through B_FA (eqs. 7-8, 10) to ``[f_c; tau_c]``, body FRD.
+   kL' alpha_z T]`` (:func:`~modular_vtol_model.model.module.module_wrench`, not the
+   linearised ``K(T_hov) u`` the allocator uses), and maps ``w_bar`` through B_FA
+   (eqs. 7-8, 10) to ``[f_c; tau_c]``, body FRD.
 
 The wrench over a plant step is that of the inputs at the end of the step (zero-order
 hold; exact for an instantaneous actuator, an O(dt) lag otherwise).
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_model.model.module import module_wrench
 from modular_vtol_model.model.vehicle import Vehicle
 
 #: Inputs per module: [T, alpha_x, alpha_y, alpha_z].
@@ -66,8 +68,8 @@ class ActuatorOptions:
 class ActuatorModel:
     """Commands -> actual module inputs -> body wrench (see the module docstring).
 
-    The per-step work is on Python floats (a dozen inputs: faster than NumPy calls), but
-    for the one product with B_FA.
+    The lag and rate limit work on Python floats (a dozen inputs: faster than NumPy
+    calls); eq. (2) and the product with B_FA are NumPy.
 
     Args:
         vehicle: gives N, the input box at T_hov, kL, kL' and B_FA.
@@ -84,8 +86,6 @@ class ActuatorModel:
         lower, upper = vehicle.module_input_box()
         self.lower = np.tile(lower, (self.n_modules, 1))  # (N, 4)
         self.upper = np.tile(upper, (self.n_modules, 1))  # (N, 4)
-        m = vehicle.module
-        self._k_lift, self._k_lift_yaw = float(m.k_lift), float(m.k_lift_yaw)
         self._fa = np.array(vehicle.fa_matrix)  # B_FA, (6, 4N)
         self._initial = None if initial_inputs is None else self._checked(initial_inputs)
         self._lag_dt = math.nan
@@ -196,19 +196,11 @@ class ActuatorModel:
 
     def module_wrenches(self) -> NDArray[np.float64]:
         """w_bar from eq. (2) with the actual thrust, (4N,) [T, F_x, F_y, tau_z] per module frame."""
-        return np.array(self._module_wrench_list())
-
-    def _module_wrench_list(self) -> list[float]:
-        u, kl, kly = self._u, self._k_lift, self._k_lift_yaw
-        w = []
-        for i in range(0, len(u), INPUTS_PER_MODULE):
-            thrust = u[i]
-            w += (thrust, kl * u[i + 1] * thrust, kl * u[i + 2] * thrust, kly * u[i + 3] * thrust)
-        return w
+        return module_wrench(self.vehicle.module, self.inputs).reshape(-1)
 
     def body_wrench(self) -> tuple[float, ...]:
         """[f_c; tau_c] = B_FA w_bar (eqs. 7-8), body FRD (N, N m), 6 floats."""
         return self._wrench
 
     def _evaluate(self) -> tuple[float, ...]:
-        return tuple(np.dot(self._fa, self._module_wrench_list()).tolist())
+        return tuple(np.dot(self._fa, self.module_wrenches()).tolist())

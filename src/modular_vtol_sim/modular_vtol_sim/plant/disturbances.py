@@ -24,8 +24,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_model.model.validation import finite_vector
+
+#: A 3-vector as floats (frame and unit as documented where used).
+Vector3 = tuple[float, float, float]
+#: A wrench ``[force (N) x3; torque (N m) x3]`` as 6 floats; a disturbance's is
+#: ``(f_d world NED, tau_d body FRD)``.
+Wrench = tuple[float, float, float, float, float, float]
+
 #: Six zeros: (f_d, tau_d) when nothing acts.
-ZERO_WRENCH = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+ZERO_WRENCH: Wrench = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 #: Sinusoids summed by the gust model: enough for a smooth, broadband signal whose
 #: sample variance is within a few per cent of the requested one over a minute.
@@ -39,11 +47,10 @@ GUST_LOW_FACTOR = 100.0
 GUST_HIGH_FACTOR = 20.0
 
 
-def _vector(value: ArrayLike, name: str) -> tuple[float, float, float]:
-    v = np.asarray(value, dtype=float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ValueError(f'{name} must be 3 finite numbers')
-    return (float(v[0]), float(v[1]), float(v[2]))
+def _as_vector3(value: ArrayLike, name: str) -> Vector3:
+    """``value`` as a 3-tuple of floats; the check (ValueError) is the model's finite_vector."""
+    x, y, z = finite_vector(value, 3, name, error=ValueError).tolist()
+    return (x, y, z)
 
 
 def _window(start: float, end: float) -> None:
@@ -57,14 +64,14 @@ def _window(start: float, end: float) -> None:
 class ConstantDisturbance:
     """f_d (world NED, N) and tau_d (body FRD, N m), always acting."""
 
-    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force: Vector3 = (0.0, 0.0, 0.0)
+    torque: Vector3 = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'force', _vector(self.force, 'force'))
-        object.__setattr__(self, 'torque', _vector(self.torque, 'torque'))
+        object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
+        object.__setattr__(self, 'torque', _as_vector3(self.torque, 'torque'))
 
-    def __call__(self, t: float) -> tuple[float, ...]:
+    def __call__(self, t: float) -> Wrench:
         return self.force + self.torque
 
 
@@ -72,17 +79,17 @@ class ConstantDisturbance:
 class StepDisturbance:
     """f_d, tau_d switched on at ``start`` and off at ``end`` (s; ``inf`` = never off)."""
 
-    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force: Vector3 = (0.0, 0.0, 0.0)
+    torque: Vector3 = (0.0, 0.0, 0.0)
     start: float = 0.0
     end: float = math.inf
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'force', _vector(self.force, 'force'))
-        object.__setattr__(self, 'torque', _vector(self.torque, 'torque'))
+        object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
+        object.__setattr__(self, 'torque', _as_vector3(self.torque, 'torque'))
         _window(self.start, self.end)
 
-    def __call__(self, t: float) -> tuple[float, ...]:
+    def __call__(self, t: float) -> Wrench:
         if self.start <= t < self.end:
             return self.force + self.torque
         return ZERO_WRENCH
@@ -99,23 +106,23 @@ class SinusoidDisturbance:
         phase: rad.
     """
 
-    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force: Vector3 = (0.0, 0.0, 0.0)
+    torque: Vector3 = (0.0, 0.0, 0.0)
     frequency: float = 1.0
     phase: float = 0.0
     start: float = 0.0
     end: float = math.inf
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'force', _vector(self.force, 'force'))
-        object.__setattr__(self, 'torque', _vector(self.torque, 'torque'))
+        object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
+        object.__setattr__(self, 'torque', _as_vector3(self.torque, 'torque'))
         if not (self.frequency > 0 and math.isfinite(self.frequency)):
             raise ValueError(f'frequency must be finite and > 0, got {self.frequency}')
         if not math.isfinite(self.phase):
             raise ValueError('phase must be finite')
         _window(self.start, self.end)
 
-    def __call__(self, t: float) -> tuple[float, ...]:
+    def __call__(self, t: float) -> Wrench:
         if not self.start <= t < self.end:
             return ZERO_WRENCH
         s = math.sin(2.0 * math.pi * self.frequency * (t - self.start) + self.phase)
@@ -141,10 +148,10 @@ class GustDisturbance:
         seed: integer seed.
     """
 
-    force_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    force_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    force_std: Vector3 = (0.0, 0.0, 0.0)
+    torque_std: Vector3 = (0.0, 0.0, 0.0)
+    force_mean: Vector3 = (0.0, 0.0, 0.0)
+    torque_mean: Vector3 = (0.0, 0.0, 0.0)
     corner_frequency: float = 0.5
     seed: int = 0
     start: float = 0.0
@@ -156,7 +163,7 @@ class GustDisturbance:
 
     def __post_init__(self) -> None:
         for name in ('force_std', 'torque_std', 'force_mean', 'torque_mean'):
-            object.__setattr__(self, name, _vector(getattr(self, name), name))
+            object.__setattr__(self, name, _as_vector3(getattr(self, name), name))
         if min(self.force_std + self.torque_std) < 0:
             raise ValueError('standard deviations must be >= 0')
         if not (self.corner_frequency > 0 and math.isfinite(self.corner_frequency)):
@@ -180,7 +187,7 @@ class GustDisturbance:
         object.__setattr__(self, '_phase', rng.uniform(0.0, 2.0 * np.pi, size=6 * GUST_COMPONENTS))
         object.__setattr__(self, '_buffer', np.empty(6 * GUST_COMPONENTS))
 
-    def __call__(self, t: float) -> tuple[float, ...]:
+    def __call__(self, t: float) -> Wrench:
         if not self.start <= t < self.end:
             return ZERO_WRENCH
         phase = self._buffer
@@ -206,11 +213,11 @@ class DisturbanceSet:
 
     def __init__(self, disturbances: Iterable[Disturbance] = ()) -> None:
         self._items: list[Disturbance] = list(disturbances)
-        self._runtime: tuple[float, ...] = ZERO_WRENCH
+        self._runtime: Wrench = ZERO_WRENCH
         # The integrator asks for t + dt at the end of a step and for the same t at the
         # start of the next: the last value is kept (invalidated by any change).
         self._last_time = math.nan
-        self._last_value: tuple[float, ...] = ZERO_WRENCH
+        self._last_value: Wrench = ZERO_WRENCH
         self.active = bool(self._items)  # anything scheduled, or a non-zero run-time wrench
 
     @property
@@ -237,16 +244,16 @@ class DisturbanceSet:
         Raises:
             ValueError: not 3 finite numbers each (the previous value is kept).
         """
-        self._runtime = _vector(force, 'force') + _vector(torque, 'torque')
+        self._runtime = _as_vector3(force, 'force') + _as_vector3(torque, 'torque')
         self._last_time = math.nan
         self.active = bool(self._items) or self._runtime != ZERO_WRENCH
 
     @property
-    def runtime_wrench(self) -> tuple[float, ...]:
+    def runtime_wrench(self) -> Wrench:
         """The run-time (f_d world NED, tau_d body FRD), 6 floats."""
         return self._runtime
 
-    def evaluate(self, t: float) -> tuple[float, ...]:
+    def evaluate(self, t: float) -> Wrench:
         """Sum of every disturbance at time ``t`` (s): (f_d world NED (N), tau_d body FRD (N m))."""
         if not self._items:
             return self._runtime

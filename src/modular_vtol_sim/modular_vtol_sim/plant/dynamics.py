@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions
-from modular_vtol_sim.plant.disturbances import DisturbanceSet
+from modular_vtol_sim.plant.disturbances import DisturbanceSet, Wrench
 
 #: Default plant step (s), the issue's 1 ms.
 DEFAULT_TIME_STEP = 1e-3
@@ -60,8 +60,6 @@ SMALL_ANGLE_SQUARED = 1e-4
 #: positions, far below any physical product of inertia.
 PRINCIPAL_AXIS_TOLERANCE = 1e-12
 
-#: A wrench ``[force (N); torque (N m)]``, 6 floats (frames as documented where used).
-Wrench = tuple[float, float, float, float, float, float]
 #: A function of time (s) giving the disturbance ``(f_d world NED (N) x3, tau_d body FRD (N m) x3)``.
 DisturbanceFunction = Callable[[float], Wrench]
 
@@ -70,21 +68,7 @@ class DivergenceError(ArithmeticError):
     """The state became non-finite; the rigid body keeps its last finite state."""
 
 
-def yaw_matrix(yaw: float) -> NDArray[np.float64]:
-    """Rotation by ``yaw`` (rad) about the NED z axis, (3, 3)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rotation_from_euler(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (ZYX, body FRD -> world NED), (3, 3)."""
-    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    return yaw_matrix(yaw) @ ry @ rx
-
-
-_NO_DISTURBANCE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_NO_DISTURBANCE: Wrench = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 #: A 3-vector inside the kernel. Vectors are tuples of floats and matrices tuples of
 #: rows there: numba keeps tuples in registers, where every 3-element array would be a

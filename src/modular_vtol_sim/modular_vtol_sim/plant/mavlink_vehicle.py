@@ -55,6 +55,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from modular_vtol_allocator.mavlink.link import MAX_TRACKED_SENDERS
 from modular_vtol_allocator.mavlink.telemetry import odometry_message, wxyz_from_rotation
 from modular_vtol_allocator.mavlink.transport import UdpTransport, open_transport
+from modular_vtol_model.model.frames import euler_from_rotation
 from modular_vtol_model.model.state import RigidBodyState
 
 DEFAULT_URL = 'udpout:127.0.0.1:14550'
@@ -73,13 +74,6 @@ DISABLE_INTERVAL_US = -1.0
 DEFAULT_INTERVAL_US = 0.0
 
 
-def euler_zyx(rotation: np.ndarray) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in rad of a body FRD -> world NED rotation (ZYX convention of ATTITUDE)."""
-    r = np.asarray(rotation, dtype=float)
-    pitch = -math.asin(float(np.clip(r[2, 0], -1.0, 1.0)))
-    return math.atan2(r[2, 1], r[2, 2]), pitch, math.atan2(r[1, 0], r[0, 0])
-
-
 def state_messages(state: RigidBodyState, time_boot_ms: int, kinds: tuple[str, ...] = STATE_MESSAGES) -> list:
     """The MAVLink messages of one state (NED/FRD), in the order of ``kinds``."""
     rates = [float(v) for v in state.angular_velocity]
@@ -87,7 +81,9 @@ def state_messages(state: RigidBodyState, time_boot_ms: int, kinds: tuple[str, .
         'ATTITUDE_QUATERNION': lambda: mavlink2.MAVLink_attitude_quaternion_message(
             time_boot_ms, *wxyz_from_rotation(state.rotation), *rates, [0.0] * 4
         ),
-        'ATTITUDE': lambda: mavlink2.MAVLink_attitude_message(time_boot_ms, *euler_zyx(state.rotation), *rates),
+        'ATTITUDE': lambda: mavlink2.MAVLink_attitude_message(
+            time_boot_ms, *(float(a) for a in euler_from_rotation(state.rotation)), *rates
+        ),
         'LOCAL_POSITION_NED': lambda: mavlink2.MAVLink_local_position_ned_message(
             time_boot_ms, *(float(v) for v in state.position), *(float(v) for v in state.velocity)
         ),

@@ -37,6 +37,8 @@ from typing import Any
 from modular_vtol_allocator.control.controller import AUTO_MODE, ControlMode, PoseSetpoint
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import payload_from_mapping
+from modular_vtol_model.model.frames import rotation_from_euler
+from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
 from modular_vtol_sim.plant.actuators import ActuatorOptions
@@ -48,7 +50,7 @@ from modular_vtol_sim.plant.disturbances import (
     SinusoidDisturbance,
     StepDisturbance,
 )
-from modular_vtol_sim.plant.dynamics import DEFAULT_TIME_STEP, GroundPlane, Plant, RigidBodyState, rotation_from_euler
+from modular_vtol_sim.plant.dynamics import DEFAULT_TIME_STEP, GroundPlane, Plant
 
 #: Default length of a run (s).
 DEFAULT_DURATION = 10.0
@@ -251,8 +253,8 @@ def _disturbance(value: Any, source: str, where: str) -> Disturbance:
         frequency = number(data['frequency'], source, f'{where}.frequency', positive=True)
         phase = number(data.get('phase', 0.0), source, f'{where}.phase')
         return SinusoidDisturbance(force=vec('force'), torque=vec('torque'), frequency=frequency, phase=phase, **window)
-    stds = {key: vec(key) for key in ('force_std', 'torque_std')}
-    for key, std in stds.items():
+    force_std, torque_std = vec('force_std'), vec('torque_std')
+    for key, std in (('force_std', force_std), ('torque_std', torque_std)):
         if min(std) < 0:
             raise ConfigError(source, f'{where}.{key}', 'must be >= 0 on every axis')
     corner = number(data.get('corner_frequency', 0.5), source, f'{where}.corner_frequency', positive=True)
@@ -260,6 +262,6 @@ def _disturbance(value: Any, source: str, where: str) -> Disturbance:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(source, f'{where}.seed', f'must be an integer >= 0, got {seed!r}')
     return GustDisturbance(
-        force_mean=vec('force_mean'), torque_mean=vec('torque_mean'), corner_frequency=corner, seed=seed,
-        **stds, **window,
+        force_std=force_std, torque_std=torque_std, force_mean=vec('force_mean'), torque_mean=vec('torque_mean'),
+        corner_frequency=corner, seed=seed, **window,
     )  # fmt: skip

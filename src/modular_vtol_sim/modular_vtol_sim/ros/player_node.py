@@ -124,7 +124,7 @@ def play_once(
     next_tick = 0.0
 
     def bag_time(wall: float) -> int:
-        return int(first_ns + (wall - start_wall) * args.rate * NS_PER_S)  # type: ignore[operator]
+        return int(first_ns + (wall - start_wall) * args.rate * NS_PER_S)
 
     for message in iter_messages(args.bag, topics, args.start_offset):
         if stop.is_set():

@@ -35,12 +35,13 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
-from modular_vtol_allocator.control.controller import PoseSetpoint, rotation_angle
+from modular_vtol_allocator.control.controller import PoseSetpoint
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import save_vehicle
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import read_yaml_file
+from modular_vtol_sim.loop import metrics
 from modular_vtol_sim.ros import topics
 from modular_vtol_sim.ros.graph import POLL_SECONDS, Graph, GraphError, NodeSpec
 
@@ -201,7 +202,7 @@ def connection_expectations(recording: bool) -> dict[str, tuple[int, int]]:
 
 @dataclass
 class RunSummary:
-    """What the runner saw on ``odom`` (paper frames, SI units)."""
+    """What the runner saw on ``odom`` (paper frames, SI units; :mod:`modular_vtol_sim.loop.metrics`)."""
 
     sim_time: float = 0.0
     samples: int = 0
@@ -243,8 +244,7 @@ class RunMonitor:
         self.last_state: RigidBodyState | None = None
         self.last_odom_wall = time.monotonic()
         self._lock = threading.Lock()
-        self._saturated = 0
-        self._allocations = 0
+        self._saturated: list[bool] = []  # one flag per allocation reported on /diagnostics
         node.create_subscription(Odometry, topics.ODOM, self._on_odom, 50)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 50)
         self.setpoint_pub = node.create_publisher(PoseStamped, topics.POSE_SETPOINT, 10)
@@ -260,8 +260,8 @@ class RunMonitor:
         except self._rm.MessageError:
             return
         t = self._rm.stamp_to_seconds(msg.header.stamp)
-        error = float(np.linalg.norm(state.position - self.setpoint))
-        angle = math.degrees(rotation_angle(state.rotation, self.setpoint_rotation))
+        error = float(metrics.position_error(state.position, self.setpoint))
+        angle = float(metrics.attitude_error_deg(state.rotation, self.setpoint_rotation))
         with self._lock:
             s = self.summary
             s.sim_time, s.samples = t, s.samples + 1
@@ -280,14 +280,13 @@ class RunMonitor:
             values = {kv.key: kv.value for kv in status.values}
             if 'status' in values:
                 with self._lock:
-                    self._allocations += 1
-                    self._saturated += values['status'] == 'saturated'
+                    self._saturated.append(values['status'] == metrics.SATURATED_STATUS)
 
     def finish(self) -> RunSummary:
         """The summary with the saturated fraction of the allocator's diagnostics."""
         with self._lock:
-            if self._allocations:
-                self.summary.saturated_fraction = self._saturated / self._allocations
+            if self._saturated:
+                self.summary.saturated_fraction = metrics.saturated_fraction(self._saturated)
             return self.summary
 
 

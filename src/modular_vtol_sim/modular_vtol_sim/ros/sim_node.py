@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -43,6 +43,7 @@ from std_msgs.msg import Float64MultiArray
 
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
+from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import frames
@@ -198,13 +199,13 @@ class SimNode(Node):
         """One DiagnosticStatus: OK, WARN on clipped commands or rejections, ERROR once diverged."""
         plant = self.plant
         if self.guard.recent():
-            level, message = DiagnosticStatus.ERROR, f'callback failed: {self.guard.last_failure}'
+            level, message = 'error', f'callback failed: {self.guard.last_failure}'
         elif plant.diverged:
-            level, message = DiagnosticStatus.ERROR, 'diverged: state held at its last finite value'
+            level, message = 'error', 'diverged: state held at its last finite value'
         elif self.rejected or plant.commands_clipped:
-            level, message = DiagnosticStatus.WARN, 'commands clipped' if plant.commands_clipped else 'input rejected'
+            level, message = 'warn', 'commands clipped' if plant.commands_clipped else 'input rejected'
         else:
-            level, message = DiagnosticStatus.OK, 'running' if self._started else 'waiting for module_commands'
+            level, message = 'ok', 'running' if self._started else 'waiting for module_commands'
             if self._paused:
                 message = 'paused'
         values = {
@@ -216,16 +217,8 @@ class SimNode(Node):
             'lockstep_timeouts': str(self.lockstep_timeouts),
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
-        status = DiagnosticStatus(
-            level=level,
-            name=f'{self.get_name()}: plant',
-            message=message,
-            hardware_id=self.vehicle.name,
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._stamp()
-        self.diag_pub.publish(msg)
+        status = make_status(f'{self.get_name()}: plant', level, message, values, hardware_id=self.vehicle.name)
+        self.diag_pub.publish(make_array([status], self._stamp()))
 
     # ----- the loop -------------------------------------------------------------------------
     def run(self) -> None:

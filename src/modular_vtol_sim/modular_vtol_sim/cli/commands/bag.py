@@ -17,6 +17,7 @@ from ``odom``, module commands (thrust and vane angles), allocator saturation fr
 from __future__ import annotations
 
 import argparse
+import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from modular_vtol_model.errors import CommandError
+from modular_vtol_model.model.frames import euler_from_rotation, quaternion_to_matrix
 from modular_vtol_sim.ros.topics import DIAGNOSTICS, DISTURBANCE_WRENCH, MODULE_COMMANDS, ODOM, basename
 
 #: Values per module in ``module_commands``: T, alpha_x, alpha_y, alpha_z.
@@ -113,14 +115,16 @@ class BagSeries:
 
 
 def rpy_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad) of a unit quaternion ``[x, y, z, w]``, ZYX convention.
+    """Roll, pitch, yaw (rad) of a quaternion ``[x, y, z, w]``, ZYX convention; NaN for one
+    that is not finite or has zero norm (a gap in the plot).
 
-    >>> [round(v, 6) for v in rpy_from_quaternion(0.0, 0.0, np.sin(0.25), np.cos(0.25))]
-    [0.0, 0.0, 0.5]
+    >>> np.round(rpy_from_quaternion(0.0, 0.0, np.sin(0.25), np.cos(0.25)), 6).tolist() == [0.0, 0.0, 0.5]
+    True
     """
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    try:
+        roll, pitch, yaw = euler_from_rotation(quaternion_to_matrix([x, y, z, w]))
+    except ValueError:
+        return math.nan, math.nan, math.nan
     return float(roll), float(pitch), float(yaw)
 
 
@@ -175,6 +179,18 @@ def extract_series(path: str) -> BagSeries:
 
 def plot_series(series: BagSeries, output: str) -> int:
     """Write the PNG; returns the number of panels."""
+    import matplotlib.pyplot as plt
+
+    fig = series_figure(series)
+    fig.savefig(output, dpi=100)
+    n = len(fig.axes)
+    plt.close(fig)
+    return n
+
+
+def series_figure(series: BagSeries) -> Any:
+    """The matplotlib Figure that :func:`plot_series` writes, one axis per panel (Agg backend);
+    the caller closes it. Raises CommandError when the series hold nothing to plot."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -218,9 +234,7 @@ def plot_series(series: BagSeries, output: str) -> int:
             ax.legend(loc='upper right', fontsize='small', ncol=min(values.shape[1], 6))
     axes[-1, 0].set_xlabel('time since first message (s)')
     fig.tight_layout()
-    fig.savefig(output, dpi=100)
-    plt.close(fig)
-    return len(panels)
+    return fig
 
 
 def run_plot(args: argparse.Namespace) -> int:

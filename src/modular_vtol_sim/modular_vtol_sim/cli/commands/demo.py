@@ -15,7 +15,7 @@ from typing import Any
 
 from modular_vtol_sim.cli.common import print_json
 
-REPO_CONFIG = Path(__file__).resolve().parents[4] / 'config'
+REPO_CONFIG = Path(__file__).resolve().parents[5] / 'config'
 
 
 def register(subparsers: Any) -> None:
@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_sim.cli.commands.bag import extract_series, plot_series
     from modular_vtol_sim.loop.flight_phases import flight_figures, phases_from_windows
+    from modular_vtol_sim.plant.disturbances import SinusoidDisturbance, StepDisturbance
     from modular_vtol_sim.plant.scenario import load_scenario
     from modular_vtol_sim.ros.graph import GraphError, GraphInterrupted
     from modular_vtol_sim.ros.runner import RunOptions, run_graph
@@ -57,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     vehicle = scenario.vehicle_for(vehicle_file)
     mode = select_mode(vehicle, scenario.mode).value
-    pushes = [d for d in scenario.disturbances if getattr(d, 'end', None) is not None]
+    # the windowed pushes (a gust has no single force to name a phase by)
+    pushes = [d for d in scenario.disturbances if isinstance(d, StepDisturbance | SinusoidDisturbance)]
     direction = np.asarray(pushes[0].force) if pushes else np.array([0.0, 1.0, 0.0])
     margin = max_disturbance_force(vehicle, direction)
     print(

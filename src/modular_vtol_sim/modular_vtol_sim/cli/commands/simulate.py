@@ -16,6 +16,7 @@ import numpy as np
 
 from modular_vtol_allocator.control.controller import DEFAULT_GAINS, load_controller_gains
 from modular_vtol_model.errors import CommandError
+from modular_vtol_model.model.frames import euler_from_rotation
 from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
 from modular_vtol_sim.plant.scenario import Scenario, load_scenario
@@ -87,6 +88,15 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 def write_plot(result: SimulationResult, path: str) -> None:
     """Position error, attitude, module commands and disturbance against time, one PNG."""
+    import matplotlib.pyplot as plt
+
+    fig = build_plot(result)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def build_plot(result: SimulationResult) -> Any:
+    """The matplotlib Figure that :func:`write_plot` writes (Agg backend); the caller closes it."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -98,12 +108,8 @@ def write_plot(result: SimulationResult, path: str) -> None:
     for k, name in enumerate('xyz'):
         axes[0].plot(t, err[:, k], label=f'{name} (NED)')
     axes[0].set_ylabel('position error (m)')
-    rot = result.rotation
-    roll = np.degrees(np.arctan2(rot[:, 2, 1], rot[:, 2, 2]))
-    pitch = np.degrees(-np.arcsin(np.clip(rot[:, 2, 0], -1.0, 1.0)))
-    yaw = np.degrees(np.arctan2(rot[:, 1, 0], rot[:, 0, 0]))
-    for series, name in ((roll, 'roll'), (pitch, 'pitch'), (yaw, 'yaw')):
-        axes[1].plot(t, series, label=name)
+    for series, name in zip(euler_from_rotation(result.rotation), ('roll', 'pitch', 'yaw'), strict=True):
+        axes[1].plot(t, np.degrees(series), label=name)
     axes[1].set_ylabel('attitude (deg)')
     n = result.commands.shape[1]
     for i in range(n):
@@ -128,5 +134,4 @@ def write_plot(result: SimulationResult, path: str) -> None:
         f"saturated {s['saturated_fraction']:.0%} (red), diverged {'yes' if s['diverged'] else 'no'}"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig

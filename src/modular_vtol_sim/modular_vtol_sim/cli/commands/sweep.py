@@ -127,13 +127,14 @@ def format_summary(summary: dict[str, Any]) -> str:
     def rate(value: float | None) -> str:
         return '-' if value is None else f'{value:.0%}'
 
+    rates = ' / '.join(rate(summary[key]) for key in ('success_rate', 'success_rate_intact', 'success_rate_failed'))
+    final_error = f"{summary['final_error_median']:.4f} / {summary['final_error_p95']:.4f} m"
     lines = [
         f"{summary['vehicle']} / {summary['scenario']}: {summary['runs']} runs, seed {summary['seed']},"
         f" {summary['workers']} worker(s)",
-        f"  success rate (all / intact / failed)  {rate(summary['success_rate'])} / {rate(summary['success_rate_intact'])}"
-        f" / {rate(summary['success_rate_failed'])}",
+        f'  success rate (all / intact / failed)  {rates}',
         f"  diverged                              {summary['diverged']}",
-        f"  final error median / p95              {summary['final_error_median']:.4f} / {summary['final_error_p95']:.4f} m",
+        f'  final error median / p95              {final_error}',
         f"  worst max error                       {summary['max_error_max']:.4f} m",
         f"  csv                                   {summary['csv']}",
     ]

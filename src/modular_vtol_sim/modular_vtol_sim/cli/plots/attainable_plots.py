@@ -17,6 +17,7 @@ matplotlib.rcParams['axes.unicode_minus'] = False  # ASCII '-' stays legible at 
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 from numpy.typing import ArrayLike, NDArray  # noqa: E402
 
@@ -86,6 +87,19 @@ def plot_vehicle_sets(
 ) -> Path:
     """Write ``<out_dir>/<name>_attainable.png``: (a) Phi_f, (b) Phi_tau with the hover
     wrench of eq. (21) marked; returns the path."""
+    fig = vehicle_sets_figure(vehicle, disturbance_force, disturbance_torque)
+    path = Path(out_dir) / f'{vehicle.name}_attainable.png'
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def vehicle_sets_figure(
+    vehicle: Vehicle,
+    disturbance_force: ArrayLike = (0.0, 0.0, 0.0),
+    disturbance_torque: ArrayLike = (0.0, 0.0, 0.0),
+) -> Figure:
+    """The Figure that :func:`plot_vehicle_sets` writes; the caller closes it."""
     report = hover_feasibility(vehicle, disturbance_force, disturbance_torque)
     wrench = report.hover_wrench
     fig = plt.figure(figsize=(8.0, 4.0))
@@ -103,28 +117,35 @@ def plot_vehicle_sets(
         fontsize=9,
     )
     fig.subplots_adjust(left=0.0, right=0.97, bottom=0.08, top=0.85, wspace=0.12)
-    path = Path(out_dir) / f'{vehicle.name}_attainable.png'
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def plot_comparison(vehicles: Sequence[Vehicle], path: str | Path) -> Path:
     """One figure: Phi_f (top row) and Phi_tau (bottom row) of every vehicle, same scale
     per row, hover point marked; returns the path."""
+    fig = comparison_figure(vehicles)
+    out = Path(path)
+    fig.savefig(out, dpi=DPI)
+    plt.close(fig)
+    return out
+
+
+def comparison_figure(vehicles: Sequence[Vehicle]) -> Figure:
+    """The Figure that :func:`plot_comparison` writes; the caller closes it."""
     n = len(vehicles)
     fig = plt.figure(figsize=(2.6 * n + 0.4, 6.0))
-    sets = [(force_set(v), torque_set(v), v.hover_wrench()) for v in vehicles]
+    sets = [(force_set(v), torque_set(v)) for v in vehicles]
+    hovers = [v.hover_wrench() for v in vehicles]
     for row, (colour, units, symbol) in enumerate(((FORCE_COLOUR, 'N', 'f'), (TORQUE_COLOUR, 'N m', r'$\tau$'))):
         # common half-ranges about each set's own centre, so sizes compare by eye
         spans = np.array(
             [(s[row].faces3d().vertices.max(axis=0) - s[row].faces3d().vertices.min(axis=0)) for s in sets]
         )
         half = spans.max(axis=0) / 2 * 1.05
-        for col, (vehicle, s) in enumerate(zip(vehicles, sets, strict=False)):
+        for col, (vehicle, s, hover) in enumerate(zip(vehicles, sets, hovers, strict=True)):
             ax = fig.add_subplot(2, n, row * n + col + 1, projection='3d')
             z = s[row]
-            point = s[2][:3] if row == 0 else s[2][3:]
+            point = hover[:3] if row == 0 else hover[3:]
             draw_zonotope(ax, z, colour, point, units, symbol)
             centre = z.center
             ax.set_xlim(centre[0] - half[0], centre[0] + half[0])
@@ -134,7 +155,4 @@ def plot_comparison(vehicles: Sequence[Vehicle], path: str | Path) -> Path:
             label = r'$\Phi_f$' if row == 0 else r'$\Phi_\tau$'
             ax.set_title(f'{vehicle.name} {label}\nvolume {z.volume():.3g}', fontsize=8)
     fig.subplots_adjust(left=0.0, right=0.96, bottom=0.03, top=0.93, wspace=0.12, hspace=0.25)
-    out = Path(path)
-    fig.savefig(out, dpi=DPI)
-    plt.close(fig)
-    return out
+    return fig
