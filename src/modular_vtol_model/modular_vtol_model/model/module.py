@@ -106,13 +106,9 @@ def module_wrench(params: ModuleParams, inputs: ArrayLike) -> NDArray[np.float64
     >>> module_wrench(m, [[10.0, 0.1, -0.2, 0.3]]).round(12).tolist()
     [[10.0, 0.2, -0.4, 0.3]]
     """
-    u = np.asarray(inputs, dtype=float)
-    thrust = u[..., 0]
-    wrench = np.empty_like(u)
-    wrench[..., 0] = thrust
-    wrench[..., 1] = params.k_lift * u[..., 1] * thrust
-    wrench[..., 2] = params.k_lift * u[..., 2] * thrust
-    wrench[..., 3] = params.k_lift_yaw * u[..., 3] * thrust
+    u = np.asarray(inputs, dtype=np.float64)
+    wrench: NDArray[np.float64] = u * (1.0, params.k_lift, params.k_lift, params.k_lift_yaw)
+    wrench[..., 1:] *= u[..., :1]  # the vane terms scale with the thrust (eq. 2)
     return wrench
 
 
