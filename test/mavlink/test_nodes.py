@@ -78,7 +78,8 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
         tester.spin(
             timeout + 2 * SLACK,
             until=lambda: emulator.rc_outputs() == {1: 1100, 2: 1500, 3: 1500, 4: 1500}
-            and tester.status[link_status].level == b'\x02',
+            and tester.status[link_status].level == b'\x02'
+            and any(level == b'\x02' for _, level in reported),
         )
         error_status = tester.status[link_status]
         commands_status = {kv.key: kv.value for kv in tester.status['mavlink_bridge: mavlink module_commands'].values}
