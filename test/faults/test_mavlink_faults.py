@@ -352,16 +352,22 @@ def rate_bounds(rate: float) -> tuple[float, float]:
     return 0.5 * rate * WINDOW, 1.1 * rate * WINDOW + 1
 
 
-@pytest.mark.parametrize('interval_us', [math.nan, math.inf, -math.inf, -2.0, -1e6, 1.0, MIN_MESSAGE_INTERVAL_US - 1])
-def test_bad_message_intervals_are_denied_and_change_no_rate(interval_us):
+def interval_outcome(interval_us: float) -> tuple[list[int], int]:
+    """A fresh endpoint streaming at :data:`RATE`, asked for ``interval_us``: the acks
+    and the count of the stream's messages in :data:`WINDOW` afterwards."""
     client = Client()
     endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{client.port}', state_rate=RATE)
     try:
         serve(endpoint, [client], 0.2)
-        results, count = ask_and_measure(endpoint, client, interval_us)
+        return ask_and_measure(endpoint, client, interval_us)
     finally:
         endpoint.close()
         client.close()
+
+
+@pytest.mark.parametrize('interval_us', [math.nan, math.inf, -math.inf, -2.0, -1e6, 1.0, MIN_MESSAGE_INTERVAL_US - 1])
+def test_bad_message_intervals_are_denied_and_change_no_rate(interval_us):
+    results, count = interval_outcome(interval_us)
     low, high = rate_bounds(RATE)
     assert results == [mavlink2.MAV_RESULT_DENIED]
     assert low <= count <= high
@@ -371,14 +377,7 @@ def test_bad_message_intervals_are_denied_and_change_no_rate(interval_us):
     ('interval_us', 'rate'), [(-1.0, 0.0), (0.0, RATE), (MIN_MESSAGE_INTERVAL_US, 100.0), (1e5, 10.0)]
 )
 def test_valid_message_intervals_are_accepted(interval_us, rate):
-    client = Client()
-    endpoint = VehicleEndpoint(f'udpout:127.0.0.1:{client.port}', state_rate=RATE)
-    try:
-        serve(endpoint, [client], 0.2)
-        results, count = ask_and_measure(endpoint, client, interval_us)
-    finally:
-        endpoint.close()
-        client.close()
+    results, count = interval_outcome(interval_us)
     low, high = rate_bounds(rate)
     assert results == [mavlink2.MAV_RESULT_ACCEPTED]
     assert low <= count <= high
