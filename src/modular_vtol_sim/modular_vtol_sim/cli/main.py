@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
 from collections.abc import Sequence
 
@@ -21,6 +22,22 @@ from modular_vtol_sim.cli import commands
 
 #: Exit status of a user error, as argparse uses.
 USER_ERROR = 2
+
+#: What every parser takes for a negative number rather than an option. argparse's own
+#: test (Python 3.11-3.12: ``-5``, ``-.5``) misses exponents and non-finite values, so
+#: ``--wrench -1e308 ...`` or ``-inf`` ended in a usage error instead of an answer or
+#: the one-line "must be finite" refusal.
+NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$', re.IGNORECASE)
+
+
+def accept_negative_numbers(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` and all its subcommand parsers :data:`NEGATIVE_NUMBER` (argparse has
+    no public hook for it)."""
+    parser._negative_number_matcher = NEGATIVE_NUMBER
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                accept_negative_numbers(child)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f'{commands.__name__}.{info.name}')
         module.register(subparsers)
+    accept_negative_numbers(parser)
     return parser
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -23,12 +22,6 @@ from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehic
 
 #: Header of the batch input (body FRD wrench, N and N m).
 WRENCH_COLUMNS = ('fx', 'fy', 'fz', 'tx', 'ty', 'tz')
-
-#: What argparse must take for a negative number rather than an option: its own test
-#: (Python 3.11-3.12: ``-5``, ``-.5``) misses exponents and non-finite values, so
-#: ``--wrench -1e308 ...`` or ``-inf`` ended in a usage error instead of an answer or
-#: the one-line "must be finite" refusal.
-NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$', re.IGNORECASE)
 
 
 def register(subparsers: Any) -> None:
@@ -49,7 +42,6 @@ def register(subparsers: Any) -> None:
     parser.add_argument('--out', metavar='OUT.csv', help='with --batch: where to write one row per input')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     add_payload_arguments(parser)
-    parser._negative_number_matcher = NEGATIVE_NUMBER  # argparse has no public hook for this
     parser.set_defaults(handler=run)
 
 
