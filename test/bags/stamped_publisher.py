@@ -3,8 +3,10 @@
 Run as a script (``python stamped_publisher.py --namespace /f --rate-hz 1000 --log TICKS``)
 inside scripts/netns-run. Tick ``k`` publishes on every topic a message whose header
 carries ``frame_id = str(k)`` and the system-clock stamp of the tick, on an absolute
-schedule. It starts when every topic has a subscriber, runs until SIGTERM, writes one
-line ``k stamp_ns`` per tick to ``--log`` and prints ``publisher: published N``.
+schedule. It starts when every topic has a subscriber and runs until SIGTERM; its last
+tick is stamped after the signal arrived, so a test that sends SIGTERM after an event
+knows the publisher outlived it. It writes one line ``k stamp_ns`` per tick to
+``--log`` and prints ``publisher: published N``.
 """
 
 from __future__ import annotations
@@ -66,13 +68,16 @@ def main() -> int:
     stamps: list[int] = []
     start = time.monotonic()
     try:
-        while not stop:
+        while True:
+            stopping = bool(stop)
             stamp = time.time_ns()
             for publisher, msg in zip(publishers, messages, strict=False):
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
                 msg.header.frame_id = str(len(stamps))
                 publisher.publish(msg)
             stamps.append(stamp)
+            if stopping:
+                break
             delay = start + len(stamps) * period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
