@@ -1,10 +1,11 @@
-"""Allocator benchmark: our FA-CCAP allocator and its peers in one run; node latency.
+"""Allocator benchmark: our FA-CCAP allocator and its peers on one wrench path.
 
 Usage (from the repository root)::
 
-    .venv/bin/python bench/allocator.py                     # allocation table
+    .venv/bin/python bench/allocator.py                     # N = 3 8 16 32, 2000 wrenches, 3 repeats
     .venv/bin/python bench/allocator.py --sizes 3 16 --samples 500
-    scripts/netns-run .venv/bin/python bench/allocator.py --node   # + node latency (DDS), both executors
+
+(The allocator node's latency over DDS is measured by bench/allocator_node.py.)
 
 Vehicles: N modules of the Section V-A prototype on a ring (r = 0.7 m, radius grows
 with N to respect the module diameter, h alternating +-0.1 m so rank B_FA = 6 for N >= 3).
@@ -12,26 +13,42 @@ Wrenches: 2000 per N along a smooth path around hover, each a fraction s of the
 boundary of the attainable set B_FA(Omega_w_bar) in its direction (LP), s sweeping
 0.3 - 1.2 (so about a quarter are unattainable).
 
-Solvers, per wrench:
+Solvers, per wrench, each timed around the call (perf_counter) with the garbage
+collector disabled:
 
-- ``ours``: :class:`~modular_vtol_allocator.allocation.allocator.Allocator` (fast path + proxsuite).
-  Error: max |w - w_ref| against quadprog's optimum of stage 2 (attainable wrenches)
-  and the excess of the top-priority error over lsq_linear's optimum (saturated ones).
+- ``ours``: :class:`~modular_vtol_allocator.allocation.allocator.Allocator` in FA mode,
+  default priorities and weights, a fresh allocator for every repeat (so its warm starts
+  replay alike). Errors against the exact prioritised answer of
+  ``test/allocator/allocator_reference.py`` (``lexicographic_solution``, quadprog
+  proximal-point levels), on every ERROR_STRIDE-th wrench: the largest ``|w - w*|`` and,
+  per priority level k, ``|B_{L_k} w - r_k*|`` (N, N m), attainable and saturated apart.
 - peers solve the single weighted least-squares QP of QCAT's wls_alloc,
   ``min ||B w - t||^2 + gamma ||W_u (w - w_hov)||^2`` over the box (gamma = 1e-6), which
   is what they can express in one QP: quadprog (the reference; error 0 by definition),
-  daqp, OSQP (eps 1e-9, at most 4000 iterations, warm-started), scipy lsq_linear (BVLS on the stacked system)
-  and pinv + clip (PX4-style, no desaturation). Error: max |w - w_quadprog|; also the
-  worst wrench error on attainable wrenches (0 for an exact method, up to 1e-6 gamma-bias
-  for the weighted form).
+  daqp, OSQP (eps 1e-9, at most 4000 iterations, warm-started), ProxQP (proxsuite dense,
+  box constraints, eps 1e-9 on residuals and duality gap, warm-started from its previous
+  result), scipy lsq_linear
+  (BVLS on the stacked system) and pinv + clip (PX4-style, no desaturation). Error:
+  max |w - w_quadprog|; also the worst wrench error on attainable wrenches (0 for an
+  exact method, up to 1e-6 gamma-bias for the weighted form).
+
+Statistics (median, p99, max in microseconds, and ours / daqp for each) are given two
+ways: over every call of every repeat (what a control loop on this machine sees,
+scheduling noise included), and per wrench the fastest of the repeats (most of the
+machine's noise removed; repeats are interleaved across solvers, so a slow spell hits
+all of them).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
+import os
+import platform
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,6 +57,9 @@ from scipy.optimize import linprog, lsq_linear
 from modular_vtol_allocator.allocation.allocator import Allocator
 from modular_vtol_model.model.module import ModuleParams
 from modular_vtol_model.model.vehicle import Vehicle
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test', 'allocator'))
+from allocator_reference import lexicographic_solution  # noqa: E402
 
 PROTOTYPE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 #: Weight of the preferred-input term in the peers' single weighted QP (QCAT's gamma^-1).
@@ -108,6 +128,7 @@ def peer_linear(p: dict, t: NDArray[np.float64]) -> NDArray[np.float64]:
 def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.float64]]]:
     import daqp
     import osqp
+    import proxsuite
     import quadprog
     from scipy import sparse
 
@@ -144,6 +165,22 @@ def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.
         solver.update(q=peer_linear(p, t))
         return solver.solve().x
 
+    prox = proxsuite.proxqp.dense.QP(n, 0, 0, True)
+    prox.settings.eps_abs = 1e-9
+    prox.settings.eps_rel = 0.0
+    prox.settings.check_duality_gap = True
+    prox.settings.eps_duality_gap_abs = 1e-9
+    prox.settings.eps_duality_gap_rel = 0.0
+    prox.settings.verbose = False
+    prox.init(h, peer_linear(p, p['b'] @ p['hover']), None, None, None, None, None, lower, upper)
+    prox.solve()
+    prox.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+
+    def solve_proxqp(t):
+        prox.update(g=peer_linear(p, t), update_preconditioner=False)
+        prox.solve()
+        return prox.results.x.copy()
+
     stacked = np.vstack([p['b'], np.sqrt(PEER_GAMMA) * np.diag(p['wu'])])
 
     def solve_lsq(t):
@@ -159,244 +196,162 @@ def make_peers(p: dict) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.
         'quadprog': solve_quadprog,
         'daqp': solve_daqp,
         'osqp': solve_osqp,
+        'proxqp': solve_proxqp,
         'lsq_linear': solve_lsq,
         'pinv+clip': solve_pinv,
     }
 
 
-def timed(fn, arg):
+def timed(fn: Callable, arg: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
     start = time.perf_counter()
     out = fn(arg)
     return out, time.perf_counter() - start
 
 
-def bench_size(n: int, samples: int, repeats: int) -> list[tuple]:
-    """Rows (solver, median us, p99 us, max error, max attainable wrench error) for one N.
+#: Ours' errors are computed on every ERROR_STRIDE-th wrench (the exact reference takes
+#: 10-100 ms per wrench at N = 16-32).
+ERROR_STRIDE = 5
 
-    Every solver runs the whole path ``repeats`` times (ours with a fresh allocator each
-    time, so its warm starts replay alike); a wrench's time is its fastest run, which
-    removes most of this virtual machine's scheduling noise from the comparison.
-    """
-    sys.path.insert(0, 'test/allocator')
-    from allocator_reference import least_squares_error, preferred_solution
+#: The allocator's default FA levels as rows of B_FA (torques, lateral force, thrust).
+LEVELS = ((3, 4, 5), (0, 1), (2,))
 
+
+def ours_errors(
+    vehicle: Vehicle, targets: NDArray[np.float64], scale: NDArray[np.float64], results: list
+) -> dict[str, dict[str, float]]:
+    """{'attainable' | 'saturated': {'w': max |w - w*|, 'L0'..: max |B_Lk w - r_k*|}}."""
+    b = vehicle.fa_matrix
+    lower, upper = vehicle.wrench_box()
+    module = vehicle.module
+    gain = np.tile(np.diag(module.gain(vehicle.hover_thrust)), vehicle.n_modules)
+    ranges = np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
+    input_weights = np.tile(1.0 / ranges, vehicle.n_modules) / gain  # default W_u, per unit of w
+    preferred = vehicle.hover_module_wrench()
+    errors = {kind: {'w': 0.0, **{f'L{k}': 0.0 for k in range(len(LEVELS))}} for kind in ('attainable', 'saturated')}
+    for i in range(0, len(targets), ERROR_STRIDE):
+        w = results[i].module_wrenches
+        reference, achieved = lexicographic_solution(
+            b, targets[i], lower, upper, LEVELS, np.ones(6), input_weights, preferred
+        )
+        kind = errors['attainable' if scale[i] < 1 else 'saturated']
+        kind['w'] = max(kind['w'], float(np.abs(w - reference).max()))
+        for k, (level, r_star) in enumerate(zip(LEVELS, achieved, strict=True)):
+            kind[f'L{k}'] = max(kind[f'L{k}'], float(np.abs(b[list(level)] @ w - r_star).max()))
+    return errors
+
+
+def bench_size(n: int, samples: int, repeats: int) -> dict[str, Any]:
+    """Times (repeats, samples) per solver, peers' errors and ours' errors for one N."""
     vehicle = ring(n)
     targets, scale = wrench_path(vehicle, samples)
     p = peer_problem(vehicle)
     peers = make_peers(p)
     references = [peers['quadprog'](t) for t in targets]
-    # Repeats interleaved across solvers: a slow spell of the machine hits all of them.
-    ours_runs: list[list[float]] = []
-    peer_runs: dict[str, list[list[float]]] = {name: [] for name in peers}
-    peer_errors: dict[str, list[float]] = {name: [] for name in peers}
-    peer_wrench_errors: dict[str, list[float]] = {name: [0.0] for name in peers}
-    for _ in range(repeats):
-        alloc = Allocator(vehicle, 'fa')
-        results = [alloc.allocate(t) for t in targets]
-        ours_runs.append([res.solve_time for res in results])
-        for name, fn in peers.items():
-            run = []
-            for t, s, reference in zip(targets, scale, references, strict=False):
-                x, elapsed = timed(fn, t)
+    times: dict[str, list[list[float]]] = {name: [] for name in ['ours', *peers]}
+    peer_errors = dict.fromkeys(peers, 0.0)
+    peer_wrench_errors = dict.fromkeys(peers, 0.0)
+    results: list = []
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            alloc = Allocator(vehicle, 'fa')
+            run, results = [], []
+            for t in targets:
+                res, elapsed = timed(alloc.allocate, t)
                 run.append(elapsed)
-                peer_errors[name].append(float(np.abs(x - reference).max()))
-                if s < 1 - 1e-3:
-                    peer_wrench_errors[name].append(float(np.linalg.norm(p['b'] @ x - t)))
-            peer_runs[name].append(run)
-    errors, wrench_errors = [0.0], [0.0]
-    for t, s, res in zip(targets, scale, results, strict=False):
-        if s < 1 - 1e-3:
-            reference = preferred_solution(p['b'], t, p['lower'], p['upper'], p['wu'], p['hover'])
-            errors.append(float(np.abs(res.module_wrenches - reference).max()))
-            wrench_errors.append(res.residual)
-        elif s > 1 + 1e-3:
-            top = [3, 4, 5]
-            best = least_squares_error(p['b'][top], t[top], p['lower'], p['upper'])
-            errors.append(max(0.0, float(np.linalg.norm(res.achieved_wrench[top] - t[top])) - best))
-    times = np.min(ours_runs, axis=0)
-    inside = scale < 1
-    rows = [
-        ('ours', *_stats(times), max(errors), max(wrench_errors)),
-        ('  attainable', *_stats(times[inside]), float('nan'), float('nan')),
-        ('  saturated', *_stats(times[~inside]), float('nan'), float('nan')),
-    ]
-    for name in peers:
-        rows.append(
-            (name, *_stats(np.min(peer_runs[name], axis=0)), max(peer_errors[name]), max(peer_wrench_errors[name]))
-        )
-    return rows
+                results.append(res)
+            times['ours'].append(run)
+            for name, fn in peers.items():
+                run = []
+                outputs = []
+                for t in targets:
+                    x, elapsed = timed(fn, t)
+                    run.append(elapsed)
+                    outputs.append(x)
+                times[name].append(run)
+                for x, t, s, reference in zip(outputs, targets, scale, references, strict=True):
+                    peer_errors[name] = max(peer_errors[name], float(np.abs(x - reference).max()))
+                    if s < 1 - 1e-3:
+                        peer_wrench_errors[name] = max(peer_wrench_errors[name], float(np.linalg.norm(p['b'] @ x - t)))
+            gc.collect()  # between repeats, outside the timed calls
+    finally:
+        gc.enable()
+    return {
+        'times': {name: np.array(runs) * 1e6 for name, runs in times.items()},
+        'inside': scale < 1,
+        'peer_errors': peer_errors,
+        'peer_wrench_errors': peer_wrench_errors,
+        'ours_errors': ours_errors(vehicle, targets, scale, results),
+    }
 
 
-def _stats(times: NDArray[np.float64]) -> tuple[float, float]:
-    micros = np.array(times) * 1e6
-    return float(np.median(micros)), float(np.percentile(micros, 99))
+def _stats(micros: NDArray[np.float64]) -> tuple[float, float, float]:
+    return float(np.median(micros)), float(np.percentile(micros, 99)), float(np.max(micros))
+
+
+def machine() -> str:
+    model = platform.processor() or 'unknown CPU'
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as cpuinfo:
+            names = [line.split(':', 1)[1].strip() for line in cpuinfo if line.startswith('model name')]
+        if names:
+            model = names[0]
+    except OSError:
+        pass
+    return f'{model}, {os.cpu_count()} cores'
+
+
+def _load() -> str:
+    return ' '.join(f'{x:.2f}' for x in os.getloadavg())
 
 
 def print_allocation_table(sizes: list[int], samples: int, repeats: int) -> None:
+    print(f'machine: {machine()}; load average (1, 5, 15 min) before: {_load()}')
     print(
-        f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, '
-        f'fastest of {repeats} runs per wrench'
+        f'allocation: {samples} wrenches per N, s = 0.3-1.2 of the attainable boundary, {repeats} repeats, '
+        'gc disabled while timing; times in us'
     )
-    print(f"{'N':>3} {'solver':<13} {'median us':>8} {'p99 us':>10} {'max err':>10} {'max |Bw-t| (attainable)':>25}")
     for n in sizes:
-        rows = bench_size(n, samples, repeats)
-        ours = rows[0][1]
-        for name, median, p99, err, werr in rows:
-            errors = '' if np.isnan(err) else f' {err:10.2e} {werr:25.2e}'
-            print(f'{n:>3} {name:<13} {median:8.1f} {p99:10.1f}{errors}')
-        lsq = next(r for r in rows if r[0] == 'lsq_linear')[1]
-        print(f'{n:>3} speed-up vs lsq_linear (median): {lsq / ours:.1f}x')
+        data = bench_size(n, samples, repeats)
+        times, inside = data['times'], data['inside']
+        for label, pick in (
+            (f'all {repeats * samples} calls ({repeats} repeats x {samples})', lambda x: x.reshape(-1)),
+            (f'per wrench, fastest of {repeats} repeats', lambda x: x.min(axis=0)),
+        ):
+            print(f'\nN = {n}, {label}')
+            print(f"{'solver':<13} {'median':>8} {'p99':>9} {'max':>9}  {'max err':>9} {'max |Bw-t| att.':>16}")
+            rows: dict[str, tuple[float, float, float]] = {}
+            for name, runs in times.items():
+                rows[name] = _stats(pick(runs))
+                errors = ''
+                if name in data['peer_errors']:
+                    errors = f"  {data['peer_errors'][name]:9.2e} {data['peer_wrench_errors'][name]:16.2e}"
+                print(f'{name:<13} {rows[name][0]:8.1f} {rows[name][1]:9.1f} {rows[name][2]:9.1f}{errors}')
+                if name == 'ours':
+                    for part, mask in (('  attainable', inside), ('  saturated', ~inside)):
+                        if mask.any():
+                            sub = _stats(pick(runs[:, mask]))
+                            print(f'{part:<13} {sub[0]:8.1f} {sub[1]:9.1f} {sub[2]:9.1f}')
+            daqp = rows['daqp']
+            ratios = ' / '.join(f'{o / d:.2f}' for o, d in zip(rows['ours'], daqp, strict=True))
+            print(f'ours / daqp (median / p99 / max): {ratios}')
+        ours_errors_by_kind = data['ours_errors']
+        print(f'\nN = {n}, ours against the exact lexicographic reference (every {ERROR_STRIDE}th wrench):')
+        for kind, values in ours_errors_by_kind.items():
+            levels = ', '.join(f'|r_{k[1:]} - r_{k[1:]}*| {v:.1e}' for k, v in values.items() if k != 'w')
+            print(f"  {kind:<10} max |w - w*| {values['w']:.1e}; {levels}")
         sys.stdout.flush()
-
-
-# ----- node latency -------------------------------------------------------------------
-def node_latency(seconds: float, separate_process: bool, executor_kind: str) -> None:
-    """Publish setpoints at 1 kHz; latency = arrival of module_commands - setpoint stamp
-    (matched through achieved_wrench, which carries the setpoint's stamp and is published
-    right after module_commands), and the same for achieved_wrench.
-
-    The probe (and, in-process, the node) is spun on the main thread by one executor of
-    ``allocator_node.make_executor`` (``executor_kind``), as ``allocator_node`` spins itself.
-    """
-    import os
-    import signal
-    import subprocess
-
-    import rclpy
-    from geometry_msgs.msg import WrenchStamped
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from std_msgs.msg import Float64MultiArray
-
-    from modular_vtol_allocator.ros.allocator_node import SPIN_POLL_S, AllocatorNode, make_executor
-    from modular_vtol_model import load_vehicle
-
-    if os.environ.get('MODULAR_VTOL_NETNS') != '1':
-        raise SystemExit('node benchmark: run through scripts/netns-run (loopback-only namespace)')
-    vehicle_file = 'config/vehicles/planar3.yaml'
-    vehicle = load_vehicle(vehicle_file)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    process = None
-    executor = make_executor(executor_kind, context)
-    try:
-        if separate_process:
-            process = subprocess.Popen(
-                [
-                    '.venv/lib/modular_vtol_allocator/allocator_node',
-                    '--ros-args',
-                    '--params-file',
-                    'config/params/allocator.yaml',
-                    '-p',
-                    f'executor:={executor_kind}',
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-        else:
-            node = AllocatorNode(
-                context=context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, vehicle_file)]
-            )
-            executor.add_node(node)
-        probe = Node('latency_probe', context=context)
-        latencies: list[float] = []  # setpoint -> achieved_wrench
-        command_latencies: list[float] = []  # setpoint -> module_commands
-        commands_arrival = [0.0]
-        clock = probe.get_clock()
-
-        def on_commands(msg: Float64MultiArray) -> None:
-            commands_arrival[0] = clock.now().nanoseconds * 1e-9
-
-        def on_achieved(msg: WrenchStamped) -> None:
-            # module_commands of the same allocation is published just before achieved_wrench,
-            # which carries the setpoint's stamp: the last commands arrival is that allocation's.
-            now = clock.now().nanoseconds * 1e-9
-            sent = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            if sent > 0 and msg.header.frame_id == 'base_link_frd':
-                latencies.append(now - sent)
-                if commands_arrival[0] >= sent:
-                    command_latencies.append(commands_arrival[0] - sent)
-
-        probe.create_subscription(Float64MultiArray, 'module_commands', on_commands, 100)
-        probe.create_subscription(WrenchStamped, 'achieved_wrench', on_achieved, 100)
-        publisher = probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
-        target = vehicle.hover_wrench()
-        sent = [0]
-
-        def send() -> None:
-            msg = WrenchStamped()
-            msg.header.frame_id = 'base_link_frd'
-            msg.header.stamp = clock.now().to_msg()
-            k = sent[0]
-            msg.wrench.force.x = 0.3 * np.sin(k * 2e-3)
-            msg.wrench.force.z = float(target[2] - 0.5 * np.cos(k * 1e-3))
-            msg.wrench.torque.y = 0.05 * np.sin(k * 3e-3)
-            publisher.publish(msg)
-            sent[0] += 1
-
-        executor.add_node(probe)
-
-        def spin_for(duration: float) -> None:
-            end = time.monotonic() + duration
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=SPIN_POLL_S)
-
-        spin_for(3.0)  # discovery
-        latencies.clear()
-        command_latencies.clear()
-        sent[0] = 0
-        timer = probe.create_timer(1e-3, send)
-        spin_for(seconds)
-        timer.cancel()
-        spin_for(0.2)
-        rate = sent[0] / seconds
-        lat = np.array(latencies) * 1e6
-        to_commands = np.array(command_latencies) * 1e6
-        where = 'separate processes' if separate_process else 'in-process'
-        if lat.size and to_commands.size:
-            print(
-                f'node ({where}, {executor_kind} executor): sent {sent[0]} setpoints at {rate:.0f} Hz, '
-                f'{lat.size} answered; '
-                f'setpoint -> module_commands median {np.median(to_commands):.0f} us, '
-                f'p99 {np.percentile(to_commands, 99):.0f} us, '
-                f'max {to_commands.max():.0f} us; -> achieved_wrench median {np.median(lat):.0f} us, '
-                f'p99 {np.percentile(lat, 99):.0f} us'
-            )
-        else:
-            print(f'node ({where}, {executor_kind} executor): no answers')
-        sys.stdout.flush()
-    finally:
-        executor.shutdown()
-        if process is not None:
-            process.send_signal(signal.SIGINT)
-            process.wait(timeout=10)
-        context.try_shutdown()
+    print(f'\nload average after: {_load()}')
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--sizes', type=int, nargs='+', default=[1, 2, 3, 8, 16, 32])
+    parser.add_argument('--sizes', type=int, nargs='+', default=[3, 8, 16, 32])
     parser.add_argument('--samples', type=int, default=2000)
-    parser.add_argument(
-        '--repeats', type=int, default=3, help='runs of the path per solver; a wrench counts its fastest'
-    )
-    parser.add_argument('--node', action='store_true', help='also measure the node at 1 kHz (needs scripts/netns-run)')
-    parser.add_argument('--node-only', action='store_true', help='only the node measurement')
-    parser.add_argument('--seconds', type=float, default=10.0, help='node measurement duration')
-    parser.add_argument(
-        '--executor',
-        nargs='+',
-        default=['events', 'single'],
-        choices=['events', 'single'],
-        help='executors to measure the node with (allocator_node parameter executor)',
-    )
+    parser.add_argument('--repeats', type=int, default=3, help='runs of the path per solver')
     args = parser.parse_args()
-    if not args.node_only:
-        print_allocation_table(args.sizes, args.samples, args.repeats)
-    if args.node or args.node_only:
-        for kind in args.executor:
-            node_latency(args.seconds, separate_process=False, executor_kind=kind)
-            node_latency(args.seconds, separate_process=True, executor_kind=kind)
+    print_allocation_table(args.sizes, args.samples, args.repeats)
     return 0
 
 

@@ -14,5 +14,6 @@
     setpoint_timeout: 0.1                        # s without a valid setpoint -> hover output + WARN
     failsafe_hold: 0.5                           # s of hover output after the timeout, then none + ERROR (0: stop at once)
     max_setpoint_scale: 10.0                     # setpoints with |f| or |tau| above this x the attainable maximum are rejected
+    max_solve_time: 0.0004                       # s per allocation (a cut-short answer stays feasible; counted on diagnostics)
     watchdog_period: 0.01                        # s
     diagnostics_period: 0.5                      # s

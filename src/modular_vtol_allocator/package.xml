@@ -3,7 +3,7 @@
 <package format="3">
   <name>modular_vtol_allocator</name>
   <version>0.1.0</version>
-  <description>Constrained control allocation (FA-CCAP, VT-CCAP) with proxsuite, the pose controller and the MAVLink bridge, as libraries and ROS 2 nodes.</description>
+  <description>Constrained control allocation (FA-CCAP, VT-CCAP), the pose controller and the MAVLink bridge, as libraries and ROS 2 nodes.</description>
   <maintainer email="dev@modular-vtol.org">modular-vtol developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -17,7 +17,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- From PyPI (no rosdep key on Jazzy): proxsuite, pymavlink; see requirements.txt -->
+  <!-- From PyPI (no rosdep key on Jazzy): pymavlink; see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -20,8 +20,6 @@ from allocator_reference import (  # noqa: E402
 
 from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
     EXACT_TOLERANCE,
-    LOWER_LEVEL_WEIGHT,
-    PREFERENCE_WEIGHT,
     AllocationMode,
     AllocationStatus,
     Allocator,
@@ -39,8 +37,6 @@ BOUNDARY_BAND = 1e-5
 #: Objective of our stage-2 answer vs quadprog's (relative): both solve to ~1e-9.
 OBJECTIVE_TOLERANCE = 1e-6
 
-#: Slack on the squared error bound of a saturated first level (solver tolerance 1e-9).
-SATURATED_LEVEL_SLACK = 1e-8
 
 PROTOTYPE = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
 
@@ -120,7 +116,8 @@ def test_random_wrenches_match_references(mode: AllocationMode, vehicle: Vehicle
         if scale >= 1 + BOUNDARY_BAND:
             assert res.status == AllocationStatus.EXACT, (scale, res.residual)
         elif scale <= 1 - BOUNDARY_BAND:
-            assert res.status == AllocationStatus.SATURATED, (scale, res.residual)
+            # out_of_range: B (rank-deficient here) cannot make the target at all.
+            assert res.status in (AllocationStatus.SATURATED, AllocationStatus.OUT_OF_RANGE), (scale, res.residual)
         if res.status == AllocationStatus.EXACT:
             assert res.residual <= EXACT_TOLERANCE
             reference = preferred_solution(b, t, lower, upper, weights, hover)
@@ -130,21 +127,10 @@ def test_random_wrenches_match_references(mode: AllocationMode, vehicle: Vehicle
         else:
             assert res.residual > EXACT_TOLERANCE
             top_error = float(np.linalg.norm(b[top] @ w - t[top]))
-            lower_levels = [k for k in range(len(rows)) if k not in top]
             best = least_squares_solution(b[top], t[top], lower, upper)
-
-            # The saturated level is minimised with the lower levels (weight
-            # LOWER_LEVEL_WEIGHT) and W_u (PREFERENCE_WEIGHT) as small terms, so its squared
-            # error exceeds the optimum by at most what those terms gain over a minimiser.
-            def small_terms(
-                x: np.ndarray, b_lower: np.ndarray = b[lower_levels], t_lower: np.ndarray = t[lower_levels]
-            ) -> float:
-                lower_part = float(np.sum((b_lower @ x - t_lower) ** 2))
-                return LOWER_LEVEL_WEIGHT * lower_part + PREFERENCE_WEIGHT * float(np.sum((weights * (x - hover)) ** 2))
-
+            # The top level is met exactly as well as the box allows (lsq_linear's optimum).
             best_top = float(np.linalg.norm(b[top] @ best - t[top]))
-            bound = best_top**2 + max(0.0, small_terms(best) - small_terms(w))
-            assert top_error**2 <= bound + SATURATED_LEVEL_SLACK
+            assert top_error == pytest.approx(best_top, abs=EXACT_TOLERANCE)
 
 
 @pytest.mark.parametrize('mode', list(AllocationMode))

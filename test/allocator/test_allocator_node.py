@@ -290,3 +290,64 @@ def test_unknown_executor_is_a_configuration_error(ros_context) -> None:
     output = (process.stdout + process.stderr).decode(errors='replace')
     assert process.returncode == 2, output[-2000:]
     assert 'executor must be one of events, single' in output
+
+
+def test_implausibility_bounds_force_and_torque_magnitudes() -> None:
+    from modular_vtol_allocator.ros.allocator_node import implausibility
+
+    assert implausibility(np.array([3.0, 4.0, 0.0, 0.0, 0.0, 0.0]), 5.0, 1.0) == ''  # |f| = 5 exactly
+    assert 'implausible force' in implausibility(np.array([3.0, 4.0, 0.1, 0.0, 0.0, 0.0]), 5.0, 1.0)
+    assert 'implausible torque' in implausibility([0.0, 0.0, 0.0, 0.6, 0.0, 0.8001], 5.0, 1.0)
+    # the largest float alone: no overflow, its magnitude is reported as the lower bound
+    reason = implausibility(np.array([-1.7e308, 1.7e308, 1.7e308, 0.0, 0.0, 0.0]), 1e3, 1e3)
+    assert reason.startswith('implausible force: |force| >= 1.7e+308 N')
+    # huge limits: the norm of large components must not overflow into a rejection
+    assert implausibility(np.array([1e200, 1e200, 1e200, 0.0, 0.0, 0.0]), 1e201, 1.0) == ''
+    rng = np.random.default_rng(3)
+    for wrench in rng.normal(scale=20.0, size=(200, 6)):
+        force, torque = np.linalg.norm(wrench[:3]), np.linalg.norm(wrench[3:])
+        assert (implausibility(wrench, 25.0, 30.0) == '') == (force <= 25.0 and torque <= 30.0)
+
+
+def test_setpoint_path_follows_parameter_changes(ros_context) -> None:
+    """The frame and plausibility limit the setpoint path reads per message follow a
+    parameter change (the callback called directly, no DDS traffic needed)."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+
+    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
+
+    node = AllocatorNode(
+        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE))]
+    )
+    try:
+        force_bound, _ = node.allocator.attainable_magnitude_bounds()
+
+        def setpoint(frame: str, fz_up: float) -> WrenchStamped:
+            msg = WrenchStamped()
+            msg.header.frame_id = frame
+            msg.wrench.force.z = fz_up
+            return msg
+
+        hover_up = float(-node.vehicle.hover_wrench()[2])
+        node._on_setpoint(setpoint('base_link', hover_up))
+        assert node._rejected == 0 and node._last_result is not None
+        node._on_setpoint(setpoint('body', hover_up))
+        assert node._rejected == 1
+        assert node.set_parameters([Parameter('body_frame', Parameter.Type.STRING, 'body')])[0].successful
+        node._on_setpoint(setpoint('body', hover_up))
+        node._on_setpoint(setpoint('body_frd', -hover_up))
+        assert node._rejected == 1
+        node._on_setpoint(setpoint('base_link', hover_up))
+        assert node._rejected == 2 and "frame 'base_link'" in node._last_rejection
+        # twice the force bound: plausible at scale 10, implausible at scale 1
+        node._on_setpoint(setpoint('body', 2 * force_bound))
+        assert node._implausible == 0
+        assert node.set_parameters([Parameter('max_setpoint_scale', Parameter.Type.DOUBLE, 1.0)])[0].successful
+        node._on_setpoint(setpoint('body', 2 * force_bound))
+        assert node._implausible == 1 and 'implausible force' in node._last_rejection
+        assert not node.set_parameters([Parameter('max_setpoint_scale', Parameter.Type.DOUBLE, -1.0)])[0].successful
+        node._on_setpoint(setpoint('body', 2 * force_bound))
+        assert node._implausible == 2
+    finally:
+        node.destroy_node()

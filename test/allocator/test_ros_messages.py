@@ -105,3 +105,67 @@ def test_messages_filled_in_place_match_new_ones():
     frd = np.array([1.0, -2.0, 3.0, 0.1, -0.2, 0.3])
     filled = rm.wrench_to_msg(frd, STAMP, 'base_link', out=wrench_msg)
     assert filled is wrench_msg and filled == rm.wrench_to_msg(frd, STAMP, 'base_link')
+
+
+def _wrench_msg(values, frame: str) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.frame_id = frame
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in values)
+    return msg
+
+
+#: FLU <-> FRD of a body wrench, written out: y and z of force and torque change sign.
+FLIP = np.array([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
+
+
+def test_wrench_conversions_match_the_frame_flip_on_many_wrenches():
+    rng = np.random.default_rng(7)
+    for values in rng.normal(scale=[5, 5, 50, 1, 1, 1], size=(200, 6)):
+        np.testing.assert_array_equal(rm.wrench_from_msg(_wrench_msg(values, 'base_link')), FLIP * values)
+        np.testing.assert_array_equal(rm.wrench_from_msg(_wrench_msg(values, 'base_link_frd')), values)
+        msg = rm.wrench_to_msg(values, STAMP, 'base_link')
+        f, t = msg.wrench.force, msg.wrench.torque
+        assert [f.x, f.y, f.z, t.x, t.y, t.z] == (FLIP * values).tolist()
+    # lists, integers and float32 take the general path and give the same message
+    assert rm.wrench_to_msg([1, 2, 3, 4, 5, 6], STAMP) == rm.wrench_to_msg(np.arange(1.0, 7.0), STAMP)
+    assert rm.wrench_to_msg(np.arange(1, 7, dtype=np.float32), STAMP) == rm.wrench_to_msg(np.arange(1.0, 7.0), STAMP)
+    near_max = [1.7e308, -1.7e308, 0.0, 0.0, 0.0, 1e-300]
+    np.testing.assert_array_equal(rm.wrench_from_msg(_wrench_msg(near_max, 'base_link')), FLIP * near_max)
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize('index', range(6))
+def test_every_non_finite_wrench_field_is_refused_with_its_values(bad, index):
+    values = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    values[index] = bad
+    with pytest.raises(rm.MessageError) as refused:
+        rm.wrench_from_msg(_wrench_msg(values, 'base_link'))
+    assert str(refused.value) == f'wrench must be 6 finite numbers, got {values} (NaN and Inf are refused)'
+    with pytest.raises(rm.MessageError, match=r'wrench must be finite with shape \(6,\).*NaN and Inf are refused'):
+        rm.wrench_to_msg(np.array(values), STAMP)
+    with pytest.raises(rm.MessageError, match='NaN and Inf are refused'):
+        rm.wrench_to_msg(values, STAMP, 'base_link_frd')
+
+
+def test_wrench_of_the_wrong_shape_is_refused():
+    for wrong in (np.zeros(5), np.zeros((2, 3)), [0.0] * 7):
+        with pytest.raises(rm.MessageError, match=r'shape \(6,\)'):
+            rm.wrench_to_msg(wrong, STAMP)
+
+
+def test_module_commands_finite_check_and_row_major_data():
+    # finite commands whose sum overflows are still published as they are
+    huge = np.array([[1.7e308, 1.7e308, 1.0, 0.0]])
+    assert list(rm.module_commands_to_msg(huge).data) == huge.reshape(-1).tolist()
+    for bad in (math.nan, math.inf, -math.inf):
+        commands = np.ones((3, 4))
+        commands[2, 1] = bad
+        with pytest.raises(rm.MessageError, match='module commands must be finite.*NaN and Inf are refused'):
+            rm.module_commands_to_msg(commands)
+    # a column-major or strided array is still sent row by row
+    commands = np.arange(12.0).reshape(3, 4)
+    expected = [float(v) for v in range(12)]
+    assert list(rm.module_commands_to_msg(np.asfortranarray(commands)).data) == expected
+    assert list(rm.module_commands_to_msg(np.arange(24.0).reshape(3, 8)[:, ::2]).data) == list(range(0, 24, 2))
+    assert list(rm.module_commands_to_msg(commands.tolist()).data) == expected

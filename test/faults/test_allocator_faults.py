@@ -19,7 +19,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parents[1] / 'allocator'))
 from allocator_reference import least_squares_solution  # noqa: E402
 
+from modular_vtol_allocator.allocation import allocator as allocator_module  # noqa: E402
 from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
+    CASCADE_METHOD,
     FALLBACK_METHOD,
     AllocationMode,
     AllocationStatus,
@@ -79,7 +81,10 @@ def test_core_never_raises_and_stays_finite_in_the_box(name: str, mode: Allocati
         np.testing.assert_allclose(result.achieved_wrench, vehicle.fa_matrix @ w, atol=1e-9)
         assert math.isfinite(result.residual) and result.residual >= 0
         if np.abs(target[rows]).max() > 1e6:  # far beyond any prototype's reach
-            assert result.status is AllocationStatus.SATURATED
+            # out_of_range when the huge components are ones B cannot make at all
+            assert result.status is AllocationStatus.SATURATED or (
+                result.status is AllocationStatus.OUT_OF_RANGE and result.unreachable
+            )
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
@@ -149,16 +154,16 @@ def test_fallback_when_every_solver_fails(monkeypatch: pytest.MonkeyPatch) -> No
     lower, upper = vehicle.wrench_box()
 
     def broken(*args, **kwargs):
-        raise np.linalg.LinAlgError('injected')
+        raise ArithmeticError('injected')
 
-    monkeypatch.setattr(allocator, '_solve', broken)
+    monkeypatch.setattr(allocator_module, 'solve_cascade', broken)
     result = allocator.allocate(vehicle.hover_wrench() + np.array([50.0, 0, 0, 0, 0, 0]))
     assert result.method == FALLBACK_METHOD and result.status is AllocationStatus.SATURATED
     assert np.isfinite(result.commands).all()
     assert np.all(result.module_wrenches >= lower) and np.all(result.module_wrenches <= upper)
     monkeypatch.undo()
     again = allocator.allocate(vehicle.hover_wrench() + np.array([50.0, 0, 0, 0, 0, 0]))
-    assert again.method == 'qp' and again.achieved_wrench[0] > result.achieved_wrench[0] - 1e-9
+    assert again.method == CASCADE_METHOD and again.achieved_wrench[0] > result.achieved_wrench[0] - 1e-9
 
 
 # ----- the CLI ------------------------------------------------------------------------------

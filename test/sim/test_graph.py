@@ -53,7 +53,7 @@ def test_three_node_processes_hover_within_5_cm_after_5_s(ros_context, tmp_path)
     for node in ('sim_node', 'controller_node', 'allocator_node', 'recorder_node'):
         assert f'[{node}]' in output  # three processes, each with its prefixed log
         assert summary.exit_codes[node] == 0, output[-3000:]
-    assert 'leaked' not in output  # the nodes free their proxsuite solvers at exit (nanobind reports leaks)
+    assert 'leaked' not in output  # no extension reports leaked objects at exit
     assert 'FATAL' not in output and 'Traceback' not in output, output[-3000:]  # a clean stop of every node
     assert summary.sim_time >= 8.0
     assert summary.max_position_error_after_settle < 0.05, output[-3000:]

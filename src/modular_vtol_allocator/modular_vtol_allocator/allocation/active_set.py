@@ -1,242 +1,511 @@
-"""KKT-certified active-set solves of diagonal QPs with equalities and a box (the allocator's fast path).
+"""The one solve routine of the allocator: a primal active-set method for the priority
+cascade of FA-/VT-CCAP (eqs. 10-13), compiled with numba.
 
-Problem, for a diagonal ``D > 0``, a point ``p``, rows ``A`` and softness ``c >= 0``
-fixed at construction::
+Variables are the free module wrenches scaled by the input weights, ``x = W_u w``
+(so the preferred-input term is a plain Euclidean distance); the box is
+``lower <= x <= upper``. ``B`` (m, n) holds the assigned rows of B_FA in the same
+scaling, each row belonging to one priority level. Phase ``k < K`` solves level k::
 
-    min 1/2 (x - p)^T D (x - p) + sum_{c_i > 0} (a_i x - b_i)^2 / (2 c_i)
-    s.t. a_i x = b_i where c_i = 0,   l <= x <= u
+    min_x  || S_k (B_k x - t_k) ||^2   s.t.   B_j x = (what phase j achieved), j < k,   box
 
-The QPs whose answers the allocator returns have this form: stage 2 and the "levels
-0..k are met" tests are ``min ||W_u (w - w_pref)||^2`` with the met rows as equalities
-(c = 0), and a saturated level's regularised least-squares problem is the same with the
-saturated level and the levels below it as soft rows
-(:meth:`modular_vtol_allocator.allocation.allocator.Allocator._build_steps`). Only the singular
-least-squares QPs of stage 1 (any minimiser will do) are left to ProxQP alone.
+(S_k: the wrench weights W_v of the level's rows); phase K solves stage 2::
 
-:meth:`DiagonalQP.solve` starts from the bounds that were active at the previous
-solution. With the variables at a bound (F) fixed and the rest (S) free, the KKT
-conditions ``D (x - p) + A^T y + z = 0``, ``A x - C y = b`` (C = diag(c)) give::
+    min_x  || x - x_pref ||^2          s.t.   B x = (what the levels achieved),        box.
 
-    (A_S D_S^-1 A_S^T + C) y = A v - b,   v = [p_S, x_F],   x = v - D_S^-1 A_S^T y
+One method solves every phase. The working set is the set of inputs held at a bound
+(``state``: -1 lower, +1 upper, 0 free). Each iteration:
 
-an m x m positive definite system (m <= 6 here). The point is the optimum when every
-free variable is inside the box and every fixed one has a multiplier of the right sign
-(``(D (x - p) + A^T y)_i <= 0`` at an upper bound, ``>= 0`` at a lower one).
+1. orthonormalises the rows of the phase (held rows first, then the level's rows)
+   over the free inputs (modified Gram-Schmidt, twice; a row with less than
+   :data:`DEPENDENT_ROW` of its norm left is dependent and dropped: a rank-deficient B
+   or a level that the held rows already fix);
+2. computes the step to the phase's minimiser on the free inputs that keeps the held
+   rows: for a level, the least-squares step of smallest norm, ``d = Q_k^T beta``; for
+   stage 2, ``d = -(I - Q_E^T Q_E)(x - x_pref)``;
+3. takes the longest part of the step that stays in the box (ratio test): if a bound
+   blocks it, that input joins the working set;
+4. after a full step, checks the multipliers of the held inputs (``g + B_E^T mu``, the
+   gradient of the phase plus the held rows' multipliers): an input whose multiplier
+   says it would improve the phase leaves the working set; if there is none, the point
+   is optimal for the phase (KKT) and the next phase starts from it, with the same
+   working set.
 
-Two phases find the active set. The batch phase (a primal-dual active-set iteration)
-fixes every free variable that crosses a bound and frees every wrongly signed one at
-once, at most :data:`BATCH_ITERATIONS` times: on a smooth sequence of targets the
-active set changes little and this takes one or two solves. When it does not settle
-and the caller has a feasible point, the primal phase (the classical primal active-set
-method) walks from it, one bound at a time, every iterate feasible.
-The face solve and the batch phase are compiled (:mod:`.kernels`); the primal phase,
-rarely needed, loops in Python over the compiled face solve.
-An answer is returned only when it passes the tests above and ``A x - C y = b`` to
-:data:`KKT_TOLERANCE`; stationarity holds by construction for whatever ``y`` the
-solve gave, so an ill-conditioned active set can make the step fail but not return a
-wrong point. For a strictly convex QP the KKT point is the unique optimum, the same
-point ProxQP converges to; a step that certifies none returns None and the caller
-solves with ProxQP (:mod:`.box_qp`).
+Every iterate is in the box and keeps what the earlier phases achieved, and each
+phase's objective never increases; so when the iteration budget runs out
+(``max_iterations``, or the caller's time budget between calls), the current point is
+the best feasible point found so far, the earlier levels met as the cascade got them.
+Phase k's optimum of ``B_k x`` is unique (its objective is strictly convex in
+``B_k x``), which makes the cascade's answer exact and unique: no small weights
+approximate the priorities.
 
->>> import numpy as np
->>> qp = DiagonalQP(np.ones(2), np.zeros(2), np.array([[1.0, 1.0]]))
->>> x, y = qp.solve(np.array([1.0]), np.zeros(2), np.array([0.3, 1.0]))
->>> x.round(6).tolist(), y.round(6).tolist()
-([0.3, 0.7], [-0.7])
+The call is bounded: by an iteration count and by a deadline on the monotonic clock,
+read before each iteration (the kernel calls the C library's ``clock_gettime``).
+
+Cost of one iteration: O(m^2 n) (m <= 6 rows, n <= 4000 inputs). From the previous
+allocation's point and working set, a smooth sequence of targets needs a few
+iterations per allocation; a new saturation adds one input per iteration.
 """
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from modular_vtol_allocator.allocation.box_qp import SOLVER_TOLERANCE
-from modular_vtol_allocator.allocation.kernels import batch_phase, face_optimum
+#: A row whose part over the free inputs orthogonal to the rows before it is below this
+#: fraction of its whole norm (over every input) is dependent on them, or zero on the
+#: free inputs (the model's rank tolerance for B, RANK_RELATIVE_TOLERANCE).
+DEPENDENT_ROW = 1e-9
+#: Step components below this (in units of the scaled inputs, ~fractions of a range) do
+#: not take part in the ratio test: rounding must not block a step.
+STEP_TOLERANCE = 1e-13
+#: Relative tolerance of the multiplier test (to the largest gradient entry, at least 1).
+MULTIPLIER_TOLERANCE = 1e-10
 
-#: Largest violation of a bound, of a multiplier sign and of the rows a certified answer
-#: may have: the ProxQP solves' tolerance, so both paths answer alike.
-KKT_TOLERANCE = SOLVER_TOLERANCE
+#: At the start, an input within this fraction of its range (plus this, absolute)
+#: of a bound is held at it: the previous answer's bounds survive the rounding of w -> x.
+WARM_START_SNAP = 1e-12
 
-#: Iterations of the batch phase before giving up. On the allocator's smooth target
-#: paths of attainable wrenches one or two suffice (measured: 99 % within 3 at N = 16);
-#: a batch phase still changing after this is usually cycling (20 gave the same
-#: medians and p99 at N = 3-32).
-BATCH_ITERATIONS = 6
+#: The floating-point liberties the kernels take: reassociation and fused multiply-add,
+#: which let the compiler vectorise the dot products (about 2x). Not the NaN/Inf
+#: assumptions of full fastmath: the callers check the answer for non-finite values.
+FAST_MATH = {'reassoc', 'contract'}
 
-#: The primal phase accepts a face as consistent to this many times the hard-row
-#: residual of its starting point (which the caller computed to its own tolerance).
-CONSISTENCY_MARGIN = 10.0
+#: A level whose every row misses its target by at most this (relative to 1 + |target|,
+#: weighted) is met: rounding of B x, not a shortfall.
+LEVEL_MET = 1e-13
 
-#: Iterations of the primal phase (each adds or frees one bound). From a point with few
-#: active bounds to a saturated optimum with most inputs at a bound it would need about
-#: one per input (measured at N = 16 with 24: it finished 4 of 153 times): the phase is
-#: for finishing what the batch phase nearly found, as at N <= 8.
-PRIMAL_ITERATIONS = 8
+#: ``progress[0]`` once every phase is done.
+FINISHED = -1
 
 
-class DiagonalQP:
-    """One diagonal QP structure solved many times, warm-started by its last active set.
+#: clockid_t of CLOCK_MONOTONIC on Linux: the clock of time.perf_counter.
+CLOCK_MONOTONIC = 1
 
-    Args:
-        diagonal: (n,) the diagonal of D, finite and > 0.
-        point: (n,) p, the unconstrained minimiser of the diagonal term.
-        rows: (m, n) A; the hard rows (c = 0) must be independent.
-        softness: (m,) c >= 0 (default all 0: every row an equality).
+
+@intrinsic
+def _clock_gettime(typing_context: Any, clock_id: Any, timespec: Any) -> Any:
+    """``clock_gettime(clock_id, timespec.data)`` from compiled code: a call to the C
+    library's symbol (a ctypes pointer would keep numba from caching the kernel)."""
+    signature = types.int32(clock_id, timespec)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        function_type = ir.FunctionType(ir.IntType(32), [ir.IntType(32), ir.IntType(8).as_pointer()])
+        function = cgutils.get_or_insert_function(builder.module, function_type, 'clock_gettime')
+        array = context.make_array(sig.args[1])(context, builder, args[1])
+        pointer = builder.bitcast(array.data, ir.IntType(8).as_pointer())
+        return builder.call(function, [builder.trunc(args[0], ir.IntType(32)), pointer])
+
+    return signature, codegen
+
+
+@njit(cache=True)
+def _monotonic(timespec: NDArray[np.int64]) -> float:
+    """CLOCK_MONOTONIC in s (``timespec``: an int64 pair to write it into; ~20 ns)."""
+    _clock_gettime(CLOCK_MONOTONIC, timespec)  # type: ignore[call-arg]  # numba passes the typing context
+    return timespec[0] + 1e-9 * timespec[1]
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _warm_start(
+    x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], state: NDArray[np.int8]
+) -> None:
+    """Clip x into the box and hold at its bound every input within WARM_START_SNAP of
+    it (relative to its range): the previous answer's active bounds, through rounding."""
+    for i in range(x.shape[0]):
+        snap = WARM_START_SNAP * (1.0 + (upper[i] - lower[i]))
+        if x[i] <= lower[i] + snap:
+            x[i], state[i] = lower[i], -1
+        elif x[i] >= upper[i] - snap:
+            x[i], state[i] = upper[i], 1
+        else:
+            state[i] = 0
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _level_met(
+    b: NDArray[np.float64],
+    row_weights: NDArray[np.float64],
+    row_levels: NDArray[np.int64],
+    level: int,
+    target: NDArray[np.float64],
+    x: NDArray[np.float64],
+) -> bool:
+    """Whether every row of the level meets its target within :data:`LEVEL_MET`."""
+    for j in range(b.shape[0]):
+        if row_levels[j] != level:
+            continue
+        value = -target[j]
+        for i in range(b.shape[1]):
+            value += b[j, i] * x[i]
+        if not abs(row_weights[j] * value) <= LEVEL_MET * (1.0 + abs(row_weights[j] * target[j])):
+            return False
+    return True
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _next_phase(phase: int, n_levels: int) -> int:
+    return FINISHED if phase >= n_levels else phase + 1
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _orthonormalise(
+    b: NDArray[np.float64],
+    row_weights: NDArray[np.float64],
+    order: NDArray[np.int64],
+    n_held: int,
+    n_rows: int,
+    free: NDArray[np.int64],
+    n_free: int,
+    q: NDArray[np.float64],
+    coefficients: NDArray[np.float64],
+    kept: NDArray[np.bool_],
+) -> None:
+    """Rows ``order[:n_rows]`` of B over the free inputs (held rows as they are, level
+    rows times their weights) as ``row_a = sum_c coefficients[a, c] q_c`` with
+    orthonormal ``q_c`` (kept rows only). Gram-Schmidt twice, for orthogonality to
+    rounding whatever the conditioning."""
+    for a in range(n_rows):
+        j = order[a]
+        weight = 1.0 if a < n_held else row_weights[j]
+        size = 0.0  # of the whole row, all inputs: the scale "dependent" is relative to
+        for i in range(b.shape[1]):
+            size += b[j, i] * b[j, i]
+        size = weight * math.sqrt(size)
+        for c in range(n_free):
+            q[a, c] = weight * b[j, free[c]]
+        for k in range(n_rows):
+            coefficients[a, k] = 0.0
+        left = 0.0
+        for c in range(n_free):
+            left += q[a, c] * q[a, c]
+        left = math.sqrt(left)
+        for _ in range(2):  # a second pass only if the first cancelled much ("twice is enough")
+            for k in range(a):
+                if not kept[k]:
+                    continue
+                along = 0.0
+                for c in range(n_free):
+                    along += q[k, c] * q[a, c]
+                coefficients[a, k] += along
+                for c in range(n_free):
+                    q[a, c] -= along * q[k, c]
+            previous = left
+            left = 0.0
+            for c in range(n_free):
+                left += q[a, c] * q[a, c]
+            left = math.sqrt(left)
+            if a == 0 or left > 0.5 * previous:
+                break
+        kept[a] = left > DEPENDENT_ROW * size and left > 0.0
+        if kept[a]:
+            coefficients[a, a] = left
+            for c in range(n_free):
+                q[a, c] /= left
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _least_squares_coefficients(
+    coefficients: NDArray[np.float64],
+    kept: NDArray[np.bool_],
+    n_held: int,
+    n_rows: int,
+    residual: NDArray[np.float64],
+    beta: NDArray[np.float64],
+    columns: NDArray[np.int64],
+    normal: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    solution: NDArray[np.float64],
+    factor: NDArray[np.float64],
+) -> None:
+    """beta on the kept level rows minimising ``|| residual + C beta ||``, where
+    ``C[a, c] = coefficients[a, c]`` for level rows a and kept level rows c (lower
+    trapezoidal with a non-zero diagonal: full column rank). Normal equations, Cholesky."""
+    n_columns = 0
+    for a in range(n_held, n_rows):
+        beta[a] = 0.0
+        if kept[a]:
+            columns[n_columns] = a
+            n_columns += 1
+    if n_columns == 0:
+        return
+    for u in range(n_columns):
+        for v in range(n_columns):
+            total = 0.0
+            for a in range(n_held, n_rows):
+                total += coefficients[a, columns[u]] * coefficients[a, columns[v]]
+            normal[u, v] = total
+        total = 0.0
+        for a in range(n_held, n_rows):
+            total -= coefficients[a, columns[u]] * residual[a]
+        rhs[u] = total
+    _cholesky_solve(normal, rhs, solution, factor, n_columns)
+    for u in range(n_columns):
+        beta[columns[u]] = solution[u]
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _held_row_multipliers(
+    b: NDArray[np.float64],
+    order: NDArray[np.int64],
+    n_held: int,
+    free: NDArray[np.int64],
+    n_free: int,
+    q: NDArray[np.float64],
+    coefficients: NDArray[np.float64],
+    kept: NDArray[np.bool_],
+    gradient: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    projection: NDArray[np.float64],
+) -> None:
+    """mu on the kept held rows with ``B_E,F^T mu = -(the part of g_F in their span)``:
+    ``B_E,F = L Q_E`` (L the held rows' lower-triangular coefficients), so
+    ``L^T mu = -Q_E g_F`` by back substitution; dependent rows get 0."""
+    for a in range(n_held):
+        mu[a] = 0.0
+        if kept[a]:
+            total = 0.0
+            for c in range(n_free):
+                total += q[a, c] * gradient[free[c]]
+            projection[a] = -total
+    for a in range(n_held - 1, -1, -1):
+        if not kept[a]:
+            continue
+        value = projection[a]
+        for k in range(a + 1, n_held):
+            if kept[k]:
+                value -= coefficients[k, a] * mu[k]
+        mu[a] = value / coefficients[a, a]
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _cholesky_solve(
+    matrix: NDArray[np.float64],
+    rhs: NDArray[np.float64],
+    out: NDArray[np.float64],
+    factor: NDArray[np.float64],
+    m: int,
+) -> None:
+    """Solve ``matrix out = rhs`` on the leading m x m block of a small symmetric
+    positive definite matrix (``out`` also serves as the forward solve's workspace)."""
+    for j in range(m):
+        pivot = matrix[j, j]
+        for k in range(j):
+            pivot -= factor[j, k] * factor[j, k]
+        factor[j, j] = math.sqrt(max(pivot, 1e-300))
+        for i in range(j + 1, m):
+            value = matrix[i, j]
+            for k in range(j):
+                value -= factor[i, k] * factor[j, k]
+            factor[i, j] = value / factor[j, j]
+    for i in range(m):
+        value = rhs[i]
+        for k in range(i):
+            value -= factor[i, k] * out[k]
+        out[i] = value / factor[i, i]
+    for i in range(m - 1, -1, -1):
+        value = out[i]
+        for k in range(i + 1, m):
+            value -= factor[k, i] * out[k]
+        out[i] = value / factor[i, i]
+
+
+@njit(
+    'int64(float64[:, :], float64[:], int64[:], int64, float64[:], float64[:], float64[:], float64[:],'
+    ' float64[:], float64[:], float64[:], int8[:], int64[:], int64, float64)',
+    cache=True,
+    error_model='numpy',
+    fastmath=FAST_MATH,
+)
+def solve_cascade(
+    b: NDArray[np.float64],
+    row_weights: NDArray[np.float64],
+    row_levels: NDArray[np.int64],
+    n_levels: int,
+    target: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    preferred: NDArray[np.float64],
+    scale: NDArray[np.float64],
+    start: NDArray[np.float64],
+    w: NDArray[np.float64],
+    state: NDArray[np.int8],
+    progress: NDArray[np.int64],
+    max_iterations: int,
+    deadline: float,
+) -> int:
+    """Solve the cascade from the unscaled inputs ``start`` (the previous answer;
+    ``x = scale * start``, clipped into the box ``scale * [lower, upper]``, its bounds
+    held: :func:`_warm_start`) for at most ``max_iterations`` iterations and until
+    ``deadline``; the answer goes into ``w`` unscaled (``x / scale``, inside ``[lower,
+    upper]``) and ``state`` (-1 / +1 held at the lower / upper bound, 0 free).
+    ``b`` and ``preferred`` are in the scaled coordinates x.
+
+    ``progress`` (2,) gets [phase reached, iterations]; phase 0 .. n_levels - 1 are the
+    levels, n_levels is stage 2, :data:`FINISHED` means done. Returns the phase reached.
     """
-
-    def __init__(
-        self,
-        diagonal: NDArray[np.float64],
-        point: NDArray[np.float64],
-        rows: NDArray[np.float64],
-        softness: NDArray[np.float64] | None = None,
-    ) -> None:
-        diagonal = np.asarray(diagonal, dtype=float)
-        if not (np.isfinite(diagonal).all() and (diagonal > 0).all()):
-            raise ValueError('the diagonal of D must be finite and > 0')
-        self._diagonal = diagonal
-        self._inverse = 1.0 / diagonal
-        self._point = np.asarray(point, dtype=float)
-        self._rows = np.ascontiguousarray(rows, dtype=float)
-        m = self._rows.shape[0]
-        self._softness = np.zeros(m) if softness is None else np.ascontiguousarray(softness, dtype=float)
-        self._hard = self._softness == 0
-        #: (n,) int8 bounds active at the last certified solution: -1 lower, +1 upper, 0 free.
-        self._active = np.zeros(diagonal.shape[0], dtype=np.int8)
-
-    def solve(
-        self,
-        rhs: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        feasible: NDArray[np.float64] | None = None,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The optimum x (n,) and row multipliers y (m,) for b = ``rhs`` and the box; None if not certified.
-
-        ``feasible``: a point in the box meeting the hard rows, if the caller has one;
-        it lets the primal phase finish what the batch phase could not.
-        """
-        found = self._batch_phase(rhs, lower, upper)
-        if found is None and feasible is not None:
-            found = self._primal_phase(feasible, rhs, lower, upper)
-        return found
-
-    def active_bounds(self) -> int:
-        """How many variables were at a bound in the last certified solution."""
-        return int(np.count_nonzero(self._active))
-
-    def seed(self, x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
-        """Start the next batch phase from the bounds active at ``x`` (a solution another
-        solver found for this problem), instead of from this step's own last success."""
-        self._active = (x >= upper - KKT_TOLERANCE).astype(np.int8) - (x <= lower + KKT_TOLERANCE)
-
-    def _face(
-        self,
-        state: NDArray[np.int8],
-        rhs: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        tolerance: float = KKT_TOLERANCE,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
-        """(x, y, A^T y): the optimum with the variables of ``state`` fixed at their bounds
-        and the rest free (box ignored); None if the rows cannot hold to ``tolerance`` with
-        them fixed (:func:`.kernels.face_optimum`)."""
-        n, m = self._diagonal.shape[0], self._rows.shape[0]
-        x, y, pull = np.empty(n), np.empty(m), np.empty(n)
-        if not face_optimum(
-            state,
-            self._point,
-            self._inverse,
-            self._rows,
-            self._softness,
-            rhs,
-            lower,
-            upper,
-            KKT_TOLERANCE,
-            tolerance,
-            x,
-            y,
-            pull,
-        ):
-            return None
-        return x, y, pull
-
-    def _wrong_signs(
-        self, state: NDArray[np.int8], x: NDArray[np.float64], pull: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """> 0 where a fixed variable's multiplier has the wrong sign (0 on free ones)."""
-        return state * (self._diagonal * (x - self._point) + pull)
-
-    def _batch_phase(
-        self, rhs: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """From the last active set, move every violating variable at once (a primal-dual
-        active-set iteration, :func:`.kernels.batch_phase`)."""
-        state = self._active.copy()
-        x, y = np.empty(self._diagonal.shape[0]), np.empty(self._rows.shape[0])
-        if not batch_phase(
-            state,
-            self._point,
-            self._diagonal,
-            self._inverse,
-            self._rows,
-            self._softness,
-            rhs,
-            lower,
-            upper,
-            KKT_TOLERANCE,
-            BATCH_ITERATIONS,
-            x,
-            y,
-        ):
-            return None
-        return self._accept(state, x, y)
-
-    def _primal_phase(
-        self,
-        feasible: NDArray[np.float64],
-        rhs: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """The primal active-set method from a feasible point: step towards the face's
-        optimum until a bound blocks (then fix it) or the optimum is reached (then free the
-        most wrongly signed fixed variable, if any). Every iterate stays feasible."""
-        x = np.clip(feasible, lower, upper)
-        state = (x >= upper - KKT_TOLERANCE).astype(np.int8) - (x <= lower + KKT_TOLERANCE)
-        x = np.where(state > 0, upper, np.where(state < 0, lower, x))
-        # A face that leaves the hard rows dependent is consistent in exact arithmetic
-        # (x lies on it); numerically only to about how well x meets them.
-        hard = self._hard
-        tolerance = max(
-            KKT_TOLERANCE, CONSISTENCY_MARGIN * float(np.abs(self._rows[hard] @ x - rhs[hard]).max(initial=0.0))
-        )
-        for _ in range(PRIMAL_ITERATIONS):
-            face = self._face(state, rhs, lower, upper, tolerance)
-            if face is None:
-                return None
-            target, y, pull = face
-            step = target - x
-            with np.errstate(divide='ignore', invalid='ignore'):
-                room = np.where(step > 0, (upper - x) / step, np.where(step < 0, (lower - x) / step, np.inf))
-            blocking = int(np.argmin(room))
-            if room[blocking] < 1.0 and abs(step[blocking]) > KKT_TOLERANCE:
-                x = x + room[blocking] * step
-                state[blocking] = 1 if step[blocking] > 0 else -1
-                x[blocking] = upper[blocking] if step[blocking] > 0 else lower[blocking]
+    m, n = b.shape
+    free = np.empty(n, dtype=np.int64)
+    order = np.empty(m, dtype=np.int64)
+    q = np.empty((m, n))  # orthonormal rows over the free inputs (compacted)
+    coefficients = np.zeros((m, m))  # row a = sum_c coefficients[a, c] q_c
+    kept = np.zeros(m, dtype=np.bool_)
+    step = np.zeros(n)
+    residual = np.zeros(m)
+    gradient = np.zeros(n)
+    beta = np.zeros(m)
+    mu = np.zeros(m)
+    columns = np.empty(m, dtype=np.int64)
+    normal = np.empty((m, m))
+    rhs = np.empty(m)
+    solution = np.empty(m)
+    factor = np.empty((m, m))
+    x = np.empty(n)
+    x_lower = np.empty(n)
+    x_upper = np.empty(n)
+    for i in range(n):
+        x[i] = scale[i] * start[i]
+        x_lower[i] = scale[i] * lower[i]
+        x_upper[i] = scale[i] * upper[i]
+    w_lower, w_upper = lower, upper
+    lower, upper = x_lower, x_upper
+    _warm_start(x, lower, upper, state)
+    phase = 0
+    iterations = 0
+    released = np.zeros(n, dtype=np.bool_)  # inputs released by the last iteration
+    n_released = 0
+    clock = np.zeros(2, dtype=np.int64)
+    while phase != FINISHED and iterations < max_iterations:
+        if iterations > 0 and deadline < math.inf and _monotonic(clock) >= deadline:
+            break
+        if phase < n_levels and _level_met(b, row_weights, row_levels, phase, target, x):
+            phase += 1  # its objective is 0 already: optimal, nothing to iterate
+            continue
+        iterations += 1
+        n_free = 0
+        for i in range(n):
+            if state[i] == 0:
+                free[n_free] = i
+                n_free += 1
+        n_held = 0
+        for j in range(m):
+            if row_levels[j] < phase:
+                order[n_held] = j
+                n_held += 1
+        n_rows = n_held
+        if phase < n_levels:
+            for j in range(m):
+                if row_levels[j] == phase:
+                    order[n_rows] = j
+                    n_rows += 1
+        _orthonormalise(b, row_weights, order, n_held, n_rows, free, n_free, q, coefficients, kept)
+        # The step towards the phase's minimiser over the free inputs.
+        for c in range(n_free):
+            step[c] = 0.0
+        if phase < n_levels:
+            for a in range(n_held, n_rows):
+                j = order[a]
+                value = -target[j]
+                for i in range(n):
+                    value += b[j, i] * x[i]
+                residual[a] = row_weights[j] * value
+            _least_squares_coefficients(
+                coefficients, kept, n_held, n_rows, residual, beta, columns, normal, rhs, solution, factor
+            )
+            for a in range(n_held, n_rows):
+                if kept[a]:
+                    for c in range(n_free):
+                        step[c] += beta[a] * q[a, c]
+        else:
+            for c in range(n_free):
+                step[c] = preferred[free[c]] - x[free[c]]
+            for a in range(n_held):
+                if kept[a]:
+                    along = 0.0
+                    for c in range(n_free):
+                        along += q[a, c] * step[c]
+                    for c in range(n_free):
+                        step[c] -= along * q[a, c]
+        # Ratio test: the longest part of the step inside the box.
+        fraction = 1.0
+        blocking = -1
+        blocking_side = 0
+        for c in range(n_free):
+            i = free[c]
+            if step[c] < -STEP_TOLERANCE:
+                limit = (lower[i] - x[i]) / step[c]
+                if limit < fraction:
+                    fraction, blocking, blocking_side = max(limit, 0.0), c, -1
+            elif step[c] > STEP_TOLERANCE:
+                limit = (upper[i] - x[i]) / step[c]
+                if limit < fraction:
+                    fraction, blocking, blocking_side = max(limit, 0.0), c, 1
+        if blocking >= 0 and fraction == 0.0 and released[free[blocking]]:
+            # An input just released is blocked at once: it returns to its bound. If it
+            # was the only one released, its multiplier was rounding noise and the
+            # point is optimal for this phase.
+            state[free[blocking]] = np.int8(blocking_side)
+            released[free[blocking]] = False
+            if n_released == 1:
+                phase = _next_phase(phase, n_levels)
+                released.fill(False)
+            n_released -= 1
+            continue
+        released.fill(False)
+        n_released = 0
+        for c in range(n_free):
+            i = free[c]
+            x[i] = min(max(x[i] + fraction * step[c], lower[i]), upper[i])
+        if blocking >= 0:
+            i = free[blocking]
+            x[i] = lower[i] if blocking_side < 0 else upper[i]
+            state[i] = np.int8(blocking_side)
+            continue
+        # A full step: the KKT test on the held inputs.
+        largest = 1.0
+        if phase < n_levels:
+            for i in range(n):
+                gradient[i] = 0.0
+            for a in range(n_held, n_rows):
+                j = order[a]
+                value = -target[j]
+                for i in range(n):
+                    value += b[j, i] * x[i]
+                weight = row_weights[j] * row_weights[j] * value
+                for i in range(n):
+                    gradient[i] += weight * b[j, i]
+        else:
+            for i in range(n):
+                gradient[i] = x[i] - preferred[i]
+        for i in range(n):
+            largest = max(largest, abs(gradient[i]))
+        _held_row_multipliers(b, order, n_held, free, n_free, q, coefficients, kept, gradient, mu, rhs)
+        worst = MULTIPLIER_TOLERANCE * largest
+        leaving = -1
+        for i in range(n):
+            if state[i] == 0:
                 continue
-            x = target
-            wrong_sign = self._wrong_signs(state, x, pull)
-            worst = int(np.argmax(wrong_sign))
-            if wrong_sign[worst] <= KKT_TOLERANCE:
-                if not np.isfinite(x).all() or max((x - upper).max(), (lower - x).max()) > KKT_TOLERANCE:
-                    return None
-                return self._accept(state, x, y)
-            state[worst] = 0
-        return None
-
-    def _accept(
-        self, state: NDArray[np.int8], x: NDArray[np.float64], y: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        self._active = state
-        return x, y
+            multiplier = gradient[i]
+            for a in range(n_held):
+                if kept[a]:
+                    multiplier += mu[a] * b[order[a], i]
+            wrong = -multiplier if state[i] < 0 else multiplier  # > 0: moving inwards improves
+            if wrong > worst:
+                worst, leaving = wrong, i
+        if leaving >= 0:
+            state[leaving] = np.int8(0)
+            released[leaving] = True
+            n_released = 1
+        else:
+            phase = _next_phase(phase, n_levels)
+    for i in range(n):
+        w[i] = min(max(x[i] / scale[i], w_lower[i]), w_upper[i])
+    progress[0] = phase
+    progress[1] = iterations
+    return phase

@@ -1,59 +1,57 @@
-"""Constrained control allocation FA-CCAP (eq. 10) and VT-CCAP (eq. 11) with proxsuite.
+"""Constrained control allocation FA-CCAP (eq. 10) and VT-CCAP (eq. 11).
 
 Given a target body wrench ``w* = [fx, fy, fz, tx, ty, tz]`` (FRD, N and N m), find
 stacked module wrenches ``w_bar`` in the box Omega_w_bar (eq. 6) with
 ``B w_bar = w*`` on the assigned components (B = B_FA, eq. 10, or B_VT, eq. 11).
 
-The answer is defined in two stages:
+Specification. The answer is defined in two stages:
 
 1. **What is achieved.** The priority levels of :mod:`.priorities` (default torques,
-   then lateral force, then thrust) are met in order: level k minimises
-   ``||W_v,k (B_k w_bar - w*_k)||^2`` over the box while keeping the levels before it
-   exactly (as equality constraints). If ``w*`` is attainable, every level reaches
-   zero error and the status is ``exact``; otherwise it is ``saturated``. The first
-   level that cannot be met is minimised with the levels below it weighted by
-   :data:`LOWER_LEVEL_WEIGHT` and the preferred input by :data:`PREFERENCE_WEIGHT`
-   (a regularised QP: its error exceeds the level's optimum by at most what those
-   small terms gain), so a shortfall goes where the priorities put it.
-2. **How it is achieved.** For an attainable target, among all ``w_bar`` in the box
-   with ``B w_bar = w*``, the one closest to the preferred input (hover by default) in
-   the weighted norm ``||W_u (u - u_pref)||`` (QCAT's ``Wu``, per unit of the inputs u).
+   then lateral force, then thrust) are met in order, exactly: level k minimises
+   ``||W_v,k (B_k w_bar - w*_k)||^2`` over the box while keeping what the levels before
+   it achieved (as equality constraints), a lexicographic least-squares problem
+   (eqs. 12-13 with priorities). The value ``B_k w_bar`` each level achieves is unique.
+2. **How it is achieved.** Among all ``w_bar`` in the box achieving those values, the
+   one closest to the preferred input (hover by default) in the weighted norm
+   ``||W_u (u - u_pref)||`` (QCAT's ``Wu``, per unit of the inputs u; unique).
 
-Solution path, cheapest first:
+Status (:class:`AllocationStatus`): ``exact`` when the assigned components are met
+within :data:`EXACT_TOLERANCE`; otherwise ``saturated`` when the limits cost something
+(the answer differs from the same cascade without the box), or ``out_of_range`` when
+they do not: B (rank-deficient vehicle, failed inputs) cannot make those components at
+all. :attr:`AllocationResult.unreachable` names the components of the target that the
+cascade without limits cannot make (outside the range of B once the levels before them
+are held), :attr:`AllocationResult.dropped` the components the mode does not
+assign (VT-CCAP: fx, fy) that the answer does not meet.
 
-- fast path: the weighted minimum-norm solution about the preferred input (a weighted
-  pseudo-inverse, rank-aware, precomputed as ``w = w_0 + P t`` once per weights,
-  preferred input and failure set). If it is inside the box and meets ``w*`` it is the
-  answer of both stages (the box is inactive); ``at_limit`` is then computed only
-  when read. It runs as one compiled call (:func:`.kernels.minimum_norm_allocation`).
-  While the box stays active (the last answer was exact with inputs at a bound) the
-  active-set step below is tried before it.
-- the KKT-certified active-set step of :mod:`.active_set` on stage 2 written as a
-  diagonal QP (``min ||W_u (w - w_pref)||^2``, ``B w = t``, box), warm-started from the
-  last active set: an answer is returned only with its optimality conditions checked.
-- for a target a support-function certificate proves unattainable (or when stage 2
-  fails), the same step on the priority level that saturated last time, returned only
-  with a certificate, built from the step's multipliers, that this level cannot be met
-  while the levels before it are: a smooth path along the boundary costs one step.
-- otherwise ProxQP (dense, set up once per structure, warm-started; :mod:`.box_qp`,
-  which also lists the proxsuite pitfalls handled): stage 2 directly, then one
-  weighted least-squares QP over the box that decides attainability, then the priority
-  levels (each "levels 0..k met" test and each saturated level tries the step first,
-  with the previous levels' answer as a feasible start).
+One allocation, in order (:meth:`Allocator.allocate`):
 
-Before any of the solvers, a target far outside the attainable set (beyond
-:data:`FAR_TARGET_FACTOR` times its reach) is pulled in along each priority level's own
-direction, which leaves the answer as it is and keeps every solve finite; if a solver
-still raises or returns a non-finite point, the clipped minimum-norm solution is
-returned, flagged by ``method`` = :data:`FALLBACK_METHOD`. So :meth:`Allocator.allocate`
-never raises on finite input and never returns a non-finite command.
+1. Check the target (6 finite numbers) and take the box (the rate-limited box when
+   ``dt`` is given).
+2. **Fast path** (:func:`.kernels.minimum_norm_allocation`): the weighted minimum-norm
+   solution about the preferred input, ``w = w_0 + P t`` (precomputed per weights,
+   preferred input and failure set). If it lies in the box and meets the target it is
+   the answer of both stages (the box is inactive). It buys the median: most targets
+   of a flight are well inside the attainable set (about 2.5 us at N = 3). Tried even
+   when the last answer held inputs at bounds: skipping it then cost the cascade
+   several times more iterations (N = 16: median 7 -> 24) whenever the target
+   moved back inside.
+3. A target farther than :data:`FAR_TARGET_FACTOR` times the attainable set's reach is
+   pulled in along each priority level's own direction (the answer stays the same; it
+   keeps every number of the solve finite up to the largest float).
+4. **The cascade** (:func:`.active_set.solve_cascade`): one primal active-set method
+   solves level after level, then stage 2, from the previous allocation's point and
+   active bounds (warm start). Every iterate is inside the box and keeps the levels
+   already met, so the budget can stop it anywhere: ``max_iterations`` in total, and
+   ``max_solve_time`` checked before every iteration (one iteration: about 1 us at
+   N = 3, 5 us at N = 32). A cut-short answer is the best feasible point reached,
+   flagged ``cut_short``.
+5. Status, the unreachable and dropped components, the commands ``u = K^-1 w`` (eq. 3).
 
-Every answer is clipped to the box and each stage's answer is checked against the
-previous one (:data:`STAGE_CONSISTENCY_TOLERANCE`); a stage that fails keeps the earlier
-answer. The step and ProxQP solve the same strictly convex problems, so either gives
-the same optimum (tested against quadprog).
-
-Module inputs: ``u_i = K(T_hov)^-1 w_i = [T, alpha_x, alpha_y, alpha_z]`` (eq. 3).
+If the compiled solve still returned a non-finite point, the clipped minimum-norm
+solution is returned, flagged by ``method`` = :data:`FALLBACK_METHOD`. So
+:meth:`Allocator.allocate` never raises on finite input and never returns a non-finite
+command.
 
 Call sequence::
 
@@ -80,7 +78,6 @@ next allocation says whether the target is still attainable.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -90,14 +87,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_allocator.allocation.active_set import DiagonalQP
-from modular_vtol_allocator.allocation.box_qp import BoxQP
+from modular_vtol_allocator.allocation.active_set import FINISHED, solve_cascade
 from modular_vtol_allocator.allocation.kernels import (
     NOT_FINITE,
-    NOT_IN_BOX,
     all_finite,
     beyond_reach,
     minimum_norm_allocation,
+    write_answer,
 )
 from modular_vtol_allocator.allocation.priorities import (
     ALLOCATED_COMPONENTS,
@@ -114,44 +110,18 @@ from modular_vtol_model.model.validation import finite_array, finite_number
 from modular_vtol_model.model.vehicle import Vehicle
 
 #: Largest residual ||w* - B w_bar|| (N, N m, 2-norm over the assigned components) of
-#: an ``exact`` allocation: the requirement "B w = w* within 1e-6". The QPs solve to
-#: 1e-9 (box_qp.SOLVER_TOLERANCE), so an attainable target lands far below it and an
-#: unattainable one is reported saturated once it is more than 1e-6 outside.
+#: an ``exact`` allocation: the requirement "B w = w* within 1e-6".
 EXACT_TOLERANCE = 1e-6
 
 #: A wrench component within this distance (N or N m) of a bound counts as at its limit
-#: in :attr:`AllocationResult.at_limit`; a hundred times the solver tolerance.
+#: in :attr:`AllocationResult.at_limit`.
 ACTIVE_LIMIT_TOLERANCE = 1e-7
 
-#: A later stage must reproduce what earlier stages achieved within this (N, N m, 2-norm),
-#: else its answer is discarded for the earlier one: 100 x the solver tolerance, which
-#: covers clipping a solution that leaves the box by up to 1e-9 per entry for N <= 32.
-STAGE_CONSISTENCY_TOLERANCE = 1e-7
-
-#: Once a priority level cannot be met, the levels below it enter its least-squares
-#: problem with this relative weight and the preferred input with PREFERENCE_WEIGHT
-#: (both relative to W_v^2, W_u^2). The saturated level's squared error then exceeds
-#: its optimum by at most what these terms gain (tested). Measured: with 1e-3 the
-#: level drifted by up to 2e-2 N m when the lower levels' errors were large; with
-#: PREFERENCE_WEIGHT below 1e-6 ProxQP often stalled at N = 16 (ill-conditioned).
-LOWER_LEVEL_WEIGHT = 1e-6
-PREFERENCE_WEIGHT = 1e-6
-
-#: Below this largest entry (N, N m) the squares of a 6-vector cannot overflow (sqrt of
-#: the largest float over 6, rounded down): the residual is then summed directly.
-SQUARE_OVERFLOW = 1e150
-
-#: Iteration cap of the direct stage-2 attempt: attainable targets converge in 3-15
-#: iterations (measured at N = 3-16); beyond this the full two-stage path takes over.
-DIRECT_ATTEMPT_ITERATIONS = 25
-
-#: Targets far outside the attainable set are pulled in before the solvers see them
+#: Targets far outside the attainable set are pulled in before the solve
 #: (:meth:`Allocator._pulled_in`): a priority level with a component farther than this
 #: many times the reach (the largest deviation of any one wrench component the box
 #: allows about the box centre) from the centre is scaled, along its own direction, until
-#: its largest component is that far. Without it a target near the largest float
-#: overflowed the active-set step and ProxQP (LinAlgError, or silently wrong answers and
-#: 20-200 ms solves beyond ~1e50 N). Inside this bound nothing changes; beyond it the
+#: its largest component is that far. Inside this bound nothing changes; beyond it the
 #: answer is the one the unscaled problem settles on: a saturated level's least-squares
 #: answer moves with the magnitude only until the target's direction picks its face of
 #: the attainable set (measured, 200 random torque directions on planar3 and stacked2
@@ -159,9 +129,22 @@ DIRECT_ATTEMPT_ITERATIONS = 25
 #: 300 and 1000 times).
 FAR_TARGET_FACTOR = 1e3
 
-#: :attr:`AllocationResult.method` of the last-resort answer: every solver failed or
-#: returned a non-finite point, so the weighted minimum-norm solution clipped to the box
-#: is returned instead (finite and in the box; its status follows its residual).
+#: Time budget of one allocation (s) for a flight loop (the allocator node's default
+#: ``max_solve_time``), checked before each iteration: with the node's own ~0.1 ms per
+#: setpoint it leaves half of a 1 kHz period to the rest of the loop. The library's
+#: default is None (no time budget, only :data:`DEFAULT_MAX_ITERATIONS`), which makes
+#: every answer independent of the machine's speed, as an offline simulation wants.
+DEFAULT_MAX_SOLVE_TIME = 4e-4
+
+#: Default iteration budget of one allocation: every phase of a smooth sequence of
+#: targets needs a few; a cold start that saturates many inputs adds one per input.
+DEFAULT_MAX_ITERATIONS = 400
+
+#: :attr:`AllocationResult.method` of each route.
+FAST_PATH_METHOD = 'pseudo_inverse'
+CASCADE_METHOD = 'active_set'
+#: The last-resort answer: the solve returned a non-finite point, so the weighted
+#: minimum-norm solution clipped to the box is returned instead (finite, in the box).
 FALLBACK_METHOD = 'fallback'
 
 #: Names of a module's four inputs, in the order of ``u`` and of ``module_commands``.
@@ -172,10 +155,13 @@ ACTUATORS_PER_MODULE = 4
 class AllocationStatus(StrEnum):
     """Outcome of one allocation."""
 
-    #: The target is attainable and met within :data:`EXACT_TOLERANCE`.
+    #: The target is met within :data:`EXACT_TOLERANCE`.
     EXACT = 'exact'
-    #: The target is not attainable; the box holds and the shortfall follows the priorities.
+    #: A limit binds: the box holds and the shortfall follows the priorities.
     SATURATED = 'saturated'
+    #: No limit binds, but B cannot make some components of the target (named in
+    #: :attr:`AllocationResult.unreachable`): a rank-deficient vehicle or failure set.
+    OUT_OF_RANGE = 'out_of_range'
 
 
 @dataclass(eq=False, slots=True)
@@ -183,7 +169,7 @@ class AllocationResult:
     """One allocation.
 
     Attributes:
-        status: ``'exact'`` or ``'saturated'`` (:class:`AllocationStatus`, a str).
+        status: ``'exact'``, ``'saturated'`` or ``'out_of_range'`` (:class:`AllocationStatus`).
         commands: (N, 4) module inputs ``[T (N), alpha_x, alpha_y, alpha_z (rad)]``.
         module_wrenches: (4N,) w_bar, each ``[T, Fx, Fy, tau_z]`` in its module frame (N, N m).
         achieved_wrench: (6,) ``B_FA w_bar``, body FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m).
@@ -191,13 +177,15 @@ class AllocationResult:
         residual: 2-norm of target - achieved over the assigned components (N, N m);
             the largest float if it would overflow (a target near the largest float).
         solve_time: wall time of :meth:`Allocator.allocate` (s).
-        method: ``'pseudo_inverse'`` (fast path, box inactive), ``'qp'``, or
-            :data:`FALLBACK_METHOD` when no solver gave a usable answer.
-        at_limit: (N, 4) int8, -1 / +1 where an input is at its lower / upper bound
-            (the rate-limited box when rate limits apply), 0 elsewhere and for fixed
-            inputs; computed on access from ``box`` (the allocation loop does not need it).
+        method: :data:`FAST_PATH_METHOD` (box inactive), :data:`CASCADE_METHOD`, or
+            :data:`FALLBACK_METHOD` when the solve gave no usable answer.
         box: (lower, upper, free) the bounds (4N,) the free inputs had (N, N m) and the
             indices of the free entries of w_bar (None: all free); what ``at_limit`` uses.
+        cut_short: the budget (iterations or ``max_solve_time``) ended the cascade first:
+            the answer is feasible and keeps the levels met so far, but may not be optimal.
+        iterations: iterations of the cascade (0 on the fast path).
+        unreachable: names of the assigned components outside the range of B.
+        unassigned: indices of the components the mode does not assign.
     """
 
     status: AllocationStatus
@@ -209,10 +197,14 @@ class AllocationResult:
     solve_time: float
     method: str
     box: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int_] | None] = field(repr=False)
+    cut_short: bool = False
+    iterations: int = 0
+    unreachable: tuple[str, ...] = ()
+    unassigned: tuple[int, ...] = ()
 
     @property
     def at_limit(self) -> NDArray[np.int8]:
-        """(N, 4) int8: -1 / +1 at the lower / upper bound, 0 elsewhere (see the class docstring)."""
+        """(N, 4) int8: -1 / +1 at the lower / upper bound, 0 elsewhere and for fixed inputs."""
         lower, upper, free = self.box
         full = self.module_wrenches
         w = full if free is None else full[free]
@@ -228,6 +220,16 @@ class AllocationResult:
     def attainable(self) -> bool:
         """Whether the target was met (status ``exact``)."""
         return self.status is AllocationStatus.EXACT
+
+    @property
+    def dropped(self) -> tuple[str, ...]:
+        """Names of the components the mode does not assign whose target the answer
+        misses by more than :data:`EXACT_TOLERANCE` (VT-CCAP: fx, fy)."""
+        return tuple(
+            COMPONENT_NAMES[i]
+            for i in self.unassigned
+            if not abs(self.target_wrench[i] - self.achieved_wrench[i]) <= EXACT_TOLERANCE
+        )
 
     def active_limits(self) -> list[str]:
         """Inputs at a bound, e.g. ``['module 0 thrust upper']``."""
@@ -249,6 +251,10 @@ class AllocationResult:
             'residual': float(self.residual),
             'solve_time': float(self.solve_time),
             'method': self.method,
+            'cut_short': self.cut_short,
+            'iterations': self.iterations,
+            'unreachable': list(self.unreachable),
+            'dropped': list(self.dropped),
             'active_limits': self.active_limits(),
         }
 
@@ -269,16 +275,14 @@ class Allocator:
         preferred: (4,) or (N, 4) preferred inputs u_pref (N, rad); default hover
             ``[T_hov, 0, 0, 0]``.
         rate_limits: thrust / vane rate limits, applied when :meth:`allocate` gets ``dt``.
+        max_solve_time: time budget of one allocation (s, > 0), or None for none
+            (a flight loop wants one: :data:`DEFAULT_MAX_SOLVE_TIME`).
+        max_iterations: iteration budget of one allocation's cascade (>= 1).
 
     Raises:
-        ModelError: a weight not finite and > 0, a preferred input not finite, bad mode
-            or priorities.
+        ModelError: a weight not finite and > 0, a preferred input not finite, a budget
+            not > 0, bad mode or priorities.
     """
-
-    #: The normal of a face of B(box) that the last target lay beyond, if one was found.
-    _separating: NDArray[np.float64] | None
-    #: The priority level the last allocation saturated at, if any (tried first on the next).
-    _last_saturated_level: int | None
 
     def __init__(
         self,
@@ -290,6 +294,8 @@ class Allocator:
         input_weights: ArrayLike | None = None,
         preferred: ArrayLike | None = None,
         rate_limits: RateLimits | None = None,
+        max_solve_time: float | None = None,
+        max_iterations: int = DEFAULT_MAX_ITERATIONS,
     ) -> None:
         self.vehicle = vehicle
         self.mode = parse_mode(mode)
@@ -306,12 +312,21 @@ class Allocator:
         contiguous = np.array_equal(self._rows, np.arange(first, last + 1))
         self._target_index = slice(first, last + 1) if contiguous else self._rows  # a view, not a copy
         self._assigns_all = self._rows.shape[0] == 6
+        self._unassigned = tuple(i for i in range(6) if i not in ALLOCATED_COMPONENTS[self.mode])
         self.wrench_weights = _positive(wrench_weights, np.ones(6), (6,), 'wrench_weights')
         input_default = 1.0 / np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
         self.input_weights = _per_module(input_weights, input_default, n, 'input_weights', positive=True)
         hover = self.hover_commands()
         self.preferred = _per_module(preferred, hover[0], n, 'preferred', positive=False)
         self.rate_limits = rate_limits if rate_limits is not None else RateLimits()
+        if max_solve_time is not None:
+            max_solve_time = finite_number(max_solve_time, 'max_solve_time')
+            if not max_solve_time > 0:
+                raise ModelError(f'max_solve_time must be > 0 s (or None), got {max_solve_time!r}')
+        if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
+            raise ModelError(f'max_iterations must be an integer >= 1, got {max_iterations!r}')
+        self.max_solve_time = max_solve_time
+        self.max_iterations = max_iterations
         self._fixed: dict[int, float] = {}  # column of w_bar -> fixed wrench value
         self._failed_modules: tuple[int, ...] = ()
         self._failed_commands = np.zeros((0, ACTUATORS_PER_MODULE))
@@ -400,7 +415,8 @@ class Allocator:
         self._rebuild_fixed()
 
     def allocate(self, wrench: ArrayLike, dt: float | None = None) -> AllocationResult:
-        """Allocate a body wrench (6,) FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m).
+        """Allocate a body wrench (6,) FRD ``[fx, fy, fz, tx, ty, tz]`` (N, N m): the
+        steps of the module docstring, in order.
 
         Args:
             wrench: the target; VT mode ignores fx and fy.
@@ -423,49 +439,43 @@ class Allocator:
         full = self._fixed_template.copy()
         commands = np.empty((self.n_modules, ACTUATORS_PER_MODULE))
         achieved = np.empty(6)
-        w = None
-        stage_two_tried = self._box_was_active
-        method = 'qp'
-        if stage_two_tried:  # the box stayed active: the step first, skipping the fast path
-            if not np.isfinite(target).all():
-                raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
-            w, method = self._guarded(self._stage_two_step, self._free_target(target), lower, upper)
-        residual = NOT_IN_BOX
-        if w is None and method != FALLBACK_METHOD:
-            # Fast path, eq. 10/11 without the box: w = w_0 + P t (fixed inputs folded into w_0).
-            residual = minimum_norm_allocation(
-                target,
-                self._rows,
-                self._w0,
-                self._pinv,
-                self._range_gap,
-                self._r0,
-                lower,
-                upper,
-                self._free_index,
-                self._gain,
-                self._fa,
-                EXACT_TOLERANCE,
-                full,
-                commands,
-                achieved,
-            )
-            if residual == NOT_FINITE:
-                raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+        residual = minimum_norm_allocation(
+            target,
+            self._rows,
+            self._w0,
+            self._pinv,
+            self._range_gap,
+            self._r0,
+            lower,
+            upper,
+            self._free_index,
+            self._gain,
+            self._fa,
+            EXACT_TOLERANCE,
+            full,
+            commands,
+            achieved,
+        )
+        if residual == NOT_FINITE:
+            raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+        status = AllocationStatus.EXACT
+        unreachable: tuple[str, ...] = ()
+        cut_short, iterations = False, 0
         if residual >= 0:
-            method = 'pseudo_inverse'
+            method = FAST_PATH_METHOD
         else:
             t = self._free_target(target)
-            if w is None and method != FALLBACK_METHOD:
-                w, method = self._guarded(self._solve, t, lower, upper, stage_two_tried)
-            if w is None:
-                w = self._fallback(t, lower, upper)
-            residual = self._finish(w, target, full, commands, achieved)
+            w, method, cut_short, iterations = self._cascade(t, lower, upper, start)
+            residual = write_answer(
+                w, self._free_index, self._gain, self._fa, target, self._rows, full, commands, achieved
+            )
+            if residual > EXACT_TOLERANCE:
+                status, unreachable = self._shortfall(t, achieved)
         if self._free is not None:
             commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
         return AllocationResult(
-            status=AllocationStatus.EXACT if residual <= EXACT_TOLERANCE else AllocationStatus.SATURATED,
+            status=status,
             commands=commands,
             module_wrenches=full,
             achieved_wrench=achieved,
@@ -474,6 +484,10 @@ class Allocator:
             solve_time=time.perf_counter() - start,
             method=method,
             box=(lower, upper, self._free),
+            cut_short=cut_short,
+            iterations=iterations,
+            unreachable=unreachable,
+            unassigned=self._unassigned,
         )
 
     def attainable_magnitude_bounds(self) -> tuple[float, float]:
@@ -510,20 +524,57 @@ class Allocator:
                 pulled[rows] = excess[rows] / largest * self._far_reach
         return self._target_centre + pulled
 
-    def _guarded(self, solver: Any, *args: Any) -> tuple[NDArray[np.float64] | None, str]:
-        """(w, 'qp') from ``solver(*args)``, or (None, :data:`FALLBACK_METHOD`) if it
-        raised a numerical error or returned a non-finite point. The warm starts, which a
-        failed solve may have left anywhere, start cold again."""
+    def _cascade(
+        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], start: float
+    ) -> tuple[NDArray[np.float64], str, bool, int]:
+        """(w, method, cut_short, iterations): the priority cascade for the free inputs
+        and the target ``t`` they must make, within the budgets, warm-started from the
+        previous allocation's inputs and the bounds they were at."""
+        previous = self._previous if self._free is None else self._previous[self._free]
+        w = np.empty(previous.shape[0])
+        state = np.empty(previous.shape[0], dtype=np.int8)
+        progress = np.zeros(2, dtype=np.int64)
+        deadline = math.inf if self.max_solve_time is None else start + self.max_solve_time
         try:
-            w = solver(*args)
-        except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError):
-            w = np.array([math.nan])
-        if w is None or all_finite(w):
-            return w, 'qp'
-        self._box_was_active = False
-        self._last_saturated_level = None
-        self._separating = None
-        return None, FALLBACK_METHOD
+            solve_cascade(
+                self._scaled_b,
+                self._row_weights,
+                self._row_levels,
+                len(self.levels),
+                t,
+                lower,
+                upper,
+                self._x_preferred,
+                self._scale,
+                previous,
+                w,
+                state,
+                progress,
+                self.max_iterations,
+                deadline,
+            )
+        except (ArithmeticError, ValueError):
+            w[0] = math.nan
+        if not all_finite(w):
+            return self._fallback(t, lower, upper), FALLBACK_METHOD, False, int(progress[1])
+        return w, CASCADE_METHOD, bool(progress[0] != FINISHED), int(progress[1])
+
+    def _shortfall(
+        self, t: NDArray[np.float64], achieved: NDArray[np.float64]
+    ) -> tuple[AllocationStatus, tuple[str, ...]]:
+        """(status, unreachable components) of an answer that misses the target ``t``
+        (free-input coordinates): ``out_of_range`` if the same cascade without the box
+        achieves what the answer achieves, else ``saturated``."""
+        if self._out_of_range is None:
+            return AllocationStatus.SATURATED, ()
+        gap = self._out_of_range @ t
+        unreachable = tuple(
+            COMPONENT_NAMES[int(self._rows[k])] for k in range(gap.shape[0]) if abs(gap[k]) > EXACT_TOLERANCE
+        )
+        made = achieved[self._target_index] - self._fixed_wrench
+        if _norm(made - (t - gap)) <= EXACT_TOLERANCE:
+            return AllocationStatus.OUT_OF_RANGE, unreachable
+        return AllocationStatus.SATURATED, unreachable
 
     def _fallback(
         self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
@@ -536,28 +587,6 @@ class Allocator:
             w = self._preferred_free.copy()
         return _clip(w, lower, upper)
 
-    def _finish(
-        self,
-        w: NDArray[np.float64],
-        target: NDArray[np.float64],
-        full: NDArray[np.float64],
-        commands: NDArray[np.float64],
-        achieved: NDArray[np.float64],
-    ) -> float:
-        """Write the free inputs ``w`` into ``full`` and the commands (N, 4) and achieved
-        wrench they give; returns the residual on the assigned components."""
-        if self._free is None:
-            full[:] = w
-        else:
-            full[self._free] = w
-        np.divide(full, self._gain, out=commands.reshape(-1))
-        np.matmul(self._fa, full, out=achieved)
-        error = target[self._target_index] - achieved[self._target_index]
-        largest = float(np.abs(error).max())
-        if largest < SQUARE_OVERFLOW:
-            return math.sqrt(error @ error)
-        return min(largest * _norm(error / largest), sys.float_info.max)
-
     def _bounds(self, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Box on the free wrench components, limited by the rates over ``dt``."""
         _check_dt(dt)
@@ -566,234 +595,6 @@ class Allocator:
         if self._free is not None:
             step = step[self._free]
         return limited_box(self._free_lower, self._free_upper, previous, step)
-
-    def _stage_two_step(
-        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
-    ) -> NDArray[np.float64] | None:
-        """Stage 2 by the active-set step: the exact answer closest to the preferred input,
-        or None. The step's certificate holds the rows of B to 1e-9, which makes the answer
-        exact; only a rank-deficient B needs the check that t lies in its range. Records
-        whether the box is active, so that the next allocation tries this first."""
-        w = self._prefix_step(len(self._level_rows) - 1, t, lower, upper)
-        if w is not None and self._prefix_rows[-1] is not None and _norm(self._b_free @ w - t) > EXACT_TOLERANCE:
-            w = None
-        last_step = self._prefix_steps[-1]
-        self._box_was_active = w is not None and last_step is not None and bool(last_step.active_bounds())
-        return w
-
-    def _solve(
-        self,
-        t: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        stage_two_tried: bool = False,
-    ) -> NDArray[np.float64]:
-        """Stages 1 and 2 for the free inputs and the target ``t`` (m,) they must make.
-
-        Cheapest first: the active-set step on stage 2 (attainable targets; skipped if
-        ``stage_two_tried``, from the same warm start it would fail again), the certified
-        saturated step of the level that saturated last time (a smooth path of
-        unattainable targets), then ProxQP's stage 2 and stage 1, then the levels.
-        """
-        b = self._b_free
-        box = self._box_geometry(lower, upper)
-        unattainable = self._surely_unattainable(t, box)
-        if not (unattainable or stage_two_tried):
-            stepped = self._stage_two_step(t, lower, upper)
-            if stepped is not None:
-                return stepped
-        if self._last_saturated_level is not None:
-            saturated = self._certified_saturated_step(self._last_saturated_level, t, lower, upper, box)
-            if saturated is not None:
-                return saturated
-        if not unattainable:
-            # Stage 2 directly (one QP): it succeeds exactly when t is attainable.
-            direct, solved = self._direct_qp.solve(self._preference_gradient, t, lower, upper)
-            direct = _clip(direct, lower, upper)
-            if solved and _norm(b @ direct - t) <= EXACT_TOLERANCE:
-                self._seed_prefix_step(direct, lower, upper)
-                return direct
-            # Stage 1, all levels at once: is the target attainable at all?
-            x, _ = self._attainability_qp.solve(-(self._attainability_gradient @ t), None, lower, upper)
-            x = _clip(x, lower, upper)
-            gap = t - b @ x
-            if _norm(gap) <= EXACT_TOLERANCE:
-                # Stage 2: closest to the preferred input among the exact solutions.
-                refined, _ = self._preference_qp.solve(self._preference_gradient, t, lower, upper)
-                refined = _clip(refined, lower, upper)
-                if _norm(b @ refined - t) > EXACT_TOLERANCE:
-                    return x
-                self._seed_prefix_step(refined, lower, upper)
-                return refined
-            self._separating = gap  # normal of a face of B(box) that t lies beyond
-        else:
-            x = _clip(self._w0 + self._pinv @ (t + self._fixed_wrench), lower, upper)  # the fast path's w, clipped
-        return self._meet_levels(t, lower, upper, box, x)
-
-    def _meet_levels(
-        self,
-        t: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        box: tuple[NDArray[np.float64], NDArray[np.float64]],
-        x: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        """Saturated ``t``: meet the levels in order; the first one that cannot be met is
-        minimised, with the levels below it and the preferred input as small terms.
-        ``x`` is returned if no stage gives a consistent answer."""
-        b = self._b_free
-        for k, rows in enumerate(self._level_rows):
-            met = self._met_rows[k]
-            rhs = t[met] if met.size else None
-            if k + 1 < len(self._level_rows):
-                candidate = self._prefix_step(k, t, lower, upper)
-                if (
-                    candidate is not None
-                    and _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE
-                    and self._keeps(candidate, met, t)
-                ):
-                    x = candidate
-                    continue
-                saturated = self._certified_saturated_step(k, t, lower, upper, box, feasible=x)
-                if saturated is not None:
-                    return saturated
-                candidate = self._level_solution(k, t, rhs, lower, upper)
-                if _norm(b[rows] @ candidate - t[rows]) <= EXACT_TOLERANCE and self._keeps(candidate, met, t):
-                    x = candidate
-                    continue
-            self._last_saturated_level = k
-            stepped = self._saturated_step(k, t, lower, upper, feasible=x)
-            if stepped is not None and self._keeps(stepped[0], met, t):
-                return stepped[0]
-            final, solved = self._saturated_qps[k].solve(
-                -(self._saturated_gradients[k] @ t) + self._saturated_preference[k], rhs, lower, upper
-            )
-            final = _clip(final, lower, upper)
-            if solved and self._keeps(final, met, t):
-                self._saturated_steps[k].seed(final, lower, upper)  # the step's next warm start
-                return final
-            # The regularised QP did not finish: level k alone (any of its minimisers).
-            fallback = self._level_solution(k, t, rhs, lower, upper)
-            return fallback if self._keeps(fallback, met, t) else x
-        return x
-
-    def _prefix_step(
-        self, k: int, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
-    ) -> NDArray[np.float64] | None:
-        """Active-set step on ``min ||W_u (w - w_pref)||^2`` with levels 0..k as equalities
-        (k = last: stage 2); None if it certifies no optimum (e.g. the levels cannot be met)."""
-        step = self._prefix_steps[k]
-        if step is None:
-            return None
-        rows = self._prefix_rows[k]
-        rhs = t if rows is None else self._prefix_bases[k] @ t[rows]
-        solved = step.solve(rhs, lower, upper)
-        return None if solved is None else _clip(solved[0], lower, upper)
-
-    def _seed_prefix_step(self, x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
-        """Warm-start stage 2's active-set step from ProxQP's answer ``x``."""
-        step = self._prefix_steps[-1]
-        if step is not None:
-            step.seed(x, lower, upper)
-
-    def _saturated_step(
-        self,
-        k: int,
-        t: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        feasible: NDArray[np.float64] | None = None,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """Active-set step on level k's regularised QP (soft rows, see :meth:`_build_steps`):
-        (w, row multipliers) or None. ``feasible``: a point in the box meeting levels 0..k-1."""
-        met = self._met_rows[k]
-        soft = self._rest_root_weights[k] * t[self._rest_rows[k]]
-        rhs = np.concatenate((self._prefix_bases[k - 1] @ t[met], soft)) if met.size else soft
-        step = self._saturated_steps[k]
-        solved = step.solve(rhs, lower, upper, feasible)
-        if solved is None:
-            return None
-        return _clip(solved[0], lower, upper), solved[1]
-
-    def _certified_saturated_step(
-        self,
-        k: int,
-        t: NDArray[np.float64],
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-        box: tuple[NDArray[np.float64], NDArray[np.float64]],
-        feasible: NDArray[np.float64] | None = None,
-    ) -> NDArray[np.float64] | None:
-        """Level k's saturated answer, returned only with a certificate that level k cannot
-        be met while the levels before it are (so the cascade would end at level k too).
-
-        The certificate is the direction eta = -[basis^T y_met, S_k^1/2 y_k] of the step's
-        multipliers on the met and level-k rows (:meth:`_proves_unattainable`): at level
-        k's optimum ``B_J^T eta`` is the box multiplier up to the small terms, so t_J lies
-        beyond the zonotope by about ``||S_k^1/2 (t_k - B_k w)||^2 / PREFERENCE_WEIGHT``.
-        """
-        stepped = self._saturated_step(k, t, lower, upper, feasible)
-        if stepped is None:
-            return None
-        x, multipliers = stepped
-        met, rows = self._met_rows[k], self._level_rows[k]
-        if not self._keeps(x, met, t):
-            return None
-        eta = np.zeros(t.shape[0])
-        hard = 0
-        if met.size:
-            basis = self._prefix_bases[k - 1]
-            hard = basis.shape[0]
-            eta[met] = -(basis.T @ multipliers[:hard])
-        eta[rows] = -self._rest_root_weights[k][: rows.shape[0]] * multipliers[hard : hard + rows.shape[0]]
-        if not self._proves_unattainable(eta, t, box):
-            return None
-        self._separating = eta
-        self._last_saturated_level = k
-        return x
-
-    def _level_solution(
-        self,
-        k: int,
-        t: NDArray[np.float64],
-        rhs: NDArray[np.float64] | None,
-        lower: NDArray[np.float64],
-        upper: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        """A minimiser of level k's error over the box, earlier levels held (clipped)."""
-        candidate, _ = self._level_qps[k].solve(-(self._level_gradients[k] @ t), rhs, lower, upper)
-        return _clip(candidate, lower, upper)
-
-    def _box_geometry(
-        self, lower: NDArray[np.float64], upper: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(B c, h): the wrench of the box centre c and the box half-widths h."""
-        if lower is self._free_lower and upper is self._free_upper:
-            return self._box_centre_wrench, self._box_half
-        return self._b_free @ ((lower + upper) / 2), (upper - lower) / 2
-
-    def _surely_unattainable(
-        self, t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]
-    ) -> bool:
-        """A cheap certificate that ``t`` is outside the zonotope B(box) (eq. 14), tried
-        with eta = t - B c and with the last certificate found (on a smooth trajectory the
-        next target is usually beyond the same face)."""
-        if self._proves_unattainable(t - box[0], t, box):
-            return True
-        return self._separating is not None and self._proves_unattainable(self._separating, t, box)
-
-    def _proves_unattainable(
-        self, eta: NDArray[np.float64], t: NDArray[np.float64], box: tuple[NDArray[np.float64], NDArray[np.float64]]
-    ) -> bool:
-        """Whether direction eta separates ``t`` from B(box): every attainable v has
-        ``eta^T (v - B c) <= sum_i |(B^T eta)_i| h_i``; t must exceed that by EXACT_TOLERANCE |eta|."""
-        size = math.sqrt(eta @ eta)
-        centre_wrench, half = box
-        return size > 0 and eta @ (t - centre_wrench) > np.abs(eta @ self._b_free) @ half + EXACT_TOLERANCE * size
-
-    def _keeps(self, x: NDArray[np.float64], rows: NDArray[np.int_], t: NDArray[np.float64]) -> bool:
-        """Whether ``x`` still meets the already met components ``rows`` of ``t``."""
-        return rows.size == 0 or bool(_norm(self._b_free[rows] @ x - t[rows]) <= STAGE_CONSISTENCY_TOLERANCE)
 
     def _rebuild_fixed(self) -> None:
         fixed: dict[int, float] = {}
@@ -826,130 +627,73 @@ class Allocator:
             self._free = None
             self._fixed_wrench = np.zeros(self._b.shape[0])
         b = np.ascontiguousarray(self._b[:, free])
-        self._b_free = b
+        m, n = b.shape
         self._free_lower = self._lower[free].copy()
         self._free_upper = self._upper[free].copy()
-        self._box_half = (self._free_upper - self._free_lower) / 2  # of the box without rate limits
-        self._box_centre_wrench = b @ ((self._free_lower + self._free_upper) / 2)
-        self._target_centre = self._box_centre_wrench + self._fixed_wrench  # in target coordinates
-        self._far_reach = FAR_TARGET_FACTOR * float((np.abs(b) @ self._box_half).max())
+        box_half = (self._free_upper - self._free_lower) / 2
+        self._target_centre = b @ ((self._free_lower + self._free_upper) / 2) + self._fixed_wrench
+        self._far_reach = FAR_TARGET_FACTOR * float((np.abs(b) @ box_half).max())
         weights = (self.input_weights.reshape(-1) / self._gain)[free]  # W_u per unit of w (eq. 3)
         preferred = (self.preferred.reshape(-1) * self._gain)[free]
         self._preferred_free = preferred
-        m = b.shape[0]
-        # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum norm).
+        # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum
+        # norm), precomputed as w = w_0 + P t with w_0 = w_pref - P (B w_pref + fixed wrench).
         scale = 1.0 / weights
-        scaled_pinv = np.linalg.pinv(b * scale, rcond=RANK_RELATIVE_TOLERANCE)
-        # Precomputed once per weights / preferred input / failure set, as maps of the
-        # assigned target t itself: w = w_0 + P t with w_0 = w_pref - P (B w_pref + fixed wrench).
-        self._pinv = scale[:, None] * scaled_pinv
+        self._pinv = scale[:, None] * np.linalg.pinv(b * scale, rcond=RANK_RELATIVE_TOLERANCE)
         self._w0 = preferred - self._pinv @ (b @ preferred + self._fixed_wrench)
         rank = int(np.linalg.matrix_rank(b * scale, tol=None))
-        # B w - t = r_0 + range_gap t; the fast path checks it only when B lacks full row
-        # rank (0 rows: no check).
+        # B w - t = r_0 + range_gap t; checked only when B lacks full row rank (0 rows: no check).
         self._range_gap = b @ self._pinv - np.eye(m) if rank < m else np.zeros((0, m))
         self._free_index = free.astype(np.int64)
         self._r0 = b @ self._w0 + self._fixed_wrench
-        # Stage 2: min ||W_u (w - w_pref)||^2  s.t.  B w = achieved, box.
-        hessian = np.diag(weights**2)
-        self._preference_qp = BoxQP(hessian, b)
-        self._separating = None
-        # The same problem tried before stage 1 on targets that may be attainable: few
-        # iterations and no retry, since on an unattainable target it cannot finish.
-        self._direct_qp = BoxQP(hessian, b, max_iterations=DIRECT_ATTEMPT_ITERATIONS, retry=False)
-        self._preference_gradient = -(hessian @ preferred)
-        # Stage 1: weighted least squares over the box; all levels at once, then per level.
+        # The cascade works on x = W_u w: B_x = B W_u^-1, the box and w_pref scaled alike.
         position = {int(c): k for k, c in enumerate(self._rows)}  # wrench component -> row of b
-        level_rows = [np.array([position[c] for c in level]) for level in self.levels]
-        squared = self.wrench_weights[self._rows] ** 2  # W_v^2 on the assigned components (m,)
-        self._level_rows = level_rows
-        self._attainability_qp = BoxQP(b.T @ (squared[:, None] * b))
-        self._attainability_gradient = b.T * squared  # g = -B^T W_v^2 t, as a map of t
-        self._met_rows = []
-        self._level_qps = []
-        self._level_gradients = []
-        self._saturated_qps = []
-        self._saturated_gradients = []
-        self._saturated_preference = []
-        for k, rows in enumerate(level_rows):
-            met = np.sort(np.concatenate(level_rows[:k])) if k else np.array([], dtype=int)
-            below = np.concatenate(level_rows[k + 1 :]) if k + 1 < len(level_rows) else np.array([], dtype=int)
-            self._met_rows.append(met)
-            equality = b[met] if k else None
-            # Level k alone (met levels as equalities).
-            level_weight = np.zeros(m)
-            level_weight[rows] = squared[rows]
-            self._level_qps.append(BoxQP(b.T @ (level_weight[:, None] * b), equality))
-            self._level_gradients.append(b.T * level_weight)
-            # Level k saturated: + LOWER_LEVEL_WEIGHT (levels below) + PREFERENCE_WEIGHT (W_u).
-            saturated_weight = level_weight.copy()
-            saturated_weight[below] = LOWER_LEVEL_WEIGHT * squared[below]
-            preference = PREFERENCE_WEIGHT * weights**2
-            self._saturated_qps.append(BoxQP(b.T @ (saturated_weight[:, None] * b) + np.diag(preference), equality))
-            self._saturated_gradients.append(b.T * saturated_weight)
-            self._saturated_preference.append(-(preference * preferred))
-        self._build_steps(b, weights, preferred, level_rows, squared)
+        self._level_rows = [np.array([position[c] for c in level]) for level in self.levels]
+        self._row_levels = np.empty(m, dtype=np.int64)
+        for k, rows in enumerate(self._level_rows):
+            self._row_levels[rows] = k
+        self._row_weights = np.ascontiguousarray(self.wrench_weights[self._rows])
+        self._scale = weights
+        self._scaled_b = np.ascontiguousarray(b * scale)
+        self._x_preferred = preferred * weights
+        self._out_of_range = None if rank == m else np.eye(m) - self._unbounded_cascade_map()
 
-    def _build_steps(
-        self,
-        b: NDArray[np.float64],
-        weights: NDArray[np.float64],
-        preferred: NDArray[np.float64],
-        level_rows: list[NDArray[np.int_]],
-        squared: NDArray[np.float64],
-    ) -> None:
-        """The diagonal QPs of the active-set step (:mod:`.active_set`), all with
-        ``D = W_u^2`` and ``p = w_pref``.
-
-        Prefix k: ``min ||W_u (w - w_pref)||^2`` s.t. levels 0..k met, the rows of
-        B_{0..k} reduced to an orthonormal basis of their span (rank-deficient B at
-        N <= 2). Saturated level k: the regularised QP above divided by
-        PREFERENCE_WEIGHT, the met levels as equalities and level k and the levels
-        below as soft rows ``S^1/2 (B_rest w - t_rest)`` of softness PREFERENCE_WEIGHT.
-        """
-        self._squared_weights = squared
-        self._last_saturated_level = None
-        self._box_was_active = False
-        diagonal = weights**2
-        self._prefix_rows, self._prefix_bases, self._prefix_steps = [], [], []
-        for k in range(len(level_rows)):
-            rows = np.sort(np.concatenate(level_rows[: k + 1]))
-            basis = _row_basis(b[rows])
-            everything = rows.shape[0] == b.shape[0] and basis.shape[0] == rows.shape[0]  # b = t itself
-            self._prefix_rows.append(None if everything else rows)
-            self._prefix_bases.append(basis)
-            self._prefix_steps.append(DiagonalQP(diagonal, preferred, basis @ b[rows]) if basis.shape[0] else None)
-        self._rest_rows, self._rest_root_weights, self._saturated_steps = [], [], []
-        for k in range(len(level_rows)):
-            rest = np.concatenate(level_rows[k:])
-            root = np.sqrt(
-                np.concatenate(
-                    [squared[level_rows[k]]] + [LOWER_LEVEL_WEIGHT * squared[r] for r in level_rows[k + 1 :]]
-                )
+    def _unbounded_cascade_map(self) -> NDArray[np.float64]:
+        """(m, m) the map t -> B w of the cascade without the box (linear in t): column j
+        is what the cascade achieves for the unit target e_j."""
+        m, n = self._scaled_b.shape
+        infinite = np.full(n, math.inf)
+        ones, zeros = np.ones(n), np.zeros(n)
+        levels = (self._row_weights, self._row_levels, len(self.levels))
+        achieved = np.empty((m, m))
+        for j in range(m):
+            x = np.empty(n)
+            unit = np.zeros(m)
+            unit[j] = 1.0
+            progress = np.zeros(2, dtype=np.int64)
+            state = np.empty(n, np.int8)
+            solve_cascade(
+                self._scaled_b,
+                *levels,
+                unit,
+                -infinite,
+                infinite,
+                zeros,
+                ones,
+                zeros,
+                x,
+                state,
+                progress,
+                100,
+                math.inf,
             )
-            met_rows = self._prefix_bases[k - 1] @ b[self._met_rows[k]] if k else np.zeros((0, b.shape[1]))
-            softness = np.concatenate((np.zeros(met_rows.shape[0]), np.full(rest.shape[0], PREFERENCE_WEIGHT)))
-            self._rest_rows.append(rest)
-            self._rest_root_weights.append(root)
-            self._saturated_steps.append(
-                DiagonalQP(diagonal, preferred, np.vstack((met_rows, root[:, None] * b[rest])), softness)
-            )
+            achieved[:, j] = self._scaled_b @ x
+        return achieved
 
 
 def _check_dt(dt: float) -> None:
     if not (math.isfinite(dt) and dt > 0):
         raise ModelError(f'dt must be a finite number > 0, got {dt!r}')
-
-
-def _row_basis(matrix: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(r, rows) Q with ``Q matrix`` of independent rows spanning ``matrix``'s (r = its
-    rank), so ``Q matrix w = Q t`` keeps the equations' content: the identity when the rows
-    are independent, else an orthonormal basis of their span (from the SVD)."""
-    u, singular, _ = np.linalg.svd(matrix, full_matrices=False)
-    rank = int(np.sum(singular > RANK_RELATIVE_TOLERANCE * singular[0])) if singular.size and singular[0] > 0 else 0
-    if rank == matrix.shape[0]:
-        return np.eye(rank)
-    return np.ascontiguousarray(u[:, :rank].T)
 
 
 def _clip(x: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -19,9 +19,11 @@ may change at run time, each change is validated by building a new allocator fir
 ``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
 ``vane_rate_limit`` (rad/s, 0 = none), ``failed_modules`` (int list, ``[-1]`` = none;
 failed modules hold their last command), ``setpoint_timeout`` (s, > 0), ``failsafe_hold``
-(s, >= 0), ``max_setpoint_scale`` (> 0), ``watchdog_period`` (s), ``diagnostics_period``
-(s), ``executor`` (``events``: rclpy's EventsExecutor, the default, lowest latency;
-``single``: SingleThreadedExecutor, the fallback).
+(s, >= 0), ``max_setpoint_scale`` (> 0), ``max_solve_time`` (s, > 0: the time budget of
+one allocation, default 0.4 ms; a cut-short answer is feasible and counted on
+diagnostics), ``watchdog_period`` (s), ``diagnostics_period`` (s), ``executor``
+(``events``: rclpy's EventsExecutor, the default, lowest latency; ``single``:
+SingleThreadedExecutor, the fallback).
 
 Output failsafe (the watchdog, every ``watchdog_period``):
 
@@ -74,7 +76,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
-from modular_vtol_allocator.allocation.allocator import AllocationResult, Allocator
+from modular_vtol_allocator.allocation.allocator import DEFAULT_MAX_SOLVE_TIME, AllocationResult, Allocator
 from modular_vtol_allocator.allocation.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -124,7 +126,13 @@ SPIN_POLL_S = 0.1
 SETPOINT_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 #: Parameters that must be finite and > 0, and those that must be finite and >= 0.
-POSITIVE_PARAMETERS = ('setpoint_timeout', 'watchdog_period', 'diagnostics_period', 'max_setpoint_scale')
+POSITIVE_PARAMETERS = (
+    'setpoint_timeout',
+    'watchdog_period',
+    'diagnostics_period',
+    'max_setpoint_scale',
+    'max_solve_time',
+)
 NON_NEGATIVE_PARAMETERS = ('thrust_rate_limit', 'vane_rate_limit', 'failsafe_hold')
 
 #: Parameter defaults (units in the module docstring).
@@ -142,6 +150,7 @@ DEFAULTS: dict[str, Any] = {
     'setpoint_timeout': 0.1,
     'failsafe_hold': 0.5,
     'max_setpoint_scale': 10.0,
+    'max_solve_time': DEFAULT_MAX_SOLVE_TIME,
     'watchdog_period': 0.01,
     'diagnostics_period': 0.5,
     'executor': 'events',
@@ -161,6 +170,7 @@ _TYPES = {
     'setpoint_timeout': Parameter.Type.DOUBLE,
     'failsafe_hold': Parameter.Type.DOUBLE,
     'max_setpoint_scale': Parameter.Type.DOUBLE,
+    'max_solve_time': Parameter.Type.DOUBLE,
     'watchdog_period': Parameter.Type.DOUBLE,
     'diagnostics_period': Parameter.Type.DOUBLE,
     'executor': Parameter.Type.STRING,
@@ -198,6 +208,7 @@ def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
         input_weights=None if not any(input_weights) else input_weights,
         preferred=preferred,
         rate_limits=limits,
+        max_solve_time=float(values['max_solve_time']),
     )
     allocator.set_failed_modules(failed_modules(values))
     return allocator
@@ -208,17 +219,19 @@ def failed_modules(values: dict[str, Any]) -> list[int]:
     return [int(i) for i in values['failed_modules'] if int(i) != NO_MODULE]
 
 
-def implausibility(wrench: np.ndarray, force_limit: float, torque_limit: float) -> str:
-    """Why a body wrench (6,) FRD (N, N m) is implausible (its force or torque magnitude
-    above the limit), or '' if it is not. Compares the largest component first, so a
-    wrench near the largest float does not overflow the norm."""
-    for name, part, limit, unit in (
-        ('force', wrench[:3], force_limit, 'N'),
-        ('torque', wrench[3:], torque_limit, 'N m'),
+def implausibility(wrench: np.ndarray | Sequence[float], force_limit: float, torque_limit: float) -> str:
+    """Why a finite body wrench (6,) FRD (N, N m) is implausible (its force or torque
+    magnitude above the limit), or '' if it is not. Compares the largest component first,
+    so a wrench near the largest float does not overflow the norm. Plain floats: this runs
+    once per setpoint, and six numbers cost less in Python than in numpy calls."""
+    values = wrench.tolist() if isinstance(wrench, np.ndarray) else [float(v) for v in wrench]
+    for name, (x, y, z), limit, unit in (
+        ('force', values[:3], force_limit, 'N'),
+        ('torque', values[3:], torque_limit, 'N m'),
     ):
-        largest = float(np.abs(part).max())
+        largest = max(abs(x), abs(y), abs(z))
         # |part| >= its largest component: that one alone decides while the norm could overflow
-        magnitude = largest if largest > limit else math.sqrt(float(part @ part))
+        magnitude = largest if largest > limit else math.hypot(x, y, z)
         if magnitude > limit:
             return (
                 f'implausible {name}: |{name}| >= {magnitude:.3g} {unit}, above {limit:.3g} {unit} (max_setpoint_scale)'
@@ -234,7 +247,7 @@ class AllocatorNode(Node):
         for name, default in DEFAULTS.items():
             descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name in READ_ONLY)
             self.declare_parameter(name, default, descriptor)
-        self._values = {name: self.get_parameter(name).value for name in DEFAULTS}
+        self._values: dict[str, Any] = {name: self.get_parameter(name).value for name in DEFAULTS}
         path = self._values['vehicle_file']
         if not path:
             raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
@@ -246,6 +259,8 @@ class AllocatorNode(Node):
         self.allocator = build_allocator(self.vehicle, self._values)
         #: (N, N m) the largest attainable force and torque magnitudes, every module working.
         self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
+        self._node_clock = self.get_clock()
+        self._use_values()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation
@@ -269,6 +284,7 @@ class AllocatorNode(Node):
         self._implausible = 0
         self._last_rejection = ''
         self._timeouts = 0
+        self._cut_short = 0
         self._timed_out = False
         self._stopped = False
         self._watchdog = self.create_timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
@@ -282,11 +298,11 @@ class AllocatorNode(Node):
     # ----- callbacks ----------------------------------------------------------------
     def _on_setpoint(self, msg: WrenchStamped) -> None:
         try:
-            wrench = wrench_from_msg(msg, self._values['body_frame'])
+            wrench = wrench_from_msg(msg, self._body_frame)
         except MessageError as exc:
             self._reject(str(exc))
             return
-        reason = implausibility(wrench, *self._setpoint_limits)
+        reason = implausibility(wrench, self._force_limit, self._torque_limit)
         if reason:
             self._implausible += 1
             self._reject(reason)
@@ -347,7 +363,13 @@ class AllocatorNode(Node):
                 timer.timer_period_ns = int(values[name] * 1e9)
         self._values = values
         self.allocator = allocator
+        self._use_values()
         return SetParametersResult(successful=True)
+
+    def _use_values(self) -> None:
+        """Take the values the setpoint path reads per message out of the parameter dict."""
+        self._body_frame: str = self._values['body_frame']
+        self._force_limit, self._torque_limit = self._setpoint_limits
 
     @property
     def _setpoint_limits(self) -> tuple[float, float]:
@@ -370,7 +392,7 @@ class AllocatorNode(Node):
         return np.array([last[i] for i in failed_modules(values)]).reshape(-1, 4)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._node_clock.now().nanoseconds * 1e-9
 
     def _reject(self, reason: str) -> None:
         self._rejected += 1
@@ -385,9 +407,10 @@ class AllocatorNode(Node):
             dt = now - self._last_allocation_time
         try:
             result = self.allocator.allocate(wrench, dt=dt)
+            self._cut_short += result.cut_short
             commands = module_commands_to_msg(result.commands, out=self._commands_msg)
             if stamp is None:
-                stamp = self.get_clock().now().to_msg()
+                stamp = self._node_clock.now().to_msg()
             achieved = wrench_to_msg(result.achieved_wrench, stamp, self._output_frame, out=self._achieved_msg)
         except (ModelError, MessageError) as exc:
             self._reject(f'allocation failed: {exc}')
@@ -418,8 +441,12 @@ class AllocatorNode(Node):
                 residual=float(result.residual),
                 solve_time_us=float(result.solve_time * 1e6),
                 method=result.method,
+                iterations=result.iterations,
                 active_limits=', '.join(result.active_limits()) or 'none',
+                unreachable=', '.join(result.unreachable) or 'none',
+                dropped=', '.join(result.dropped) or 'none',
             )
+        values['cut_short_allocations'] = self._cut_short
         silent = None if self._last_valid is None else self._now() - self._last_valid
         if self._guard.recent():
             level, message = 'error', f'callback failed: {self._guard.last_failure}'
@@ -432,12 +459,25 @@ class AllocatorNode(Node):
                 'warn',
                 f"no valid setpoint for {silent:.3g} s: holding hover for at most {self._values['failsafe_hold']:g} s",
             )
-        elif result.status != 'exact':
-            level, message = 'warn', f'saturated, residual {result.residual:.3g}'
+        elif result.status != 'exact' or result.cut_short or result.dropped:
+            level, message = 'warn', allocation_summary(result)
         else:
             level, message = 'ok', 'exact'
         status = make_status(f'{self.get_name()}: allocation', level, message, values, hardware_id=self.vehicle.name)
         self._diagnostics_pub.publish(make_array([status], self.get_clock().now().to_msg()))
+
+
+def allocation_summary(result: AllocationResult) -> str:
+    """One line for an allocation that is not simply exact: saturated or out of the range
+    of B (with the components it cannot make), the components vt mode dropped, cut short."""
+    parts = [f'{result.status}, residual {result.residual:.3g}']
+    if result.unreachable:
+        parts.append(f"outside the range of B: {', '.join(result.unreachable)}")
+    if result.dropped:
+        parts.append(f"not allocated in vt mode: {', '.join(result.dropped)}")
+    if result.cut_short:
+        parts.append(f'cut short after {result.iterations} iterations (max_solve_time)')
+    return '; '.join(parts)
 
 
 def make_executor(kind: str, context: Any = None) -> Any:
@@ -475,8 +515,7 @@ def spin(node: AllocatorNode) -> None:
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
     status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
-    # Free the proxsuite solvers before the interpreter exits (nanobind warns otherwise).
-    gc.collect()
+    gc.collect()  # free what the node made before the interpreter exits
     return status
 
 

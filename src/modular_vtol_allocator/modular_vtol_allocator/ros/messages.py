@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import array
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -75,6 +76,14 @@ def _refused(problem: str) -> MessageError:
     return MessageError(f'{problem} (NaN and Inf are refused)')
 
 
+def _all_finite(values: Sequence[object]) -> bool:
+    """Whether every value is a finite number (False for anything ``math.isfinite`` refuses)."""
+    try:
+        return all(map(math.isfinite, values))  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 def body_frame_is_frd(frame_id: str, body_frame: str) -> bool:
     """Whether ``frame_id`` is the body frame in FRD; raises for any other frame.
 
@@ -101,10 +110,15 @@ def wrench_from_msg(msg: WrenchStamped, body_frame: str = BODY_FRAME) -> NDArray
     """A body wrench ``[fx, fy, fz, tx, ty, tz]`` in FRD (N, N m), (6,)."""
     frd = body_frame_is_frd(msg.header.frame_id, body_frame)
     f, t = msg.wrench.force, msg.wrench.torque
-    wrench = finite_vector([f.x, f.y, f.z, t.x, t.y, t.z], 6, 'wrench', error=_refused)
+    values = (f.x, f.y, f.z, t.x, t.y, t.z)
+    # The allocator takes one of these per setpoint: plain float checks cost a tenth of
+    # the array ones, which stay the source of the refusal's message.
+    if not _all_finite(values):
+        values = tuple(finite_vector(list(values), 6, 'wrench', error=_refused).tolist())
+    fx, fy, fz, tx, ty, tz = values
     if frd:
-        return wrench
-    return np.concatenate([frames.flu_to_frd(wrench[:3]), frames.flu_to_frd(wrench[3:])])
+        return np.array((fx, fy, fz, tx, ty, tz), dtype=np.float64)
+    return np.array((fx, -fy, -fz, tx, -ty, -tz), dtype=np.float64)  # FLU -> FRD: y and z flip
 
 
 def wrench_to_msg(
@@ -115,14 +129,20 @@ def wrench_to_msg(
     ``out``: a message to fill and return instead of a new one (a node publishing at
     1 kHz reuses one; publishing copies it, and building a message costs ~30 us).
     """
-    w = finite_array(wrench_frd, (6,), 'wrench', error=_refused)
+    if isinstance(wrench_frd, np.ndarray) and wrench_frd.dtype == np.float64 and wrench_frd.shape == (6,):
+        values = wrench_frd.tolist()
+    else:
+        values = finite_array(wrench_frd, (6,), 'wrench', error=_refused).tolist()
+    if not _all_finite(values):
+        finite_array(wrench_frd, (6,), 'wrench', error=_refused)  # raises, naming the values
+    fx, fy, fz, tx, ty, tz = values
     if not frames.is_frd_frame(frame_id):
-        w = np.concatenate([frames.frd_to_flu(w[:3]), frames.frd_to_flu(w[3:])])
+        fy, fz, ty, tz = -fy, -fz, -ty, -tz  # FRD -> FLU
     msg = WrenchStamped() if out is None else out
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     force, torque = msg.wrench.force, msg.wrench.torque
-    force.x, force.y, force.z, torque.x, torque.y, torque.z = w.tolist()
+    force.x, force.y, force.z, torque.x, torque.y, torque.z = fx, fy, fz, tx, ty, tz
     return msg
 
 
@@ -134,7 +154,10 @@ def module_commands_to_msg(commands: NDArray[np.float64], out: Float64MultiArray
     c = np.asarray(commands, dtype=float)
     if c.ndim != 2 or c.shape[1] != ACTUATORS_PER_MODULE:
         raise MessageError(f'module commands must have shape (N, 4), got {c.shape}')
-    c = finite_array(c, c.shape, 'module commands', error=_refused)
+    # A finite sum has finite terms (NaN and Inf propagate); only an overflowing sum of
+    # finite commands needs the element-wise check.
+    if not (math.isfinite(c.sum()) or np.isfinite(c).all()):
+        finite_array(c, c.shape, 'module commands', error=_refused)  # raises, naming the values
     msg = Float64MultiArray() if out is None else out
     n = c.shape[0]
     dims = msg.layout.dim
@@ -143,7 +166,7 @@ def module_commands_to_msg(commands: NDArray[np.float64], out: Float64MultiArray
             MultiArrayDimension(label=MODULES_LABEL, size=n, stride=n * ACTUATORS_PER_MODULE),
             MultiArrayDimension(label=ACTUATORS_LABEL, size=ACTUATORS_PER_MODULE, stride=ACTUATORS_PER_MODULE),
         ]
-    msg.data = array.array('d', np.ascontiguousarray(c).tobytes())
+    msg.data = array.array('d', c.tobytes())  # row-major (C order) whatever the layout of ``commands``
     return msg
 
 

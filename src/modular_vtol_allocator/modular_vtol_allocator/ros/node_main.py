@@ -145,7 +145,7 @@ def run_node(
         if rclpy.ok():
             raise
     finally:
-        gc.unfreeze()  # let the exit's collection free what start-up made (proxsuite solvers)
+        gc.unfreeze()  # let the exit's collection free what start-up made
         if node is not None:
             node.destroy_node()
         try:

@@ -9,11 +9,9 @@ the same two calls (Dask's ``Client.get_executor()``, a Ray wrapper) can run it;
 nothing assumes one machine.
 
 Reproducibility: the drawn conditions of run k are bit-identical for any worker count.
-The outcomes are as repeatable as the allocator: with a deterministic allocator
-(``allocator_factory``) they are bit-identical too; the project's allocator currently
-is not history-free (proxsuite 0.8's dense ProxQP, stopped at its iteration cap, returns
-iterates that differ by ~1e-6 between solver objects built from the same data in one
-process), which moves the metrics in their last digits (measured: 1e-7 relative).
+The outcomes are as repeatable as the allocator: the project's allocator is
+deterministic (the same targets in the same order give bit-identical commands; the
+simulator gives it no time budget), so they are bit-identical too.
 
 What a run draws (:class:`SweepSpec`):
 
@@ -284,10 +282,8 @@ def default_executor(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     """``workers`` local processes, a fresh one for every run.
 
     A fresh process per run makes a run's result independent of what ran before it in
-    the same process: proxsuite solvers built one after another in one process have been
-    seen to stop a few iterations apart (commands differing by 1e-4 on weakly weighted
-    directions), while fresh processes agree to the bit. So the rows are bit-identical
-    for any number of workers, at the cost of one process start per run.
+    the same process (nothing one run leaves behind can reach the next), so the rows are
+    bit-identical for any number of workers, at the cost of one process start per run.
     """
     context = multiprocessing.get_context('forkserver')  # children forked from a clean server
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1)

@@ -64,11 +64,36 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--wrench must be 6 finite numbers')
     result = allocator.allocate(wrench)
     report = {'vehicle': vehicle.name, 'mode': str(allocator.mode), **result.as_dict()}
+    report['notes'] = allocation_notes(result, vehicle.total_mass * vehicle.gravity)
     if args.json:
         print_json(report)
     else:
         print(format_result(report))
     return 0
+
+
+def allocation_notes(result: Any, weight: float) -> list[str]:
+    """Why an allocation missed its target, in words: components outside the range of B,
+    components the mode dropped, a cut-short solve, and a thrust of the wrong sign for
+    body FRD (a positive fz that saturates every thrust at its minimum: the sign a ROS
+    user writes in FLU)."""
+    notes = []
+    if result.unreachable:
+        notes.append(
+            f"{', '.join(result.unreachable)} outside the range of B: this vehicle cannot make "
+            'that component at all (rank-deficient)'
+        )
+    if result.dropped:
+        notes.append(f"{', '.join(result.dropped)} not allocated in vt mode (only fz and the torques are)")
+    if result.cut_short:
+        notes.append(f'the solve was cut short by its budget after {result.iterations} iterations')
+    thrust_limits = result.at_limit[:, 0]
+    if result.target_wrench[2] > 0 and result.status != 'exact' and np.all(thrust_limits < 0):
+        notes.append(
+            f'every thrust is at its minimum for fz = {result.target_wrench[2]:+.4g} N: wrenches here are '
+            f'body FRD (z down), so hover is fz = {-weight:.4g} N; a positive fz is the ROS FLU sign'
+        )
+    return notes
 
 
 def format_result(report: dict[str, Any]) -> str:
@@ -83,6 +108,7 @@ def format_result(report: dict[str, Any]) -> str:
         lines.append(f'  {i:>6} {thrust:8.4f} {ax:+8.4f} {ay:+8.4f} {az:+8.4f}')
     if report['active_limits']:
         lines.append('  at limits: ' + ', '.join(report['active_limits']))
+    lines.extend(f'  note: {note}' for note in report.get('notes', ()))
     return '\n'.join(lines)
 
 
