@@ -17,6 +17,7 @@ from allocator_reference import (  # noqa: E402
     least_squares_solution,
     preferred_solution,
 )
+from random_modules import random_module  # noqa: E402
 
 from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
     EXACT_TOLERANCE,
@@ -53,14 +54,7 @@ def vehicles(draw: st.DrawFn) -> Vehicle:
     n = draw(st.integers(1, 6))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
-    module = ModuleParams(
-        mass=float(rng.uniform(1.0, 2.0)),
-        thrust_range=float(rng.uniform(0.6, 2.5)),
-        vane_limit=float(rng.uniform(0.2, 0.5)),
-        k_lift=float(rng.uniform(0.1, 0.3)),
-        k_lift_yaw=float(rng.uniform(0.04, 0.12)),
-        cop_offset=float(rng.uniform(0.0, 0.2)),
-    )
+    module = random_module(rng)
     psi = rng.uniform(-np.pi, np.pi, n)
     r = rng.uniform(0.0, 1.2, n)
     h = rng.uniform(-0.8, 0.8, n)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -13,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from node_testing import interrupt, spinning  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -84,7 +87,6 @@ def _commands(msg) -> np.ndarray:
 @pytest.fixture
 def running(ros_context) -> Iterator[tuple]:
     """The node in-process with a probe, both spun by one executor thread."""
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
@@ -98,18 +100,8 @@ def running(ros_context) -> Iterator[tuple]:
         ],
     )
     probe = Probe(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    executor.add_node(probe.node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
+    with spinning(ros_context, node, probe.node):
         yield node, probe
-    finally:
-        executor.shutdown()
-        thread.join(timeout=5)
-        node.destroy_node()
-        probe.node.destroy_node()
 
 
 def test_setpoints_give_commands_and_diagnostics(running) -> None:
@@ -227,8 +219,6 @@ def test_parameters_validated_and_failed_modules_change_at_run_time(running) -> 
 
 
 def test_executable_runs_as_a_separate_process(ros_context) -> None:
-    from rclpy.executors import SingleThreadedExecutor
-
     from modular_vtol_model import load_vehicle
 
     assert EXECUTABLE.exists(), 'run scripts/setup-venv first'
@@ -240,33 +230,22 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
         env=os.environ.copy(),
     )
     probe = Probe(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(probe.node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
     try:
-        vehicle = load_vehicle(VEHICLE)
-        target = vehicle.hover_wrench() + np.array([0.0, 0.0, -0.8, 0.02, 0.0, 0.0])
-        thrust = (-target[2]) / 3
+        with spinning(ros_context, probe.node):
+            vehicle = load_vehicle(VEHICLE)
+            target = vehicle.hover_wrench() + np.array([0.0, 0.0, -0.8, 0.02, 0.0, 0.0])
+            thrust = (-target[2]) / 3
 
-        def got() -> bool:
-            return any(abs(_commands(m)[:, 0].mean() - thrust) < 1e-6 for m in probe.commands)
+            def got() -> bool:
+                return any(abs(_commands(m)[:, 0].mean() - thrust) < 1e-6 for m in probe.commands)
 
-        deadline = time.monotonic() + 3 * WAIT
-        while time.monotonic() < deadline and not probe.wait_for(got, timeout=0.05):
-            probe.send(_flu(target))
-        assert probe.wait_for(got), 'no commands from the allocator_node process'
+            deadline = time.monotonic() + 3 * WAIT
+            while time.monotonic() < deadline and not probe.wait_for(got, timeout=0.05):
+                probe.send(_flu(target))
+            assert probe.wait_for(got), 'no commands from the allocator_node process'
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            output, _ = process.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            output, _ = process.communicate()
-        executor.shutdown()
-        thread.join(timeout=5)
-        probe.node.destroy_node()
-    assert process.returncode == 0, output.decode(errors='replace')[-2000:]
+        output = interrupt(process)
+    assert process.returncode == 0, output[-2000:]
 
 
 def test_unknown_executor_is_a_configuration_error(ros_context) -> None:

@@ -25,11 +25,11 @@ from allocator_reference import (  # noqa: E402
     lexicographic_solution,
     preferred_solution,
 )
+from random_modules import random_module  # noqa: E402
 
 from modular_vtol_allocator.allocation.allocator import Allocator  # noqa: E402
 from modular_vtol_allocator.allocation.rate_limits import RateLimits  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
-from modular_vtol_model.model.module import ModuleParams  # noqa: E402
 from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
 
 VEHICLES = Path(__file__).resolve().parents[2] / 'config' / 'vehicles'
@@ -102,14 +102,7 @@ def _vehicle(name: str, rng: np.random.Generator) -> Vehicle:
     if not name.startswith('random'):
         return load_vehicle(VEHICLES / f'{name}.yaml')
     n = int(name.removeprefix('random'))
-    module = ModuleParams(
-        mass=float(rng.uniform(1.0, 2.0)),
-        thrust_range=float(rng.uniform(0.6, 2.5)),
-        vane_limit=float(rng.uniform(0.2, 0.5)),
-        k_lift=float(rng.uniform(0.1, 0.3)),
-        k_lift_yaw=float(rng.uniform(0.04, 0.12)),
-        cop_offset=float(rng.uniform(0.0, 0.2)),
-    )
+    module = random_module(rng)
     psi = rng.uniform(-np.pi, np.pi, n)
     r = rng.uniform(0.0, 1.2, n)
     h = rng.uniform(-0.6, 0.6, n)

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parents[1] / 'allocator'))
+sys.path.insert(0, str(Path(__file__).parents[1]))
 from allocator_reference import least_squares_solution  # noqa: E402
+from node_testing import interrupt, spinning  # noqa: E402
 
 from modular_vtol_allocator.allocation import allocator as allocator_module  # noqa: E402
 from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
@@ -274,7 +276,6 @@ def _flu(frd: np.ndarray) -> np.ndarray:
 def allocator_node(ros_context) -> Iterator[tuple]:
     """allocator_node in-process (default failsafe parameters, diagnostics every 0.1 s)
     and a probe, spun by one executor thread."""
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
@@ -287,18 +288,8 @@ def allocator_node(ros_context) -> Iterator[tuple]:
         ],
     )
     probe = Probe(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    executor.add_node(probe.node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
+    with spinning(ros_context, node, probe.node):
         yield node, probe
-    finally:
-        executor.shutdown()
-        thread.join(timeout=5)
-        node.destroy_node()
-        probe.node.destroy_node()
 
 
 def _connect(node, probe) -> None:
@@ -368,9 +359,6 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
     """The allocator_node executable (its own process and executor, as deployed) counts
     every one of 6001 invalid setpoints sent at 10 kHz: rejected + lost at the middleware."""
     import os
-    import signal
-
-    from rclpy.executors import SingleThreadedExecutor
 
     executable = REPO / '.venv' / 'lib' / 'modular_vtol_allocator' / 'allocator_node'
     process = subprocess.Popen(
@@ -390,10 +378,6 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
         env=os.environ.copy(),
     )
     probe = Probe(ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(probe.node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
     burst = 6001
 
     def counted() -> int | None:
@@ -403,29 +387,22 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
         return int(values['rejected_setpoints']) + int(values['setpoints_lost'])
 
     try:
-        assert probe.wait_for(
-            lambda: probe.setpoints.get_subscription_count() >= 1 and counted() == 0, timeout=3 * WAIT
-        )
-        bad = probe.message([math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
-        start = time.perf_counter()
-        for k in range(burst):
-            while time.perf_counter() < start + k * 1e-4:  # paced at 10 kHz
-                pass
-            probe.setpoints.publish(bad)
-        assert probe.wait_for(lambda: counted() == burst, timeout=60.0), counted()
-        with probe.lock:
-            assert probe.commands == []
+        with spinning(ros_context, probe.node):
+            assert probe.wait_for(
+                lambda: probe.setpoints.get_subscription_count() >= 1 and counted() == 0, timeout=3 * WAIT
+            )
+            bad = probe.message([math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
+            start = time.perf_counter()
+            for k in range(burst):
+                while time.perf_counter() < start + k * 1e-4:  # paced at 10 kHz
+                    pass
+                probe.setpoints.publish(bad)
+            assert probe.wait_for(lambda: counted() == burst, timeout=60.0), counted()
+            with probe.lock:
+                assert probe.commands == []
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            output, _ = process.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            output, _ = process.communicate()
-        executor.shutdown()
-        thread.join(timeout=5)
-        probe.node.destroy_node()
-    assert process.returncode == 0, output.decode(errors='replace')[-2000:]
+        output = interrupt(process)
+    assert process.returncode == 0, output[-2000:]
 
 
 @pytest.mark.ros

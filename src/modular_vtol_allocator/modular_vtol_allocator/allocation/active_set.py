@@ -129,24 +129,27 @@ def _warm_start(
 
 
 @njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
-def _level_met(
+def _level_errors(
     b: NDArray[np.float64],
     row_weights: NDArray[np.float64],
     row_levels: NDArray[np.int64],
     level: int,
     target: NDArray[np.float64],
     x: NDArray[np.float64],
+    errors: NDArray[np.float64],
 ) -> bool:
-    """Whether every row of the level meets its target within :data:`LEVEL_MET`."""
+    """The weighted errors ``S_j (B_j x - t_j)`` of the level's rows j into ``errors[j]``;
+    returns whether every one is within :data:`LEVEL_MET` (the level is met)."""
+    met = True
     for j in range(b.shape[0]):
         if row_levels[j] != level:
             continue
         value = -target[j]
         for i in range(b.shape[1]):
             value += b[j, i] * x[i]
-        if not abs(row_weights[j] * value) <= LEVEL_MET * (1.0 + abs(row_weights[j] * target[j])):
-            return False
-    return True
+        errors[j] = row_weights[j] * value
+        met = met and abs(errors[j]) <= LEVEL_MET * (1.0 + abs(row_weights[j] * target[j]))
+    return met
 
 
 @njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
@@ -358,6 +361,7 @@ def solve_cascade(
     kept = np.zeros(m, dtype=np.bool_)
     step = np.zeros(n)
     residual = np.zeros(m)
+    errors = np.zeros(m)  # weighted row errors S_j (B_j x - t_j), by row
     gradient = np.zeros(n)
     beta = np.zeros(m)
     mu = np.zeros(m)
@@ -384,7 +388,7 @@ def solve_cascade(
     while phase != FINISHED and iterations < max_iterations:
         if iterations > 0 and deadline < math.inf and _monotonic(clock) >= deadline:
             break
-        if phase < n_levels and _level_met(b, row_weights, row_levels, phase, target, x):
+        if phase < n_levels and _level_errors(b, row_weights, row_levels, phase, target, x, errors):
             phase += 1  # its objective is 0 already: optimal, nothing to iterate
             continue
         iterations += 1
@@ -410,11 +414,7 @@ def solve_cascade(
             step[c] = 0.0
         if phase < n_levels:
             for a in range(n_held, n_rows):
-                j = order[a]
-                value = -target[j]
-                for i in range(n):
-                    value += b[j, i] * x[i]
-                residual[a] = row_weights[j] * value
+                residual[a] = errors[order[a]]
             _least_squares_coefficients(
                 coefficients, kept, n_held, n_rows, residual, beta, columns, normal, rhs, solution, factor
             )
@@ -470,14 +470,12 @@ def solve_cascade(
         # A full step: the KKT test on the held inputs.
         largest = 1.0
         if phase < n_levels:
+            _level_errors(b, row_weights, row_levels, phase, target, x, errors)
             for i in range(n):
                 gradient[i] = 0.0
             for a in range(n_held, n_rows):
                 j = order[a]
-                value = -target[j]
-                for i in range(n):
-                    value += b[j, i] * x[i]
-                weight = row_weights[j] * row_weights[j] * value
+                weight = row_weights[j] * errors[j]
                 for i in range(n):
                     gradient[i] += weight * b[j, i]
         else:

@@ -14,6 +14,17 @@ from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 
 
+def add_real_time_factor_argument(parser: argparse.ArgumentParser) -> None:
+    """``--real-time-factor R`` of the commands that fly the node graph."""
+    parser.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=1.0,
+        metavar='R',
+        help='1 = wall clock (default), 0 = as fast as possible',
+    )
+
+
 def add_payload_arguments(parser: argparse.ArgumentParser) -> None:
     """``--payload-mass KG --payload-position X Y Z`` (structure frame FRD, m)."""
     parser.add_argument('--payload-mass', type=float, metavar='KG', help='payload mass, replacing any in the file')

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from modular_vtol_sim.cli.common import print_json
+from modular_vtol_sim.cli.common import add_real_time_factor_argument, print_json
 
 REPO_CONFIG = Path(__file__).resolve().parents[5] / 'config'
 
@@ -26,13 +26,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         '-o', '--output', type=Path, default=Path('out/demo'), help='output directory (default out/demo)'
     )
-    parser.add_argument(
-        '--real-time-factor',
-        type=float,
-        default=1.0,
-        metavar='R',
-        help='1 = wall clock (default), 0 = as fast as possible',
-    )
+    add_real_time_factor_argument(parser)
     parser.add_argument('--json', action='store_true', help='print the summary as JSON')
     parser.set_defaults(handler=run)
 

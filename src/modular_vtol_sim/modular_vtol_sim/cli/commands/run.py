@@ -18,7 +18,7 @@ from typing import Any
 
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
-from modular_vtol_sim.cli.common import print_json
+from modular_vtol_sim.cli.common import add_real_time_factor_argument, print_json
 
 
 def register(subparsers: Any) -> None:
@@ -38,13 +38,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument('--record', metavar='BAG_DIR', help='record the project topics to this rosbag2 directory')
     parser.add_argument('--namespace', default='/vtol', help='vehicle namespace (default /vtol)')
     parser.add_argument('--mode', choices=['fa', 'vt'], help='allocation mode (default: fa if rank B_FA = 6)')
-    parser.add_argument(
-        '--real-time-factor',
-        type=float,
-        default=1.0,
-        metavar='R',
-        help='1 = wall clock (default), 0 = as fast as possible',
-    )
+    add_real_time_factor_argument(parser)
     parser.add_argument('--lockstep', action='store_true', help='the sim waits for each command (no command missed)')
     parser.add_argument('--params-dir', type=Path, metavar='DIR', help='ROS parameter files (default config/params)')
     parser.add_argument('--json', action='store_true', help='print the summary as JSON')

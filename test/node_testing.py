@@ -1,0 +1,46 @@
+"""Helpers for tests that run ROS nodes: spin in-process nodes on a background thread,
+stop a node process the way a user does (SIGINT) and collect its output."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+#: Longest wait for a node process to exit after SIGINT (s), then it is killed.
+EXIT_TIMEOUT_S = 10.0
+
+
+@contextmanager
+def spinning(context: Any, *nodes: Any) -> Iterator[None]:
+    """Spin ``nodes`` with one SingleThreadedExecutor of ``context`` on a daemon thread;
+    afterwards shut the executor down and destroy the nodes."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        executor.shutdown()
+        thread.join(timeout=5)
+        for node in nodes:
+            node.destroy_node()
+
+
+def interrupt(process: subprocess.Popen[bytes]) -> str:
+    """SIGINT to a node process; its combined output once it exited (killed after
+    :data:`EXIT_TIMEOUT_S`)."""
+    process.send_signal(signal.SIGINT)
+    try:
+        output, _ = process.communicate(timeout=EXIT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        output, _ = process.communicate()
+    return output.decode(errors='replace')
