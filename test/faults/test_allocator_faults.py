@@ -29,6 +29,7 @@ from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
     AllocationStatus,
     Allocator,
 )
+from modular_vtol_allocator.allocation.kernels import SOLVE_FAILED  # noqa: E402
 from modular_vtol_allocator.allocation.priorities import ALLOCATED_COMPONENTS  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
 from modular_vtol_model.errors import ModelError  # noqa: E402
@@ -155,10 +156,13 @@ def test_fallback_when_every_solver_fails(monkeypatch: pytest.MonkeyPatch) -> No
     allocator = Allocator(vehicle)
     lower, upper = vehicle.wrench_box()
 
-    def broken(*args, **kwargs):
-        raise ArithmeticError('injected')
+    real = allocator_module.cascade_allocation
 
-    monkeypatch.setattr(allocator_module, 'solve_cascade', broken)
+    def broken(*args):  # the compiled solve gives a non-finite point
+        real(*args)
+        return SOLVE_FAILED
+
+    monkeypatch.setattr(allocator_module, 'cascade_allocation', broken)
     result = allocator.allocate(vehicle.hover_wrench() + np.array([50.0, 0, 0, 0, 0, 0]))
     assert result.method == FALLBACK_METHOD and result.status is AllocationStatus.SATURATED
     assert np.isfinite(result.commands).all()

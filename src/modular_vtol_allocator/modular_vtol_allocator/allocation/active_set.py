@@ -161,6 +161,7 @@ def _next_phase(phase: int, n_levels: int) -> int:
 def _orthonormalise(
     b: NDArray[np.float64],
     row_weights: NDArray[np.float64],
+    row_norms: NDArray[np.float64],
     order: NDArray[np.int64],
     n_held: int,
     n_rows: int,
@@ -177,10 +178,7 @@ def _orthonormalise(
     for a in range(n_rows):
         j = order[a]
         weight = 1.0 if a < n_held else row_weights[j]
-        size = 0.0  # of the whole row, all inputs: the scale "dependent" is relative to
-        for i in range(b.shape[1]):
-            size += b[j, i] * b[j, i]
-        size = weight * math.sqrt(size)
+        size = weight * row_norms[j]  # of the whole row, all inputs: what "dependent" is relative to
         for c in range(n_free):
             q[a, c] = weight * b[j, free[c]]
         for k in range(n_rows):
@@ -354,25 +352,40 @@ def solve_cascade(
     levels, n_levels is stage 2, :data:`FINISHED` means done. Returns the phase reached.
     """
     m, n = b.shape
-    free = np.empty(n, dtype=np.int64)
-    order = np.empty(m, dtype=np.int64)
-    q = np.empty((m, n))  # orthonormal rows over the free inputs (compacted)
-    coefficients = np.zeros((m, m))  # row a = sum_c coefficients[a, c] q_c
+    # Work arrays as views of two allocations (one per type): about 20 small arrays
+    # allocated one by one cost ~1 us per call, a tenth of an allocation at N = 3.
+    real = np.empty(m * n + 3 * m * m + 7 * m + 5 * n)
+    whole = np.empty(2 * n + 2 * m + 2, dtype=np.int64)
+    q = real[: m * n].reshape((m, n))  # orthonormal rows over the free inputs (compacted)
+    used = m * n
+    coefficients = real[used : used + m * m].reshape((m, m))  # row a = sum_c coefficients[a, c] q_c
+    normal = real[used + m * m : used + 2 * m * m].reshape((m, m))
+    factor = real[used + 2 * m * m : used + 3 * m * m].reshape((m, m))
+    used += 3 * m * m
+    residual = real[used : used + m]
+    errors = real[used + m : used + 2 * m]  # weighted row errors S_j (B_j x - t_j), by row
+    beta = real[used + 2 * m : used + 3 * m]
+    mu = real[used + 3 * m : used + 4 * m]
+    rhs = real[used + 4 * m : used + 5 * m]
+    solution = real[used + 5 * m : used + 6 * m]
+    row_norms = real[used + 6 * m : used + 7 * m]  # |B_j| over every input
+    used += 7 * m
+    step = real[used : used + n]
+    gradient = real[used + n : used + 2 * n]
+    x = real[used + 2 * n : used + 3 * n]
+    x_lower = real[used + 3 * n : used + 4 * n]
+    x_upper = real[used + 4 * n : used + 5 * n]
+    free = whole[:n]
+    released = whole[n : 2 * n]  # 1: released by the last iteration
+    order = whole[2 * n : 2 * n + m]
+    columns = whole[2 * n + m : 2 * n + 2 * m]
+    clock = whole[2 * n + 2 * m :]
     kept = np.zeros(m, dtype=np.bool_)
-    step = np.zeros(n)
-    residual = np.zeros(m)
-    errors = np.zeros(m)  # weighted row errors S_j (B_j x - t_j), by row
-    gradient = np.zeros(n)
-    beta = np.zeros(m)
-    mu = np.zeros(m)
-    columns = np.empty(m, dtype=np.int64)
-    normal = np.empty((m, m))
-    rhs = np.empty(m)
-    solution = np.empty(m)
-    factor = np.empty((m, m))
-    x = np.empty(n)
-    x_lower = np.empty(n)
-    x_upper = np.empty(n)
+    for j in range(m):
+        total = 0.0
+        for i in range(n):
+            total += b[j, i] * b[j, i]
+        row_norms[j] = math.sqrt(total)
     for i in range(n):
         x[i] = scale[i] * start[i]
         x_lower[i] = scale[i] * lower[i]
@@ -382,9 +395,8 @@ def solve_cascade(
     _warm_start(x, lower, upper, state)
     phase = 0
     iterations = 0
-    released = np.zeros(n, dtype=np.bool_)  # inputs released by the last iteration
+    released.fill(0)
     n_released = 0
-    clock = np.zeros(2, dtype=np.int64)
     while phase != FINISHED and iterations < max_iterations:
         if iterations > 0 and deadline < math.inf and _monotonic(clock) >= deadline:
             break
@@ -408,7 +420,7 @@ def solve_cascade(
                 if row_levels[j] == phase:
                     order[n_rows] = j
                     n_rows += 1
-        _orthonormalise(b, row_weights, order, n_held, n_rows, free, n_free, q, coefficients, kept)
+        _orthonormalise(b, row_weights, row_norms, order, n_held, n_rows, free, n_free, q, coefficients, kept)
         # The step towards the phase's minimiser over the free inputs.
         for c in range(n_free):
             step[c] = 0.0
@@ -451,13 +463,13 @@ def solve_cascade(
             # was the only one released, its multiplier was rounding noise and the
             # point is optimal for this phase.
             state[free[blocking]] = np.int8(blocking_side)
-            released[free[blocking]] = False
+            released[free[blocking]] = 0
             if n_released == 1:
                 phase = _next_phase(phase, n_levels)
-                released.fill(False)
+                released.fill(0)
             n_released -= 1
             continue
-        released.fill(False)
+        released.fill(0)
         n_released = 0
         for c in range(n_free):
             i = free[c]
@@ -498,7 +510,7 @@ def solve_cascade(
                 worst, leaving = wrong, i
         if leaving >= 0:
             state[leaving] = np.int8(0)
-            released[leaving] = True
+            released[leaving] = 1
             n_released = 1
         else:
             phase = _next_phase(phase, n_levels)

@@ -24,10 +24,11 @@ cascade without limits cannot make (outside the range of B once the levels befor
 are held), :attr:`AllocationResult.dropped` the components the mode does not
 assign (VT-CCAP: fx, fy) that the answer does not meet.
 
-One allocation, in order (:meth:`Allocator.allocate`):
+One allocation, in order (:meth:`Allocator.allocate`; steps 3-4 are one compiled call,
+:func:`.kernels.cascade_allocation`):
 
-1. Check the target (6 finite numbers) and take the box (the rate-limited box when
-   ``dt`` is given).
+1. Check the target (6 numbers) and take the box (the rate-limited box when ``dt`` is
+   given).
 2. **Fast path** (:func:`.kernels.minimum_norm_allocation`): the weighted minimum-norm
    solution about the preferred input, ``w = w_0 + P t`` (precomputed per weights,
    preferred input and failure set). If it lies in the box and meets the target it is
@@ -37,7 +38,7 @@ One allocation, in order (:meth:`Allocator.allocate`):
    several times more iterations (N = 16: median 7 -> 24) whenever the target
    moved back inside.
 3. A target farther than :data:`FAR_TARGET_FACTOR` times the attainable set's reach is
-   pulled in along each priority level's own direction (the answer stays the same; it
+   pulled in (:func:`.kernels.pull_in`) along each priority level's own direction (the answer stays the same; it
    keeps every number of the solve finite up to the largest float).
 4. **The cascade** (:func:`.active_set.solve_cascade`): one primal active-set method
    solves level after level, then stage 2, from the previous allocation's point and
@@ -87,14 +88,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator.allocation import kernels
 from modular_vtol_allocator.allocation.active_set import FINISHED, solve_cascade
-from modular_vtol_allocator.allocation.kernels import (
-    NOT_FINITE,
-    all_finite,
-    beyond_reach,
-    minimum_norm_allocation,
-    write_answer,
-)
+from modular_vtol_allocator.allocation.kernels import NOT_FINITE, NOT_IN_BOX, SOLVE_FAILED, write_answer
 from modular_vtol_allocator.allocation.priorities import (
     ALLOCATED_COMPONENTS,
     COMPONENT_NAMES,
@@ -118,7 +114,7 @@ EXACT_TOLERANCE = 1e-6
 ACTIVE_LIMIT_TOLERANCE = 1e-7
 
 #: Targets far outside the attainable set are pulled in before the solve
-#: (:meth:`Allocator._pulled_in`): a priority level with a component farther than this
+#: (:func:`.kernels.pull_in`): a priority level with a component farther than this
 #: many times the reach (the largest deviation of any one wrench component the box
 #: allows about the box centre) from the centre is scaled, along its own direction, until
 #: its largest component is that far. Inside this bound nothing changes; beyond it the
@@ -150,6 +146,11 @@ FALLBACK_METHOD = 'fallback'
 #: Names of a module's four inputs, in the order of ``u`` and of ``module_commands``.
 ACTUATOR_NAMES = ('thrust', 'vane_x', 'vane_y', 'vane_z')
 ACTUATORS_PER_MODULE = 4
+
+
+#: The two kernels of one allocation, called without numba's dispatch (per call).
+minimum_norm_allocation = kernels.entry_point(kernels.minimum_norm_allocation)
+cascade_allocation = kernels.entry_point(kernels.cascade_allocation)
 
 
 class AllocationStatus(StrEnum):
@@ -458,19 +459,50 @@ class Allocator:
         )
         if residual == NOT_FINITE:
             raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+        method, cut_short, iterations = FAST_PATH_METHOD, False, 0
+        free_target = None
+        if residual == NOT_IN_BOX:
+            method = CASCADE_METHOD
+            free_target, progress = self._free_target, self._progress
+            residual = cascade_allocation(
+                target,
+                self._rows,
+                lower,
+                upper,
+                self._free_index,
+                self._gain,
+                self._fa,
+                self._target_centre,
+                self._far_reach,
+                self._fixed_wrench,
+                self._scaled_b,
+                self._row_weights,
+                self._row_levels,
+                len(self.levels),
+                self._x_preferred,
+                self._scale,
+                self._previous,
+                self.max_iterations,
+                math.inf if self.max_solve_time is None else start + self.max_solve_time,
+                full,
+                commands,
+                achieved,
+                free_target,
+                progress,
+            )
+            cut_short, iterations = bool(progress[0] != FINISHED), int(progress[1])
+            if residual == SOLVE_FAILED:
+                method, cut_short = FALLBACK_METHOD, False
+                w = self._fallback(free_target, lower, upper)
+                residual = write_answer(
+                    w, self._free_index, self._gain, self._fa, target, self._rows, full, commands, achieved
+                )
         status = AllocationStatus.EXACT
         unreachable: tuple[str, ...] = ()
-        cut_short, iterations = False, 0
-        if residual >= 0:
-            method = FAST_PATH_METHOD
-        else:
-            t = self._free_target(target)
-            w, method, cut_short, iterations = self._cascade(t, lower, upper, start)
-            residual = write_answer(
-                w, self._free_index, self._gain, self._fa, target, self._rows, full, commands, achieved
-            )
-            if residual > EXACT_TOLERANCE:
-                status, unreachable = self._shortfall(t, achieved)
+        if residual > EXACT_TOLERANCE:
+            if free_target is None:  # the fast path, within rounding of the tolerance
+                free_target = target[self._target_index] - self._fixed_wrench
+            status, unreachable = self._shortfall(free_target, achieved)
         if self._free is not None:
             commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
@@ -502,63 +534,6 @@ class Allocator:
         return force, torque
 
     # ----- internals ------------------------------------------------------------------
-    def _free_target(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
-        """t (m,): the assigned components of ``target`` the free inputs must make (the
-        fixed inputs' wrench taken off), pulled in first if it is far outside the
-        attainable set (:data:`FAR_TARGET_FACTOR`)."""
-        t = target if self._assigns_all else target[self._target_index]
-        if beyond_reach(t, self._target_centre, self._far_reach):
-            t = self._pulled_in(t - self._target_centre)
-        return t if self._free is None else t - self._fixed_wrench
-
-    def _pulled_in(self, excess: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The assigned target ``centre + excess`` with each priority level whose largest
-        component of ``excess`` exceeds the far reach scaled along its own direction until
-        that component equals it (see :data:`FAR_TARGET_FACTOR`). Level by level, so a
-        huge force never hides a small torque request of a more important level. Divides
-        before multiplying: nothing overflows at any finite magnitude."""
-        pulled = excess.copy()
-        for rows in self._level_rows:
-            largest = float(np.abs(excess[rows]).max())
-            if largest > self._far_reach:
-                pulled[rows] = excess[rows] / largest * self._far_reach
-        return self._target_centre + pulled
-
-    def _cascade(
-        self, t: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64], start: float
-    ) -> tuple[NDArray[np.float64], str, bool, int]:
-        """(w, method, cut_short, iterations): the priority cascade for the free inputs
-        and the target ``t`` they must make, within the budgets, warm-started from the
-        previous allocation's inputs and the bounds they were at."""
-        previous = self._previous if self._free is None else self._previous[self._free]
-        w = np.empty(previous.shape[0])
-        state = np.empty(previous.shape[0], dtype=np.int8)
-        progress = np.zeros(2, dtype=np.int64)
-        deadline = math.inf if self.max_solve_time is None else start + self.max_solve_time
-        try:
-            solve_cascade(
-                self._scaled_b,
-                self._row_weights,
-                self._row_levels,
-                len(self.levels),
-                t,
-                lower,
-                upper,
-                self._x_preferred,
-                self._scale,
-                previous,
-                w,
-                state,
-                progress,
-                self.max_iterations,
-                deadline,
-            )
-        except (ArithmeticError, ValueError):
-            w[0] = math.nan
-        if not all_finite(w):
-            return self._fallback(t, lower, upper), FALLBACK_METHOD, False, int(progress[1])
-        return w, CASCADE_METHOD, bool(progress[0] != FINISHED), int(progress[1])
-
     def _shortfall(
         self, t: NDArray[np.float64], achieved: NDArray[np.float64]
     ) -> tuple[AllocationStatus, tuple[str, ...]]:
@@ -648,14 +623,15 @@ class Allocator:
         self._r0 = b @ self._w0 + self._fixed_wrench
         # The cascade works on x = W_u w: B_x = B W_u^-1, the box and w_pref scaled alike.
         position = {int(c): k for k, c in enumerate(self._rows)}  # wrench component -> row of b
-        self._level_rows = [np.array([position[c] for c in level]) for level in self.levels]
-        self._row_levels = np.empty(m, dtype=np.int64)
-        for k, rows in enumerate(self._level_rows):
-            self._row_levels[rows] = k
+        self._row_levels = np.empty(m, dtype=np.int64)  # the priority level of each row
+        for k, level in enumerate(self.levels):
+            self._row_levels[[position[c] for c in level]] = k
         self._row_weights = np.ascontiguousarray(self.wrench_weights[self._rows])
         self._scale = weights
         self._scaled_b = np.ascontiguousarray(b * scale)
         self._x_preferred = preferred * weights
+        self._free_target = np.empty(m)  # work arrays of the cascade route, read right after
+        self._progress = np.zeros(2, dtype=np.int64)
         self._out_of_range = None if rank == m else np.eye(m) - self._unbounded_cascade_map()
 
     def _unbounded_cascade_map(self) -> NDArray[np.float64]:
