@@ -1,7 +1,9 @@
 # allocator_node parameters (ROS 2 parameters file). Units: N, N m, rad, s.
 /**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
-    vehicle_file: config/vehicles/planar3.yaml   # read at start-up (read-only)
+    # read at start-up (read-only); package://PKG/PATH: a file of an installed package (any working
+    # folder); a plain path is relative to the working folder
+    vehicle_file: package://modular_vtol_model/config/vehicles/planar3.yaml
     mode: fa                                     # fa: 6-D wrench (eq. 10); vt: thrust + torques (eq. 11)
     body_frame: base_link                        # FLU (REP-103); base_link_frd is accepted too
     priorities: ['tx,ty,tz', 'fx,fy', 'fz']      # most important first (vt: drop fx,fy)

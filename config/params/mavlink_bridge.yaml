@@ -1,9 +1,14 @@
 # mavlink_bridge parameters (ROS 2 parameter file):
-#   ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file config/params/mavlink_bridge.yaml
+#   ros2 run modular_vtol_allocator mavlink_bridge --ros-args --params-file \
+#     $(ros2 pkg prefix modular_vtol_allocator)/share/modular_vtol_allocator/config/params/mavlink_bridge.yaml
 /**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
-    output_map_file: config/mavlink/planar3_ardupilot.yaml   # actuator -> autopilot output map (required)
-    vehicle_file: config/vehicles/planar3.yaml               # optional: the map must cover its modules
+    # package://PKG/PATH: a file of an installed package (any working folder); plain paths are
+    # relative to the working folder.
+    # actuator -> autopilot output map (required)
+    output_map_file: package://modular_vtol_allocator/config/mavlink/planar3_ardupilot.yaml
+    # optional: the map must cover its modules
+    vehicle_file: package://modular_vtol_model/config/vehicles/planar3.yaml
     link_urls: [""]                  # optional overrides 'LINK=URL', e.g. ['fc=udpin:127.0.0.1:14540']
     source_system: 255               # our system id; ArduPilot obeys overrides only from MAV_GCS_SYSID
     source_component: 191            # MAV_COMP_ID_ONBOARD_COMPUTER, as MAVROS

@@ -1,5 +1,6 @@
 # mavlink_vehicle parameters (ROS 2 parameter file): the simulator as a MAVLink vehicle.
-#   ros2 run modular_vtol_sim mavlink_vehicle --ros-args --params-file config/params/mavlink_vehicle.yaml
+#   ros2 run modular_vtol_sim mavlink_vehicle --ros-args --params-file \
+#     $(ros2 pkg prefix modular_vtol_sim)/share/modular_vtol_sim/config/params/mavlink_vehicle.yaml
 /**:   # any node name, any namespace (ROS 2 wildcard)
   ros__parameters:
     url: udpout:127.0.0.1:14550      # where the ground station listens (or udpin:127.0.0.1:PORT)

@@ -1,8 +1,18 @@
-"""ament_python package modular_vtol_allocator; built by colcon or installed by pip."""
+"""ament_python package modular_vtol_allocator; built by colcon or installed by pip.
+
+Installs the parameter files of its nodes (allocator, controller, MAVLink bridge) and the
+MAVLink output maps into ``share/modular_vtol_allocator/config/{params,mavlink}``
+(``config/`` here links to the checkout's files).
+"""
+
+from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'modular_vtol_allocator'
+
+#: Parameter files of this package's nodes.
+NODE_PARAMS = [f'config/params/{node}.yaml' for node in ('allocator', 'controller', 'mavlink_bridge')]
 
 setup(
     name=PACKAGE_NAME,
@@ -11,6 +21,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/config/params', NODE_PARAMS),
+        ('share/' + PACKAGE_NAME + '/config/mavlink', sorted(glob('config/mavlink/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

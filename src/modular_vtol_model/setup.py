@@ -1,4 +1,10 @@
-"""ament_python package modular_vtol_model; built by colcon or installed by pip."""
+"""ament_python package modular_vtol_model; built by colcon or installed by pip.
+
+Installs the vehicle files (``config/vehicles``, a link to the checkout's) into
+``share/modular_vtol_model/config/vehicles``: ``package://modular_vtol_model/config/vehicles/NAME.yaml``.
+"""
+
+from glob import glob
 
 from setuptools import find_packages, setup
 
@@ -11,6 +17,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/config/vehicles', sorted(glob('config/vehicles/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,10 +1,18 @@
-"""ament_python package modular_vtol_sim; built by colcon or installed by pip."""
+"""ament_python package modular_vtol_sim; built by colcon or installed by pip.
+
+Installs the launch file, the scenarios and the parameter files of its nodes (sim,
+MAVLink vehicle) into ``share/modular_vtol_sim/{launch,config/scenarios,config/params}``
+(``config/`` here links to the checkout's files).
+"""
 
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'modular_vtol_sim'
+
+#: Parameter files of this package's nodes.
+NODE_PARAMS = [f'config/params/{node}.yaml' for node in ('sim', 'mavlink_vehicle')]
 
 setup(
     name=PACKAGE_NAME,
@@ -14,6 +22,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
         ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE_NAME + '/config/params', NODE_PARAMS),
+        ('share/' + PACKAGE_NAME + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

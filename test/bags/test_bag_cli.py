@@ -54,14 +54,16 @@ def test_bag_info_prints_topics_types_counts(sample_bag: Path, capsys: pytest.Ca
 def test_series_hold_the_recorded_values(sample_bag: Path) -> None:
     series = extract_series(str(sample_bag))
     t, position = series.position
-    np.testing.assert_allclose(t, np.arange(ROUNDS) * PERIOD_NS / 1e9)
-    a = 0.1 * np.arange(ROUNDS) + 1e-7
-    np.testing.assert_allclose(position, np.stack([a, -a, 2 * a], axis=1))
-    np.testing.assert_allclose(series.attitude[1][:, 2], a, atol=1e-12)
+    i = np.arange(ROUNDS)
+    np.testing.assert_allclose(t, i + 7e-9 * i, rtol=0, atol=1e-12)  # odom's header stamps, sim time (/clock)
+    a = 0.1 * i + 1e-7
+    np.testing.assert_allclose(position, np.stack([-a, a, -2 * a], axis=1))  # ENU (a, -a, 2a) in NED
+    np.testing.assert_allclose(series.attitude[1][:, 2], np.pi / 2 - a, atol=1e-12)  # ENU yaw a: NED heading
     assert series.commands[1].shape == (ROUNDS, 4, 4)
+    np.testing.assert_allclose(series.commands[0], i + 0.999999999, rtol=0, atol=1e-12)  # the /clock received
     np.testing.assert_allclose(series.commands[1][:, 1, 0], a * 4)
-    np.testing.assert_allclose(series.saturation[1], np.arange(ROUNDS) % 2)
-    np.testing.assert_allclose(series.disturbance[1][:, 0], 0.5 * np.arange(ROUNDS))
+    np.testing.assert_allclose(series.saturation[1], i % 2)
+    np.testing.assert_allclose(np.linalg.norm(series.disturbance[1][:, :3], axis=1), 0.5 * i, atol=1e-12)
 
 
 def test_rpy_inverts_a_zyx_rotation() -> None:
@@ -88,30 +90,34 @@ def test_bag_plot_writes_a_png_with_every_panel(
 def test_bag_figure_plots_the_recorded_values_per_panel(sample_bag: Path) -> None:
     import matplotlib.pyplot as plt
 
-    t = np.arange(ROUNDS) * PERIOD_NS / 1e9
-    a = 0.1 * np.arange(ROUNDS) + 1e-7
     i = np.arange(ROUNDS)
+    a = 0.1 * i + 1e-7
     zero = np.zeros(ROUNDS)
-    # what sample_messages wrote, per panel: y label and the y data of each line
+    t_odom = i + 7e-9 * i  # odom's header stamps
+    t_clock = i + 0.999999999  # unstamped messages: the /clock received with them
+    # the disturbance (body FLU, unstamped) turned into world NED by the nearest odom's
+    # attitude: level, NED heading pi/2 - a of the next round (the last round's own)
+    heading = np.pi / 2 - a[np.minimum(i + 1, ROUNDS - 1)]
+    # what sample_messages wrote, per panel: y label, x data and the y data of each line
     expected = [
-        ('position (m)', [a, -a, 2 * a]),
-        ('attitude (deg)', [zero, zero, np.degrees(a)]),
-        ('module thrust T (N)', [a * 4 * m for m in range(4)]),
-        ('vane angles (deg)', [np.degrees(a * (4 * m + k)) for m in range(4) for k in (1, 2, 3)]),
-        ('allocator saturation', [i % 2]),
-        ('disturbance force (N)', [0.5 * i, zero, zero]),
-        ('disturbance torque (N m)', [zero, zero, -0.01 * i]),
+        ('position (m, world NED)', t_odom, [-a, a, -2 * a]),
+        ('attitude (deg, ZYX,\nbody FRD in world NED)', t_odom, [zero, zero, np.degrees(np.pi / 2 - a)]),
+        ('thrust command T (N)', t_clock, [a * 4 * m for m in range(4)]),
+        ('vane commands (deg)', t_clock, [np.degrees(a * (4 * m + k)) for m in range(4) for k in (1, 2, 3)]),
+        ('allocator saturation\n(diagnostics)', t_clock, [i % 2]),
+        ('disturbance force (N, world NED)', t_clock, [0.5 * i * np.cos(heading), 0.5 * i * np.sin(heading), zero]),
+        ('disturbance torque (N m, body FRD)', t_clock, [zero, zero, 0.01 * i]),
     ]
     fig = series_figure(extract_series(str(sample_bag)))
     try:
         assert len(fig.axes) == len(expected)
-        for ax, (ylabel, lines) in zip(fig.axes, expected, strict=True):
+        for ax, (ylabel, t, lines) in zip(fig.axes, expected, strict=True):
             assert ax.get_ylabel() == ylabel
             assert len(ax.lines) == len(lines)
             for line, y in zip(ax.lines, lines, strict=True):
-                np.testing.assert_allclose(line.get_xdata(), t, atol=1e-12)
+                np.testing.assert_allclose(line.get_xdata(), t, rtol=0, atol=1e-12)
                 np.testing.assert_allclose(line.get_ydata(), y, atol=1e-9)
-        assert [ax.get_xlabel() for ax in fig.axes] == [''] * (len(expected) - 1) + ['time since first message (s)']
+        assert [ax.get_xlabel() for ax in fig.axes] == [''] * (len(expected) - 1) + ['sim time (s, header stamps)']
     finally:
         plt.close(fig)
 

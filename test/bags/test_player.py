@@ -46,7 +46,7 @@ def timed_bag(tmp_path: Path) -> tuple[Path, np.ndarray]:
 
 
 class Listener:
-    """Receive times (monotonic s) and indices of odom, and /clock values (ns)."""
+    """Write times (the publisher's source timestamps, s) and indices of odom, and /clock values (ns)."""
 
     def __init__(self, context) -> None:  # noqa: ANN001
         from nav_msgs.msg import Odometry
@@ -63,7 +63,9 @@ class Listener:
         self.node.create_subscription(
             Odometry,
             '/v/odom',
-            lambda m: self.odom.append((time.monotonic(), m.header.stamp.sec)),
+            # the time the player wrote it (DDS source timestamp): the player's timing,
+            # without this listener's scheduling delays on a loaded machine
+            lambda m, info: self.odom.append((info['source_timestamp'] * 1e-9, m.header.stamp.sec)),
             QoSProfile(depth=1000),
         )
         self.node.create_subscription(

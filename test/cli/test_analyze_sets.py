@@ -178,7 +178,7 @@ def test_compare_prints_a_table_and_writes_one_figure(vehicles_dir, tmp_path, ca
     assert float(cells['planar3'][3]) == pytest.approx(464.6, rel=1e-3)
     assert cells['single'][11] == '0.000'  # one module cannot resist a lateral force
     data = figure.read_bytes()
-    assert data.startswith(PNG_SIGNATURE) and 50_000 < len(data) < 300_000
+    assert data.startswith(PNG_SIGNATURE) and 50_000 < len(data) < 600_000  # 150 dpi
 
 
 @pytest.mark.parametrize(

@@ -172,12 +172,12 @@ def test_simulate_figure_plots_the_result_series():
         summary={'saturated_intervals': [(0.01, 0.03)], 'saturated_fraction': 0.4, 'diverged': False},
     )  # fmt: skip
     zero = np.zeros(k)
-    expected = [  # (x label, y label, y data of each line), the twin axis of the vanes last
-        ('', 'position error (m)', [t, -t, 2 * t]),
-        ('', 'attitude (deg)', [zero, zero, np.degrees(yaw)]),
-        ('', 'thrust command (N)', [commands[:, i, 0] for i in range(n)]),
-        ('time (s)', 'disturbance force (N)', [0.5 * t, zero, -t]),
-        ('', 'vane commands (deg, dotted)', [np.degrees(commands[:, i, a]) for i in range(n) for a in (1, 2, 3)]),
+    expected = [  # (x label, y label, y data of each line)
+        ('', 'position error (m, world NED)', [t, -t, 2 * t]),
+        ('', 'attitude (deg, ZYX,\nbody FRD in world NED)', [zero, zero, np.degrees(yaw)]),
+        ('', 'thrust command T (N)', [commands[:, i, 0] for i in range(n)]),
+        ('', 'vane commands (deg)', [np.degrees(commands[:, i, a]) for i in range(n) for a in (1, 2, 3)]),
+        ('sim time (s)', 'disturbance force (N, world NED)', [0.5 * t, zero, -t]),
     ]
     fig = build_plot(result)
     try:
@@ -188,7 +188,8 @@ def test_simulate_figure_plots_the_result_series():
             for line, y in zip(ax.lines, lines, strict=True):
                 np.testing.assert_allclose(line.get_xdata(), t)
                 np.testing.assert_allclose(line.get_ydata(), y, atol=1e-12)
-        assert [line.get_label() for line in fig.axes[0].lines] == ['x (NED)', 'y (NED)', 'z (NED)']
+        assert [line.get_label() for line in fig.axes[0].lines] == ['x', 'y', 'z']
+        assert [line.get_label() for line in fig.axes[2].lines] == ['module 0', 'module 1']  # as module_commands
     finally:
         plt.close(fig)
 

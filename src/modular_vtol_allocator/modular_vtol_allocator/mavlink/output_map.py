@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from modular_vtol_model.errors import ConfigError
+from modular_vtol_model.model.paths import resolve_path
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file
 
 #: Actuator names in the order of a module command row.
@@ -249,14 +250,14 @@ def load_output_map(path: str | Path, n_modules: int | None = None) -> OutputMap
     """Read and validate an output-map YAML file.
 
     Args:
-        path: the file.
+        path: the file, or ``package://<package>/<path>`` (:mod:`modular_vtol_model.model.paths`).
         n_modules: the vehicle's module count, if known; the map must match it.
 
     Raises:
         ConfigError: unreadable file, bad YAML, an unknown/missing/out-of-range field,
             an actuator mapped twice or not at all, or an output used twice on a link.
     """
-    data = read_yaml_file(path)
+    data = read_yaml_file(resolve_path(path))  # a plain path or package://PKG/PATH
     return output_map_from_mapping(data, source=str(path), n_modules=n_modules)
 
 

@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -95,6 +95,7 @@ from modular_vtol_allocator.ros.messages import (
     wrench_to_msg,
 )
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec, declare
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Vehicle
@@ -103,9 +104,6 @@ NODE_NAME = 'allocator_node'
 
 #: ROS parameter arrays cannot be empty in a YAML file: ``failed_modules: [-1]`` means none.
 NO_MODULE = -1
-
-#: Parameters fixed at start-up.
-READ_ONLY = ('vehicle_file', 'executor')
 
 #: Values of the read-only ``executor`` parameter (see :func:`make_executor`).
 EXECUTORS = ('events', 'single')
@@ -135,46 +133,50 @@ POSITIVE_PARAMETERS = (
 )
 NON_NEGATIVE_PARAMETERS = ('thrust_rate_limit', 'vane_rate_limit', 'failsafe_hold')
 
-#: Parameter defaults (units in the module docstring).
-DEFAULTS: dict[str, Any] = {
-    'vehicle_file': '',
-    'mode': 'fa',
-    'body_frame': BODY_FRAME,
-    'priorities': [','.join(level) for level in DEFAULT_LEVELS[parse_mode('fa')]],
-    'wrench_weights': [1.0] * 6,
-    'input_weights': [0.0] * 4,
-    'preferred_input': [0.0] * 4,
-    'thrust_rate_limit': 0.0,
-    'vane_rate_limit': 0.0,
-    'failed_modules': [NO_MODULE],
-    'setpoint_timeout': 0.1,
-    'failsafe_hold': 0.5,
-    'max_setpoint_scale': 10.0,
-    'max_solve_time': DEFAULT_MAX_SOLVE_TIME,
-    'watchdog_period': 0.01,
-    'diagnostics_period': 0.5,
-    'executor': 'events',
-}
+#: The node's parameters (see the module docstring): default, unit, range, read-only.
+PARAMETERS = (
+    ParameterSpec('vehicle_file', '', 'path of the vehicle YAML file (required), read at start-up', read_only=True),
+    ParameterSpec('mode', 'fa', 'allocation mode: fa (6-D wrench, eq. 10) or vt (thrust and torques, eq. 11)'),
+    ParameterSpec('body_frame', BODY_FRAME, "frame id of the setpoints: FLU (REP-103), or the same with '_frd'"),
+    ParameterSpec(
+        'priorities',
+        [','.join(level) for level in DEFAULT_LEVELS[parse_mode('fa')]],
+        "wrench components by level, most important first, e.g. ['tx,ty,tz', 'fx,fy', 'fz'] (vt drops fx, fy)",
+    ),
+    ParameterSpec('wrench_weights', [1.0] * 6, 'W_v, 6 weights [fx, fy, fz, tx, ty, tz] inside a level (1/N, 1/(N m))'),
+    ParameterSpec('input_weights', [0.0] * 4, 'W_u, 4 weights [T, ax, ay, az] (1/N, 1/rad); all 0: 1/range'),
+    ParameterSpec('preferred_input', [0.0] * 4, 'u_pref [T (N), ax, ay, az (rad)]; T = 0 means the hover thrust'),
+    ParameterSpec('thrust_rate_limit', 0.0, 'largest thrust change per module (N/s); 0 = none', NON_NEGATIVE),
+    ParameterSpec('vane_rate_limit', 0.0, 'largest vane angle change (rad/s); 0 = none', NON_NEGATIVE),
+    ParameterSpec(
+        'failed_modules', [NO_MODULE], 'indices of failed modules, which hold their last command; [-1] = none'
+    ),
+    ParameterSpec('setpoint_timeout', 0.1, 'time without a valid setpoint before the hover failsafe (s)', POSITIVE),
+    ParameterSpec(
+        'failsafe_hold',
+        0.5,
+        'time the hover failsafe lasts before the output stops (s); 0 = stop at once',
+        NON_NEGATIVE,
+    ),
+    ParameterSpec(
+        'max_setpoint_scale',
+        10.0,
+        'setpoints with |f| or |tau| above this multiple of the attainable maximum are rejected (1)',
+        POSITIVE,
+    ),
+    ParameterSpec('max_solve_time', DEFAULT_MAX_SOLVE_TIME, 'time budget of one allocation (s)', POSITIVE),
+    ParameterSpec('watchdog_period', 0.01, 'period of the output failsafe check (s)', POSITIVE),
+    ParameterSpec('diagnostics_period', 0.5, 'period of /diagnostics (s)', POSITIVE),
+    ParameterSpec(
+        'executor', 'events', f"executor, one of {', '.join(EXECUTORS)} (events: lowest latency)", read_only=True
+    ),
+)
 
-_TYPES = {
-    'vehicle_file': Parameter.Type.STRING,
-    'mode': Parameter.Type.STRING,
-    'body_frame': Parameter.Type.STRING,
-    'priorities': Parameter.Type.STRING_ARRAY,
-    'wrench_weights': Parameter.Type.DOUBLE_ARRAY,
-    'input_weights': Parameter.Type.DOUBLE_ARRAY,
-    'preferred_input': Parameter.Type.DOUBLE_ARRAY,
-    'thrust_rate_limit': Parameter.Type.DOUBLE,
-    'vane_rate_limit': Parameter.Type.DOUBLE,
-    'failed_modules': Parameter.Type.INTEGER_ARRAY,
-    'setpoint_timeout': Parameter.Type.DOUBLE,
-    'failsafe_hold': Parameter.Type.DOUBLE,
-    'max_setpoint_scale': Parameter.Type.DOUBLE,
-    'max_solve_time': Parameter.Type.DOUBLE,
-    'watchdog_period': Parameter.Type.DOUBLE,
-    'diagnostics_period': Parameter.Type.DOUBLE,
-    'executor': Parameter.Type.STRING,
-}
+#: Parameter defaults by name.
+DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
+
+#: Parameters fixed at start-up.
+READ_ONLY = tuple(spec.name for spec in PARAMETERS if spec.read_only)
 
 
 def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
@@ -244,10 +246,8 @@ class AllocatorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, default in DEFAULTS.items():
-            descriptor = ParameterDescriptor(name=name, type=_TYPES[name].value, read_only=name in READ_ONLY)
-            self.declare_parameter(name, default, descriptor)
-        self._values: dict[str, Any] = {name: self.get_parameter(name).value for name in DEFAULTS}
+        declared = declare(self, PARAMETERS)
+        self._values: dict[str, Any] = {name: declared[name] for name in DEFAULTS}
         path = self._values['vehicle_file']
         if not path:
             raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')

@@ -15,6 +15,7 @@ keeps running, diagnostics say ERROR while it is recent).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range, declare
 from modular_vtol_model.model.config import load_vehicle
 
 #: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
@@ -55,25 +57,55 @@ def _flat_gain_defaults() -> dict[str, object]:
     return flatten_parameters(next(iter(gains_to_parameters(DEFAULT_GAINS).values()))['ros__parameters'])
 
 
+#: What each gain parameter is, with its unit (config/params/controller.yaml), and its range.
+_GAIN_DESCRIPTIONS: dict[str, tuple[str, Range | None]] = {
+    'rate': ('controller rate (Hz)', POSITIVE),
+    'mode': ('control mode: auto (fa if rank B_FA = 6, else vt), fa or vt', None),
+    'position.kp': ('position gains, world NED x, y, z (1/s^2), each >= 0', None),
+    'position.ki': ('position integral gains, world NED x, y, z (1/s^3), each >= 0', None),
+    'position.kd': ('velocity gains, world NED x, y, z (1/s), each >= 0', None),
+    'position.integral_limit': ('bound on ki * integral per axis (m/s^2), each >= 0', None),
+    'attitude.kp': ('attitude gains, body FRD axes (1/s^2), each >= 0', None),
+    'attitude.kd': ('angular rate gains, body FRD axes (1/s), each >= 0', None),
+    'max_tilt': (
+        'largest tilt commanded in vt mode (rad), in (0, pi/2)',
+        Range(math.ulp(0.0), math.nextafter(math.pi / 2, 0.0), 'in (0, pi/2)'),
+    ),
+}
+
+#: The node's parameters; all are read at start-up only, so all are read-only.
+PARAMETERS = (
+    ParameterSpec('vehicle_file', '', 'path of the vehicle YAML file (required)', read_only=True),
+    ParameterSpec(
+        'world_frame',
+        rm.WORLD_FRAME,
+        "frame id of odom and pose_setpoint: ENU (REP-103), or with '_ned'",
+        read_only=True,
+    ),
+    ParameterSpec(
+        'body_frame', rm.BODY_FRAME, "frame id of the wrenches: FLU (REP-103), or with '_frd'", read_only=True
+    ),
+    *(
+        ParameterSpec(name, default, _GAIN_DESCRIPTIONS[name][0], _GAIN_DESCRIPTIONS[name][1], read_only=True)
+        for name, default in _flat_gain_defaults().items()
+    ),
+)
+
+
 class ControllerNode(Node):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
         """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
         super().__init__('controller_node', **kwargs)
-        self.declare_parameter('vehicle_file', '')
-        self.declare_parameter('world_frame', rm.WORLD_FRAME)
-        self.declare_parameter('body_frame', rm.BODY_FRAME)
-        gain_names = _flat_gain_defaults()
-        for name, default in gain_names.items():
-            self.declare_parameter(name, default)
-        gains = gains_from_parameters({name: self.get_parameter(name).value for name in gain_names}, 'parameters')
-        self.vehicle = load_vehicle(self.get_parameter('vehicle_file').value)
+        values = declare(self, PARAMETERS)
+        gains = gains_from_parameters({name: values[name] for name in _flat_gain_defaults()}, 'parameters')
+        self.vehicle = load_vehicle(values['vehicle_file'])
         self.mode = select_mode(self.vehicle, gains.mode)
         self.controller = PoseController(self.vehicle, self.mode, gains)
         self.min_period = 1.0 / gains.rate
-        self.world_frame = self.get_parameter('world_frame').value
-        self.body_frame = self.get_parameter('body_frame').value
+        self.world_frame = values['world_frame']
+        self.body_frame = values['body_frame']
         self.setpoint: PoseSetpoint | None = None
         self.last_time: float | None = None
         self.last_wrench: np.ndarray | None = None

@@ -46,6 +46,7 @@ from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import run_node
+from modular_vtol_allocator.ros.parameters import COUNT, POSITIVE, ParameterSpec, closed, declare
 from modular_vtol_model.model.config import load_vehicle
 
 NODE_NAME = 'mavlink_bridge'
@@ -53,36 +54,56 @@ NODE_NAME = 'mavlink_bridge'
 _LEVEL_NAMES = {OK: 'ok', WARN: 'warn', ERROR: 'error'}
 _DEFAULT_LIMITS = TelemetryLimits()
 
+#: MAVLink system and component ids a sender may use.
+MAVLINK_ID = closed(1, 255)
+
+#: The node's parameters (config/params/mavlink_bridge.yaml); all are read at start-up only.
+PARAMETERS = tuple(
+    ParameterSpec(name, default, description, bounds, read_only=True)
+    for name, default, description, bounds in (
+        ('output_map_file', '', 'path of the actuator -> autopilot output map YAML (required)', None),
+        ('vehicle_file', '', 'path of the vehicle YAML; optional: the map must then cover its modules', None),
+        ('link_urls', [''], "overrides 'LINK=URL' of the output map's link URLs; [''] = none", None),
+        ('source_system', 255, 'MAVLink system id of the bridge', MAVLINK_ID),
+        ('source_component', 191, 'MAVLink component id of the bridge', MAVLINK_ID),
+        ('heartbeat_period', 1.0, 'period of the heartbeat sent to each autopilot (s)', POSITIVE),
+        ('link_timeout', 3.0, 'time without an autopilot heartbeat before the link is down: failsafe (s)', POSITIVE),
+        ('ack_timeout', 0.25, 'time before a COMMAND_LONG without COMMAND_ACK is sent again (s)', POSITIVE),
+        ('max_retries', 3, 'resends of a COMMAND_LONG before giving up (count)', COUNT),
+        (
+            'telemetry_rates',
+            [f'{k}={v:g}' for k, v in DEFAULT_TELEMETRY_RATES.items()],
+            "telemetry asked for, 'MESSAGE=RATE' (Hz, > 0)",
+            None,
+        ),
+        ('command_timeout', 0.2, 'age of module_commands after which they are stale: failsafe outputs (s)', POSITIVE),
+        ('max_output_rate', 200.0, 'largest output message rate per link (Hz)', POSITIVE),
+        ('failsafe_repeat_period', 0.5, 'period of the repeated failsafe messages (s)', POSITIVE),
+        ('allow_arming', False, 'the bridge may arm the autopilot (never unless true)', None),
+        ('odometry_link', '', "link whose state estimate is published on odom ('' = the first)", None),
+        (
+            'max_position',
+            _DEFAULT_LIMITS.max_position,
+            'largest plausible distance from the local origin (m)',
+            POSITIVE,
+        ),
+        ('max_speed', _DEFAULT_LIMITS.max_speed, 'largest plausible speed (m/s)', POSITIVE),
+        ('max_angular_rate', _DEFAULT_LIMITS.max_angular_rate, 'largest plausible angular rate (rad/s)', POSITIVE),
+        ('loop_rate', 100.0, 'rate of receiving, heartbeats and failsafe checks (Hz)', POSITIVE),
+        ('diagnostics_period', 1.0, 'period of /diagnostics (s)', POSITIVE),
+        ('world_frame', rm.WORLD_FRAME, "frame id of odom: ENU (REP-103), or with '_ned'", None),
+        ('body_frame', rm.BODY_FRAME, "child frame id of odom: FLU (REP-103), or with '_frd'", None),
+    )
+)
+
 
 class MavlinkBridgeNode(Node):
     """See the module docstring."""
 
     def __init__(self, **node_options) -> None:
         super().__init__(NODE_NAME, **node_options)
-        declare = self.declare_parameter
-        declare('output_map_file', '')
-        declare('vehicle_file', '')
-        declare('link_urls', [''])
-        declare('source_system', 255)
-        declare('source_component', 191)
-        declare('heartbeat_period', 1.0)
-        declare('link_timeout', 3.0)
-        declare('ack_timeout', 0.25)
-        declare('max_retries', 3)
-        declare('telemetry_rates', [f'{k}={v:g}' for k, v in DEFAULT_TELEMETRY_RATES.items()])
-        declare('command_timeout', 0.2)
-        declare('max_output_rate', 200.0)
-        declare('failsafe_repeat_period', 0.5)
-        declare('allow_arming', False)
-        declare('odometry_link', '')
-        declare('max_position', _DEFAULT_LIMITS.max_position)
-        declare('max_speed', _DEFAULT_LIMITS.max_speed)
-        declare('max_angular_rate', _DEFAULT_LIMITS.max_angular_rate)
-        declare('loop_rate', 100.0)
-        declare('diagnostics_period', 1.0)
-        declare('world_frame', rm.WORLD_FRAME)
-        declare('body_frame', rm.BODY_FRAME)
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        values = declare(self, PARAMETERS)
+        value = values.__getitem__
 
         map_file = value('output_map_file')
         if not map_file:

@@ -3,7 +3,11 @@
 Exit status: 0 after a shutdown request, 2 when the node cannot be built from its
 parameters (bad vehicle file, gains, ...: a ``ValueError`` such as ``ConfigError``, or a
 parameter of the wrong type, e.g. ``0`` where a float is declared), with one FATAL log
-line naming the problem.
+line naming the problem. A ``--params-file`` that is missing, unreadable or not YAML is
+one of those too: it is read before rclpy starts, so the line names the file (rcl's own
+parse error would be a traceback). Once the node is built, keys of its parameter files
+that it did not declare are reported (:func:`.parameters.report_unknown`: a WARN line
+each, or exit 2 with ``strict_parameters: true``).
 
 rclpy's own signal handler shuts the context down (the executor then raises
 ``ExternalShutdownException``) and chains to the Python handler that was there before.
@@ -19,6 +23,7 @@ from __future__ import annotations
 import gc
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -32,6 +37,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+from modular_vtol_allocator.ros.parameters import params_file_arguments, read_params_files, report_unknown
 
 #: History depth of the nodes' publishers: a reliable reader that falls behind (the
 #: recorder, while a lockstep run goes faster than real time) loses nothing until it is
@@ -116,6 +123,11 @@ def run_node(
         configuration_errors: further exceptions that mean "cannot start with this
             configuration" (e.g. a MAVLink port already in use), reported like a bad file.
     """
+    try:
+        params_files = read_params_files(params_file_arguments(sys.argv if args is None else args))
+    except ValueError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return BAD_CONFIGURATION
     for signum in STOP_SIGNALS:
         signal.signal(signum, _record_stop_request)
     rclpy.init(args=args)
@@ -125,6 +137,7 @@ def run_node(
     bad_configuration: tuple[type[Exception], ...] = (ValueError, ParameterException, *configuration_errors)
     try:
         node = make_node()
+        report_unknown(node, params_files)
         # Start-up made every long-lived object (modules, messages, solvers): freeze them
         # so the collector's full passes scan only what the callbacks allocate since.
         gc.freeze()

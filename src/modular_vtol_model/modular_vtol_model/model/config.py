@@ -62,6 +62,7 @@ import yaml
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.model.frames import yaw_rotation
 from modular_vtol_model.model.module import DEFAULT_COP_OFFSET, DEFAULT_DIAMETER, STANDARD_GRAVITY, ModuleParams
+from modular_vtol_model.model.paths import is_package_url, resolve_path
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
 
@@ -107,12 +108,28 @@ PAYLOAD_MASS_BOUNDS = (0.0, 1e4)
 def load_vehicle(path: str | Path) -> Vehicle:
     """Read and validate a vehicle YAML file.
 
+    Args:
+        path: a plain path (relative to the current folder) or a package URL,
+            ``package://modular_vtol_model/config/vehicles/planar3.yaml``: a file of an
+            installed package's share directory, or of the source checkout in the
+            development venv (:mod:`modular_vtol_model.model.paths` says where it looks).
+            Errors name the path or the URL as given.
+
     Raises:
-        ConfigError: the file is missing or unreadable, is not YAML, or a field is
-            unknown, of the wrong type, non-finite or out of range; or the modules
-            violate constraint (5).
+        ConfigError: the file is missing or unreadable (or the URL malformed, its
+            package or file not found), is not YAML, or a field is unknown, of the wrong
+            type, non-finite or out of range; or the modules violate constraint (5).
     """
-    return vehicle_from_mapping(read_yaml_file(path), source=str(path))
+    source = str(path)
+    if not is_package_url(path):
+        return vehicle_from_mapping(read_yaml_file(path), source=source)
+    try:
+        data = read_yaml_file(resolve_path(path))
+    except ConfigError as exc:
+        if exc.source == source:
+            raise
+        raise ConfigError(source, exc.field, exc.problem) from None
+    return vehicle_from_mapping(data, source=source)
 
 
 def vehicle_from_mapping(data: Any, source: str = '<mapping>') -> Vehicle:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import Any
 
@@ -60,6 +61,21 @@ def print_json(data: Any, *, finite: bool = False) -> None:
     finite by construction, where a non-finite one is a bug to see, not to print)."""
     json.dump(data, sys.stdout, indent=2, sort_keys=False, default=_jsonable, allow_nan=not finite)
     sys.stdout.write('\n')
+
+
+def null_for_non_finite(data: Any) -> Any:
+    """``data`` with every NaN or infinite float (also inside lists, tuples and dicts)
+    replaced by None, so that it prints as strict JSON (``null``): for reports where a
+    metric may have no value, e.g. a settling error of a run too short to settle."""
+    if isinstance(data, float | np.floating):
+        return float(data) if math.isfinite(data) else None
+    if isinstance(data, np.ndarray):
+        return null_for_non_finite(data.tolist())
+    if isinstance(data, dict):
+        return {key: null_for_non_finite(value) for key, value in data.items()}
+    if isinstance(data, list | tuple):
+        return [null_for_non_finite(value) for value in data]
+    return data
 
 
 def _jsonable(value: Any) -> Any:

@@ -136,7 +136,7 @@ class RecordSettings:
 
 #: ``/clock`` rate when ``--clock`` is given without one (Hz), as ``ros2 bag play``.
 DEFAULT_CLOCK_HZ = 40.0
-#: How long ``--wait-for-subscribers`` waits (s).
+#: How long the player waits for subscribers before it plays (s), ``--wait-timeout``.
 DEFAULT_SUBSCRIBER_TIMEOUT_S = 10.0
 
 
@@ -156,10 +156,24 @@ def add_play_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics (as in the bag)')
     parser.add_argument('--start-offset', type=float, default=0.0, metavar='S', help='skip the first S seconds')
-    parser.add_argument(
+    wait = parser.add_mutually_exclusive_group()
+    wait.add_argument(
+        '--no-wait',
+        action='store_true',
+        help='start at once (default: first wait until every played topic has a subscriber, at most --wait-timeout)',
+    )
+    wait.add_argument(
         '--wait-for-subscribers',
         action='store_true',
-        help=f'start only when every played topic has a subscriber (at most {DEFAULT_SUBSCRIBER_TIMEOUT_S:g} s)',
+        help='a played topic still without subscriber after --wait-timeout is an error (exit 2) '
+        '(default: say so and play anyway)',
+    )
+    parser.add_argument(
+        '--wait-timeout',
+        type=float,
+        default=DEFAULT_SUBSCRIBER_TIMEOUT_S,
+        metavar='S',
+        help=f'longest wait for subscribers (default {DEFAULT_SUBSCRIBER_TIMEOUT_S:g} s)',
     )
 
 
@@ -167,7 +181,9 @@ def check_play_arguments(args: argparse.Namespace) -> None:
     """Reject impossible option values."""
     if not args.rate > 0:
         raise CommandError(f'--rate must be > 0, got {args.rate:g}')
-    if args.start_offset < 0:
+    if not (math.isfinite(args.start_offset) and args.start_offset >= 0):
         raise CommandError(f'--start-offset must be >= 0, got {args.start_offset:g}')
     if args.clock is not None and not args.clock > 0:
         raise CommandError(f'--clock must be > 0 Hz, got {args.clock:g}')
+    if not (math.isfinite(args.wait_timeout) and args.wait_timeout >= 0):
+        raise CommandError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout:g}')

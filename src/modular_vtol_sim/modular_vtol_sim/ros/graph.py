@@ -3,7 +3,8 @@
 Each node runs as its own process from its package's executable
 (``<prefix>/lib/<package>/<executable>``, where colcon and our editable installs put
 console scripts; ``<prefix>/bin`` for wheel installs), with a ROS 2 parameter file
-and remappings on its ``--ros-args``. Output lines are prefixed with the node name.
+and remappings on its ``--ros-args``. Output lines are prefixed with the node name and go
+to the graph's log (stderr by default, so that a command's stdout keeps only its result).
 Stopping sends SIGINT to every node (rclpy shuts down cleanly on it), then SIGTERM,
 then SIGKILL to what is left after the grace periods.
 
@@ -247,7 +248,7 @@ class Graph:
         self.env = dict(os.environ if env is None else env)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
-        self.log = log or sys.stdout
+        self.log = log or sys.stderr
         self.nodes: list[NodeProcess] = []
         self.stop_request: StopRequest | None = None
         self._spawner: ThreadPoolExecutor | None = None

@@ -26,6 +26,7 @@ from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import run_node
+from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, closed, declare
 from modular_vtol_sim.plant.mavlink_vehicle import (
     DEFAULT_REQUEST_BUDGET,
     DEFAULT_STATE_TIMEOUT,
@@ -35,23 +36,36 @@ from modular_vtol_sim.plant.mavlink_vehicle import (
 
 NODE_NAME = 'mavlink_vehicle'
 
+#: The node's parameters (config/params/mavlink_vehicle.yaml); all are read at start-up only.
+PARAMETERS = tuple(
+    ParameterSpec(name, default, description, bounds, read_only=True)
+    for name, default, description, bounds in (
+        ('url', DEFAULT_URL, 'MAVLink endpoint, udpout:HOST:PORT (the ground station) or udpin:HOST:PORT', None),
+        ('system_id', 1, 'MAVLink system id of the simulated vehicle', closed(1, 255)),
+        ('gcs_system_id', 0, 'system id of the ground station obeyed; 0 = the first that speaks', closed(0, 255)),
+        ('state_rate', 30.0, 'rate of the attitude, position and odometry streams (Hz)', POSITIVE),
+        ('state_timeout', DEFAULT_STATE_TIMEOUT, 'age of odom after which the state streams stop (s)', POSITIVE),
+        (
+            'request_message_budget',
+            DEFAULT_REQUEST_BUDGET,
+            'MAV_CMD_REQUEST_MESSAGE answered per second (1/s)',
+            POSITIVE,
+        ),
+        ('loop_rate', 100.0, 'rate of receiving and sending (Hz)', POSITIVE),
+        ('diagnostics_period', 1.0, 'period of /diagnostics (s)', POSITIVE),
+        ('world_frame', rm.WORLD_FRAME, "frame id odom is read in: ENU (REP-103), or with '_ned'", None),
+        ('body_frame', rm.BODY_FRAME, "child frame id odom is read in: FLU (REP-103), or with '_frd'", None),
+    )
+)
+
 
 class MavlinkVehicleNode(Node):
     """See the module docstring."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(NODE_NAME, **node_options)
-        self.declare_parameter('url', DEFAULT_URL)
-        self.declare_parameter('system_id', 1)
-        self.declare_parameter('gcs_system_id', 0)
-        self.declare_parameter('state_rate', 30.0)
-        self.declare_parameter('state_timeout', DEFAULT_STATE_TIMEOUT)
-        self.declare_parameter('request_message_budget', DEFAULT_REQUEST_BUDGET)
-        self.declare_parameter('loop_rate', 100.0)
-        self.declare_parameter('diagnostics_period', 1.0)
-        self.declare_parameter('world_frame', rm.WORLD_FRAME)
-        self.declare_parameter('body_frame', rm.BODY_FRAME)
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        values = declare(self, PARAMETERS)
+        value = values.__getitem__
         system_id = int(value('system_id'))
         state_rate, loop_rate = float(value('state_rate')), float(value('loop_rate'))
         if not 1 <= system_id <= 255 or state_rate <= 0 or loop_rate <= 0 or value('diagnostics_period') <= 0:

@@ -1,12 +1,29 @@
 """``player_node``: republish a rosbag2 bag's serialized messages with the recorded timing.
 
 A thin shell around :mod:`modular_vtol_sim.bags.reader`: one publisher per played topic
-(type and QoS as recorded), messages published raw (no deserialisation) at
+(type as recorded), messages published raw (no deserialisation) at
 ``first_wall + (t - t_first) / rate``, or back to back with ``--fast``. With
 ``--clock HZ`` the bag time goes out on ``/clock`` (rosgraph_msgs/Clock) at HZ wall
 rate (before every message with ``--fast``), and a recorded ``/clock`` is not replayed.
-SIGINT/SIGTERM stop playback between messages. Before exiting the player waits (at
-most :data:`ACK_TIMEOUT_S`) until reliable subscribers acknowledged every message.
+SIGINT/SIGTERM stop playback between messages.
+
+Nothing is lost to a subscriber that is there when playback starts:
+
+- by default the player first waits (at most ``--wait-timeout``, default
+  :data:`~modular_vtol_sim.ros.bag_options.DEFAULT_SUBSCRIBER_TIMEOUT_S`) until every
+  played topic has a matched subscriber, then plays (naming on stderr the topics that
+  have none); ``--wait-for-subscribers`` makes a missing subscriber an error (exit 2),
+  ``--no-wait`` starts at once;
+- every publisher is reliable (also for a topic recorded best effort: a reliable
+  publisher serves best-effort subscribers too) with a queue of
+  :data:`PUBLISHER_DEPTH`, transient-local if every recorded publisher was;
+- after every :data:`ACK_WINDOW` messages on a topic the player waits (at most
+  :data:`ACK_TIMEOUT_S`) until the reliable subscribers acknowledged them, so the queue
+  never drops a message a slow subscriber has not received; a late message is then
+  published as soon as the subscribers caught up (the timing follows the slowest
+  reliable subscriber);
+- before exiting it waits the same way for the last messages.
+
 On exit: ``player: published N messages``.
 """
 
@@ -23,7 +40,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from rosbags.interfaces import QosDurability, QosReliability
+from rosbags.interfaces import QosDurability
 from rosgraph_msgs.msg import Clock
 
 from modular_vtol_allocator.ros.node_main import stoppable_context
@@ -37,14 +54,18 @@ from modular_vtol_sim.bags.reader import (
     playback_offset_s,
     read_summary,
 )
-from modular_vtol_sim.ros.bag_options import DEFAULT_SUBSCRIBER_TIMEOUT_S, add_play_arguments, check_play_arguments
+from modular_vtol_sim.ros.bag_options import add_play_arguments, check_play_arguments
 from modular_vtol_sim.ros.recorder_node import message_class
 from modular_vtol_sim.ros.topics import CLOCK
 
 #: Publisher queue depth: 1 s at 1 kHz, so reliable delivery does not drop on a slow reader.
 PUBLISHER_DEPTH = 1000
-#: How long the player waits at the end for reliable subscribers to acknowledge (s).
+#: How long the player waits for reliable subscribers to acknowledge (s), during and at
+#: the end of playback.
 ACK_TIMEOUT_S = 5.0
+#: Messages per topic between two waits for acknowledgement: half the queue, so the queue
+#: never overwrites a message a reliable subscriber has not acknowledged.
+ACK_WINDOW = PUBLISHER_DEPTH // 2
 #: Longest sleep before a stop request or a /clock tick is seen (s).
 STOP_POLL_S = 0.1
 #: Below this much time to the next message the player spins instead of sleeping (s):
@@ -53,14 +74,15 @@ SPIN_BELOW_S = 0.0005
 
 
 def publisher_qos(topic: TopicSummary) -> QoSProfile:
-    """Reliable / transient-local if every recorded publisher offered it (rosbag2 play)."""
+    """Reliable always (it matches reliable and best-effort subscribers alike, and loses
+    nothing to the reliable ones); transient-local if every recorded publisher offered it
+    (rosbag2 play)."""
     offered = topic.offered_qos
-    reliable = not offered or all(q.reliability == QosReliability.RELIABLE for q in offered)
     latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=PUBLISHER_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
 
@@ -75,10 +97,19 @@ class PlayerNode(Node):
         }
         self.clock_publisher = self.create_publisher(Clock, CLOCK, 10) if publish_clock else None
         self.published = 0
+        self.unacknowledged = dict.fromkeys(self.publishers_by_topic, 0)
+        self.ack_timeouts = 0
 
     def publish(self, topic: str, data: bytes) -> None:
-        """Publish one serialized message."""
-        self.publishers_by_topic[topic].publish(data)
+        """Publish one serialized message; every :data:`ACK_WINDOW` messages on ``topic``
+        first wait for its reliable subscribers to acknowledge the previous ones."""
+        publisher = self.publishers_by_topic[topic]
+        if self.unacknowledged[topic] >= ACK_WINDOW:
+            if not publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
+                self.ack_timeouts += 1
+            self.unacknowledged[topic] = 0
+        publisher.publish(data)
+        self.unacknowledged[topic] += 1
         self.published += 1
 
     def publish_clock(self, bag_time_ns: int) -> None:
@@ -95,9 +126,9 @@ class PlayerNode(Node):
         timeout = Duration(seconds=timeout_s)
         return all([p.wait_for_all_acked(timeout) for p in self.publishers_by_topic.values()])
 
-    def all_subscribed(self) -> bool:
-        """Whether every played topic has at least one subscriber."""
-        return all(p.get_subscription_count() > 0 for p in self.publishers_by_topic.values())
+    def unsubscribed(self) -> list[str]:
+        """The played topics without a matched subscriber."""
+        return [t for t, p in self.publishers_by_topic.items() if p.get_subscription_count() == 0]
 
 
 def played_topics(summary: BagSummary, requested: Sequence[str] | None, publish_clock: bool) -> list[TopicSummary]:
@@ -166,15 +197,29 @@ def _wait_until(
     return next_tick
 
 
-def _wait_for_subscribers(node: PlayerNode, stop: threading.Event) -> None:
-    deadline = time.monotonic() + DEFAULT_SUBSCRIBER_TIMEOUT_S
-    while not node.all_subscribed():
+def wait_for_subscribers(node: PlayerNode, stop: threading.Event, timeout_s: float, required: bool) -> None:
+    """Wait until every played topic has a matched subscriber, at most ``timeout_s``; then
+    raise :class:`CommandError` (``required``) or say on stderr which topics have none."""
+    deadline = time.monotonic() + timeout_s
+    while missing := node.unsubscribed():
         if stop.is_set():
             return
         if time.monotonic() > deadline:
-            missing = [t for t, p in node.publishers_by_topic.items() if p.get_subscription_count() == 0]
-            raise CommandError(f'no subscriber after {DEFAULT_SUBSCRIBER_TIMEOUT_S:g} s on {", ".join(missing)}')
+            problem = f'no subscriber after {timeout_s:g} s on {", ".join(missing)}'
+            if required:
+                raise CommandError(problem)
+            print(f'player: {problem}; playing anyway', file=sys.stderr, flush=True)
+            return
         time.sleep(STOP_POLL_S / 10)
+
+
+def check_start_offset(summary: BagSummary, start_offset_s: float) -> None:
+    """Reject a ``--start-offset`` past the end of the bag (it would play nothing)."""
+    if start_offset_s > summary.duration_s:
+        raise CommandError(
+            f'{summary.path}: --start-offset {start_offset_s:g} s is past the end of the bag '
+            f'({summary.duration_s:.3f} s long)'
+        )
 
 
 def play(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int:
@@ -184,20 +229,21 @@ def play(args: argparse.Namespace, ros_args: Sequence[str] | None = None) -> int
         summary = read_summary(args.bag)
     except BagReadError as exc:
         raise CommandError(str(exc)) from None
+    check_start_offset(summary, args.start_offset)
     topics = played_topics(summary, args.topics, args.clock is not None)
     with stoppable_context(ros_args) as (context, stop):
         node: PlayerNode | None = None
         try:
             node = PlayerNode(topics, publish_clock=args.clock is not None, context=context)
-            if args.wait_for_subscribers:
-                _wait_for_subscribers(node, stop)
+            if not args.no_wait:
+                wait_for_subscribers(node, stop, args.wait_timeout, required=args.wait_for_subscribers)
             clock_period = None if args.clock is None else 1.0 / args.clock
             names = [t.name for t in topics]
             while not stop.is_set():
                 play_once(node, args, names, stop, clock_period)
                 if not args.loop:
                     break
-            if not node.wait_for_acks(ACK_TIMEOUT_S):
+            if not node.wait_for_acks(ACK_TIMEOUT_S) or node.ack_timeouts:
                 node.get_logger().warning(f'some messages not acknowledged within {ACK_TIMEOUT_S:g} s')
         except BagReadError as exc:
             raise CommandError(str(exc)) from None

@@ -9,7 +9,8 @@ recorded topic of every publisher; only then does it release the sim (parameter
 ``paused``), so the bag holds the flight from t = 0. It watches ``odom`` until the
 simulated duration has passed, then stops every node (SIGINT first, so the recorder
 closes its bag; the sim before the others, so the loop is quiet when they stop) and
-returns a summary.
+returns a summary. The nodes' output lines (prefixed with the node name) and the
+runner's own progress lines (``[run] ...``) go to ``log``, stderr by default.
 
 The run ends early, with every node stopped, the bag closed and the temporary folder
 removed, when a node ends (:class:`GraphError` naming it and how it ended) or a stop
@@ -38,6 +39,7 @@ import numpy as np
 from modular_vtol_allocator.control.controller import PoseSetpoint
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import save_vehicle
+from modular_vtol_model.model.paths import package_share_directory
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import read_yaml_file
@@ -87,8 +89,12 @@ SHUTDOWN_JOIN_SECONDS = 2.0
 
 
 def default_params_dir() -> Path:
-    """``config/params`` of the checkout or of the current directory."""
-    for base in (Path.cwd(), *Path(__file__).resolve().parents):
+    """``config/params`` of the current directory, else of this package's share
+    directory (installed by colcon: ``share/modular_vtol_sim/config/params``), else of
+    the checkout this module lies in."""
+    share = package_share_directory('modular_vtol_sim')
+    bases = (Path.cwd(), *(() if share is None else (share,)), *Path(__file__).resolve().parents)
+    for base in bases:
         candidate = base / 'config' / 'params'
         if candidate.is_dir():
             return candidate
@@ -334,7 +340,7 @@ def run_graph(options: RunOptions, mode: str, log: IO[str] | None = None, settle
 
     from modular_vtol_allocator.ros.node_main import spin_until_shutdown, stoppable_context
 
-    log = log or sys.stdout
+    log = log or sys.stderr
     ros_args = ['--ros-args', '-p', 'use_sim_time:=true']
     with stoppable_context(ros_args, signals=STOP_SIGNALS) as (context, stop_request):
         workdir = Path(tempfile.mkdtemp(prefix='modular-vtol-run-'))

@@ -45,6 +45,7 @@ from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
+from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec, declare
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.config import load_vehicle
@@ -57,6 +58,26 @@ DIAGNOSTICS_PERIOD = 1.0
 #: Wall seconds to wait for the executor thread at shutdown.
 SHUTDOWN_JOIN_SECONDS = 2.0
 
+#: The node's parameters (config/params/sim.yaml); all but ``paused`` are read at start-up only.
+PARAMETERS = (
+    ParameterSpec('vehicle_file', '', 'path of the vehicle YAML file (required)', read_only=True),
+    ParameterSpec('scenario_file', '', "path of a scenario YAML ('' = none)", read_only=True),
+    ParameterSpec('time_step', 0.001, 'plant integration step (s)', POSITIVE, read_only=True),
+    ParameterSpec(
+        'publish_rate', 200.0, 'rate of odom and the wrenches, in simulated time (Hz)', POSITIVE, read_only=True
+    ),
+    ParameterSpec(
+        'real_time_factor', 1.0, 'simulated over wall time (1); 0 = as fast as possible', NON_NEGATIVE, read_only=True
+    ),
+    ParameterSpec('lockstep', False, 'wait after each odom for the module_commands answering it', read_only=True),
+    ParameterSpec(
+        'lockstep_timeout', 1.0, 'wall time to wait for module_commands in lockstep (s)', POSITIVE, read_only=True
+    ),
+    ParameterSpec('paused', False, 'the plant does not move while true (settable at run time)'),
+    ParameterSpec('world_frame', rm.WORLD_FRAME, "frame id of odom: ENU (REP-103), or with '_ned'", read_only=True),
+    ParameterSpec('body_frame', rm.BODY_FRAME, "child frame id of odom: FLU (REP-103), or with '_frd'", read_only=True),
+)
+
 
 class SimNode(Node):
     """The simulated vehicle; see the module docstring for topics and parameters."""
@@ -64,16 +85,7 @@ class SimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
         super().__init__('sim_node', **kwargs)
-        self.declare_parameter('vehicle_file', '')
-        self.declare_parameter('scenario_file', '')
-        self.declare_parameter('time_step', 0.001)
-        self.declare_parameter('publish_rate', 200.0)
-        self.declare_parameter('real_time_factor', 1.0)
-        self.declare_parameter('lockstep', False)
-        self.declare_parameter('lockstep_timeout', 1.0)
-        self.declare_parameter('paused', False)
-        self.declare_parameter('world_frame', rm.WORLD_FRAME)
-        self.declare_parameter('body_frame', rm.BODY_FRAME)
+        declare(self, PARAMETERS)
         param = self.get_parameter
         vehicle = load_vehicle(param('vehicle_file').value)
         scenario_file = param('scenario_file').value

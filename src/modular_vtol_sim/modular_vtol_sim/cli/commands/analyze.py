@@ -3,7 +3,8 @@
 Besides the structural summary, reports Phi_f and Phi_tau (eq. 14: volume, vertices,
 facets, margin of the hover wrench), hover feasibility under a disturbance (eqs. 21-23,
 exact), the joint 6-D margin, disturbance-force limits and the largest balanced
-payload. ``--plots DIR`` draws Phi_f and Phi_tau (the paper's Figures 3-6).
+payload. ``--plots DIR`` draws Phi_f and Phi_tau (the paper's Figures 3-6) as
+``DIR/<name>_attainable.<fmt>`` (``--plot-format`` png, svg or pdf).
 ``--failures`` adds the hover margins after each single module failure and each stuck
 actuator and their worst case, the N-1 margin (:mod:`modular_vtol_model.analysis.failures`).
 Exit status 1 when ``--disturbance-force`` or ``--disturbance-torque`` is given and a
@@ -39,7 +40,13 @@ def register(subparsers: Any) -> None:
     add_payload_arguments(parser)
     add_disturbance_arguments(parser)
     parser.add_argument('--json', action='store_true', help='print one JSON object (a list for several files)')
-    parser.add_argument('--plots', metavar='DIR', help='write PNGs of Phi_f and Phi_tau to DIR')
+    parser.add_argument('--plots', metavar='DIR', help='write figures of Phi_f and Phi_tau to DIR')
+    parser.add_argument(
+        '--plot-format',
+        default='png',
+        metavar='FMT',
+        help='format of the --plots figures: png (150 dpi, default), svg or pdf',
+    )
     add_failure_arguments(parser)
     parser.set_defaults(handler=run)
 
@@ -120,6 +127,9 @@ def full_report(vehicle: Vehicle, inputs: dict[str, Any]) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Analyse each vehicle, print the report and draw the plots if asked."""
+    from modular_vtol_sim.cli.plots.output import check_figure_format
+
+    plot_format = check_figure_format(args.plot_format, '--plot-format')
     inputs = analysis_inputs(args)
     vehicles = [vehicle_from_args(path, args) for path in args.config]
     if args.plots or args.failures:
@@ -145,7 +155,9 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         for vehicle, report in zip(vehicles, reports, strict=False):
             report['plot'] = str(
-                plot_vehicle_sets(vehicle, out, inputs['disturbance_force'], inputs['disturbance_torque'])
+                plot_vehicle_sets(
+                    vehicle, out, inputs['disturbance_force'], inputs['disturbance_torque'], fmt=plot_format
+                )
             )
     if args.json:
         print_json(reports[0] if len(reports) == 1 else reports, finite=True)

@@ -1,9 +1,10 @@
 """``modular-vtol compare CONFIG...``: attainable sets, margins and limits across vehicles.
 
 Prints one table (Markdown pipe table: ranks, volumes of Phi_f and Phi_tau, hover
-margins, disturbance and payload limits) and writes one comparison figure of every
-vehicle's Phi_f and Phi_tau. Exit status 1 when a disturbance is given and a vehicle
-cannot hover under it. The table and figure need the exact sets: vehicles beyond
+margins, disturbance and payload limits) and, with ``--figure OUT``, writes one comparison
+figure of every vehicle's Phi_f and Phi_tau to OUT (png, svg or pdf by the extension).
+Exit status 1 when a disturbance is given and a vehicle cannot hover under it. The
+table and figure need the exact sets: vehicles beyond
 :data:`~modular_vtol_model.analysis.attainable.MAX_EXACT_SET_MODULES` modules are refused.
 """
 
@@ -57,9 +58,8 @@ def register(subparsers: Any) -> None:
     add_disturbance_arguments(parser)
     parser.add_argument(
         '--figure',
-        default='attainable-compare.png',
-        metavar='PNG',
-        help='comparison figure to write (default attainable-compare.png)',
+        metavar='OUT',
+        help='write the comparison figure to OUT (.png at 150 dpi, .svg or .pdf); default no figure',
     )
     parser.add_argument('--json', action='store_true', help='print the reports as a JSON list instead of the table')
     parser.set_defaults(handler=run)
@@ -75,14 +75,20 @@ def format_table(reports: list[dict[str, Any]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Analyse every vehicle, print the table and write the figure."""
-    from modular_vtol_sim.cli.plots.attainable_plots import plot_comparison
+    """Analyse every vehicle, print the table and write the figure if asked."""
+    from modular_vtol_sim.cli.plots.output import check_figure_path
 
+    if args.figure is not None:
+        check_figure_path(args.figure, '--figure')
     inputs = analysis_inputs(args)
     vehicles = [vehicle_from_args(path, args) for path in args.config]
     require_exact_sets(args.config, vehicles, 'compare')
     reports = [full_report(vehicle, inputs) for vehicle in vehicles]
-    figure = plot_comparison(vehicles, args.figure)
+    figure = None
+    if args.figure is not None:
+        from modular_vtol_sim.cli.plots.attainable_plots import plot_comparison
+
+        figure = plot_comparison(vehicles, args.figure)
     if args.json:
         print_json(reports, finite=True)
     else:
@@ -91,6 +97,6 @@ def run(args: argparse.Namespace) -> int:
         tau_d = ', '.join(f'{c:g}' for c in inputs['disturbance_torque'])
         print(
             f'\nmargins: signed distance of the hover wrench to the boundary (eq. 21, f_d = [{f_d}] N, '
-            f'tau_d = [{tau_d}] N m); 6-D is 0 when rank B_FA < 6. figure: {figure}'
+            f'tau_d = [{tau_d}] N m); 6-D is 0 when rank B_FA < 6.' + (f' figure: {figure}' if figure else '')
         )
     return hover_status(args, reports)

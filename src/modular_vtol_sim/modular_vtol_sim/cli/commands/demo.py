@@ -3,7 +3,8 @@ margin with attitude level, then meets one beyond its margin (saturation, report
 as separate node processes over DDS, recorded to a bag, plotted and summarised.
 
 Exit status as ``modular-vtol run``: 128 + N when signal N stops the flight (130 for
-SIGINT), with every node stopped and the bag closed; no plot or table then."""
+SIGINT), with every node stopped and the bag closed; no plot or table then. The node
+logs go to stderr; with ``--json`` stdout holds only the JSON report."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from modular_vtol_sim.cli.common import add_real_time_factor_argument, print_json
+from modular_vtol_sim.cli.common import add_real_time_factor_argument, null_for_non_finite, print_json
 
 REPO_CONFIG = Path(__file__).resolve().parents[5] / 'config'
 
@@ -56,9 +57,11 @@ def run(args: argparse.Namespace) -> int:
     pushes = [d for d in scenario.disturbances if isinstance(d, StepDisturbance | SinusoidDisturbance)]
     direction = np.asarray(pushes[0].force) if pushes else np.array([0.0, 1.0, 0.0])
     margin = max_disturbance_force(vehicle, direction)
+    # with --json, stdout holds only the report; the node logs go to stderr anyway
     print(
         f'{vehicle.name}: rank B_FA/B_VT {vehicle.ranks()}, mode {mode}; largest lateral disturbance it can '
-        f'hover against, level, along {direction.tolist()} (NED): {margin:.2f} N'
+        f'hover against, level, along {direction.tolist()} (NED): {margin:.2f} N',
+        file=sys.stderr if args.json else sys.stdout,
     )
 
     args.output.mkdir(parents=True, exist_ok=True)
@@ -108,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         ],
     }
     if args.json:
-        print_json(report)
+        print_json(null_for_non_finite(report), finite=True)
         return 0
     print(f'\n{"phase":<14} {"time (s)":>12} {"max pos err (m)":>16} {"max tilt (deg)":>15} {"saturated":>10}')
     for f in figures:

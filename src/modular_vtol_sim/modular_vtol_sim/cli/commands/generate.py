@@ -1,4 +1,7 @@
-"""``modular-vtol generate ring|stack``: write a standard formation as a vehicle file."""
+"""``modular-vtol generate ring|stack``: write a standard formation as a vehicle file.
+
+Modules closer than their diameter are refused (one line, exit 2) unless ``--force``.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +28,11 @@ def register(subparsers: Any) -> None:
         help='copy the module parameters from this vehicle file (default: the prototype of Section V-A)',
     )
     parser.add_argument('--name', help='vehicle name (default ringN / stackN)')
+    parser.add_argument(
+        '--force',
+        action='store_true',
+        help='write the file even if modules overlap (centres closer than the module diameter)',
+    )
     parser.add_argument('-o', '--output', required=True, metavar='FILE', help='vehicle YAML to write')
     parser.set_defaults(handler=run)
 
@@ -38,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
         vehicle = generate.stack(module, args.modules, args.spacing)
     if args.name:
         vehicle = replace(vehicle, name=args.name)
+    if not args.force:
+        generate.check_spacing(vehicle)
     save_vehicle(vehicle, args.output)
     print(f'wrote {args.output}: {vehicle.name}, {vehicle.n_modules} module(s)')
     return 0

@@ -6,6 +6,9 @@ during the run (one line naming it and how it ended), 128 + N when signal N stop
 run: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP. In every case all
 nodes are stopped first (SIGINT, so the recorder closes its bag) and the temporary
 folder is gone; no node outlives the runner, even a SIGKILLed one.
+
+The node logs and the runner's progress lines go to stderr, the summary to stdout (with
+``--json`` stdout holds only the JSON).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from typing import Any
 
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
-from modular_vtol_sim.cli.common import add_real_time_factor_argument, print_json
+from modular_vtol_sim.cli.common import add_real_time_factor_argument, null_for_non_finite, print_json
 
 
 def register(subparsers: Any) -> None:
@@ -84,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     except GraphError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print_json(summary.as_dict())
+        print_json(null_for_non_finite(summary.as_dict()), finite=True)
     else:
         print(
             f'{vehicle.name} ({mode}): {summary.sim_time:.2f} s simulated, final position error '

@@ -50,12 +50,18 @@ def register(subparsers: Any) -> None:
     )
     add_payload_arguments(parser)
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
-    parser.add_argument('--plot', metavar='PNG', help='write plots of position, attitude and commands')
+    parser.add_argument(
+        '--plot', metavar='OUT', help='write plots of position, attitude and commands: .png (150 dpi), .svg or .pdf'
+    )
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the closed loop and report."""
+    """Check the plot path, run the closed loop and report."""
+    from modular_vtol_sim.cli.plots.output import check_figure_path
+
+    if args.plot:
+        check_figure_path(args.plot, '--plot')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CommandError(f'--duration must be > 0, got {args.duration:g}')
     vehicle = vehicle_from_args(args.config, args)
@@ -87,47 +93,57 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def write_plot(result: SimulationResult, path: str) -> None:
-    """Position error, attitude, module commands and disturbance against time, one PNG."""
-    import matplotlib.pyplot as plt
+    """Position error, attitude, module commands and disturbance against time, one figure
+    (png, svg or pdf by the extension of ``path``)."""
+    from modular_vtol_sim.cli.plots.output import save_figure
 
-    fig = build_plot(result)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(build_plot(result), path)
 
 
 def build_plot(result: SimulationResult) -> Any:
-    """The matplotlib Figure that :func:`write_plot` writes (Agg backend); the caller closes it."""
+    """The matplotlib Figure that :func:`write_plot` writes (Agg backend); the caller closes it.
+
+    The panels and labels of ``bag plot`` (:mod:`modular_vtol_sim.cli.plots.time_series`):
+    world NED, ZYX of body FRD in NED, modules numbered from 0; saturated intervals shaded."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    from modular_vtol_sim.cli.plots import time_series as ts
+
     t = result.time
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig, axes = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
     err = result.position - result.setpoint
     for k, name in enumerate('xyz'):
-        axes[0].plot(t, err[:, k], label=f'{name} (NED)')
-    axes[0].set_ylabel('position error (m)')
+        axes[0].plot(t, err[:, k], label=name, linewidth=1.0)
+    axes[0].set_ylabel(ts.POSITION_ERROR_LABEL, fontsize='small')
     for series, name in zip(euler_from_rotation(result.rotation), ('roll', 'pitch', 'yaw'), strict=True):
-        axes[1].plot(t, np.degrees(series), label=name)
-    axes[1].set_ylabel('attitude (deg)')
+        axes[1].plot(t, np.degrees(series), label=name, linewidth=1.0)
+    axes[1].set_ylabel(ts.ATTITUDE_LABEL, fontsize='small')
     n = result.commands.shape[1]
     for i in range(n):
-        axes[2].plot(t, result.commands[:, i, 0], label=f'T{i + 1}')
-    axes[2].set_ylabel('thrust command (N)')
-    twin = axes[2].twinx()
+        axes[2].plot(t, result.commands[:, i, 0], label=ts.module_label(i), color=ts.module_colour(i), linewidth=1.0)
+    axes[2].set_ylabel(ts.THRUST_LABEL, fontsize='small')
     for i in range(n):
-        twin.plot(t, np.degrees(result.commands[:, i, 1:]), linestyle=':', linewidth=0.8)
-    twin.set_ylabel('vane commands (deg, dotted)')
+        for a, (axis, style) in enumerate(zip(ts.VANE_AXES, ts.VANE_STYLES, strict=True), start=1):
+            axes[3].plot(
+                t,
+                np.degrees(result.commands[:, i, a]),
+                label=ts.vane_label(i, axis),
+                color=ts.module_colour(i),
+                linestyle=style,
+                linewidth=1.0,
+            )
+    axes[3].set_ylabel(ts.VANE_LABEL, fontsize='small')
     for k, name in enumerate('xyz'):
-        axes[3].plot(t, result.disturbance[:, k], label=f'f_d {name} (NED)')
-    axes[3].set_ylabel('disturbance force (N)')
-    axes[3].set_xlabel('time (s)')
+        axes[4].plot(t, result.disturbance[:, k], label=f'f_d {name}', linewidth=1.0)
+    axes[4].set_ylabel(ts.DISTURBANCE_FORCE_LABEL, fontsize='small')
+    axes[4].set_xlabel('sim time (s)')
+    ts.shade_saturation(axes, result.summary.get('saturated_intervals', []))
     for ax in axes:
-        for start, end in result.summary.get('saturated_intervals', []):
-            ax.axvspan(start, end, color='red', alpha=0.12, linewidth=0)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc='upper right', fontsize='small')
+        ts.legend_outside(ax)
     s = result.summary
     fig.suptitle(
         f"{s.get('vehicle', '')} / {s.get('scenario', '')} ({s.get('mode', '')}): "

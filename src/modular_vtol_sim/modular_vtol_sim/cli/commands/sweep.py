@@ -66,7 +66,9 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument('--params', metavar='FILE', help='controller parameter file')
     parser.add_argument('--csv', default='sweep.csv', metavar='FILE', help='per-run CSV (default sweep.csv)')
-    parser.add_argument('--plot', default='sweep.png', metavar='PNG', help='summary plot (default sweep.png)')
+    parser.add_argument(
+        '--plot', default='sweep.png', metavar='OUT', help='summary plot, .png (150 dpi), .svg or .pdf (sweep.png)'
+    )
     parser.add_argument('--no-plot', action='store_true', help='skip the summary plot')
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
     parser.set_defaults(handler=run)
@@ -76,10 +78,13 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweep, write the CSV and the plot, print the summary."""
     from modular_vtol_allocator.control.controller import DEFAULT_GAINS, load_controller_gains
     from modular_vtol_model.model.config import load_vehicle
+    from modular_vtol_sim.cli.plots.output import check_figure_path, save_figure
     from modular_vtol_sim.cli.progress import ProgressBar
-    from modular_vtol_sim.loop.sweep import SweepSpec, plot_sweep, run_sweep, summarise_sweep, write_csv
+    from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep, summarise_sweep, sweep_figure, write_csv
     from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
+    if not args.no_plot:
+        check_figure_path(args.plot, '--plot')
     if args.workers < 1:
         raise CommandError(f'--workers must be >= 1, got {args.workers}')
     if not all(math.isfinite(x) for x in (*args.gust_std, *args.payload_mass, args.payload_offset)):
@@ -112,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
         **summarise_sweep(rows),
     }
     if not args.no_plot:
-        plot_sweep(rows, args.plot, title=f'{vehicle.name} / {scenario.name}: {len(rows)} runs, seed {args.seed}')
+        title = f'{vehicle.name} / {scenario.name}: {len(rows)} runs, seed {args.seed}'
+        save_figure(sweep_figure(rows, title=title), args.plot)
         summary['plot'] = args.plot
     if args.json:
         print_json(summary)

@@ -2,7 +2,9 @@
 
 The paper's Figures 3-6 for the preset vehicles, and one comparison figure across
 vehicles. Exact facets come from :mod:`modular_vtol_model.analysis.zonotope`; this module only
-draws them. Body FRD axes; the z axis is drawn pointing down, as in the frame.
+draws them. Body FRD axes; the z axis is drawn pointing down, as in the frame. Figures
+are written by :func:`~modular_vtol_sim.cli.plots.output.save_figure`: PNG at 150 dpi,
+SVG or PDF by the extension, trimmed so that no label is cut.
 """
 
 from __future__ import annotations
@@ -24,13 +26,12 @@ from numpy.typing import ArrayLike, NDArray  # noqa: E402
 from modular_vtol_model.analysis.hover import force_set, hover_feasibility, torque_set  # noqa: E402
 from modular_vtol_model.analysis.zonotope import Zonotope  # noqa: E402
 from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
+from modular_vtol_sim.cli.plots.output import save_figure  # noqa: E402
 
 #: Direction of the light for the facet shading (axes coordinates, unit).
 LIGHT = np.array([-0.4, -0.5, -0.77]) / np.linalg.norm([-0.4, -0.5, -0.77])
 FORCE_COLOUR = np.array([0.25, 0.45, 0.80])
 TORQUE_COLOUR = np.array([0.85, 0.50, 0.20])
-#: Resolution of the written PNGs (dots per inch); keeps each file well under 300 KB.
-DPI = 80
 #: No axis of a box aspect is drawn shorter than this fraction of the longest one.
 MIN_ASPECT = 0.25
 
@@ -84,14 +85,12 @@ def plot_vehicle_sets(
     out_dir: str | Path,
     disturbance_force: ArrayLike = (0.0, 0.0, 0.0),
     disturbance_torque: ArrayLike = (0.0, 0.0, 0.0),
+    fmt: str = 'png',
 ) -> Path:
-    """Write ``<out_dir>/<name>_attainable.png``: (a) Phi_f, (b) Phi_tau with the hover
-    wrench of eq. (21) marked; returns the path."""
+    """Write ``<out_dir>/<name>_attainable.<fmt>`` (png, svg or pdf): (a) Phi_f, (b) Phi_tau
+    with the hover wrench of eq. (21) marked; returns the path."""
     fig = vehicle_sets_figure(vehicle, disturbance_force, disturbance_torque)
-    path = Path(out_dir) / f'{vehicle.name}_attainable.png'
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(out_dir) / f'{vehicle.name}_attainable.{fmt}')
 
 
 def vehicle_sets_figure(
@@ -122,12 +121,9 @@ def vehicle_sets_figure(
 
 def plot_comparison(vehicles: Sequence[Vehicle], path: str | Path) -> Path:
     """One figure: Phi_f (top row) and Phi_tau (bottom row) of every vehicle, same scale
-    per row, hover point marked; returns the path."""
-    fig = comparison_figure(vehicles)
-    out = Path(path)
-    fig.savefig(out, dpi=DPI)
-    plt.close(fig)
-    return out
+    per row, hover point marked, in the format of the extension of ``path`` (png, svg or
+    pdf); returns the path."""
+    return save_figure(comparison_figure(vehicles), path)
 
 
 def comparison_figure(vehicles: Sequence[Vehicle]) -> Figure:

@@ -1,0 +1,1 @@
+../../../../config/params/mavlink_bridge.yaml
