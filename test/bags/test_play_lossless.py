@@ -125,18 +125,21 @@ def test_publish_waits_for_acks_every_window() -> None:
     assert node.published == n
 
 
-def test_start_offset_past_the_end_is_a_user_error(dense_bag: Path) -> None:
-    duration_s = (N_ODOM - 1) * ODOM_PERIOD_NS / 1e9
-    result = subprocess.run(
-        python_command(
-            '-m', 'modular_vtol_sim.cli.main', 'play', str(dense_bag), '--start-offset', f'{duration_s + 0.5:g}'
-        ),
+def play_command(bag: Path, *options: str) -> subprocess.CompletedProcess[str]:
+    """``modular-vtol play BAG OPTIONS`` run to its end (no subscriber needed)."""
+    return subprocess.run(
+        python_command('-m', 'modular_vtol_sim.cli.main', 'play', str(bag), *options),
         capture_output=True,
         text=True,
         env=os.environ.copy(),
         timeout=PROCESS_TIMEOUT_S,
         check=False,
     )
+
+
+def test_start_offset_past_the_end_is_a_user_error(dense_bag: Path) -> None:
+    duration_s = (N_ODOM - 1) * ODOM_PERIOD_NS / 1e9
+    result = play_command(dense_bag, '--start-offset', f'{duration_s + 0.5:g}')
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1
     assert 'past the end of the bag' in result.stderr
@@ -144,15 +147,6 @@ def test_start_offset_past_the_end_is_a_user_error(dense_bag: Path) -> None:
 
 
 def test_no_wait_and_wait_for_subscribers_exclude_each_other(dense_bag: Path) -> None:
-    result = subprocess.run(
-        python_command(
-            '-m', 'modular_vtol_sim.cli.main', 'play', str(dense_bag), '--no-wait', '--wait-for-subscribers'
-        ),
-        capture_output=True,
-        text=True,
-        env=os.environ.copy(),
-        timeout=PROCESS_TIMEOUT_S,
-        check=False,
-    )
+    result = play_command(dense_bag, '--no-wait', '--wait-for-subscribers')
     assert result.returncode == 2
     assert result.stderr.startswith('usage: modular-vtol play ')
