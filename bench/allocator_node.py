@@ -263,7 +263,7 @@ def spin_for(executor: Any, seconds: float) -> None:
 
 def start_process(node: str, kind: str, vehicle_file: Path, n_modules: int) -> subprocess.Popen[bytes]:
     if node == 'allocator':
-        command = [str(EXECUTABLE), '--ros-args', '--params-file', str(PARAMS)]
+        command = [str(EXECUTABLE), '--ros-args', '-p', 'autostart:=true', '--params-file', str(PARAMS)]
         command += ['-p', f'vehicle_file:={vehicle_file}', '-p', f'executor:={kind}']
     else:
         command = [sys.executable, str(Path(__file__).resolve()), '--echo-node', str(n_modules)]
@@ -311,6 +311,7 @@ def run_case(case: Case, vehicle_file: Path, seconds: float) -> Case:
                 Parameter('executor', Parameter.Type.STRING, case.executor),
             ]
             node = AllocatorNode(context=context, parameter_overrides=overrides)
+            node.start()
         else:
             node = make_echo_node(vehicle.n_modules, context=context)
         if node is not None:

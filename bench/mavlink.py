@@ -282,6 +282,7 @@ def bench_ros(rate: float) -> tuple[list[float], int]:
             Parameter('telemetry_rates', value=['SYS_STATUS=1']),
         ],
     )
+    node.start()
     publisher_node = Node('bench_publisher', context=context)
     publisher = publisher_node.create_publisher(Float64MultiArray, 'module_commands', 10)
     executor = SingleThreadedExecutor(context=context)

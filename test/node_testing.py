@@ -44,3 +44,10 @@ def interrupt(process: subprocess.Popen[bytes]) -> str:
         process.kill()
         output, _ = process.communicate()
     return output.decode(errors='replace')
+
+
+def started(node: Any) -> Any:
+    """A managed node of the suite, configured and activated (as ``autostart: true`` does);
+    raises what made it refuse."""
+    node.start()
+    return node

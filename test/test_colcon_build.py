@@ -169,7 +169,7 @@ def test_installed_allocator_node_starts_from_another_folder(ros_context, worksp
     share = install / 'modular_vtol_allocator' / 'share' / 'modular_vtol_allocator'
     node = install / 'modular_vtol_allocator' / 'lib' / 'modular_vtol_allocator' / 'allocator_node'
     process = subprocess.Popen(
-        [sys.executable, str(node), '--ros-args', '--params-file', str(share / 'config' / 'params' / 'allocator.yaml')],
+        [sys.executable, str(node), '--ros-args', '-p', 'autostart:=true', '--params-file', str(share / 'config' / 'params' / 'allocator.yaml')],
         cwd=tmp_path,
         env=_install_env(install, ament=True),
         stdout=subprocess.PIPE,

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from node_testing import spinning  # noqa: E402
+from node_testing import spinning, started  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -65,9 +65,9 @@ def test_documented_qos_is_what_the_nodes_offer_and_request(ros_context) -> None
     vehicle = [Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE))]
     clock = [Parameter('use_sim_time', Parameter.Type.BOOL, True)]  # the sim then publishes /clock too
     nodes = [
-        SimNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle + clock),
-        ControllerNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle),
-        AllocatorNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle),
+        started(SimNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle + clock)),
+        started(ControllerNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle)),
+        started(AllocatorNode(context=ros_context, namespace=NAMESPACE, parameter_overrides=vehicle)),
     ]
     by_name = {node.get_name(): node for node in nodes}
     checked = 0
@@ -79,12 +79,12 @@ def test_documented_qos_is_what_the_nodes_offer_and_request(ros_context) -> None
                 ('subscriber', row['subscriber'], row['subscriber QoS']),
             ):
                 expected = parsed_qos(cell_qos)
-                started = [name for name in STARTED if f'`{name}`' in cell_node or cell_node == 'every node']
-                if expected is None or not started:
+                ours = [name for name in STARTED if f'`{name}`' in cell_node or cell_node == 'every node']
+                if expected is None or not ours:
                     continue
                 for topic in topics:
                     name = topic if topic.startswith('/') else f'{NAMESPACE}/{topic}'
-                    for node_name in started:
+                    for node_name in ours:
                         node = by_name[node_name]
                         endpoints = node.publishers if side == 'publisher' else node.subscriptions
                         found = [e for e in endpoints if e.topic_name == name]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import interrupt, spinning  # noqa: E402
+from node_testing import interrupt, spinning, started  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -91,13 +91,15 @@ def running(ros_context) -> Iterator[tuple]:
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
-    node = AllocatorNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE)),
-            Parameter('setpoint_timeout', Parameter.Type.DOUBLE, 0.3),
-            Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
-        ],
+    node = started(
+        AllocatorNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE)),
+                Parameter('setpoint_timeout', Parameter.Type.DOUBLE, 0.3),
+                Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
+            ],
+        )
     )
     probe = Probe(ros_context)
     with spinning(ros_context, node, probe.node):
@@ -223,7 +225,7 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
 
     assert EXECUTABLE.exists(), 'run scripts/setup-venv first'
     process = subprocess.Popen(
-        [str(EXECUTABLE), '--ros-args', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}'],
+        [str(EXECUTABLE), '--ros-args', '-p', 'autostart:=true', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}'],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -254,6 +256,8 @@ def test_unknown_executor_is_a_configuration_error(ros_context) -> None:
         [
             str(EXECUTABLE),
             '--ros-args',
+            '-p',
+            'autostart:=true',
             '--params-file',
             str(PARAMS),
             '-p',
@@ -296,8 +300,10 @@ def test_setpoint_path_follows_parameter_changes(ros_context) -> None:
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
-    node = AllocatorNode(
-        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE))]
+    node = started(
+        AllocatorNode(
+            context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(VEHICLE))]
+        )
     )
     try:
         force_bound, _ = node.allocator.attainable_magnitude_bounds()

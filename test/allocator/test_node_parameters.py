@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import spinning  # noqa: E402
+from node_testing import spinning, started  # noqa: E402
 from parameter_testing import RemoteParameters, executable, node_process  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -30,7 +30,7 @@ def _allocator(context):
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
-    return AllocatorNode(context=context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))])
+    return started(AllocatorNode(context=context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))]))
 
 
 def test_allocator_parameters_are_described_over_dds(ros_context) -> None:
@@ -76,7 +76,9 @@ def test_controller_parameters_are_described_and_fixed(ros_context) -> None:
 
     from modular_vtol_allocator.ros.controller_node import ControllerNode
 
-    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))])
+    node = started(
+        ControllerNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))])
+    )
     remote = RemoteParameters(ros_context, node.get_fully_qualified_name())
     with spinning(ros_context, node, remote.node):
         assert remote.ready()
@@ -94,7 +96,7 @@ def test_controller_parameters_are_described_and_fixed(ros_context) -> None:
 def test_unknown_key_of_a_parameter_file_is_named_in_a_warning(ros_context, tmp_path) -> None:
     params = tmp_path / 'allocator.yaml'
     params.write_text(f'/**:\n  ros__parameters:\n    vehicle_file: {VEHICLE}\n    mdoe: vt\n')
-    with node_process([ALLOCATOR, '--ros-args', '--params-file', str(params)]) as (process, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (process, watch):
         line = watch.wait_for('[WARN]', "'mdoe'", str(params))
         assert line is not None, '\n'.join(watch.lines)
         assert watch.wait_for('allocating for') is not None  # it runs on
@@ -106,7 +108,7 @@ def test_unknown_key_stops_the_node_when_strict(ros_context, tmp_path) -> None:
     params.write_text(
         f'/**:\n  ros__parameters:\n    vehicle_file: {VEHICLE}\n    strict_parameters: true\n    mdoe: vt\n'
     )
-    with node_process([ALLOCATOR, '--ros-args', '--params-file', str(params)]) as (process, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (process, watch):
         assert process.wait(timeout=60) == 2
         watch.thread.join(timeout=10)
     output = '\n'.join(watch.lines)
@@ -117,7 +119,7 @@ def test_unknown_key_stops_the_node_when_strict(ros_context, tmp_path) -> None:
 def test_known_keys_give_no_warning(ros_context, tmp_path) -> None:
     params = tmp_path / 'allocator.yaml'
     params.write_text(f'/**:\n  ros__parameters:\n    vehicle_file: {VEHICLE}\n    mode: vt\n')
-    with node_process([ALLOCATOR, '--ros-args', '--params-file', str(params)]) as (_, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (_, watch):
         assert watch.wait_for('allocating for', 'mode vt') is not None, '\n'.join(watch.lines)
         assert not [line for line in watch.lines if 'unknown parameter' in line]
 
@@ -125,7 +127,7 @@ def test_known_keys_give_no_warning(ros_context, tmp_path) -> None:
 @pytest.mark.parametrize('path', ['/nonexistent.yaml', 'DIRECTORY'])
 def test_missing_parameter_file_gives_one_fatal_line_and_exit_2(ros_context, tmp_path, path) -> None:
     path = str(tmp_path) if path == 'DIRECTORY' else path
-    with node_process([ALLOCATOR, '--ros-args', '--params-file', path]) as (process, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', path]) as (process, watch):
         assert process.wait(timeout=60) == 2
         watch.thread.join(timeout=10)
     lines = [line for line in watch.lines if line.strip()]

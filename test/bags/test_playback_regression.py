@@ -97,6 +97,8 @@ def replay_through(
         [
             str(node_exe),
             '--ros-args',
+            '-p',
+            'autostart:=true',
             '-r',
             f'__node:={name}',
             '-r',

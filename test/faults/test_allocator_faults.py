@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parents[1] / 'allocator'))
 sys.path.insert(0, str(Path(__file__).parents[1]))
 from allocator_reference import least_squares_solution  # noqa: E402
-from node_testing import interrupt, spinning  # noqa: E402
+from node_testing import interrupt, spinning, started  # noqa: E402
 
 from modular_vtol_allocator.allocation import allocator as allocator_module  # noqa: E402
 from modular_vtol_allocator.allocation.allocator import (  # noqa: E402
@@ -284,12 +284,14 @@ def allocator_node(ros_context) -> Iterator[tuple]:
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
-    node = AllocatorNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3)),
-            Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
-        ],
+    node = started(
+        AllocatorNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3)),
+                Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
+            ],
+        )
     )
     probe = Probe(ros_context)
     with spinning(ros_context, node, probe.node):
@@ -369,6 +371,8 @@ def test_a_10_khz_burst_of_invalid_setpoints_is_counted_in_full(ros_context) -> 
         [
             str(executable),
             '--ros-args',
+            '-p',
+            'autostart:=true',
             '--params-file',
             str(REPO / 'config' / 'params' / 'allocator.yaml'),
             '-p',

@@ -48,10 +48,16 @@ START_TIMEOUT = 60.0
 
 
 def chain_specs(autopilot_port: int) -> list[NodeSpec]:
-    """The four nodes with the shipped parameter files (paths made absolute)."""
-    sim = load_node_parameters(PARAMS / 'sim.yaml') | {'vehicle_file': VEHICLE}
-    controller = load_node_parameters(PARAMS / 'controller.yaml') | {'vehicle_file': VEHICLE, 'mode': 'fa'}
+    """The four nodes with the shipped parameter files (paths made absolute), each
+    configuring and activating itself."""
+    sim = load_node_parameters(PARAMS / 'sim.yaml') | {'vehicle_file': VEHICLE, 'autostart': True}
+    controller = load_node_parameters(PARAMS / 'controller.yaml') | {
+        'vehicle_file': VEHICLE,
+        'mode': 'fa',
+        'autostart': True,
+    }
     allocator = load_node_parameters(PARAMS / 'allocator.yaml') | {
+        'autostart': True,
         'vehicle_file': VEHICLE,
         'mode': 'fa',
         'failsafe_hold': FAILSAFE_HOLD,
@@ -60,6 +66,7 @@ def chain_specs(autopilot_port: int) -> list[NodeSpec]:
         'output_map_file': OUTPUT_MAP,
         'vehicle_file': VEHICLE,
         'link_urls': [f'fc=udpout:127.0.0.1:{autopilot_port}'],
+        'autostart': True,
     }
     return [
         NodeSpec('modular_vtol_sim', 'sim_node', 'sim_node', sim),

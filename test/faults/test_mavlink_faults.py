@@ -25,7 +25,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'mavlink'))  # the emulator and harness
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from autopilot_emulator import AutopilotEmulator, TelemetryState  # noqa: E402
 from harness import (  # noqa: E402
     COMMAND_ROW,
@@ -46,6 +46,7 @@ from harness import (  # noqa: E402
     started_emulators,
     wait_for,
 )
+from node_testing import started  # noqa: E402
 
 from modular_vtol_allocator.mavlink.bridge import ERROR, WARN, MavlinkBridge, OutputMode  # noqa: E402
 from modular_vtol_model.model import frames  # noqa: E402
@@ -221,14 +222,16 @@ def test_bridge_node_never_publishes_a_spoofers_odometry(ros_context, emulators,
 
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data('udpin:127.0.0.1:0', 'ardupilot_rc_override')))
-    node = MavlinkBridgeNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('output_map_file', value=str(map_file)),
-            Parameter('heartbeat_period', value=0.05),
-            Parameter('link_timeout', value=0.5),
-            Parameter('diagnostics_period', value=0.1),
-        ],
+    node = started(
+        MavlinkBridgeNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('output_map_file', value=str(map_file)),
+                Parameter('heartbeat_period', value=0.05),
+                Parameter('link_timeout', value=0.5),
+                Parameter('diagnostics_period', value=0.1),
+            ],
+        )
     )
     port = node.bridge.link('fc').local_address[1]
     autopilot = emulators(heartbeat_rate=20.0, connect_to=port)
@@ -269,6 +272,8 @@ def test_bridge_sends_its_failsafe_when_stopped(ros_context, emulators, tmp_path
     command = [
         str(find_executable('modular_vtol_allocator', 'mavlink_bridge')),
         '--ros-args',
+        '-p',
+        'autostart:=true',
         '-r',
         '__ns:=/vtol',
         '--params-file',
@@ -527,12 +532,14 @@ def test_failing_callbacks_are_caught_and_reported(ros_context, emulators, tmp_p
     autopilot = emulators(heartbeat_rate=20.0)
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{autopilot.port}', 'ardupilot_rc_override')))
-    bridge = MavlinkBridgeNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('output_map_file', value=str(map_file)),
-            Parameter('diagnostics_period', value=0.1),
-        ],
+    bridge = started(
+        MavlinkBridgeNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('output_map_file', value=str(map_file)),
+                Parameter('diagnostics_period', value=0.1),
+            ],
+        )
     )
     client = Client()
     vehicle = MavlinkVehicleNode(

@@ -6,6 +6,7 @@ The exceptions are injected in-process by replacing the core object a callback c
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -14,6 +15,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from node_testing import started  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -122,13 +126,15 @@ def test_allocator_node_survives_a_failing_allocation(ros_context, spin, monkeyp
 
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
 
-    node = AllocatorNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3)),
-            Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
-            Parameter('setpoint_timeout', Parameter.Type.DOUBLE, 5.0),
-        ],
+    node = started(
+        AllocatorNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3)),
+                Parameter('diagnostics_period', Parameter.Type.DOUBLE, 0.1),
+                Parameter('setpoint_timeout', Parameter.Type.DOUBLE, 5.0),
+            ],
+        )
     )
     watcher = Watcher(ros_context, 'allocator_node', {'module_commands': Float64MultiArray})
     publisher = watcher.node.create_publisher(WrenchStamped, 'wrench_setpoint', 10)
@@ -159,8 +165,10 @@ def test_controller_node_survives_a_failing_control_step(ros_context, spin, monk
     from modular_vtol_allocator.ros.controller_node import ControllerNode
     from modular_vtol_model.model.state import RigidBodyState
 
-    node = ControllerNode(
-        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    node = started(
+        ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+        )
     )
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
     odom = watcher.node.create_publisher(Odometry, 'odom', 10)
@@ -198,8 +206,10 @@ def test_controller_node_never_publishes_non_finite_for_huge_odometry(ros_contex
     from modular_vtol_allocator.ros.controller_node import ControllerNode
     from modular_vtol_model.model.state import RigidBodyState
 
-    node = ControllerNode(
-        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    node = started(
+        ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+        )
     )
     watcher = Watcher(ros_context, 'controller_node', {'wrench_setpoint': WrenchStamped})
     odom = watcher.node.create_publisher(Odometry, 'odom', 100)
@@ -245,8 +255,10 @@ def test_sim_node_survives_a_failing_command_input(ros_context, spin, monkeypatc
     from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_sim.ros.sim_node import SimNode
 
-    node = SimNode(
-        context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+    node = started(
+        SimNode(
+            context=ros_context, parameter_overrides=[Parameter('vehicle_file', Parameter.Type.STRING, str(PLANAR3))]
+        )
     )
     watcher = Watcher(ros_context, 'sim_node', {'odom': Odometry})
     commands = watcher.node.create_publisher(Float64MultiArray, 'module_commands', 10)

@@ -11,7 +11,7 @@ import yaml
 from harness import single_link_data
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import spinning  # noqa: E402
+from node_testing import spinning, started  # noqa: E402
 from parameter_testing import RemoteParameters  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -33,8 +33,8 @@ def test_bridge_parameters_are_described_and_checked_over_dds(ros_context, tmp_p
     from modular_vtol_allocator.ros.mavlink_bridge_node import MavlinkBridgeNode
 
     map_file = _map_file(tmp_path, emulators)
-    node = MavlinkBridgeNode(
-        context=ros_context, parameter_overrides=[Parameter('output_map_file', value=str(map_file))]
+    node = started(
+        MavlinkBridgeNode(context=ros_context, parameter_overrides=[Parameter('output_map_file', value=str(map_file))])
     )
     remote = RemoteParameters(ros_context, node.get_fully_qualified_name())
     with spinning(ros_context, node, remote.node):
@@ -65,4 +65,4 @@ def test_bridge_refuses_a_negative_timeout_in_its_own_words(ros_context, tmp_pat
         Parameter('link_timeout', value=-3.0),
     ]
     with pytest.raises(ValueError, match=r'link_timeout must be finite and > 0, got -3\.0'):
-        MavlinkBridgeNode(context=ros_context, parameter_overrides=overrides)
+        started(MavlinkBridgeNode(context=ros_context, parameter_overrides=overrides))

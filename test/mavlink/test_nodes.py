@@ -11,6 +11,9 @@ import pytest
 import yaml
 from harness import COMMAND_ROW, STATE, Client, GraphProbe, expected_pwm, single_link_data
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from node_testing import started  # noqa: E402
+
 from modular_vtol_model.model import frames
 
 pytestmark = pytest.mark.ros
@@ -30,15 +33,17 @@ def test_bridge_node_end_to_end(ros_context, emulators, tmp_path):
     map_file = tmp_path / 'map.yaml'
     map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override')))
     timeout = 0.3
-    node = MavlinkBridgeNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter('output_map_file', value=str(map_file)),
-            Parameter('heartbeat_period', value=0.05),
-            Parameter('link_timeout', value=0.5),
-            Parameter('command_timeout', value=timeout),
-            Parameter('diagnostics_period', value=0.1),
-        ],
+    node = started(
+        MavlinkBridgeNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('output_map_file', value=str(map_file)),
+                Parameter('heartbeat_period', value=0.05),
+                Parameter('link_timeout', value=0.5),
+                Parameter('command_timeout', value=timeout),
+                Parameter('diagnostics_period', value=0.1),
+            ],
+        )
     )
     tester = GraphProbe(ros_context)
     tester.executor.add_node(node)
@@ -142,7 +147,7 @@ def test_vehicle_node_serves_odom(ros_context):
 
 def test_bridge_entry_point_rejects_a_bad_map(tmp_path):
     result = subprocess.run(
-        [str(BRIDGE_SCRIPT), '--ros-args', '-p', f'output_map_file:={tmp_path / "missing.yaml"}'],
+        [str(BRIDGE_SCRIPT), '--ros-args', '-p', 'autostart:=true', '-p', f'output_map_file:={tmp_path / "missing.yaml"}'],
         capture_output=True,
         text=True,
         timeout=60,

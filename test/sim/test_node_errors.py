@@ -62,7 +62,7 @@ CASES = {
 @pytest.mark.parametrize('case', sorted(CASES))
 def test_bad_configuration_exits_2_with_one_line(ros_context, case):
     package, executable, args, problem = CASES[case]
-    command = [str(Path(sys.prefix) / 'lib' / package / executable), '--ros-args', *args]
+    command = [str(Path(sys.prefix) / 'lib' / package / executable), '--ros-args', '-p', 'autostart:=true', *args]
     result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     output = (result.stdout + result.stderr).strip()
     assert result.returncode == 2, output

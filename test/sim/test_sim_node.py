@@ -37,6 +37,8 @@ def test_sim_node_paces_publishes_clock_and_rejects_bad_commands(ros_context):
         [
             str(EXECUTABLE),
             '--ros-args',
+            '-p',
+            'autostart:=true',
             '-r',
             '__ns:=/sim_test',
             '-p',

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import spinning  # noqa: E402
+from node_testing import spinning, started  # noqa: E402
 from parameter_testing import RemoteParameters  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -25,7 +25,7 @@ def test_sim_node_parameters_are_described_and_checked_over_dds(ros_context) -> 
 
     from modular_vtol_sim.ros.sim_node import SimNode
 
-    node = SimNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))])
+    node = started(SimNode(context=ros_context, parameter_overrides=[Parameter('vehicle_file', value=str(VEHICLE))]))
     remote = RemoteParameters(ros_context, node.get_fully_qualified_name())
     with spinning(ros_context, node, remote.node):
         assert remote.ready()
@@ -52,7 +52,7 @@ def test_sim_node_refuses_an_out_of_range_start_value_in_its_own_words(ros_conte
 
     overrides = [Parameter('vehicle_file', value=str(VEHICLE)), Parameter('real_time_factor', value=-1.0)]
     with pytest.raises(ValueError, match=r'real_time_factor must be finite and >= 0, got -1\.0'):
-        SimNode(context=ros_context, parameter_overrides=overrides)
+        started(SimNode(context=ros_context, parameter_overrides=overrides))
 
 
 def test_mavlink_vehicle_parameters_are_described_and_checked_over_dds(ros_context) -> None:

@@ -5,6 +5,10 @@ not available)::
 
     ros2 launch modular_vtol_sim closed_loop.launch.py \
         vehicle_file:=$PWD/config/vehicles/planar3.yaml params_dir:=$PWD/config/params mode:=fa
+
+The three are managed (lifecycle) nodes. With ``autostart:=true`` (the default here)
+each configures and activates itself; with ``autostart:=false`` they wait unconfigured
+for ``ros2 lifecycle set /vtol/<node> configure`` and then ``activate``.
 """
 
 from launch import LaunchDescription
@@ -19,7 +23,8 @@ def generate_launch_description() -> LaunchDescription:
     params = LaunchConfiguration('params_dir')
     mode = LaunchConfiguration('mode')
     namespace = LaunchConfiguration('namespace')
-    common = {'use_sim_time': True, 'vehicle_file': vehicle}
+    autostart = LaunchConfiguration('autostart')
+    common = {'use_sim_time': True, 'vehicle_file': vehicle, 'autostart': autostart}
 
     def node(package: str, executable: str, params_file: str, extra: dict) -> Node:
         return Node(
@@ -38,6 +43,9 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument('params_dir', description='directory of sim.yaml, controller.yaml, allocator.yaml'),
             DeclareLaunchArgument('mode', default_value='fa', description='fa or vt'),
             DeclareLaunchArgument('namespace', default_value='vtol'),
+            DeclareLaunchArgument(
+                'autostart', default_value='true', description='configure and activate the managed nodes at start'
+            ),
             node('modular_vtol_sim', 'sim_node', 'sim.yaml', {'scenario_file': scenario}),
             node('modular_vtol_allocator', 'controller_node', 'controller.yaml', {'mode': mode}),
             node('modular_vtol_allocator', 'allocator_node', 'allocator.yaml', {'mode': mode}),

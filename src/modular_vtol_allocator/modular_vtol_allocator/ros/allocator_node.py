@@ -21,9 +21,16 @@ may change at run time, each change is validated by building a new allocator fir
 failed modules hold their last command), ``setpoint_timeout`` (s, > 0), ``failsafe_hold``
 (s, >= 0), ``max_setpoint_scale`` (> 0), ``max_solve_time`` (s, > 0: the time budget of
 one allocation, default 0.4 ms; a cut-short answer is feasible and counted on
-diagnostics), ``watchdog_period`` (s), ``diagnostics_period`` (s), ``executor``
+diagnostics), ``expected_rate`` (Hz, the setpoint rate diagnostics check the loop
+against; 0 = none), ``watchdog_period`` (s), ``diagnostics_period`` (s), ``executor``
 (``events``: rclpy's EventsExecutor, the default, lowest latency; ``single``:
-SingleThreadedExecutor, the fallback).
+SingleThreadedExecutor, the fallback), ``autostart`` (see below).
+
+A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
+allocator (a bad vehicle file or parameter refuses it), activate starts the output in
+the waiting state below, deactivate stops it (nothing more is published on
+``module_commands`` or ``achieved_wrench``; diagnostics go on, saying inactive).
+``autostart: true`` configures and activates at start-up.
 
 Output failsafe (the watchdog, every ``watchdog_period``):
 
@@ -66,12 +73,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -87,6 +92,8 @@ from modular_vtol_allocator.allocation.priorities import (
 from modular_vtol_allocator.allocation.rate_limits import RateLimits
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.lifecycle import ManagedNode
+from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.messages import (
     BODY_FRAME,
     MessageError,
@@ -95,7 +102,7 @@ from modular_vtol_allocator.ros.messages import (
     wrench_to_msg,
 )
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
-from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec, declare
+from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Vehicle
@@ -165,6 +172,12 @@ PARAMETERS = (
         POSITIVE,
     ),
     ParameterSpec('max_solve_time', DEFAULT_MAX_SOLVE_TIME, 'time budget of one allocation (s)', POSITIVE),
+    ParameterSpec(
+        'expected_rate',
+        200.0,
+        'rate the setpoints should arrive at (Hz; the controller rate), checked on diagnostics; 0 = none',
+        NON_NEGATIVE,
+    ),
     ParameterSpec('watchdog_period', 0.01, 'period of the output failsafe check (s)', POSITIVE),
     ParameterSpec('diagnostics_period', 0.5, 'period of /diagnostics (s)', POSITIVE),
     ParameterSpec(
@@ -241,59 +254,72 @@ def implausibility(wrench: np.ndarray | Sequence[float], force_limit: float, tor
     return ''
 
 
-class AllocatorNode(Node):
-    """The ROS shell around :class:`~modular_vtol_allocator.allocation.allocator.Allocator`."""
+class AllocatorNode(ManagedNode):
+    """The ROS shell around :class:`~modular_vtol_allocator.allocation.allocator.Allocator`,
+    a managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
+    allocator, activate starts the output and its failsafe watchdog."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
-        declared = declare(self, PARAMETERS)
-        self._values: dict[str, Any] = {name: declared[name] for name in DEFAULTS}
-        path = self._values['vehicle_file']
-        if not path:
-            raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
+        super().__init__(NODE_NAME, PARAMETERS, **kwargs)
+        self._values: dict[str, Any] = {name: self.parameter_values[name] for name in DEFAULTS}
         if self._values['executor'] not in EXECUTORS:
             raise ModelError(
                 f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}"
             )
+        self._node_clock = self.get_clock()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._lost = 0
+        self._rejected = 0
+        self._implausible = 0
+        self._last_rejection = ''
+        self._timeouts = 0
+        self._cut_short = 0
+        self._reset_output()
+
+    def configure(self) -> None:
+        """Load the vehicle, build the allocator, make the topics and timers."""
+        path = self._values['vehicle_file']
+        if not path:
+            raise ModelError(f'{NODE_NAME}: parameter vehicle_file is required')
         self.vehicle = load_vehicle(path)
         self.allocator = build_allocator(self.vehicle, self._values)
         #: (N, N m) the largest attainable force and torque magnitudes, every module working.
         self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
-        self._node_clock = self.get_clock()
         self._use_values()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._commands_pub = self.create_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
+        self._commands_pub = self.output_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation
         self._achieved_msg = WrenchStamped()
-        self._achieved_pub = self.create_publisher(WrenchStamped, 'achieved_wrench', PUBLISHER_DEPTH)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
+        self._achieved_pub = self.output_publisher(WrenchStamped, 'achieved_wrench', PUBLISHER_DEPTH)
+        self._diagnostics_pub = self.diagnostics_publisher(PUBLISHER_DEPTH)
         self._guard = CallbackGuard.for_node(self)
-        self._lost = 0
-        self.create_subscription(
+        self.subscription(
             WrenchStamped,
             'wrench_setpoint',
             self._guard.wrap(self._on_setpoint),
             SETPOINT_QOS,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._guard.wrap(self._on_message_lost)),
         )
-        self._last_valid: float | None = None
-        self._last_allocation_time: float | None = None
-        self._last_result: AllocationResult | None = None
-        self._output_frame = self._values['body_frame']
-        self._rejected = 0
-        self._implausible = 0
-        self._last_rejection = ''
-        self._timeouts = 0
-        self._cut_short = 0
-        self._timed_out = False
-        self._stopped = False
-        self._watchdog = self.create_timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
-        self._diagnostics_timer = self.create_timer(
-            self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics)
+        self._loop_rate = LoopRate(float(self._values['expected_rate']))
+        self._watchdog = self.timer(self._values['watchdog_period'], self._guard.wrap(self._on_watchdog))
+        self._diagnostics_timer = self.timer(
+            self._values['diagnostics_period'], self._guard.wrap(self.publish_diagnostics), while_inactive=True
         )
         self.get_logger().info(
             f'allocating for {self.vehicle.name} ({self.vehicle.n_modules} modules), mode {self.allocator.mode}'
         )
+
+    def activate(self) -> None:
+        """Start from the waiting state: nothing is published before the first valid setpoint."""
+        self._reset_output()
+        self._loop_rate.reset()
+
+    def _reset_output(self) -> None:
+        self._last_valid: float | None = None
+        self._last_allocation_time: float | None = None
+        self._last_result: AllocationResult | None = None
+        self._output_frame = self._values['body_frame']
+        self._timed_out = False
+        self._stopped = False
 
     # ----- callbacks ----------------------------------------------------------------
     def _on_setpoint(self, msg: WrenchStamped) -> None:
@@ -308,6 +334,7 @@ class AllocatorNode(Node):
             self._reject(reason)
             return
         now = self._now()
+        self._loop_rate.tick(now)
         self._last_valid = now
         self._timed_out = False
         self._stopped = False
@@ -349,6 +376,9 @@ class AllocatorNode(Node):
             if p.name in READ_ONLY:
                 return SetParametersResult(successful=False, reason=f'{p.name} is read-only')
             values[p.name] = p.value
+        if not hasattr(self, 'allocator'):  # unconfigured: configure validates them
+            self._values = values
+            return SetParametersResult(successful=True)
         try:
             allocator = build_allocator(self.vehicle, values)
         except (ModelError, ValueError, TypeError) as exc:
@@ -363,6 +393,7 @@ class AllocatorNode(Node):
                 timer.timer_period_ns = int(values[name] * 1e9)
         self._values = values
         self.allocator = allocator
+        self._loop_rate.expected = float(values['expected_rate'])
         self._use_values()
         return SetParametersResult(successful=True)
 
@@ -423,6 +454,7 @@ class AllocatorNode(Node):
     def publish_diagnostics(self) -> None:
         """Publish the allocator's DiagnosticStatus on ``/diagnostics``."""
         result = self._last_result
+        now = self._now()
         values: dict[str, Any] = {
             'mode': str(self.allocator.mode),
             'modules': self.vehicle.n_modules,
@@ -433,6 +465,8 @@ class AllocatorNode(Node):
             'last_rejection': self._last_rejection or 'none',
             'watchdog_timeouts': self._timeouts,
             'output': self._output_state(),
+            **self.lifecycle_values(),
+            **self._loop_rate.status_values(now),
             **self._guard.status_values(),
         }
         if result is not None:
@@ -447,9 +481,12 @@ class AllocatorNode(Node):
                 dropped=', '.join(result.dropped) or 'none',
             )
         values['cut_short_allocations'] = self._cut_short
-        silent = None if self._last_valid is None else self._now() - self._last_valid
+        silent = None if self._last_valid is None else now - self._last_valid
+        slow = self._loop_rate.shortfall(now)
         if self._guard.recent():
             level, message = 'error', f'callback failed: {self._guard.last_failure}'
+        elif not self.is_active:
+            level, message = 'ok', 'inactive: outputs stopped'
         elif silent is None:
             level, message = 'warn', 'waiting for the first valid setpoint: nothing published'
         elif self._stopped:
@@ -461,6 +498,8 @@ class AllocatorNode(Node):
             )
         elif result.status != 'exact' or result.cut_short or result.dropped:
             level, message = 'warn', allocation_summary(result)
+        elif slow:
+            level, message = 'warn', f'setpoint {slow}'
         else:
             level, message = 'ok', 'exact'
         status = make_status(f'{self.get_name()}: allocation', level, message, values, hardware_id=self.vehicle.name)

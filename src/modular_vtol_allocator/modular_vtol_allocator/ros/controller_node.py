@@ -11,6 +11,11 @@ an odometry message whose control step gives a non-finite wrench (finite but hug
 values that overflow) is rejected too and leaves the integral as it was. Every callback
 runs behind a :class:`.callback_guard.CallbackGuard` (an exception is counted, the node
 keeps running, diagnostics say ERROR while it is recent).
+
+A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
+controller, activate starts it from the next odometry (holding that position until a
+pose setpoint arrives), deactivate stops ``wrench_setpoint``; diagnostics report the
+control rate against ``rate``. ``autostart: true`` configures and activates at start-up.
 """
 
 from __future__ import annotations
@@ -19,10 +24,8 @@ import math
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
@@ -36,8 +39,10 @@ from modular_vtol_allocator.control.controller import (
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.lifecycle import ManagedNode
+from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
-from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range, declare
+from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range
 from modular_vtol_model.model.config import load_vehicle
 
 #: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
@@ -73,7 +78,7 @@ _GAIN_DESCRIPTIONS: dict[str, tuple[str, Range | None]] = {
     ),
 }
 
-#: The node's parameters; all are read at start-up only, so all are read-only.
+#: The node's parameters; all are read at configure only, so all are read-only.
 PARAMETERS = (
     ParameterSpec('vehicle_file', '', 'path of the vehicle YAML file (required)', read_only=True),
     ParameterSpec(
@@ -92,13 +97,19 @@ PARAMETERS = (
 )
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
         """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
-        super().__init__('controller_node', **kwargs)
-        values = declare(self, PARAMETERS)
+        super().__init__('controller_node', PARAMETERS, **kwargs)
+        self.rejected = 0
+        self.last_rejection = ''
+        self.published = 0
+
+    def configure(self) -> None:
+        """Load the vehicle, build the controller, make the topics."""
+        values = self.parameter_values
         gains = gains_from_parameters({name: values[name] for name in _flat_gain_defaults()}, 'parameters')
         self.vehicle = load_vehicle(values['vehicle_file'])
         self.mode = select_mode(self.vehicle, gains.mode)
@@ -106,23 +117,30 @@ class ControllerNode(Node):
         self.min_period = 1.0 / gains.rate
         self.world_frame = values['world_frame']
         self.body_frame = values['body_frame']
+        self.loop_rate = LoopRate(gains.rate)
+        self._reset_tracking()
+        self.wrench_pub = self.output_publisher(WrenchStamped, 'wrench_setpoint', PUBLISHER_DEPTH)
+        self.diag_pub = self.diagnostics_publisher(PUBLISHER_DEPTH)
+        self.guard = CallbackGuard.for_node(self)
+        guarded = self.guard.wrap
+        self.subscription(Odometry, 'odom', guarded(self._on_odom), 10)
+        self.subscription(PoseStamped, 'pose_setpoint', guarded(self._on_setpoint), 10)
+        self.subscription(WrenchStamped, 'achieved_wrench', guarded(self._on_achieved), 10)
+        self.timer(DIAGNOSTICS_PERIOD, guarded(self._publish_diagnostics), while_inactive=True)
+        self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
+
+    def activate(self) -> None:
+        """Start from the first odometry again: hold its position until a pose setpoint arrives."""
+        self._reset_tracking()
+
+    def _reset_tracking(self) -> None:
         self.setpoint: PoseSetpoint | None = None
         self.last_time: float | None = None
         self.last_wrench: np.ndarray | None = None
         self.sent: dict[float, np.ndarray] = {}  # recent wrench_setpoint by stamp (s), for anti-windup
         self.saturated = False
-        self.rejected = 0
-        self.last_rejection = ''
-        self.published = 0
-        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench_setpoint', PUBLISHER_DEPTH)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_DEPTH)
-        self.guard = CallbackGuard.for_node(self)
-        guarded = self.guard.wrap
-        self.create_subscription(Odometry, 'odom', guarded(self._on_odom), 10)
-        self.create_subscription(PoseStamped, 'pose_setpoint', guarded(self._on_setpoint), 10)
-        self.create_subscription(WrenchStamped, 'achieved_wrench', guarded(self._on_achieved), 10)
-        self.create_timer(DIAGNOSTICS_PERIOD, guarded(self._publish_diagnostics))
-        self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
+        self.controller.reset()
+        self.loop_rate.reset()
 
     def _reject(self, why: str) -> None:
         self.rejected += 1
@@ -190,13 +208,20 @@ class ControllerNode(Node):
             del self.sent[next(iter(self.sent))]
         self.wrench_pub.publish(out)
         self.published += 1
+        self.loop_rate.tick(now)
 
     def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        slow = self.loop_rate.shortfall(now)
         level = 'warn' if self.rejected else 'ok'
         if self.guard.recent():
             level, message = 'error', f'callback failed: {self.guard.last_failure}'
+        elif not self.is_active:
+            message = 'inactive: outputs stopped'
         elif self.setpoint is None:
             level, message = 'warn', 'waiting for odom'
+        elif slow:
+            level, message = 'warn', f'control {slow}'
         else:
             message = 'integral frozen (allocator saturated)' if self.saturated else 'tracking'
         values = {
@@ -205,6 +230,8 @@ class ControllerNode(Node):
             'saturated': str(self.saturated),
             'rejected_messages': str(self.rejected),
             'last_rejection': self.last_rejection,
+            **self.lifecycle_values(),
+            **self.loop_rate.status_values(now),
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = make_status(f'{self.get_name()}: pose control', level, message, values, hardware_id=self.vehicle.name)

@@ -19,6 +19,14 @@ finite or beyond ``max_position`` / ``max_speed`` / ``max_angular_rate`` never r
 ``odom``. Every callback runs under a :class:`CallbackGuard` (ERROR on ``/diagnostics``
 while a failure is recent).
 
+A managed node (:mod:`.lifecycle`): configure loads and checks the output map, the
+vehicle and the settings and opens the links, sending nothing; only activate starts the
+MAVLink traffic (heartbeats, telemetry requests, outputs). Deactivate sends the failsafe
+on every driven link and closes the links, so the autopilot is commanded by nobody and
+its own failsafe acts; activating again reopens them. Diagnostics report the MAVLink
+loop's rate against ``loop_rate``. ``autostart: true`` configures and activates at
+start-up.
+
 Stopping: SIGINT/SIGTERM shut rclpy down, then ``run_node`` destroys the node, and
 :meth:`MavlinkBridgeNode.destroy_node` sends the failsafe on every driven link before it
 closes them. The links are this node's own sockets, so the messages leave although the
@@ -29,11 +37,12 @@ Parameters: see ``config/params/mavlink_bridge.yaml``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import rclpy.logging
-from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -45,8 +54,10 @@ from modular_vtol_allocator.mavlink.transport import LinkError
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.lifecycle import ManagedNode
+from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import run_node
-from modular_vtol_allocator.ros.parameters import COUNT, POSITIVE, ParameterSpec, closed, declare
+from modular_vtol_allocator.ros.parameters import COUNT, POSITIVE, ParameterSpec, closed
 from modular_vtol_model.model.config import load_vehicle
 
 NODE_NAME = 'mavlink_bridge'
@@ -57,7 +68,7 @@ _DEFAULT_LIMITS = TelemetryLimits()
 #: MAVLink system and component ids a sender may use.
 MAVLINK_ID = closed(1, 255)
 
-#: The node's parameters (config/params/mavlink_bridge.yaml); all are read at start-up only.
+#: The node's parameters (config/params/mavlink_bridge.yaml); all are read at configure only.
 PARAMETERS = tuple(
     ParameterSpec(name, default, description, bounds, read_only=True)
     for name, default, description, bounds in (
@@ -97,23 +108,26 @@ PARAMETERS = tuple(
 )
 
 
-class MavlinkBridgeNode(Node):
+class MavlinkBridgeNode(ManagedNode):
     """See the module docstring."""
 
-    def __init__(self, **node_options) -> None:
-        super().__init__(NODE_NAME, **node_options)
-        values = declare(self, PARAMETERS)
-        value = values.__getitem__
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__(NODE_NAME, PARAMETERS, **node_options)
+        self.bridge: MavlinkBridge | None = None
 
+    def configure(self) -> None:
+        """Load and check the output map, the vehicle and the settings; open the links
+        (a port in use refuses), sending nothing."""
+        value = self.parameter_values.__getitem__
         map_file = value('output_map_file')
         if not map_file:
             raise ValueError('parameter output_map_file is required')
         vehicle_file = value('vehicle_file')
         n_modules = len(load_vehicle(vehicle_file).positions) if vehicle_file else None
         output_map = load_output_map(map_file, n_modules)
-        output_map = output_map.with_urls(_pairs(value('link_urls'), 'link_urls'))
+        self.output_map = output_map.with_urls(_pairs(value('link_urls'), 'link_urls'))
         rates = {name: float(rate) for name, rate in _pairs(value('telemetry_rates'), 'telemetry_rates').items()}
-        link_settings = LinkSettings(
+        self.link_settings = LinkSettings(
             source_system=int(value('source_system')),
             source_component=int(value('source_component')),
             heartbeat_period=float(value('heartbeat_period')),
@@ -122,7 +136,7 @@ class MavlinkBridgeNode(Node):
             max_retries=int(value('max_retries')),
             telemetry_rates=rates,
         )
-        settings = BridgeSettings(
+        self.settings = BridgeSettings(
             command_timeout=float(value('command_timeout')),
             max_output_rate=float(value('max_output_rate')),
             failsafe_repeat_period=float(value('failsafe_repeat_period')),
@@ -140,34 +154,62 @@ class MavlinkBridgeNode(Node):
             raise ValueError('loop_rate and diagnostics_period must be > 0')
         self.world_frame = value('world_frame')
         self.body_frame = value('body_frame')
-        self.n_modules = output_map.n_modules
-        self.bridge = MavlinkBridge(output_map, settings, link_settings)
+        self.n_modules = self.output_map.n_modules
+        self.bridge = MavlinkBridge(self.output_map, self.settings, self.link_settings)
         self._outputs: dict[tuple[int, int], float] = {}
+        self.loop_rate = LoopRate(loop_rate)
         self.guard = CallbackGuard.for_node(self)
 
         qos = QoSProfile(depth=10)
-        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
-        self.feedback_pub = self.create_publisher(Float64MultiArray, 'actuator_feedback', qos)
-        self.outputs_pub = self.create_publisher(Float64MultiArray, 'module_outputs', qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
-        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
-        self.create_timer(1.0 / loop_rate, self.guard.wrap(self._step))
-        self.create_timer(diagnostics_period, self.guard.wrap(self._publish_diagnostics))
-        for spec in output_map.links:
+        self.odom_pub = self.output_publisher(Odometry, 'odom', qos)
+        self.feedback_pub = self.output_publisher(Float64MultiArray, 'actuator_feedback', qos)
+        self.outputs_pub = self.output_publisher(Float64MultiArray, 'module_outputs', qos)
+        self.diag_pub = self.diagnostics_publisher(qos)
+        self.subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.timer(1.0 / loop_rate, self.guard.wrap(self._step))
+        self.timer(diagnostics_period, self.guard.wrap(self._publish_diagnostics), while_inactive=True)
+        for spec in self.output_map.links:
             self.get_logger().info(f'link {spec.name}: {spec.url} ({spec.backend.value}, target {spec.target_system})')
 
+    def activate(self) -> None:
+        """Start the MAVLink traffic (links reopened after a deactivate)."""
+        if self.bridge is None:
+            self.bridge = MavlinkBridge(self.output_map, self.settings, self.link_settings)
+        self.loop_rate.reset()
+
+    def deactivate(self) -> None:
+        """Failsafe on every driven link, then close the links: the autopilot is
+        commanded by nobody and its own failsafe acts."""
+        self._stop_links('deactivated')
+
+    def _stop_links(self, why: str) -> None:
+        if self.bridge is None:
+            return
+        told = self.bridge.shutdown()
+        self.bridge = None
+        if told:
+            # Not the node's logger: its /rosout publisher is gone once the context is.
+            rclpy.logging.get_logger(NODE_NAME).info(f"{why}: failsafe sent on link(s) {', '.join(told)}")
+
     def _on_commands(self, msg: Float64MultiArray) -> None:
+        bridge = self.bridge
+        if bridge is None:  # links closed by a deactivate in progress
+            return
         try:
             commands = rm.module_commands_from_msg(msg, self.n_modules)
         except rm.MessageError as exc:
-            self.bridge.reject(str(exc))
+            bridge.reject(str(exc))
             self.get_logger().warn(f'module_commands rejected: {exc}', throttle_duration_sec=1.0)
             return
-        if not self.bridge.submit(commands):
-            self.get_logger().warn(self.bridge.last_command_error, throttle_duration_sec=1.0)
+        if not bridge.submit(commands):
+            self.get_logger().warn(bridge.last_command_error, throttle_duration_sec=1.0)
 
     def _step(self) -> None:
-        result = self.bridge.step()
+        bridge = self.bridge
+        if bridge is None:
+            return
+        result = bridge.step()
+        self.loop_rate.tick(self._now())
         if result.state is not None:
             try:
                 stamp = self.get_clock().now().to_msg()
@@ -192,7 +234,11 @@ class MavlinkBridgeNode(Node):
             outputs = np.array([[self._outputs[(i, k)] for k in range(len(ACTUATORS))] for i in range(self.n_modules)])
             self.outputs_pub.publish(rm.module_commands_to_msg(outputs))
 
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _publish_diagnostics(self) -> None:
+        reports = [] if self.bridge is None else self.bridge.reports()
         statuses = [
             make_status(
                 f'{NODE_NAME}: {report.name}',
@@ -201,26 +247,30 @@ class MavlinkBridgeNode(Node):
                 dict(report.values),
                 hardware_id=NODE_NAME,
             )
-            for report in self.bridge.reports()
+            for report in reports
         ]
-        failing = self.guard.recent()
-        statuses.append(
-            make_status(
-                f'{NODE_NAME}: callbacks',
-                'error' if failing else 'ok',
-                f'callback failed: {self.guard.last_failure}' if failing else 'running',
-                self.guard.status_values(),
-                hardware_id=NODE_NAME,
-            )
-        )
+        now = self._now()
+        slow = self.loop_rate.shortfall(now)
+        if self.guard.recent():
+            level, message = 'error', f'callback failed: {self.guard.last_failure}'
+        elif not self.is_active:
+            level, message = 'ok', 'inactive: nothing sent to the autopilots'
+        elif slow:
+            level, message = 'warn', f'MAVLink {slow} (loop_rate)'
+        else:
+            level, message = 'ok', 'running'
+        values = {**self.lifecycle_values(), **self.loop_rate.status_values(now), **self.guard.status_values()}
+        statuses.append(make_status(f'{NODE_NAME}: callbacks', level, message, values, hardware_id=NODE_NAME))
         self.diag_pub.publish(make_array(statuses, self.get_clock().now().to_msg()))
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the links the configure opened."""
+        self._stop_links('cleaned up')
+        return super().on_cleanup(state)
 
     def destroy_node(self) -> None:
         """Failsafe on every driven link, then close them (the node's stop path)."""
-        told = self.bridge.shutdown()
-        if told:
-            # Not the node's logger: its /rosout publisher is gone once the context is.
-            rclpy.logging.get_logger(NODE_NAME).info(f"stopping: failsafe sent on link(s) {', '.join(told)}")
+        self._stop_links('stopping')
         super().destroy_node()
 
 

@@ -2,8 +2,9 @@
 
 Exit status: 0 after a shutdown request, 2 when the node cannot be built from its
 parameters (bad vehicle file, gains, ...: a ``ValueError`` such as ``ConfigError``, or a
-parameter of the wrong type, e.g. ``0`` where a float is declared), with one FATAL log
-line naming the problem. A ``--params-file`` that is missing, unreadable or not YAML is
+parameter of the wrong type, e.g. ``0`` where a float is declared; for a managed node
+with ``autostart: true``, whatever made it refuse to configure or activate), with one
+FATAL log line naming the problem. A ``--params-file`` that is missing, unreadable or not YAML is
 one of those too: it is read before rclpy starts, so the line names the file (rcl's own
 parse error would be a traceback). Once the node is built, keys of its parameter files
 that it did not declare are reported (:func:`.parameters.report_unknown`: a WARN line
@@ -38,6 +39,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from modular_vtol_allocator.ros.lifecycle import AUTOSTART, ManagedNode, TransitionRefused
 from modular_vtol_allocator.ros.parameters import params_file_arguments, read_params_files, report_unknown
 
 #: History depth of the nodes' publishers: a reliable reader that falls behind (the
@@ -134,10 +136,16 @@ def run_node(
     watch_parent()
     node: NodeT | None = None
     status = 0
-    bad_configuration: tuple[type[Exception], ...] = (ValueError, ParameterException, *configuration_errors)
+    bad_configuration: tuple[type[Exception], ...] = (
+        ValueError,
+        ParameterException,
+        TransitionRefused,
+        *configuration_errors,
+    )
     try:
         node = make_node()
         report_unknown(node, params_files)
+        start_if_asked(node)
         # Start-up made every long-lived object (modules, messages, solvers): freeze them
         # so the collector's full passes scan only what the callbacks allocate since.
         gc.freeze()
@@ -166,6 +174,17 @@ def run_node(
         except Exception:  # already shut down by the signal handler at the same moment
             pass
     return status
+
+
+def start_if_asked(node: Node) -> None:
+    """Configure and activate a managed node whose ``autostart`` is true (a refusal
+    raises, see :meth:`.lifecycle.ManagedNode.start`); say what it waits for otherwise."""
+    if not isinstance(node, ManagedNode):
+        return
+    if node.parameter_values[AUTOSTART]:
+        node.start()
+    else:
+        node.get_logger().info(f'unconfigured: waiting for configure and activate ({AUTOSTART} is false)')
 
 
 def spin_until_shutdown(executor: Any) -> None:

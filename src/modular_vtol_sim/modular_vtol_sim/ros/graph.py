@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -51,6 +52,16 @@ PR_SET_PDEATHSIG = 1
 
 #: The parent-death signal of every node: their normal stop (the recorder closes its bag).
 PARENT_DEATH_SIGNAL = signal.SIGTERM
+
+
+#: How rclpy's console output starts an error line of a node.
+ERROR_LOG_PREFIXES = ('[ERROR]', '[FATAL]')
+
+#: The lifecycle transitions that bring a managed node up, in order.
+BRING_UP_TRANSITIONS = ('configure', 'activate')
+
+#: Wall seconds a refusal waits for the node's error line to reach the graph's log.
+REFUSAL_LOG_WAIT_SECONDS = 2.0
 
 
 class GraphError(RuntimeError):
@@ -115,6 +126,7 @@ class NodeSpec:
         name: node name (``__node`` remap) and log prefix.
         parameters: ROS parameters for this node, written to its parameter file.
         remaps: topic remappings ``from:=to``.
+        managed: a lifecycle node that :meth:`Graph.bring_up` configures and activates.
     """
 
     package: str
@@ -122,6 +134,7 @@ class NodeSpec:
     name: str
     parameters: Mapping[str, Any] = field(default_factory=dict)
     remaps: tuple[tuple[str, str], ...] = ()
+    managed: bool = False
 
     def ros_arguments(self, params_file: Path, namespace: str) -> list[str]:
         """The ``--ros-args`` part of the command line."""
@@ -190,6 +203,9 @@ class NodeProcess:
         )
         self._log = log
         self._log_lock = threading.Lock()
+        #: The text of the node's last ERROR or FATAL log line ('' while none).
+        self.last_error = ''
+        self._error_logged = threading.Event()
         self._pump = threading.Thread(target=self._forward_output, name=f'log-{spec.name}', daemon=True)
         self._pump.start()
 
@@ -199,6 +215,14 @@ class NodeProcess:
             with self._log_lock:
                 self._log.write(f'[{self.spec.name}] {line.rstrip()}\n')
                 self._log.flush()
+            if line.startswith(ERROR_LOG_PREFIXES):
+                self.last_error = line.rstrip().split(']: ', 1)[-1]
+                self._error_logged.set()
+
+    def wait_for_error(self, timeout: float) -> str:
+        """:attr:`last_error`, once a line is there or ``timeout`` seconds have passed."""
+        self._error_logged.wait(timeout)
+        return self.last_error
 
     @property
     def pid(self) -> int:
@@ -283,6 +307,36 @@ class Graph:
         for spec, command in commands:
             spawn = self._spawner.submit(NodeProcess, spec, command, self.env, self.log, read_end)
             self.nodes.append(spawn.result())
+
+    def bring_up(self, probe: Any, timeout: float) -> None:
+        """Configure, then activate, every managed node (:attr:`NodeSpec.managed`) through
+        its ``change_state`` service (``probe``: a spinning rclpy node in the graph's
+        domain), each transition asked of all nodes at once.
+
+        Raises:
+            GraphError: a node refused a transition (named, with the reason its log gave),
+                or did not answer within ``timeout`` seconds.
+        """
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        managed = {n.spec.name: n for n in self.nodes if n.spec.managed}
+        clients = {name: probe.create_client(ChangeState, f'{self.resolve(name)}/change_state') for name in managed}
+        try:
+            self.wait_for(partial(_without_service, clients), timeout)
+            for label in BRING_UP_TRANSITIONS:
+                request = ChangeState.Request(transition=Transition(label=label))
+                answers = {name: client.call_async(request) for name, client in clients.items()}
+                self.wait_for(partial(_unanswered, answers, label), timeout)
+                refused = [name for name, answer in answers.items() if not answer.result().success]
+                if refused:
+                    reasons = (
+                        f'{name} refused to {label}: {_refusal_reason(managed[name], label)}' for name in refused
+                    )
+                    raise GraphError('; '.join(reasons))
+        finally:
+            for client in clients.values():
+                probe.destroy_client(client)
 
     def exited(self) -> list[NodeProcess]:
         """Nodes that have stopped on their own."""
@@ -374,6 +428,23 @@ class Graph:
                 os.close(fd)
             self._parent_pipe = None
         return {n.spec.name: n.returncode for n in self.nodes}
+
+
+def _refusal_reason(node: NodeProcess, transition: str) -> str:
+    """Why ``node`` refused ``transition``: its last error line, without the
+    ``<transition> refused:`` the managed nodes start it with."""
+    line = node.wait_for_error(REFUSAL_LOG_WAIT_SECONDS)
+    return line.removeprefix(f'{transition} refused: ') or 'see its log'
+
+
+def _without_service(clients: Mapping[str, Any]) -> str:
+    """The nodes whose ``change_state`` service is not there yet, for :meth:`Graph.wait_for`."""
+    return ', '.join(f'no change_state service of {name}' for name, c in clients.items() if not c.service_is_ready())
+
+
+def _unanswered(answers: Mapping[str, Any], transition: str) -> str:
+    """The nodes whose answer (a future) to ``transition`` is still missing, for :meth:`Graph.wait_for`."""
+    return ', '.join(f'{name} did not answer {transition}' for name, answer in answers.items() if not answer.done())
 
 
 def _stop_processes(nodes: list[NodeProcess]) -> None:

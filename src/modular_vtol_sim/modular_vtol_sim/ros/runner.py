@@ -2,8 +2,11 @@
 
 Starts ``sim_node``, ``controller_node`` and ``allocator_node`` (and ``recorder_node``
 when recording) as separate processes with parameter files built from
-``config/params/*.yaml`` plus the run's vehicle and scenario, the sim paused. It
-publishes the scenario's ``pose_setpoint`` until the controller has it, waits until
+``config/params/*.yaml`` plus the run's vehicle and scenario, the sim paused. The
+sim, the controller and the allocator are managed nodes: the runner configures them,
+then activates them, through their ``change_state`` services; a node that refuses a
+transition ends the run (:class:`GraphError` naming the node, the transition and the
+reason from its log). It publishes the scenario's ``pose_setpoint`` until the controller has it, waits until
 every topic is connected and, when recording, until the recorder subscribes every
 recorded topic of every publisher; only then does it release the sim (parameter
 ``paused``), so the bag holds the flight from t = 0. It watches ``odom`` until the
@@ -37,6 +40,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from modular_vtol_allocator.control.controller import PoseSetpoint
+from modular_vtol_allocator.ros.lifecycle import AUTOSTART
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import save_vehicle
 from modular_vtol_model.model.paths import package_share_directory
@@ -143,6 +147,7 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
     vehicle = str(Path(options.vehicle_file).resolve())
     scenario = str(Path(options.scenario_file).resolve()) if options.scenario_file else ''
     common = {'use_sim_time': True}
+    managed = {AUTOSTART: False}  # this runner drives their transitions
     sim = (
         load_node_parameters(options.params_dir / 'sim.yaml')
         | common
@@ -153,6 +158,7 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
             'lockstep': bool(options.lockstep),
             'paused': True,  # released by run_graph once the graph (and the recorder) is connected
         }
+        | managed
     )
     controlled = str(controlled_vehicle_file.resolve())
     controller = (
@@ -162,6 +168,7 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
             'vehicle_file': controlled,
             'mode': mode,
         }
+        | managed
     )
     allocator = (
         load_node_parameters(options.params_dir / 'allocator.yaml')
@@ -170,11 +177,12 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
             'vehicle_file': controlled,
             'mode': mode,
         }
+        | managed
     )
     specs = [
-        NodeSpec('modular_vtol_sim', 'sim_node', SIM_NODE, sim),
-        NodeSpec('modular_vtol_allocator', 'controller_node', CONTROLLER_NODE, controller),
-        NodeSpec('modular_vtol_allocator', 'allocator_node', ALLOCATOR_NODE, allocator),
+        NodeSpec('modular_vtol_sim', 'sim_node', SIM_NODE, sim, managed=True),
+        NodeSpec('modular_vtol_allocator', 'controller_node', CONTROLLER_NODE, controller, managed=True),
+        NodeSpec('modular_vtol_allocator', 'allocator_node', ALLOCATOR_NODE, allocator, managed=True),
     ]
     if options.record_dir is not None:
         recorder = (
@@ -381,6 +389,8 @@ def _run(
         for started in graph.nodes:
             log.write(f'[run] started {started.spec.name} (pid {started.pid})\n')
         log.flush()
+        graph.bring_up(node, CONNECT_TIMEOUT)
+        log.write(f'[run] configured and activated {", ".join(s.name for s in specs if s.managed)}\n')
         # The sim starts paused: the loop closes (the controller answers the initial
         # state, the allocator the controller) while the plant holds t = 0.
         controller_listens = {topics.POSE_SETPOINT: (MONITOR_NODE,)}

@@ -16,7 +16,14 @@ until the graph is connected. Nor does it move while the parameter ``paused`` is
 the recorder has subscribed every topic, so the bag holds the flight from t = 0.
 
 Invalid input (NaN, Inf, wrong size, a disturbance that overflows in the world frame)
-is rejected, counted and reported; the held commands and disturbance stay. The
+is rejected, counted and reported; the held commands and disturbance stay.
+
+A managed node (:mod:`modular_vtol_allocator.ros.lifecycle`): configure loads the
+vehicle and the scenario and builds the plant, activate starts the loop's stepping and
+publishing (paced as above from there), deactivate stops both after the current turn
+(the plant holds its state; activating again goes on from it). Diagnostics report the
+wall-clock rate of the state messages against ``publish_rate x real_time_factor``.
+``autostart: true`` configures and activates at start-up. The
 subscription callbacks and the loop's publishing run behind a
 :class:`~modular_vtol_allocator.ros.callback_guard.CallbackGuard`: an exception is counted
 and reported (diagnostics ERROR while it is recent) and the loop goes on.
@@ -30,12 +37,10 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -44,8 +49,10 @@ from std_msgs.msg import Float64MultiArray
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.lifecycle import ManagedNode
+from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node, spin_until_shutdown
-from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec, declare
+from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.config import load_vehicle
@@ -55,10 +62,14 @@ from modular_vtol_sim.plant.scenario import load_scenario
 #: Wall seconds between two diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
 
+#: Longest wall time the loop waits, while the node is not active, before it looks at
+#: the context again (s).
+INACTIVE_POLL_S = 0.1
+
 #: Wall seconds to wait for the executor thread at shutdown.
 SHUTDOWN_JOIN_SECONDS = 2.0
 
-#: The node's parameters (config/params/sim.yaml); all but ``paused`` are read at start-up only.
+#: The node's parameters (config/params/sim.yaml); all but ``paused`` are read at configure only.
 PARAMETERS = (
     ParameterSpec('vehicle_file', '', 'path of the vehicle YAML file (required)', read_only=True),
     ParameterSpec('scenario_file', '', "path of a scenario YAML ('' = none)", read_only=True),
@@ -79,59 +90,77 @@ PARAMETERS = (
 )
 
 
-class SimNode(Node):
+class SimNode(ManagedNode):
     """The simulated vehicle; see the module docstring for topics and parameters."""
 
     def __init__(self, **kwargs: Any) -> None:
         """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
-        super().__init__('sim_node', **kwargs)
-        declare(self, PARAMETERS)
-        param = self.get_parameter
-        vehicle = load_vehicle(param('vehicle_file').value)
-        scenario_file = param('scenario_file').value
-        if scenario_file:
-            scenario = load_scenario(scenario_file)
-            self.plant = scenario.make_plant(vehicle, dt=param('time_step').value)
-        else:
-            self.plant = Plant(vehicle, dt=param('time_step').value)
-        self.vehicle = self.plant.vehicle
-        rate = float(param('publish_rate').value)
-        self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
-        self.real_time_factor = float(param('real_time_factor').value)
-        self.lockstep = bool(param('lockstep').value)
-        self.lockstep_timeout = float(param('lockstep_timeout').value)
-        self.world_frame = param('world_frame').value
-        self.body_frame = param('body_frame').value
-        self.publish_clock = bool(param('use_sim_time').value)
-        if self.real_time_factor < 0 or rate <= 0:
-            raise ModelError('real_time_factor must be >= 0 and publish_rate > 0')
-
-        self._lock = threading.Lock()
+        super().__init__('sim_node', PARAMETERS, **kwargs)
+        self._lock = threading.Lock()  # the plant, between the callbacks and the loop
+        self._outputs_lock = threading.Lock()  # one turn of the loop's publishing, against deactivate
         self._commands_arrived = threading.Event()
+        self._activated = threading.Event()  # set while active: the loop steps and publishes
+        self._destroyed = False  # the loop ends once the node is destroyed
         self._started = False
-        self._paused = bool(param('paused').value)
+        self._paused = bool(self.parameter_values['paused'])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.rejected = 0
         self.last_rejection = ''
         self.lockstep_timeouts = 0
 
+    def configure(self) -> None:
+        """Load the vehicle and the scenario, build the plant, make the topics."""
+        param = self.parameter_values.__getitem__
+        vehicle = load_vehicle(param('vehicle_file'))
+        scenario_file = param('scenario_file')
+        if scenario_file:
+            scenario = load_scenario(scenario_file)
+            self.plant = scenario.make_plant(vehicle, dt=param('time_step'))
+        else:
+            self.plant = Plant(vehicle, dt=param('time_step'))
+        self.vehicle = self.plant.vehicle
+        rate = float(param('publish_rate'))
+        self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
+        self.real_time_factor = float(param('real_time_factor'))
+        self.lockstep = bool(param('lockstep'))
+        self.lockstep_timeout = float(param('lockstep_timeout'))
+        self.world_frame = param('world_frame')
+        self.body_frame = param('body_frame')
+        self.publish_clock = bool(self.get_parameter('use_sim_time').value)
+        if self.real_time_factor < 0 or rate <= 0:
+            raise ModelError('real_time_factor must be >= 0 and publish_rate > 0')
+        self._started = False
+        #: State messages per wall second against publish_rate x real_time_factor (none when 0).
+        self.loop_rate = LoopRate(rate * self.real_time_factor)
+
         qos = QoSProfile(depth=PUBLISHER_DEPTH)
-        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
-        self.true_pub = self.create_publisher(WrenchStamped, 'true_wrench', qos)
-        self.dist_pub = self.create_publisher(WrenchStamped, 'disturbance_wrench', qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
-        self.clock_pub = self.create_publisher(Clock, '/clock', qos) if self.publish_clock else None
+        self.odom_pub = self.output_publisher(Odometry, 'odom', qos)
+        self.true_pub = self.output_publisher(WrenchStamped, 'true_wrench', qos)
+        self.dist_pub = self.output_publisher(WrenchStamped, 'disturbance_wrench', qos)
+        self.diag_pub = self.diagnostics_publisher(qos)
+        self.clock_pub = self.output_publisher(Clock, '/clock', qos) if self.publish_clock else None
         self.guard = CallbackGuard.for_node(self)
-        self.create_subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
-        self.create_subscription(WrenchStamped, 'disturbance', self.guard.wrap(self._on_disturbance), qos)
+        self.subscription(Float64MultiArray, 'module_commands', self.guard.wrap(self._on_commands), qos)
+        self.subscription(WrenchStamped, 'disturbance', self.guard.wrap(self._on_disturbance), qos)
         self._guarded_publish_state = self.guard.wrap(self.publish_state)
-        self._guarded_publish_diagnostics = self.guard.wrap(self.publish_diagnostics)
-        self._last_diagnostics = 0.0
+        # on the wall clock: sim time stands still while paused or inactive
+        self.timer(DIAGNOSTICS_PERIOD, self.guard.wrap(self.publish_diagnostics), while_inactive=True, wall_clock=True)
         self.get_logger().info(
             f'{self.vehicle.name}: {self.vehicle.n_modules} modules, dt {self.plant.dt * 1e3:g} ms, '
             f'publish every {self.steps_per_publish} steps, real-time factor {self.real_time_factor:g}, '
             f'lockstep {self.lockstep}'
         )
+
+    def activate(self) -> None:
+        """The loop publishes from its next turn on; the plant moves once commands arrive."""
+        self.loop_rate.reset()
+        self._activated.set()
+
+    def deactivate(self) -> None:
+        """Wait for the loop's current turn of publishing to end: nothing is published after."""
+        self._activated.clear()
+        with self._outputs_lock:
+            self._commands_arrived.set()  # end a lockstep wait now
 
     # ----- inputs -----------------------------------------------------------------------
     def _on_commands(self, msg: Float64MultiArray) -> None:
@@ -206,16 +235,22 @@ class SimNode(Node):
         self.odom_pub.publish(rm.odometry_to_msg(state, stamp, self.world_frame, self.body_frame))
         self.true_pub.publish(rm.wrench_to_msg(true_wrench, stamp, self.body_frame))
         self.dist_pub.publish(rm.wrench_to_msg(disturbance, stamp, self.body_frame))
+        self.loop_rate.tick(time.monotonic())
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: OK, WARN on clipped commands or rejections, ERROR once diverged."""
         plant = self.plant
+        slow = self.loop_rate.shortfall(time.monotonic())
         if self.guard.recent():
             level, message = 'error', f'callback failed: {self.guard.last_failure}'
+        elif not self.is_active:
+            level, message = 'ok', 'inactive: outputs stopped'
         elif plant.diverged:
             level, message = 'error', 'diverged: state held at its last finite value'
         elif self.rejected or plant.commands_clipped:
             level, message = 'warn', 'commands clipped' if plant.commands_clipped else 'input rejected'
+        elif slow and self._started and not self._paused:
+            level, message = 'warn', f'state publishing {slow} (real_time_factor)'
         else:
             level, message = 'ok', 'running' if self._started else 'waiting for module_commands'
             if self._paused:
@@ -227,12 +262,20 @@ class SimNode(Node):
             'last_rejection': self.last_rejection,
             'commands_clipped': str(plant.commands_clipped),
             'lockstep_timeouts': str(self.lockstep_timeouts),
+            **self.lifecycle_values(),
+            **self.loop_rate.status_values(time.monotonic()),
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = make_status(f'{self.get_name()}: plant', level, message, values, hardware_id=self.vehicle.name)
         self.diag_pub.publish(make_array([status], self._stamp()))
 
     # ----- the loop -------------------------------------------------------------------------
+    def destroy_node(self) -> None:
+        """Destroy the node and end :meth:`run`'s loop."""
+        self._destroyed = True
+        self._activated.set()
+        super().destroy_node()
+
     def run(self) -> None:
         """Step and publish until shutdown (a publish that fails because the context has
         just been shut down by a signal ends the loop; any other failure propagates)."""
@@ -243,16 +286,20 @@ class SimNode(Node):
                 raise
 
     def _loop(self) -> None:
-        period = self.steps_per_publish * self.plant.dt
-        wall_start = None
+        wall_start: float | None = None
         sim_start = 0.0
         while rclpy.ok(context=self.context):
-            now = time.monotonic()
-            if now - self._last_diagnostics >= DIAGNOSTICS_PERIOD:
-                self._last_diagnostics = now
-                self._guarded_publish_diagnostics()
+            if not self._activated.wait(INACTIVE_POLL_S):
+                wall_start = None  # the pacing starts again at the next activation
+                continue
+            if self._destroyed:
+                return
+            period = self.steps_per_publish * self.plant.dt
             self._commands_arrived.clear()
-            self._guarded_publish_state()
+            with self._outputs_lock:
+                if not self.is_active:
+                    continue
+                self._guarded_publish_state()
             if not self._started or self._paused:
                 self._commands_arrived.wait(period)
                 continue
