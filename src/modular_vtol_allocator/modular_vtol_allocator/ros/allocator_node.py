@@ -9,8 +9,13 @@ Topics (relative names, so they follow the node's namespace):
   (what ros2_control's forward_command_controller takes).
 - pub ``achieved_wrench`` (geometry_msgs/WrenchStamped) in the frame of the setpoint,
   stamped with the setpoint's stamp (the watchdog's output: the time it is made).
+- sub ``formation_update`` (std_msgs/String, :mod:`.formation`): the formation changes in
+  flight (modules, payload, failed fans, stuck actuators); the new allocator (its box
+  and hover thrust follow the new mass, eq. 21) is built off the control path and
+  swapped in at the start of a cycle; a refused update changes nothing.
 - pub ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): status, residual, solve time,
-  active limits, rejected messages, watchdog.
+  active limits, rejected messages, watchdog, the formation version and the latency from
+  an update to the first command on it.
 
 Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` and ``executor``
 may change at run time, each change is validated by building a new allocator first):
@@ -90,8 +95,10 @@ from modular_vtol_allocator.allocation.priorities import (
     parse_mode,
 )
 from modular_vtol_allocator.allocation.rate_limits import RateLimits
+from modular_vtol_allocator.reconfiguration.replanner import Plan, declare_failures
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.formation import FormationFollower
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
 from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.messages import (
@@ -105,6 +112,7 @@ from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.model.reconfiguration import FlightFormation
 from modular_vtol_model.model.vehicle import Vehicle
 
 NODE_NAME = 'allocator_node'
@@ -120,6 +128,11 @@ EXECUTORS = ('events', 'single')
 #: when the context shuts down (measured: SIGINT ignored); a ``spin_once`` loop uses
 #: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
 SPIN_POLL_S = 0.1
+
+#: How long one thread may hold the GIL while another waits for it (s; Python's default
+#: is 5 ms): the re-plan of a formation update runs on a worker thread beside the 1 kHz
+#: setpoint callbacks, and would otherwise wait for the GIL in 5 ms steps.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 #: QoS of the ``wrench_setpoint`` subscription: reliable, keep all. With keep-last 10 a
 #: 10 kHz burst of 6001 setpoints reached the callback as 402, and with keep-last 10000
@@ -192,8 +205,16 @@ DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 READ_ONLY = tuple(spec.name for spec in PARAMETERS if spec.read_only)
 
 
-def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
-    """The allocator the parameter ``values`` describe; raises ModelError if they are invalid."""
+def build_allocator(
+    vehicle: Vehicle,
+    values: dict[str, Any],
+    formation: FlightFormation | None = None,
+    previous: Allocator | None = None,
+) -> Allocator:
+    """The allocator the parameter ``values`` describe for ``vehicle``, with the failures of
+    ``formation`` (the vehicle's own, none, by default) and the ``failed_modules``
+    parameter, warm-started from ``previous`` when it has as many modules; raises
+    ModelError if the values are invalid."""
     input_weights = list(values['input_weights'])
     preferred = [float(v) for v in values['preferred_input']]
     if len(preferred) != 4:
@@ -225,7 +246,9 @@ def build_allocator(vehicle: Vehicle, values: dict[str, Any]) -> Allocator:
         rate_limits=limits,
         max_solve_time=float(values['max_solve_time']),
     )
-    allocator.set_failed_modules(failed_modules(values))
+    if previous is not None and previous.n_modules == allocator.n_modules:
+        allocator.reset(previous.last_commands())
+    declare_failures(allocator, formation or FlightFormation(vehicle), held=failed_modules(values))
     return allocator
 
 
@@ -286,6 +309,9 @@ class AllocatorNode(ManagedNode):
         #: (N, N m) the largest attainable force and torque magnitudes, every module working.
         self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
         self._use_values()
+        self._formation: FormationFollower[tuple[Allocator, tuple[float, float]]] = FormationFollower(
+            self, FlightFormation(self.vehicle), self._build_for, self._swap
+        )
         self._commands_pub = self.output_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation
         self._achieved_msg = WrenchStamped()
@@ -313,6 +339,23 @@ class AllocatorNode(ManagedNode):
         self._reset_output()
         self._loop_rate.reset()
 
+    def _build_for(self, formation: FlightFormation) -> tuple[Allocator, tuple[float, float]]:
+        """The allocator of ``formation`` and its attainable bounds (on the replanner's thread)."""
+        allocator = build_allocator(formation.vehicle, dict(self._values), formation)
+        return allocator, allocator.attainable_magnitude_bounds()
+
+    def _swap(self, plan: Plan[tuple[Allocator, tuple[float, float]]]) -> None:
+        """Fly on ``plan`` from this cycle on: its vehicle (hover thrust and box, eq. 21),
+        allocator and setpoint bounds."""
+        allocator, bounds = plan.built
+        if self._last_result is not None and allocator.n_modules == self.allocator.n_modules:
+            allocator.reset(self.allocator.last_commands())
+            declare_failures(allocator, plan.formation, held=failed_modules(self._values))
+        self.vehicle = plan.formation.vehicle
+        self.allocator = allocator
+        self._attainable_bounds = bounds
+        self._use_values()
+
     def _reset_output(self) -> None:
         self._last_valid: float | None = None
         self._last_allocation_time: float | None = None
@@ -323,6 +366,7 @@ class AllocatorNode(ManagedNode):
 
     # ----- callbacks ----------------------------------------------------------------
     def _on_setpoint(self, msg: WrenchStamped) -> None:
+        self._formation.poll()
         try:
             wrench = wrench_from_msg(msg, self._body_frame)
         except MessageError as exc:
@@ -349,6 +393,7 @@ class AllocatorNode(ManagedNode):
     def _on_watchdog(self) -> None:
         """The output failsafe of the module docstring: nothing before the first valid
         setpoint, hover for at most ``failsafe_hold`` after ``setpoint_timeout``, then nothing."""
+        self._formation.poll()
         if self._last_valid is None or self._stopped:
             return
         now = self._now()
@@ -379,14 +424,11 @@ class AllocatorNode(ManagedNode):
         if not hasattr(self, 'allocator'):  # unconfigured: configure validates them
             self._values = values
             return SetParametersResult(successful=True)
+        previous = self.allocator if self._last_result is not None else None
         try:
-            allocator = build_allocator(self.vehicle, values)
+            allocator = build_allocator(self.vehicle, values, self._formation.formation, previous)
         except (ModelError, ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        if self._last_result is not None:
-            allocator.reset(self.allocator.last_commands())
-            if failed_modules(values):
-                allocator.set_failed_modules(failed_modules(values), commands=self._held_commands(values))
         for name in ('watchdog_period', 'diagnostics_period'):
             if values[name] != self._values[name]:
                 timer = self._watchdog if name == 'watchdog_period' else self._diagnostics_timer
@@ -418,10 +460,6 @@ class AllocatorNode(ManagedNode):
             return 'stopped'
         return 'hover' if self._timed_out else 'setpoints'
 
-    def _held_commands(self, values: dict[str, Any]) -> np.ndarray:
-        last = self.allocator.last_commands()
-        return np.array([last[i] for i in failed_modules(values)]).reshape(-1, 4)
-
     def _now(self) -> float:
         return self._node_clock.now().nanoseconds * 1e-9
 
@@ -450,6 +488,7 @@ class AllocatorNode(ManagedNode):
         self._last_result = result
         self._commands_pub.publish(commands)
         self._achieved_pub.publish(achieved)
+        self._formation.output_made()
 
     def publish_diagnostics(self) -> None:
         """Publish the allocator's DiagnosticStatus on ``/diagnostics``."""
@@ -467,6 +506,7 @@ class AllocatorNode(ManagedNode):
             'output': self._output_state(),
             **self.lifecycle_values(),
             **self._loop_rate.status_values(now),
+            **self._formation.status_values(),
             **self._guard.status_values(),
         }
         if result is not None:
@@ -553,6 +593,7 @@ def spin(node: AllocatorNode) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
     gc.collect()  # free what the node made before the interpreter exits
     return status

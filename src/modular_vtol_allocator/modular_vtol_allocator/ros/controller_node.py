@@ -1,8 +1,10 @@
 """``controller_node``: pose setpoint + odometry -> desired body wrench (the core is
 :mod:`modular_vtol_allocator.control.controller`).
 
-Subscribes ``odom`` (nav_msgs/Odometry), ``pose_setpoint`` (geometry_msgs/PoseStamped)
-and ``achieved_wrench`` (the allocator's answer, for anti-windup); publishes
+Subscribes ``odom`` (nav_msgs/Odometry), ``pose_setpoint`` (geometry_msgs/PoseStamped),
+``achieved_wrench`` (the allocator's answer, for anti-windup) and ``formation_update``
+(:mod:`.formation`: the controller of the new formation, its mass and inertia, is built
+off the control path and takes over at the next odometry, the integral carried over); publishes
 ``wrench_setpoint`` (WrenchStamped in ``base_link``, FLU per REP-103) once per odometry
 message, at most ``rate`` Hz, stamped with the odometry's time. Until a pose setpoint
 arrives it holds the first position it saw, level. Invalid messages are rejected,
@@ -36,14 +38,17 @@ from modular_vtol_allocator.control.controller import (
     gains_to_parameters,
     select_mode,
 )
+from modular_vtol_allocator.reconfiguration.replanner import Plan
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
+from modular_vtol_allocator.ros.formation import FormationFollower
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
 from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
 from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range
 from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.model.reconfiguration import FlightFormation
 
 #: |achieved - requested| (N or N m) above which the allocator is taken as saturated. The
 #: allocator is exact to 1e-6 when the wrench is attainable; 1e-4 leaves margin for the
@@ -114,6 +119,10 @@ class ControllerNode(ManagedNode):
         self.vehicle = load_vehicle(values['vehicle_file'])
         self.mode = select_mode(self.vehicle, gains.mode)
         self.controller = PoseController(self.vehicle, self.mode, gains)
+        self.gains = gains
+        self.formation: FormationFollower[PoseController] = FormationFollower(
+            self, FlightFormation(self.vehicle), self._build_for, self._swap
+        )
         self.min_period = 1.0 / gains.rate
         self.world_frame = values['world_frame']
         self.body_frame = values['body_frame']
@@ -128,6 +137,17 @@ class ControllerNode(ManagedNode):
         self.subscription(WrenchStamped, 'achieved_wrench', guarded(self._on_achieved), 10)
         self.timer(DIAGNOSTICS_PERIOD, guarded(self._publish_diagnostics), while_inactive=True)
         self.get_logger().info(f'{self.vehicle.name}: mode {self.mode.value}, at most {gains.rate:g} Hz')
+
+    def _build_for(self, formation: FlightFormation) -> PoseController:
+        """The controller of ``formation``'s vehicle (mass, inertia; on the replanner's thread)."""
+        return PoseController(formation.vehicle, select_mode(formation.vehicle, self.gains.mode), self.gains)
+
+    def _swap(self, plan: Plan[PoseController]) -> None:
+        """Control ``plan``'s vehicle from this odometry on, the integral carried over."""
+        plan.built.integral = self.controller.integral.copy()
+        self.controller = plan.built
+        self.vehicle = plan.formation.vehicle
+        self.mode = plan.built.mode
 
     def activate(self) -> None:
         """Start from the first odometry again: hold its position until a pose setpoint arrives."""
@@ -168,6 +188,7 @@ class ControllerNode(ManagedNode):
             self.saturated = bool(np.max(np.abs(achieved - requested)) > SATURATION_TOLERANCE)
 
     def _on_odom(self, msg: Odometry) -> None:
+        self.formation.poll()
         try:
             state = rm.odometry_from_msg(msg, self.world_frame, self.body_frame)
         except rm.MessageError as exc:
@@ -207,6 +228,7 @@ class ControllerNode(ManagedNode):
         if len(self.sent) > SENT_HISTORY:
             del self.sent[next(iter(self.sent))]
         self.wrench_pub.publish(out)
+        self.formation.output_made()
         self.published += 1
         self.loop_rate.tick(now)
 
@@ -232,6 +254,7 @@ class ControllerNode(ManagedNode):
             'last_rejection': self.last_rejection,
             **self.lifecycle_values(),
             **self.loop_rate.status_values(now),
+            **self.formation.status_values(),
             **{k: str(v) for k, v in self.guard.status_values().items()},
         }
         status = make_status(f'{self.get_name()}: pose control', level, message, values, hardware_id=self.vehicle.name)

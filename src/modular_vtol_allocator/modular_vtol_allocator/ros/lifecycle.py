@@ -118,12 +118,21 @@ class ManagedNode(LifecycleNode):
         self._destroyers.append(lambda: self.destroy_publisher(publisher))
         return publisher
 
-    def subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], Any], qos: Any, **kwargs: Any) -> Any:
+    def subscription(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], Any],
+        qos: Any,
+        while_inactive: bool = False,
+        **kwargs: Any,
+    ) -> Any:
         """A subscription whose ``callback`` runs only while the node is active (an
-        inactive node takes no input into its state)."""
+        inactive node takes no input into its state) unless ``while_inactive`` (the
+        formation updates, which a configured node follows in any state)."""
 
         def while_active(msg: Any) -> Any:
-            if self._active:
+            if self._active or while_inactive:
                 return callback(msg)
             self.inputs_ignored += 1
             return None
@@ -131,6 +140,10 @@ class ManagedNode(LifecycleNode):
         subscription = self.create_subscription(msg_type, topic, while_active, qos, **kwargs)
         self._destroyers.append(lambda: self.destroy_subscription(subscription))
         return subscription
+
+    def add_teardown(self, callback: Callable[[], Any]) -> None:
+        """Call ``callback`` when cleanup (or shutdown) destroys what configure built."""
+        self._destroyers.append(callback)
 
     def timer(
         self, period: float, callback: Callable[[], Any], while_inactive: bool = False, wall_clock: bool = False
