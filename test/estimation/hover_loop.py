@@ -1,0 +1,301 @@
+"""The closed loop of the estimation tests and bench, on the public pieces only, and their flights.
+
+:class:`~modular_vtol_allocator.control.controller.PoseController` and
+:class:`~modular_vtol_allocator.allocation.allocator.Allocator` at 200 Hz, the
+:class:`~modular_vtol_sim.plant.dynamics.Plant` at 1 kHz with the commands held in
+between, as ``run_closed_loop`` does, plus what that loop cannot do mid-flight:
+
+* :meth:`HoverLoop.pick_up`: the plant's vehicle gets a payload. The plant cannot change
+  its vehicle, so a second plant (the loaded vehicle) continues the first one's state:
+  same attitude and angular velocity, its centre of mass where the loaded centre of mass
+  is, moving with the structure (``v + R (w x c)``), the actual module inputs carried
+  over (clipped to the loaded vehicle's input box, centred at its T_hov), the same
+  disturbance set, its clock restarted at the pick-up time (``Plant.reset``).
+* :meth:`HoverLoop.fail`: inputs held at a value from now on (``ActuatorModel.fix_inputs``).
+* :meth:`HoverLoop.use_control_vehicle`: controller and allocator rebuilt for another
+  vehicle model (the controller's integral kept).
+
+Odometry is that of the reference point, the control vehicle's centre of mass, which is
+a fixed point of the structure (the plant integrates the loaded centre of mass): the
+controller, the allocator's wrench and the estimators all refer to it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from modular_vtol_allocator.allocation.allocator import Allocator
+from modular_vtol_allocator.control.controller import (
+    DEFAULT_GAINS,
+    STATE_SIZE,
+    ControllerGains,
+    PoseController,
+    PoseSetpoint,
+    select_mode,
+)
+from modular_vtol_allocator.estimation.failure_detection import ActuatorFault, FaultDetector, FaultDetectorOptions
+from modular_vtol_allocator.estimation.payload import PayloadEstimate, PayloadEstimator
+from modular_vtol_model import load_vehicle
+from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
+from modular_vtol_model.model.state import RigidBodyState
+from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_sim.plant.actuators import ActuatorOptions
+from modular_vtol_sim.plant.disturbances import DisturbanceSet, GustDisturbance
+from modular_vtol_sim.plant.dynamics import Plant
+from modular_vtol_sim.plant.scenario import load_scenario
+
+#: Plant step (s) and plant steps per controller tick: 1 kHz and 200 Hz.
+PLANT_STEP = 1e-3
+STEPS_PER_TICK = 5
+
+
+def shifted(state: RigidBodyState, offset: NDArray[np.float64]) -> RigidBodyState:
+    """The state of the structure's point ``offset`` (body FRD, m) from the point ``state``
+    describes: ``p + R offset``, ``v + R (w x offset)``, the same R and w."""
+    rotation, omega = state.rotation, state.angular_velocity
+    return RigidBodyState(
+        position=state.position + rotation @ offset,
+        velocity=state.velocity + rotation @ np.cross(omega, offset),
+        rotation=rotation,
+        angular_velocity=omega,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Tick:
+    """What an observer sees at one controller tick.
+
+    Attributes:
+        time: s.
+        odometry: the reference point's state (world NED, body FRD).
+        commands: (N, 4) the allocator's commands sent now, held until the next tick.
+        achieved_wrench: (6,) the allocator's ``B_FA K(T_hov) u``, body FRD of the control vehicle.
+        status: the allocator's status.
+    """
+
+    time: float
+    odometry: RigidBodyState
+    commands: NDArray[np.float64]
+    achieved_wrench: NDArray[np.float64]
+    status: str
+
+
+class HoverLoop:
+    """Hover at ``setpoint`` with a plant of ``plant_vehicle`` flown for ``control_vehicle``.
+
+    The two vehicles share the structure frame (module positions and yaws).
+    """
+
+    def __init__(
+        self,
+        plant_vehicle: Vehicle,
+        control_vehicle: Vehicle,
+        setpoint: PoseSetpoint,
+        actuators: ActuatorOptions | None = None,
+        disturbances: DisturbanceSet | None = None,
+        gains: ControllerGains = DEFAULT_GAINS,
+    ) -> None:
+        self.setpoint = setpoint
+        self.gains = gains
+        self.tick = STEPS_PER_TICK * PLANT_STEP
+        self.use_control_vehicle(control_vehicle)
+        start = self._plant_state(RigidBodyState.at_rest(setpoint.position), plant_vehicle)
+        self.plant = Plant(
+            plant_vehicle, dt=PLANT_STEP, actuators=actuators, disturbances=disturbances, initial_state=start
+        )
+        self.saturated_ticks = 0
+
+    def use_control_vehicle(self, vehicle: Vehicle) -> None:
+        """Controller and allocator for ``vehicle`` (whose centre of mass must stay the reference point)."""
+        mode = select_mode(vehicle, self.gains.mode)
+        previous = getattr(self, 'controller', None)
+        self.controller = PoseController(vehicle, mode, self.gains)
+        if previous is not None:
+            self.controller.integral = previous.integral.copy()
+        self.allocator = Allocator(vehicle, mode=mode.value)
+        self.control_vehicle = vehicle
+
+    def _plant_state(self, reference: RigidBodyState, vehicle: Vehicle) -> RigidBodyState:
+        """The state of ``vehicle``'s centre of mass for the reference point's state."""
+        return shifted(reference, vehicle.center_of_mass - self.control_vehicle.center_of_mass)
+
+    def odometry(self) -> RigidBodyState:
+        """The reference point's state now."""
+        return shifted(self.plant.state, self.control_vehicle.center_of_mass - self.plant.vehicle.center_of_mass)
+
+    def pick_up(self, payload: Payload) -> None:
+        """From now on the plant's vehicle carries ``payload`` (structure frame)."""
+        old = self.plant
+        loaded = old.vehicle.with_payload(payload)
+        state = self._plant_state(self.odometry(), loaded)
+        plant = Plant(
+            loaded, dt=old.dt, actuators=old.actuators.options, disturbances=old.disturbances,
+            initial_state=state, initial_inputs=old.module_inputs,
+        )  # fmt: skip
+        plant.reset(state, time=old.time)
+        self.plant = plant
+
+    def fail(self, fixed_inputs: Mapping[int, float]) -> None:
+        """Hold entries ``4 i + j`` of the plant's inputs at their values from now on."""
+        self.plant.actuators.fix_inputs(fixed_inputs)
+
+    def run(self, duration: float, observer: Callable[[Tick], None] | None = None) -> bool:
+        """Fly ``duration`` s (whole ticks); False if the plant diverged."""
+        ticks = int(round(duration / self.tick))
+        vector = np.empty(STATE_SIZE)
+        saturated = False
+        for _ in range(ticks):
+            odometry = self.odometry()
+            vector[0:3], vector[3:6] = odometry.position, odometry.velocity
+            vector[6:15], vector[15:18] = odometry.rotation.reshape(-1), odometry.angular_velocity
+            wrench = self.controller.update_state(vector, self.setpoint, self.tick, saturated)
+            result = self.allocator.allocate(wrench)
+            saturated = result.status == 'saturated'
+            self.saturated_ticks += saturated
+            self.plant.set_commands(result.commands)
+            if observer is not None:
+                observer(Tick(self.plant.time, odometry, result.commands, result.achieved_wrench, str(result.status)))
+            if not self.plant.advance(STEPS_PER_TICK):
+                return False
+        return True
+
+    def position_error(self) -> float:
+        """|p - p*| of the reference point (m)."""
+        return float(np.linalg.norm(self.odometry().position - self.setpoint.position))
+
+
+# ----- the flights of the tests and the bench -------------------------------------------
+
+REPO = Path(__file__).resolve().parents[2]
+#: planar3, the paper's triangle (config/vehicles/planar3.yaml).
+PLANAR3 = load_vehicle(REPO / 'config' / 'vehicles' / 'planar3.yaml')
+#: A vehicle that survives any single stopped fan (failure analysis, ``thrust_lost``): a
+#: ring of 8 prototype modules at r = 0.7 m with the thrust range widened to 6 N. No
+#: formation of prototype modules (T_bar = 1.2 N) with distinct thrust columns does.
+RING8 = ring(dataclasses.replace(PROTOTYPE_MODULE, thrust_range=6.0), 8, 0.7)
+#: The shipped gust scenario: its gusts (GustDisturbance, seed 7) and actuators.
+GUSTS = load_scenario(REPO / 'config' / 'scenarios' / 'gusts.yaml')
+
+
+def _scenario_gust() -> GustDisturbance:
+    (gust,) = GUSTS.disturbances
+    assert isinstance(gust, GustDisturbance)
+    return gust
+
+
+GUST = _scenario_gust()
+#: The detector's noise model: the gust scenario's standard deviations.
+GUST_NOISE = FaultDetectorOptions(force_std=GUST.force_std, torque_std=GUST.torque_std)
+SETPOINT = PoseSetpoint.level([0.0, 0.0, -1.0])
+
+
+def gusts(seed: int = GUST.seed) -> DisturbanceSet:
+    """The gust scenario's disturbance with another seed if asked."""
+    return DisturbanceSet([dataclasses.replace(GUST, seed=seed)])
+
+
+def fly_pick_up(
+    mass: float,
+    offset: NDArray[np.float64],
+    controller_knows_mass: bool,
+    pick_up_time: float = 1.0,
+    after: float = 4.0,
+    disturbances: DisturbanceSet | None = None,
+) -> tuple[list[PayloadEstimate], HoverLoop]:
+    """planar3 hovers, picks up ``mass`` (kg) at ``offset`` (m, structure FRD from the
+    nominal centre of mass) at ``pick_up_time``, hovers ``after`` s more, with the gust
+    scenario's actuators; the payload estimate (nominal vehicle, from t = 0) at every tick.
+
+    ``controller_knows_mass``: from the pick-up, controller and allocator use the nominal
+    geometry with the payload's mass at the nominal centre of mass (T_hov and thrust box
+    at the loaded hover thrust), since planar3's nominal thrust box may not lift it.
+    """
+    loop = HoverLoop(PLANAR3, PLANAR3, SETPOINT, actuators=GUSTS.actuators, disturbances=disturbances)
+    estimator = PayloadEstimator(PLANAR3)
+    estimates: list[PayloadEstimate] = []
+
+    def observe(tick: Tick) -> None:
+        estimates.append(estimator.update(tick.time, tick.odometry, tick.achieved_wrench))
+
+    assert loop.run(pick_up_time, observe)
+    loop.pick_up(Payload(mass=mass, position=PLANAR3.center_of_mass + offset))
+    if controller_knows_mass:
+        loop.use_control_vehicle(PLANAR3.with_payload(Payload(mass, PLANAR3.center_of_mass.copy())))
+    assert loop.run(after, observe)
+    return estimates, loop
+
+
+def convergence_time(estimates: list[PayloadEstimate], pick_up_time: float) -> float:
+    """Time from the pick-up to the start of the last unbroken run of converged estimates;
+    inf if the last estimate is not converged, nan if the flag never dropped after the pick-up."""
+    after = [e for e in estimates if e.time > pick_up_time]
+    unconverged = [k for k, e in enumerate(after) if not e.converged]
+    if not unconverged:
+        return math.nan
+    if unconverged[-1] == len(after) - 1:
+        return math.inf
+    return after[unconverged[-1] + 1].time - pick_up_time
+
+
+@dataclass(eq=False)
+class FaultRun:
+    """A flight with a fault: the detector, the loop, the fault declared at each tick after
+    the declaration, and the fault time (s)."""
+
+    detector: FaultDetector
+    loop: HoverLoop
+    faults: list[ActuatorFault]
+    fault_time: float
+
+
+def fly_fault(
+    vehicle: Vehicle,
+    fixed_inputs: Mapping[int, float],
+    after: float,
+    reconfigure: bool,
+    fault_time: float = 2.0,
+    disturbances: DisturbanceSet | None = None,
+    options: FaultDetectorOptions = GUST_NOISE,
+) -> FaultRun:
+    """Gusty hover (the gust scenario's, by default), inputs held from ``fault_time``,
+    ``after`` s more; with ``reconfigure`` the declared fault is given to the allocator."""
+    loop = HoverLoop(vehicle, vehicle, SETPOINT, actuators=GUSTS.actuators, disturbances=disturbances or gusts())
+    detector = FaultDetector(vehicle, options)
+    faults: list[ActuatorFault] = []
+
+    def observe(tick: Tick) -> None:
+        fault = detector.update(tick.time, tick.odometry, tick.commands)
+        if fault is not None:
+            if not faults and reconfigure:
+                fault.reconfigure(loop.allocator)
+            faults.append(fault)
+
+    assert loop.run(fault_time, observe)
+    assert not detector.alarm, 'alarm before the fault'
+    loop.fail(fixed_inputs)
+    assert loop.run(after, observe)
+    return FaultRun(detector, loop, faults, fault_time)
+
+
+def gusty_hover(
+    vehicle: Vehicle, duration: float, seed: int = GUST.seed, options: FaultDetectorOptions = GUST_NOISE
+) -> tuple[FaultDetector, float]:
+    """Fault-free gusty hover for ``duration`` s: the detector and the largest significance it saw (sigma)."""
+    loop = HoverLoop(vehicle, vehicle, SETPOINT, actuators=GUSTS.actuators, disturbances=gusts(seed))
+    detector = FaultDetector(vehicle, options)
+    peak = 0.0
+
+    def observe(tick: Tick) -> None:
+        nonlocal peak
+        detector.update(tick.time, tick.odometry, tick.commands)
+        peak = max(peak, float(detector.significance.max()))
+
+    assert loop.run(duration, observe)
+    return detector, peak
