@@ -1,10 +1,12 @@
-"""Robustness sweeps: same seed, same results with 1 and 2 workers; draws depend on (seed, k) only;
-failures reach the allocator; CSV, plot and the ``sweep`` command."""
+"""Robustness sweeps: same seed, same results with 1 and 2 workers, and for a run first,
+tenth or hundredth in one process; draws depend on (seed, k) only; failures reach the
+allocator; CSV, plot and the ``sweep`` command. Dask: test_sweep_dask.py."""
 
 from __future__ import annotations
 
 import concurrent.futures
 import csv
+import itertools
 import json
 import math
 import multiprocessing
@@ -27,10 +29,25 @@ from modular_vtol_sim.loop.sweep import (
     write_csv,
 )
 from modular_vtol_sim.plant.disturbances import StepDisturbance
+from modular_vtol_sim.plant.dynamics import RigidBodyState
 from modular_vtol_sim.plant.scenario import Scenario
 
 #: Short runs: 2 s of simulated time each (the machine has 2 shared cores).
 SPEC = SweepSpec(runs=4, seed=11, duration=2.0, gust_std=(0.1, 0.6), failure_fraction=0.5)
+
+#: Starts 1.8 m from the setpoint: the allocator is saturated on every tick from the
+#: first, so each run goes through the cascade's active-set kernel and its warm start.
+SATURATING = Scenario(name='far', initial_state=RigidBodyState.at_rest(np.array([1.5, -1.0, -1.0])))
+
+
+def _scribble_on_freed_memory() -> None:
+    """Leave NaN and huge numbers in memory just freed, of the sizes the plant, the
+    controller and the allocator allocate, so that the next allocations of those sizes
+    likely get it back: a kernel that read memory it did not write would change its answer."""
+    junk = [np.full(size, np.nan) for size in range(1, 256) for _ in range(4)]
+    junk += [np.full((size, size), 1e300) for size in range(1, 32)]
+    del junk
+
 
 #: Columns drawn from (seed, k) alone, before any simulation.
 DRAWN = ('run', 'seed', 'gust_seed', 'gust_std', 'payload_mass', 'payload_x', 'payload_y', 'payload_z', 'failure')
@@ -108,13 +125,44 @@ def test_same_seed_identical_rows_with_one_and_two_workers(planar3) -> None:
 
 
 def test_project_allocator_identical_rows_with_one_and_two_workers(planar3) -> None:
-    """The project's allocator too: every run has a process of its own, so every column,
-    metrics included, is bit-identical for 1 and 2 workers."""
+    """The project's allocator too: every column, metrics included, is bit-identical for
+    1 and 2 workers, whose processes each run several runs in turn."""
     scenario = Scenario(name='hover')
     one = run_sweep(planar3, scenario, SPEC, workers=1)
     two = run_sweep(planar3, scenario, SPEC, workers=2)
     assert one == two
     assert {r['failure'] for r in one} != {'none'}
+
+
+def test_reused_worker_gives_the_rows_of_a_fresh_process_per_run(planar3) -> None:
+    """The default engine's one worker runs all runs in turn; a pool that starts a new
+    process for every run is the reference (nothing can pass from one run to the next)."""
+    spec = SweepSpec(runs=4, seed=12, duration=0.5, gust_std=(0.1, 0.6), failure_fraction=0.5)
+    forkserver = multiprocessing.get_context('forkserver')
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=forkserver, max_tasks_per_child=1) as fresh:
+        reference = run_sweep(planar3, SATURATING, spec, executor=fresh)
+    assert run_sweep(planar3, SATURATING, spec, workers=1) == reference
+    assert all(row['saturated_fraction'] > 0 for row in reference)  # the cascade's active set ran
+
+
+def test_same_run_first_tenth_and_hundredth_in_one_process_is_bit_identical(planar3) -> None:
+    """One process runs 100 runs, other conditions in between (failures, saturation,
+    gusts, payloads) and freed memory scribbled on before each: the probe run gives the
+    same row, every column, at positions 1, 10 and 100."""
+    spec = SweepSpec(runs=49, seed=31, duration=0.2, gust_std=(0.1, 2.0), failure_fraction=0.6)
+    probe, *saturated = make_tasks(planar3, SATURATING, spec)
+    hover = make_tasks(planar3, Scenario(name='hover'), spec)
+    others = [task for pair in itertools.zip_longest(saturated, hover) for task in pair if task is not None]
+    order = [probe, *others[:8], probe, *others[8:], probe]
+    assert len(order) == 100 and [k for k, task in enumerate(order) if task is probe] == [0, 9, 99]
+    rows = []
+    for task in order:
+        _scribble_on_freed_memory()
+        rows.append(run_task(task))
+    first, tenth, hundredth = rows[0], rows[9], rows[99]
+    assert first == tenth == hundredth
+    assert first['run'] == 0 and first['saturated_fraction'] > 0
+    assert any(r['failure'] != 'none' for r in rows) and any(r['saturated_fraction'] == 0 for r in rows)
 
 
 def test_draws_depend_on_seed_and_run_index_only(planar3) -> None:
@@ -162,6 +210,34 @@ def test_any_executor_with_submit_and_result(planar3) -> None:
             planar3, Scenario(name='hover'), spec, executor=pool, allocator_factory=deterministic_allocator
         )
     assert inline == local
+
+
+class ReplayingEngine:
+    """An engine that, as after a lost worker, hands back some runs twice, in reverse
+    order, and may drop the last run."""
+
+    def __init__(self, repeated: tuple[int, ...], drop_last: bool = False) -> None:
+        self.repeated = repeated
+        self.drop_last = drop_last
+
+    def results(self, fn, arguments):
+        indices = list(range(len(arguments) - (1 if self.drop_last else 0)))[::-1]
+        for index in [*indices[:2], *self.repeated, *indices[2:]]:
+            yield index, fn(arguments[index])
+
+
+def test_each_run_once_in_run_order_whatever_the_engine_hands_back(planar3) -> None:
+    spec = SweepSpec(runs=4, seed=5, duration=0.2)
+    expected = [run_task(task) for task in make_tasks(planar3, Scenario(name='hover'), spec)]
+    progress: list[tuple[int, int]] = []
+    rows = run_sweep(
+        planar3, Scenario(name='hover'), spec, executor=ReplayingEngine(repeated=(3, 2)),
+        progress=lambda done, total: progress.append((done, total)),
+    )  # fmt: skip
+    assert rows == expected and [row['run'] for row in rows] == [0, 1, 2, 3]
+    assert progress == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    with pytest.raises(RuntimeError, match=r'no row for runs \[3\]'):
+        run_sweep(planar3, Scenario(name='hover'), spec, executor=ReplayingEngine(repeated=(), drop_last=True))
 
 
 def test_stopped_fan_reaches_the_plant_and_planar3_cannot_hover(planar3) -> None:

@@ -1,17 +1,23 @@
 """Robustness sweeps: the headless closed loop over seeded random gusts, payloads and failures.
 
 Run k of a sweep draws its conditions from ``numpy.random.default_rng([seed, k])``, so
-its result depends only on (seed, k), never on how many workers ran the sweep or in
-which order. Each run is one self-contained, picklable :class:`SweepTask` handed to an
-executor through ``submit`` and ``Future.result()`` only, so a
-``concurrent.futures.ProcessPoolExecutor`` (the default), or a cluster executor with
-the same two calls (Dask's ``Client.get_executor()``, a Ray wrapper) can run it;
-nothing assumes one machine.
+its result depends only on (seed, k), never on how many workers ran the sweep, on which
+machine, or in which order. Each run is one self-contained, picklable
+:class:`SweepTask`, run by an engine of :mod:`modular_vtol_sim.loop.engines`: local
+processes (the default), a Dask cluster, or any executor with ``submit`` and
+``Future.result()``; nothing assumes one machine. The rows are keyed by run index:
+each run is written once, in run order, whatever order the runs finish in and however
+often an engine ran one again (a lost worker's tasks).
 
 Reproducibility: the drawn conditions of run k are bit-identical for any worker count.
-The outcomes are as repeatable as the allocator: the project's allocator is
-deterministic (the same targets in the same order give bit-identical commands; the
-simulator gives it no time budget), so they are bit-identical too.
+So are the outcomes: the project's allocator is deterministic (the same targets in
+the same order give bit-identical commands; the simulator gives it no time budget),
+and a run leaves nothing behind in its process that reaches the next one: every
+object a run uses (plant, controller, allocator with its warm start, the gust's
+sinusoids) is built from its task, and the compiled kernels keep no state between
+calls and read no memory they did not write. So a worker process runs any number of
+runs one after another (tested: the same run first, tenth and hundredth in one process,
+other runs in between and freed memory scribbled on before each).
 
 What a run draws (:class:`SweepSpec`):
 
@@ -39,15 +45,13 @@ A run succeeds when it did not diverge and its final position error is at most
 
 from __future__ import annotations
 
-import concurrent.futures
 import csv
 import dataclasses
 import math
-import multiprocessing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -55,6 +59,7 @@ from modular_vtol_allocator.control.controller import AUTO_MODE, DEFAULT_GAINS, 
 from modular_vtol_model.analysis.failures import Failure, FailureValue, parse_failure_value, single_failures
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_sim.loop.engines import Engine, Executor, as_engine, local_engine
 from modular_vtol_sim.plant.disturbances import GustDisturbance
 from modular_vtol_sim.plant.scenario import Scenario
 
@@ -176,12 +181,6 @@ def project_allocator(vehicle: Vehicle, mode: str, failure: Failure | None) -> A
     return allocator
 
 
-class Executor(Protocol):
-    """What a sweep needs of an executor: ``submit(fn, arg)`` returning a future with ``result()``."""
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any) -> Any: ...
-
-
 def make_tasks(
     vehicle: Vehicle,
     scenario: Scenario,
@@ -256,51 +255,54 @@ def run_sweep(
     spec: SweepSpec,
     gains: ControllerGains = DEFAULT_GAINS,
     workers: int = 1,
-    executor: Executor | None = None,
+    executor: Engine | Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
     allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the sweep; rows sorted by run index (identical for any number of workers).
+    """Run the sweep; rows sorted by run index, each run once (identical for any engine
+    and number of workers).
 
     Args:
-        workers: processes of the default executor (:func:`default_executor`). Ignored
-            when ``executor`` is given.
-        executor: any object with ``submit`` whose futures have ``result()``.
+        workers: processes of the default engine
+            (:func:`~modular_vtol_sim.loop.engines.local_engine`). Ignored when
+            ``executor`` is given.
+        executor: an :class:`~modular_vtol_sim.loop.engines.Engine` (local processes, a
+            Dask cluster: :func:`~modular_vtol_sim.loop.engines.open_engine`) or any
+            object with ``submit`` whose futures have ``result()``.
         progress: called with (runs done, runs) as runs finish.
         allocator_factory: see :class:`SweepTask`.
+
+    Raises:
+        RuntimeError: the engine returned no row for some run (an engine that lost a task).
     """
     if int(workers) != workers or workers < 1:
         raise ModelError(f'workers must be an integer >= 1, got {workers}')
     tasks = make_tasks(vehicle, scenario, spec, gains, allocator_factory)
     if executor is not None:
-        return _collect(executor, tasks, progress)
-    with default_executor(workers) as pool:
-        return _collect(pool, tasks, progress)
-
-
-def default_executor(workers: int) -> concurrent.futures.ProcessPoolExecutor:
-    """``workers`` local processes, a fresh one for every run.
-
-    A fresh process per run makes a run's result independent of what ran before it in
-    the same process (nothing one run leaves behind can reach the next), so the rows are
-    bit-identical for any number of workers, at the cost of one process start per run.
-    """
-    context = multiprocessing.get_context('forkserver')  # children forked from a clean server
-    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, max_tasks_per_child=1)
+        return _collect(as_engine(executor), tasks, progress)
+    with local_engine(workers) as engine:
+        return _collect(engine, tasks, progress)
 
 
 def _collect(
-    executor: Executor, tasks: Sequence[SweepTask], progress: Callable[[int, int], None] | None
+    engine: Engine, tasks: Sequence[SweepTask], progress: Callable[[int, int], None] | None
 ) -> list[dict[str, Any]]:
-    """Submit every task, report progress as they finish, return the rows in run order."""
-    futures = [executor.submit(run_task, task) for task in tasks]
-    standard = all(isinstance(f, concurrent.futures.Future) for f in futures)
-    done = concurrent.futures.as_completed(futures) if standard else futures
-    for k, future in enumerate(done):
-        future.result()  # raise a worker's error here
+    """Run every task on ``engine``; report progress as runs finish; one row per run, in run order.
+
+    A run that comes back twice (an engine that ran it again) keeps its first row: the
+    second is bit-identical, the run being a function of its task alone.
+    """
+    rows: dict[int, dict[str, Any]] = {}
+    for index, row in engine.results(run_task, tasks):
+        if tasks[index].run in rows:
+            continue
+        rows[tasks[index].run] = row
         if progress is not None:
-            progress(k + 1, len(tasks))
-    return sorted((f.result() for f in futures), key=lambda row: row['run'])
+            progress(len(rows), len(tasks))
+    missing = [task.run for task in tasks if task.run not in rows]
+    if missing:
+        raise RuntimeError(f'the engine returned no row for runs {missing}')
+    return [rows[run] for run in sorted(rows)]
 
 
 def write_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> None:
@@ -378,10 +380,8 @@ def sweep_figure(rows: Sequence[dict[str, Any]], title: str = '') -> Any:
 
 __all__ = [
     'CSV_COLUMNS',
-    'Executor',
     'SweepSpec',
     'SweepTask',
-    'default_executor',
     'make_tasks',
     'plot_sweep',
     'project_allocator',

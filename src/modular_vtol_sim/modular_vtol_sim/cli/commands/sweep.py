@@ -1,9 +1,14 @@
 """``modular-vtol sweep CONFIG --scenario FILE --runs K``: robustness of the closed loop.
 
 Runs the headless closed loop (:mod:`modular_vtol_sim.loop.closed_loop`) K times over seeded
-random gusts, payloads and single failures (:mod:`modular_vtol_sim.loop.sweep`) in
-``--workers`` processes, with a progress bar; writes one CSV row per run and a summary
-plot (success rate, error distributions) and prints the summary. Exit status 0.
+random gusts, payloads and single failures (:mod:`modular_vtol_sim.loop.sweep`), with a
+progress bar, on an engine (:mod:`modular_vtol_sim.loop.engines`): ``--engine local``
+(default), ``--workers`` processes on this machine; ``--engine dask``, a Dask cluster
+at ``--scheduler ADDRESS``, or without it a LocalCluster of ``--workers`` processes on
+127.0.0.1. Writes one CSV row per run and a summary plot (success rate, error
+distributions) and prints the summary. The rows are bit-identical for any engine and
+worker count. Exit status 0; 2 for a bad option or a scheduler that does not answer
+within ``--connect-timeout``.
 """
 
 from __future__ import annotations
@@ -18,13 +23,40 @@ from modular_vtol_sim.cli.common import print_json
 
 def register(subparsers: Any) -> None:
     """Add the ``sweep`` subcommand."""
+    from modular_vtol_sim.loop.engines import DEFAULT_CONNECT_TIMEOUT, ENGINES, LOCAL_ENGINE
+
     parser = subparsers.add_parser(
         'sweep', help='closed-loop runs over random gusts, payloads and failures, in parallel'
     )
     parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
     parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (default: hover 1 m up)')
     parser.add_argument('--runs', type=int, required=True, metavar='K', help='number of runs')
-    parser.add_argument('--workers', type=int, default=1, metavar='W', help='worker processes (default 1)')
+    parser.add_argument(
+        '--workers',
+        type=int,
+        default=1,
+        metavar='W',
+        help='worker processes of the local engine or of the Dask LocalCluster (default 1)',
+    )
+    parser.add_argument(
+        '--engine',
+        choices=ENGINES,
+        default=LOCAL_ENGINE,
+        help='local: processes on this machine (default); dask: a Dask cluster (--scheduler) or a LocalCluster',
+    )
+    parser.add_argument(
+        '--scheduler',
+        metavar='ADDRESS',
+        help='Dask scheduler of a running cluster, e.g. tcp://HOST:8786 (with --engine dask; '
+        'default: start a LocalCluster of --workers processes on 127.0.0.1)',
+    )
+    parser.add_argument(
+        '--connect-timeout',
+        type=float,
+        default=DEFAULT_CONNECT_TIMEOUT,
+        metavar='S',
+        help=f'seconds to wait for the --scheduler to answer (default {DEFAULT_CONNECT_TIMEOUT:g})',
+    )
     parser.add_argument('--seed', type=int, default=0, help='base seed (default 0); run k draws from (seed, k)')
     parser.add_argument('--duration', type=float, metavar='S', help="simulated time per run (default the scenario's)")
     parser.add_argument(
@@ -80,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     from modular_vtol_model.model.config import load_vehicle
     from modular_vtol_sim.cli.plots.output import check_figure_path, save_figure
     from modular_vtol_sim.cli.progress import ProgressBar
+    from modular_vtol_sim.loop.engines import DASK_ENGINE, open_engine
     from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep, summarise_sweep, sweep_figure, write_csv
     from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
@@ -87,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
         check_figure_path(args.plot, '--plot')
     if args.workers < 1:
         raise CommandError(f'--workers must be >= 1, got {args.workers}')
+    if args.scheduler is not None and args.engine != DASK_ENGINE:
+        raise CommandError('--scheduler needs --engine dask')
+    if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
+        raise CommandError(f'--connect-timeout must be > 0 s, got {args.connect_timeout:g}')
     if not all(math.isfinite(x) for x in (*args.gust_std, *args.payload_mass, args.payload_offset)):
         raise CommandError('--gust-std, --payload-mass and --payload-offset must be finite')
     vehicle = load_vehicle(args.config)
@@ -102,17 +139,19 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         success_error=args.success_error,
     )
-    bar = ProgressBar(args.runs, f'sweep {vehicle.name}')
-    rows = run_sweep(
-        vehicle, scenario, spec, gains, workers=args.workers, progress=lambda done, total: bar.update(done)
-    )
-    bar.close()
+    with open_engine(args.engine, args.workers, args.scheduler, args.connect_timeout) as engine:
+        workers = getattr(engine, 'workers', args.workers)  # a cluster's own count
+        bar = ProgressBar(args.runs, f'sweep {vehicle.name}')
+        rows = run_sweep(vehicle, scenario, spec, gains, executor=engine, progress=lambda done, _: bar.update(done))
+        bar.close()
     write_csv(rows, args.csv)
     summary = {
         'vehicle': vehicle.name,
         'scenario': scenario.name,
         'seed': args.seed,
-        'workers': args.workers,
+        'engine': args.engine,
+        'scheduler': args.scheduler,
+        'workers': workers,
         'csv': args.csv,
         **summarise_sweep(rows),
     }
@@ -137,7 +176,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     final_error = f"{summary['final_error_median']:.4f} / {summary['final_error_p95']:.4f} m"
     lines = [
         f"{summary['vehicle']} / {summary['scenario']}: {summary['runs']} runs, seed {summary['seed']},"
-        f" {summary['workers']} worker(s)",
+        f" {summary['workers']} worker(s), {summary['engine']} engine"
+        + ('' if summary['scheduler'] is None else f" at {summary['scheduler']}"),
         f'  success rate (all / intact / failed)  {rates}',
         f"  diverged                              {summary['diverged']}",
         f'  final error median / p95              {final_error}',

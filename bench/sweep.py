@@ -1,0 +1,232 @@
+#!/usr/bin/env python3
+"""Sweep throughput by engine: runs per second and simulated seconds per wall second.
+
+The task: ``modular-vtol sweep`` of planar3 on ``config/scenarios/gusts.yaml`` (hover
+1 m up in seeded turbulence), ``--runs`` runs (default 16) of 5 s simulated, seed 0,
+the sweep's default draws (gust, payload, a failure in half the runs); plant at 1 ms,
+controller and allocator at 200 Hz. Engines, each a function in :data:`ENGINES`:
+
+* the local pool (:func:`modular_vtol_sim.loop.engines.local_engine`) with 1 and 2
+  worker processes;
+* a Dask LocalCluster of 2 worker processes on 127.0.0.1
+  (:func:`modular_vtol_sim.loop.engines.dask_engine`).
+
+Each engine is started and warmed up first (one short run per worker: process start,
+imports, the numba cache), reported as start-up, then timed on ``--repeats`` sweeps
+(default 3): the best (what the engine does on free cores; the machine is shared) and
+the median are reported. Every engine's rows are compared with the first engine's:
+they are bit-identical.
+
+Peer, in the same run: RotorPy's batched simulator (``BatchedMultirotor`` with
+``simulate_batch``, torch on the CPU, one thread) on a hover task of its own vehicle:
+``--runs`` Crazyflies hovering for 5 s in Dryden gusts (0.5 m/s per axis, aerodynamic
+drag on, so the wind acts) under its ``BatchedSE3Control``, RK4 at
+:data:`ROTORPY_TIME_STEP` (its controller runs every step: 200 Hz as ours). It runs in
+RotorPy's own virtual environment, the one ``bench/sim.py`` makes
+(``ensure_rotorpy``), with the ``batched`` extra (torch, torchdiffeq, roma,
+opt-einsum) added on first run; if that fails the reason is printed.
+
+Run: ``.venv/bin/python bench/sweep.py [--runs 16] [--repeats 3] [--no-rotorpy]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from modular_vtol_model import load_vehicle
+from modular_vtol_model.model.vehicle import Vehicle
+from modular_vtol_sim.loop.engines import dask_engine, local_engine
+from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep
+from modular_vtol_sim.plant.scenario import Scenario, load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Simulated time of one run (s).
+DURATION = 5.0
+#: Runs of the default sweep.
+DEFAULT_RUNS = 16
+#: Simulated time of a warm-up run (s): enough to import and call every kernel once.
+WARM_UP_DURATION = 0.05
+#: RotorPy's step (s): plant and controller together, so 200 Hz like our controller.
+ROTORPY_TIME_STEP = 0.005
+#: Seconds allowed for installing RotorPy's batched extra (torch) into its venv.
+BATCHED_INSTALL_TIMEOUT = 1800
+
+Rows = list[dict[str, Any]]
+#: A started engine: runs one sweep spec (of the bench's vehicle and scenario), returns its rows.
+SweepRunner = Callable[[SweepSpec], Rows]
+
+
+@contextmanager
+def local_pool_sweeps(workers: int, vehicle: Vehicle, scenario: Scenario) -> Iterator[SweepRunner]:
+    """The local engine's ``workers`` processes, kept for every sweep of the block."""
+    with local_engine(workers) as engine:
+        yield lambda spec: run_sweep(vehicle, scenario, spec, executor=engine)
+
+
+@contextmanager
+def dask_local_cluster_sweeps(workers: int, vehicle: Vehicle, scenario: Scenario) -> Iterator[SweepRunner]:
+    """A Dask LocalCluster of ``workers`` processes (one thread each) on 127.0.0.1."""
+    with dask_engine(workers) as engine:
+        yield lambda spec: run_sweep(vehicle, scenario, spec, executor=engine)
+
+
+#: The engines timed, in order: (label, workers, opener). An opener starts the engine
+#: for a vehicle and a scenario and yields a :data:`SweepRunner`; another engine is
+#: one more function like those above and one more row here.
+ENGINES: tuple[tuple[str, int, Callable[[Vehicle, Scenario], AbstractContextManager[SweepRunner]]], ...] = (
+    ('local pool, 1 worker', 1, partial(local_pool_sweeps, 1)),
+    ('local pool, 2 workers', 2, partial(local_pool_sweeps, 2)),
+    ('Dask LocalCluster, 2 workers', 2, partial(dask_local_cluster_sweeps, 2)),
+)
+
+
+def bench_engines(runs: int, repeats: int) -> None:
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    spec = SweepSpec(runs=runs, seed=0, duration=DURATION)
+    print(f'planar3 / gusts: {runs} runs of {DURATION:g} s simulated, seed 0 (plant 1 ms, controller 200 Hz); '
+          f'best and median of {repeats} sweeps')  # fmt: skip
+    header = (f"{'engine':<30}{'start-up s':>11}{'sweep s':>9}{'(median)':>9}{'runs/s':>8}{'(median)':>9}"
+              f"{'sim s/wall s':>13}{'(median)':>9}{'speed-up':>9}  rows")  # fmt: skip
+    print(header)
+    print('-' * len(header))
+    reference: Rows | None = None
+    base = 0.0
+    for label, workers, opener in ENGINES:
+        start = time.perf_counter()
+        with opener(vehicle, scenario) as sweep:
+            sweep(SweepSpec(runs=workers, seed=1, duration=WARM_UP_DURATION))
+            started = time.perf_counter() - start
+            walls, sweeps = [], []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                sweeps.append(sweep(spec))
+                walls.append(time.perf_counter() - start)
+        same = 'reference' if reference is None else 'identical'
+        reference = reference or sweeps[0]
+        same = same if all(rows == reference for rows in sweeps) else 'DIFFER'
+        best, median = min(walls), statistics.median(walls)
+        base = base or best
+        simulated = runs * DURATION
+        print(f'{label:<30}{started:>11.2f}{best:>9.2f}{median:>9.2f}{runs / best:>8.2f}{runs / median:>9.2f}'
+              f'{simulated / best:>13.1f}{simulated / median:>9.1f}{base / best:>9.2f}  {same}')  # fmt: skip
+    success = sum(row['success'] for row in reference or []) / runs
+    print(f'success rate {success:.0%}; speed-up: best sweep s of the first engine / of this one')
+
+
+_BATCHED_SCRIPT = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import torch
+    from rotorpy.controllers.quadrotor_control import BatchedSE3Control
+    from rotorpy.sensors.imu import BatchedImu
+    from rotorpy.simulate import simulate_batch
+    from rotorpy.trajectories.hover_traj import BatchedHoverTraj
+    from rotorpy.vehicles.crazyflie_params import quad_params
+    from rotorpy.vehicles.multirotor import BatchedMultirotor, BatchedMultirotorParams
+    from rotorpy.wind.dryden_winds import BatchedDrydenGust
+    from rotorpy.world import World
+    drones, duration, dt = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    cpu = torch.device('cpu')
+    params = BatchedMultirotorParams([quad_params] * drones, drones, cpu)
+    hover = float(np.sqrt(quad_params['mass'] * 9.81 / (quad_params['num_rotors'] * quad_params['k_eta'])))
+    initial = {'x': torch.zeros(drones, 3), 'v': torch.zeros(drones, 3), 'w': torch.zeros(drones, 3),
+               'q': torch.tensor([0.0, 0.0, 0.0, 1.0]).repeat(drones, 1), 'wind': torch.zeros(drones, 3),
+               'rotor_speeds': torch.full((drones, 4), hover)}
+    initial = {key: value.double() for key, value in initial.items()}
+    vehicles = BatchedMultirotor(params, drones, initial, cpu, control_abstraction='cmd_motor_speeds', aero=True,
+                                 integrator='rk4')
+    gusts = BatchedDrydenGust(dt=dt, avg_wind=torch.zeros(drones, 3), sig_wind=torch.full((drones, 3), 0.5), device=cpu)
+    start = time.perf_counter()
+    result = simulate_batch(World.empty([-10, 10, -10, 10, -10, 10]), initial, vehicles,
+                            BatchedSE3Control(params, drones, cpu), BatchedHoverTraj(drones), gusts,
+                            BatchedImu(drones, device=cpu), np.full(drones, duration), dt, 0.25, terminate=False,
+                            check_collisions=False)
+    wall = time.perf_counter() - start
+    drift = np.linalg.norm(result[1]['x'], axis=-1)
+    from importlib.metadata import version
+    print(json.dumps({'wall': wall, 'steps': int(result[7].max()), 'max_error': float(np.nanmax(drift)),
+                      'rotorpy': version('rotorpy'), 'torch': torch.__version__}))
+    """
+)
+
+
+def ensure_batched_rotorpy() -> tuple[Path | None, str]:
+    """RotorPy's venv python (bench/sim.py's) with the batched extra importable, or None and why not."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    python, why = importlib.import_module('sim').ensure_rotorpy()  # bench/sim.py: makes RotorPy's venv
+    if python is None:
+        return None, why
+    check = [str(python), '-c', 'import torch, torchdiffeq, roma, opt_einsum']
+    if subprocess.run(check, capture_output=True).returncode == 0:
+        return python, ''
+    print('(installing rotorpy[batched] (torch) into its venv on first run ...)', file=sys.stderr)
+    try:
+        done = subprocess.run([str(python), '-m', 'pip', 'install', '-q', 'rotorpy[batched]'], capture_output=True,
+                              text=True, timeout=BATCHED_INSTALL_TIMEOUT)  # fmt: skip
+    except (OSError, subprocess.SubprocessError) as exc:
+        return None, f'cannot install rotorpy[batched]: {exc}'
+    if done.returncode != 0:
+        last = (done.stderr or done.stdout).strip().splitlines()[-1:] or ['pip failed']
+        return None, f'pip install rotorpy[batched] failed: {last[0]}'
+    if subprocess.run(check, capture_output=True).returncode != 0:
+        return None, 'rotorpy[batched] installed but torch, torchdiffeq, roma or opt_einsum does not import'
+    return python, ''
+
+
+def bench_rotorpy_batched(runs: int) -> None:
+    print(f'\npeer: RotorPy batched, {runs} Crazyflies hovering {DURATION:g} s in Dryden gusts, '
+          f'RK4 at {ROTORPY_TIME_STEP * 1e3:g} ms')  # fmt: skip
+    python, why = ensure_batched_rotorpy()
+    if python is None:
+        print(f'  RotorPy batched: not measured: {why}')
+        return
+    done = subprocess.run(
+        [str(python), '-c', _BATCHED_SCRIPT, str(runs), str(DURATION), str(ROTORPY_TIME_STEP)],
+        capture_output=True, text=True, timeout=3600,
+    )  # fmt: skip
+    if done.returncode != 0:
+        print('  RotorPy batched: run failed: ' + (done.stderr.strip().splitlines() or ['?'])[-1])
+        return
+    data = json.loads(done.stdout.strip().splitlines()[-1])
+    wall = float(data['wall'])
+    print(f"  rotorpy {data['rotorpy']}, torch {data['torch']}: {wall:.2f} s for {data['steps']} steps, "
+          f"{runs / wall:.2f} runs/s, {runs * DURATION / wall:.1f} sim s/wall s, "
+          f"largest position error {data['max_error']:.3f} m")  # fmt: skip
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--runs', type=int, default=DEFAULT_RUNS, help=f'runs per sweep (default {DEFAULT_RUNS})')
+    parser.add_argument('--repeats', type=int, default=3, help='timed sweeps per engine (default 3)')
+    parser.add_argument('--no-rotorpy', action='store_true', help="skip RotorPy's batched simulator")
+    args = parser.parse_args()
+    if args.runs < 1 or args.repeats < 1:
+        parser.error('--runs and --repeats must be >= 1')
+    print(f'Python {platform.python_version()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
+    bench_engines(args.runs, args.repeats)
+    if not args.no_rotorpy:
+        bench_rotorpy_batched(args.runs)
+    print(f'(load average {os.getloadavg()[0]:.2f} at the end)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
