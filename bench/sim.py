@@ -1,24 +1,36 @@
 #!/usr/bin/env python3
 """Simulator benchmark: microseconds per step and real-time factor of eq. (9) at dt = 1 ms.
 
-Ours, on planar3 (``modular_vtol_sim.plant.dynamics``):
+Ours, on planar3 (``modular_vtol_sim.plant.dynamics``), one ``step()`` call per step:
 
 * ``rigid body``: one RKMK4 step of eq. (9) with a given wrench, tumbling;
 * ``plant, hover``: actuators + eq. (9) at the hover command (the wrench is cached);
 * ``plant, lag + rate``: first-order thrust lag and vane rate limit active, a new
   command every 5 steps (the 200 Hz controller), so eq. (2) is re-evaluated each step;
-* ``plant, gusts``: hover under the seeded gust model;
+* ``plant, gusts``: hover under the seeded gust model (288 sinusoids at two new stage
+  times per step, carried forward by rotation);
 * ``closed loop``: ``run_closed_loop`` on lateral_step (controller and allocator at
-  200 Hz, plant at 1 kHz): what ``modular-vtol simulate`` achieves.
+  200 Hz, plant at 1 kHz, 12 s): what ``modular-vtol simulate`` achieves. ``loop`` is
+  the simulation loop (the run's ``wall_time``), ``whole call`` adds the set-up and the
+  summary metrics.
+
+Each plant row times every step on its own (``time.perf_counter_ns`` around the call,
+minus the timer's own median cost) and gives the median, the 99th percentile and the
+largest; the closed loop repeats the run and gives the median and the fastest run.
 
 Peer, in the same run: RotorPy's ``Multirotor.step`` (a quadrotor rigid body, scipy
-``solve_ivp`` each step, aerodynamics off, motor-speed commands at hover), timed in its
-own virtual environment (``$ROTORPY_VENV``, default /tmp/rotorpy-venv), made with
+``solve_ivp`` each step, aerodynamics off, motor-speed commands at hover), timed the same
+way in its own virtual environment (``$ROTORPY_VENV``, default /tmp/rotorpy-venv), made with
 ``python3 -m venv`` and ``pip install rotorpy`` on first run if it is missing, and
 called through a subprocess so its dependencies never touch .venv.
 
-Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--no-rotorpy]``. Target:
-at least 200x real time at dt = 1 ms, i.e. 5 us per step.
+With ``--batched``, also the batched closed loop (:mod:`modular_vtol_sim.loop.batched`)
+on the sweep's gust runs of gusts.yaml without failures, B = 1, 64, 256, 1024, 2 s each:
+microseconds per vehicle-step and the aggregate real-time factor on one core.
+
+Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--runs 5] [--no-rotorpy] [--batched]``.
+Targets: the plant with its actuator model (``plant, lag + rate``) and the closed loop
+at least 200x real time at dt = 1 ms, i.e. at most 5 us per step, median.
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -45,61 +58,77 @@ from modular_vtol_sim.plant.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 #: The plant step the targets are stated for (s).
 TIME_STEP = 1e-3
-#: Steps are timed in chunks of this many; the best and the median chunk are reported
-#: (the machine is shared: the best is what the code does on a free core, the median
-#: what it did in this run).
-CHUNK = 1000
-#: RotorPy runs this many repeats of its (much slower) loop; the best is reported.
-REPEATS = 3
+#: Real-time factor both targets ask for (at most 5 us per step at dt = 1 ms).
+TARGET = 200.0
+#: Steps run untimed before a plant row is timed (caches, branch predictors).
+WARM_UP = 500
+#: RotorPy's steps (it is ~1000 times slower than our plant).
+ROTORPY_STEPS = 3000
 #: RotorPy's virtual environment, made on first run.
 ROTORPY_VENV = Path(os.environ.get('ROTORPY_VENV', '/tmp/rotorpy-venv'))
 #: Seconds allowed for creating the venv and installing rotorpy.
 INSTALL_TIMEOUT = 900
 
+#: Times each step as our rows do (the timer's own cost subtracted) and prints
+#: ``[median, p99, max]`` seconds per step as JSON.
 _ROTORPY_SCRIPT = textwrap.dedent(
     """
     import json, sys, time
     import numpy as np
     from rotorpy.vehicles.multirotor import Multirotor
     from rotorpy.vehicles.crazyflie_params import quad_params
-    steps, dt, repeats = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+    steps, dt = int(sys.argv[1]), float(sys.argv[2])
     hover_speed = float(np.sqrt(quad_params['mass'] * 9.81 / (quad_params['num_rotors'] * quad_params['k_eta'])))
     initial = {'x': np.zeros(3), 'v': np.zeros(3), 'q': np.array([0.0, 0.0, 0.0, 1.0]), 'w': np.zeros(3),
                'wind': np.zeros(3), 'rotor_speeds': np.full(4, hover_speed)}
     vehicle = Multirotor(quad_params, initial_state=initial, control_abstraction='cmd_motor_speeds', aero=False)
     control = {'cmd_motor_speeds': np.full(4, hover_speed)}
-    best = float('inf')
-    for _ in range(repeats):
-        state = {k: np.array(v, dtype=float) for k, v in initial.items()}
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            state = vehicle.step(state, control, dt)
-        best = min(best, (time.perf_counter() - t0) / steps)
+    clock = time.perf_counter_ns
+    timer = float(np.median([-(clock() - clock()) for _ in range(1000)]))
+    state = {k: np.array(v, dtype=float) for k, v in initial.items()}
+    samples = np.empty(steps)
+    for k in range(steps):
+        t0 = clock()
+        state = vehicle.step(state, control, dt)
+        samples[k] = clock() - t0
+    samples = (samples - timer) * 1e-9
     import rotorpy
     version = getattr(rotorpy, '__version__', None)
     if version is None:
         from importlib.metadata import version as v
         version = v('rotorpy')
-    print(json.dumps({'seconds_per_step': best, 'version': version, 'drift': float(np.linalg.norm(state['x']))}))
+    print(json.dumps({'per_step': [float(np.median(samples)), float(np.percentile(samples, 99)),
+                                   float(samples.max())],
+                      'version': version, 'drift': float(np.linalg.norm(state['x']))}))
     """
 )
 
 
-def per_step(make, steps: int) -> tuple[float, float]:
-    """(best, median) seconds per step over chunks of :data:`CHUNK` of ``steps`` steps of ``make()``."""
+def timer_cost() -> float:
+    """Median ns of one ``perf_counter_ns`` pair with nothing between."""
+    clock = time.perf_counter_ns
+    return float(np.median([-(clock() - clock()) for _ in range(1000)]))
+
+
+def per_step(make: Callable[[], Callable[[int], object]], steps: int, timer: float) -> tuple[float, float, float]:
+    """(median, p99, max) seconds of one step of ``make()`` over ``steps`` individually timed steps."""
     step = make()
-    chunks = []
-    for start in range(0, steps, CHUNK):
-        t0 = time.perf_counter()
-        for k in range(start, start + CHUNK):
-            step(k)
-        chunks.append((time.perf_counter() - t0) / CHUNK)
-    return min(chunks), float(np.median(chunks))
+    for k in range(WARM_UP):
+        step(k)
+    clock = time.perf_counter_ns
+    samples = np.empty(steps)
+    for k in range(steps):
+        t0 = clock()
+        step(WARM_UP + k)
+        samples[k] = clock() - t0
+    samples = (samples - timer) * 1e-9
+    return float(np.median(samples)), float(np.percentile(samples, 99)), float(samples.max())
 
 
-def ours(steps: int) -> list[tuple[str, float, float]]:
-    """(label, best, median seconds per step) of our dynamics on planar3."""
+def plant_rows(steps: int) -> list[tuple[str, tuple[float, float, float]]]:
+    """(label, (median, p99, max) seconds per step) of our dynamics on planar3."""
     vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    timer = timer_cost()
     rows = []
 
     def rigid_body():
@@ -108,13 +137,13 @@ def ours(steps: int) -> list[tuple[str, float, float]]:
         wrench = (0.1, -0.2, -vehicle.total_mass * vehicle.gravity, 0.01, 0.0, -0.02)
         return lambda k: body.step(wrench, None, k * TIME_STEP, TIME_STEP)
 
-    rows.append(('rigid body (RKMK4 step)', *per_step(rigid_body, steps)))
+    rows.append(('rigid body (RKMK4 step)', per_step(rigid_body, steps, timer)))
 
     def hover():
         plant = Plant(vehicle, TIME_STEP)
         return lambda k: plant.step()
 
-    rows.append(('plant, hover', *per_step(hover, steps)))
+    rows.append(('plant, hover', per_step(hover, steps, timer)))
 
     def lagged():
         plant = Plant(vehicle, TIME_STEP, actuators=ActuatorOptions(thrust_time_constant=0.02, vane_rate_limit=10.0))
@@ -131,21 +160,34 @@ def ours(steps: int) -> list[tuple[str, float, float]]:
 
         return step
 
-    rows.append(('plant, lag + rate limit', *per_step(lagged, steps)))
+    rows.append(('plant, lag + rate limit', per_step(lagged, steps, timer)))
 
     def gusts():
         gust = GustDisturbance(force_std=(0.3, 0.3, 0.15), torque_std=(0.02, 0.02, 0.01), seed=7)
         plant = Plant(vehicle, TIME_STEP, disturbances=DisturbanceSet([gust]))
         return lambda k: plant.step()
 
-    rows.append(('plant, gusts', *per_step(gusts, steps)))
-
-    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'lateral_step.yaml')
-    result = run_closed_loop(vehicle, scenario)
-    plant_steps = result.summary['duration'] / TIME_STEP
-    whole = result.summary['wall_time'] / plant_steps  # one run: no chunks
-    rows.append(('closed loop (simulate, lateral_step)', whole, whole))
+    rows.append(('plant, gusts', per_step(gusts, steps, timer)))
     return rows
+
+
+def closed_loop_rows(runs: int) -> list[tuple[str, tuple[float, float]]]:
+    """(label, (median, fastest) seconds per plant step) of ``runs`` runs of lateral_step."""
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'lateral_step.yaml')
+    run_closed_loop(vehicle, scenario, duration=0.1)  # warm-up
+    loop, whole = [], []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        summary = run_closed_loop(vehicle, scenario).summary
+        elapsed = time.perf_counter() - t0
+        plant_steps = summary['duration'] / TIME_STEP
+        loop.append(summary['wall_time'] / plant_steps)
+        whole.append(elapsed / plant_steps)
+    return [
+        ('closed loop (lateral_step): loop', (float(np.median(loop)), min(loop))),
+        ('closed loop (lateral_step): whole call', (float(np.median(whole)), min(whole))),
+    ]
 
 
 def ensure_rotorpy() -> tuple[Path | None, str]:
@@ -169,46 +211,64 @@ def ensure_rotorpy() -> tuple[Path | None, str]:
     return python, ''
 
 
-def rotorpy(steps: int) -> tuple[float | None, str]:
-    """RotorPy's seconds per step, or None and why not."""
+def rotorpy(steps: int) -> tuple[tuple[float, float, float] | None, str]:
+    """RotorPy's (median, p99, max) seconds per step, or None and why not."""
     python, why = ensure_rotorpy()
     if python is None:
         return None, why
     done = subprocess.run(
-        [str(python), '-c', _ROTORPY_SCRIPT, str(steps), str(TIME_STEP), str(REPEATS)],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [str(python), '-c', _ROTORPY_SCRIPT, str(steps), str(TIME_STEP)], capture_output=True, text=True, timeout=600
+    )
     if done.returncode != 0:
         return None, 'RotorPy run failed: ' + (done.stderr.strip().splitlines() or ['?'])[-1]
     data = json.loads(done.stdout.strip().splitlines()[-1])
-    return float(data['seconds_per_step']), f"rotorpy {data['version']}, hover drift {data['drift']:.1e} m"
+    median, p99, largest = data['per_step']
+    return (float(median), float(p99), float(largest)), f"rotorpy {data['version']}, hover drift {data['drift']:.1e} m"
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--steps', type=int, default=20000, help='steps per timing (default 20000 = 20 s simulated)')
+    parser.add_argument('--steps', type=int, default=20000, help='timed steps per plant row (default 20000)')
+    parser.add_argument('--runs', type=int, default=5, help='closed-loop runs of 12 s simulated (default 5)')
     parser.add_argument('--no-rotorpy', action='store_true', help='skip the RotorPy peer')
+    parser.add_argument('--batched', action='store_true', help='also time the batched loop at B = 1 .. 1024')
     args = parser.parse_args()
-    print(f'Python {platform.python_version()}, numpy {np.__version__}, dt = {TIME_STEP * 1e3:g} ms, '
-          f'{args.steps} steps in chunks of {CHUNK}: best and median chunk')  # fmt: skip
-    rows = ours(args.steps)
-    peer, note = (None, 'skipped (--no-rotorpy)') if args.no_rotorpy else rotorpy(min(args.steps, 5000))
-    width = max(len(label) for label, _, _ in rows) + 2
-    print(f"{'':<{width}}{'us/step':>9}{'(median)':>10}{'x real time':>13}{'(median)':>10}{'vs RotorPy':>12}")
-    for label, best, median in rows:
-        ratio = f'{peer / median:>11.0f}x' if peer else f"{'-':>12}"
-        print(f'{label:<{width}}{best * 1e6:>9.2f}{median * 1e6:>10.2f}{TIME_STEP / best:>12.0f}x'
-              f'{TIME_STEP / median:>9.0f}x{ratio}')  # fmt: skip
+    print(f'Python {platform.python_version()}, numpy {np.__version__}, dt = {TIME_STEP * 1e3:g} ms; plant rows: '
+          f'{args.steps} steps timed one by one; closed loop: {args.runs} runs')  # fmt: skip
+    plant = plant_rows(args.steps)
+    loop = closed_loop_rows(args.runs)
+    peer, note = (None, 'skipped (--no-rotorpy)') if args.no_rotorpy else rotorpy(ROTORPY_STEPS)
+    width = max(len(label) for label, _ in plant + loop) + 2
+    head = ('us/step', 'p99', 'max', 'x real time', 'vs RotorPy')
+    print(f"{'':<{width}}{head[0]:>9}{head[1]:>9}{head[2]:>9}{head[3]:>13}{head[4]:>12}")
+
+    def ratio(median: float) -> str:
+        return f'{peer[0] / median:>11.0f}x' if peer else f"{'-':>12}"
+
+    for label, (median, p99, largest) in plant:
+        print(f'{label:<{width}}{median * 1e6:>9.2f}{p99 * 1e6:>9.2f}{largest * 1e6:>9.1f}'
+              f'{TIME_STEP / median:>12.0f}x{ratio(median)}')  # fmt: skip
+    for label, (median, fastest) in loop:
+        print(f"{label:<{width}}{median * 1e6:>9.2f}{'':>9}{'':>9}{TIME_STEP / median:>12.0f}x{ratio(median)}"
+              f'   (fastest run {fastest * 1e6:.2f} us/step, {TIME_STEP / fastest:.0f}x)')  # fmt: skip
     if peer:
-        print(f"{'RotorPy Multirotor.step':<{width}}{peer * 1e6:>9.1f}{'':>10}{TIME_STEP / peer:>12.2f}x{'':>10}"
-              f"{'1x':>12}   ({note}, best of {REPEATS})")  # fmt: skip
+        median, p99, largest = peer
+        print(f"{'RotorPy Multirotor.step':<{width}}{median * 1e6:>9.0f}{p99 * 1e6:>9.0f}{largest * 1e6:>9.0f}"
+              f"{TIME_STEP / median:>12.2f}x{'1x':>12}   ({note}, {ROTORPY_STEPS} steps)")  # fmt: skip
     else:
         print(f'RotorPy: not measured: {note}')
-    target = 200.0
-    best_rtf, median_rtf = TIME_STEP / rows[1][1], TIME_STEP / rows[1][2]
-    print(f'target >= {target:.0f}x real time (5 us/step), plant at hover: best {best_rtf:.0f}x, median '
-          f'{median_rtf:.0f}x -> ' + ('met' if best_rtf >= target else 'NOT met'))  # fmt: skip
-    print('("vs RotorPy" = RotorPy us/step / our median us/step)')
+    print('(us/step, x real time: medians; p99 and max per step; "vs RotorPy" = RotorPy median / ours)')
+    for label, median in (('plant, lag + rate limit', plant[2][1][0]), ('closed loop, loop', loop[0][1][0])):
+        factor = TIME_STEP / median
+        verdict = 'met' if factor >= TARGET else 'NOT met'
+        print(f'target >= {TARGET:.0f}x real time (5 us/step), {label}: median {factor:.0f}x -> {verdict}')
+    if args.batched:
+        from modular_vtol_sim.loop.batched import batched_throughput, throughput_table
+
+        vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+        scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+        print('batched closed loop, gust sweep of gusts.yaml without failures, 2 s per run (one core):')
+        print(throughput_table(batched_throughput(vehicle, scenario)))
     return 0
 
 

@@ -230,3 +230,36 @@ def test_the_headless_loop_needs_no_ros(vehicles_dir):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().endswith('ok')
+
+
+def test_the_loop_records_what_its_parts_do_tick_by_tick(vehicles_dir):
+    """The loop's records against its parts run by hand: a fresh controller fed the
+    recorded states and saturation flags gives the recorded wrenches, and the plant
+    replayed open loop with the recorded commands, one step() at a time, passes through
+    the recorded states, true wrenches and disturbances."""
+    from modular_vtol_allocator.control.controller import PoseController, select_mode
+
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    scenario = load_scenario(SCENARIOS / 'lateral_step.yaml')
+    result = run_closed_loop(vehicle, scenario, duration=2.5)
+    controller = PoseController(vehicle, select_mode(vehicle))
+    plant = scenario.make_plant(vehicle)
+    tick = 1.0 / DEFAULT_GAINS.rate
+    steps = round(tick / plant.dt)
+    saturated = False
+    for k in range(len(result.time) - 1):
+        s = plant.state
+        assert result.time[k] == plant.time
+        np.testing.assert_allclose(result.position[k], s.position, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.velocity[k], s.velocity, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.rotation[k], s.rotation, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.true_wrench[k], plant.true_wrench, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.disturbance[k], plant.disturbances.evaluate(plant.time), rtol=0, atol=1e-13)
+        wrench = controller.update(s.position, s.velocity, s.rotation, s.angular_velocity, scenario.setpoint, tick,
+                                   saturated)  # fmt: skip
+        np.testing.assert_allclose(result.desired_wrench[k], wrench, rtol=0, atol=1e-10)
+        saturated = bool(result.saturated[k])
+        plant.set_commands(result.commands[k])
+        for _ in range(steps):
+            plant.step()
+    assert result.time[-1] == pytest.approx(2.5) and result.disturbance[:, 1].max() == 1.0  # the push began at 2 s

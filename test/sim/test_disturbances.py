@@ -80,3 +80,76 @@ def test_set_sums_runtime_wrench_and_invalidates_its_cache():
 def test_bad_parameters(factory, match):
     with pytest.raises(ValueError, match=match):
         factory()
+
+
+def _sum_of_terms(terms, t):
+    """A disturbance from its DisturbanceTerms by the formula they document, in numpy."""
+    if not terms.start <= t < terms.end:
+        return np.zeros(6)
+    a, omega, phi = terms.sinusoids.T
+    value = np.array(terms.offset, dtype=float)
+    np.add.at(value, terms.axes, a * np.sin(omega * (t - terms.start) + phi))
+    return value
+
+
+def test_every_kind_is_the_sum_its_terms_document():
+    gust = GustDisturbance(force_std=(0.3, 0.0, 0.1), torque_std=(0.02, 0.01, 0.0), torque_mean=(0.0, 0.1, 0.0),
+                           seed=9, start=0.5, end=20.0)  # fmt: skip
+    kinds = [
+        ConstantDisturbance(force=(1.0, -2.0, 0.5), torque=(0.0, 0.1, 0.0)),
+        StepDisturbance(torque=(0.0, 0.0, -0.3), start=1.0, end=2.0),
+        SinusoidDisturbance(force=(0.0, 0.7, -0.2), torque=(0.05, 0.0, 0.0), frequency=1.7, phase=-0.4, start=0.2),
+        gust,
+    ]
+    assert len(gust.terms().axes) == 4 * 48  # one sinusoid per component on the axes with a std
+    times = np.concatenate([np.linspace(0.0, 25.0, 301), [0.5, 1.0, 2.0, 20.0]])
+    for kind in kinds:
+        for t in times:
+            np.testing.assert_allclose(kind(t), _sum_of_terms(kind.terms(), t), rtol=0, atol=1e-14)
+    both = DisturbanceSet(kinds)
+    both.set_runtime_wrench(force=(0.0, 0.0, 0.25))
+    for t in times:
+        expected = sum(np.array(kind(t)) for kind in kinds) + np.array([0.0, 0.0, 0.25, 0.0, 0.0, 0.0])
+        np.testing.assert_allclose(both.evaluate(t), expected, rtol=0, atol=1e-14)
+
+
+def test_gust_terms_have_the_spectrum_and_variance_asked_for():
+    corner = 0.5
+    gust = GustDisturbance(force_std=(0.4, 0.0, 0.0), corner_frequency=corner, seed=1)
+    terms = gust.terms()
+    a, omega, phi = terms.sinusoids.T
+    frequency = omega / (2.0 * math.pi)
+    assert np.all(terms.axes == 0) and np.all((0.0 <= phi) & (phi < 2.0 * math.pi))
+    assert corner / 100.0 <= frequency.min() and frequency.max() <= corner * 20.0
+    assert np.sum(a**2 / 2.0) == pytest.approx(0.4**2, rel=1e-12)  # variance of a sum of random-phase sinusoids
+
+
+def test_stepped_evaluation_is_the_direct_sum_on_its_grid():
+    from modular_vtol_sim.plant.disturbances import ROTATIONS_PER_ANCHOR, disturbance_wrench, phasors, stepped_wrench
+
+    kinds = [
+        GustDisturbance(force_std=(0.3, 0.3, 0.15), torque_std=(0.02, 0.02, 0.01), seed=7, start=0.7, end=4.0),
+        SinusoidDisturbance(force=(0.4, 0.0, 0.1), torque=(0.0, 0.03, 0.0), frequency=2.2, phase=0.3),
+    ]
+    table = DisturbanceSet(kinds).table
+    half_step, t0 = 5e-4, 0.25
+    state = phasors(table, half_step)
+    # a long run of consecutive grid points, then a jump back and a jump ahead (evaluated afresh)
+    indices = [*range(0, 8 * ROTATIONS_PER_ANCHOR + 3), 17, 18, 19, 9000, 9001]
+    worst = 0.0
+    for index in indices:
+        t = t0 + index * half_step
+        stepped = stepped_wrench(t, index, *table, *state)
+        direct = disturbance_wrench(t, *table)
+        worst = max(worst, float(np.max(np.abs(np.subtract(stepped, direct)))))
+        assert stepped == stepped_wrench(t, index, *table, *state)  # the same point again: the same value
+    assert 0.0 < worst < 1e-13  # carried forward by rotation, not evaluated afresh each time
+
+
+def test_evaluate_grid_is_evaluate_at_each_time():
+    d = DisturbanceSet([GustDisturbance(force_std=(0.3, 0.2, 0.1), torque_std=(0.01, 0.0, 0.02), seed=5, start=1.0)])
+    d.set_runtime_wrench(torque=(0.0, 0.05, 0.0))
+    times = 0.2 + 0.005 * np.arange(3000)
+    grid = d.evaluate_grid(times, 0.005)
+    assert grid.shape == (3000, 6)
+    np.testing.assert_allclose(grid, [d.evaluate(t) for t in times], rtol=0, atol=1e-13)

@@ -302,3 +302,107 @@ def test_runtime_disturbance_acts_from_the_next_step(vehicles_dir):
     plant.run(1.0)
     assert plant.state.velocity[2] - v0 == pytest.approx(-0.45 / vehicle.total_mass, rel=1e-9)
     np.testing.assert_allclose(plant.disturbance_force_world, [0.0, 0.0, -0.45])
+
+
+def _reference_actuators(inputs, target, lag, vane_step):
+    """The actuator dynamics of plant/actuators.py's docstring, one step, in numpy."""
+    new = inputs.copy()
+    gap = target[:, 0] - inputs[:, 0]
+    new[:, 0] = np.where(np.abs(gap) <= 1e-12, target[:, 0], inputs[:, 0] + gap * lag)
+    new[:, 1:] = inputs[:, 1:] + np.clip(target[:, 1:] - inputs[:, 1:], -vane_step, vane_step)
+    return new
+
+
+def test_plant_is_actuators_then_eq9_with_disturbances_at_the_stage_times(vehicles_dir):
+    """Plant.advance against its parts composed by hand: the actuator model in numpy, eq. (2)
+    through the model's module_wrench and B_FA, and RigidBody.step evaluating the
+    disturbances at its stage times, with commands every 5 steps and disturbances added
+    and changed between calls (which must not reuse a stale value at a step's start)."""
+    from modular_vtol_model.model.module import module_wrench
+    from modular_vtol_sim.plant.disturbances import GustDisturbance
+
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    tau, rate, dt = 0.02, 10.0, 1e-3
+    gust = GustDisturbance(force_std=(0.3, 0.3, 0.15), torque_std=(0.02, 0.0, 0.01), seed=4, start=0.05)
+    disturbances = DisturbanceSet([gust, SinusoidDisturbance(force=(0.2, 0.0, -0.1), frequency=3.0, end=0.2)])
+    start = RigidBodyState.at_rest([0.0, 0.0, -1.0], yaw=0.3)
+    plant = Plant(vehicle, dt, ActuatorOptions(tau, rate), disturbances, initial_state=start)
+    body = RigidBody(vehicle.total_mass, vehicle.inertia, vehicle.gravity, start)
+    lower, upper = vehicle.module_input_box()
+    inputs = np.tile([vehicle.hover_thrust, 0.0, 0.0, 0.0], (3, 1))
+    rng = np.random.default_rng(2)
+    lag = 1.0 - math.exp(-dt / tau)
+    for tick in range(60):
+        commands = np.column_stack([vehicle.hover_thrust + rng.uniform(-2, 2, 3), rng.uniform(-0.5, 0.5, (3, 3))])
+        if tick == 20:
+            disturbances.add(StepDisturbance(force=(0.0, 0.4, 0.0), torque=(0.0, 0.01, 0.0)))
+        if tick == 40:
+            disturbances.set_runtime_wrench(force=(0.1, 0.0, 0.0))
+        plant.set_commands(commands)
+        assert plant.advance(5)
+        target = np.clip(commands, lower, upper)
+        for k in range(5):
+            inputs = _reference_actuators(inputs, target, lag, rate * dt)
+            wrench = vehicle.fa_matrix @ module_wrench(vehicle.module, inputs).reshape(-1)
+            body.step(wrench, disturbances.evaluate, (5 * tick + k) * dt, dt)
+        np.testing.assert_allclose(plant.module_inputs, inputs, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(plant.true_wrench, wrench, rtol=0, atol=1e-12)
+    s, r = plant.state, body.state()
+    assert plant.time == pytest.approx(0.3, abs=1e-15) and plant.steps == 300
+    np.testing.assert_allclose(s.position, r.position, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.velocity, r.velocity, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.rotation, r.rotation, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.angular_velocity, r.angular_velocity, rtol=0, atol=1e-12)
+    assert np.linalg.norm(s.position - start.position) > 1e-3  # the inputs and disturbances moved it
+
+
+def test_advance_is_as_many_steps(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'single.yaml')
+
+    def plant():
+        return Plant(
+            vehicle, actuators=ActuatorOptions(0.03, 4.0), ground=GroundPlane(0.0),
+            disturbances=DisturbanceSet([SinusoidDisturbance(force=(0.5, 0.0, 0.3), torque=(0.0, 0.02, 0.0))]),
+            initial_state=RigidBodyState.at_rest([0.0, 0.0, -0.05]),
+        )  # fmt: skip
+
+    bulk, single = plant(), plant()
+    low = [[vehicle.hover_thrust - 1.0, 0.2, -0.1, 0.0]]  # sinks onto the ground
+    for p in (bulk, single):
+        p.set_commands(low)
+    assert bulk.advance(700)
+    for _ in range(700):
+        assert single.step()
+    assert bulk.on_ground and single.on_ground and bulk.time == single.time
+    for field in ('position', 'velocity', 'rotation', 'angular_velocity'):
+        np.testing.assert_array_equal(getattr(bulk.state, field), getattr(single.state, field))
+    np.testing.assert_array_equal(bulk.true_wrench, single.true_wrench)
+
+
+def test_write_state_is_the_state_in_body_axes_also_off_the_principal_axes(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml').with_payload(
+        Payload(mass=0.8, position=np.array([0.15, -0.1, 0.2]))
+    )
+    state = RigidBodyState(
+        position=np.array([0.1, 0.2, -1.0]), velocity=np.array([0.3, 0.0, -0.1]),
+        rotation=rotation_from_euler(0.1, -0.2, 0.7), angular_velocity=np.array([0.4, -0.2, 0.9]),
+    )  # fmt: skip
+    plant = Plant(vehicle, initial_state=state)
+    assert plant.body.principal_axes is not None  # J_m is not diagonal: kept internally in its principal axes
+    vector = np.empty(18)
+    plant.write_state(vector)  # the initial state back, in body FRD
+    expected = np.concatenate([state.position, state.velocity, state.rotation.ravel(), state.angular_velocity])
+    np.testing.assert_allclose(vector, expected, rtol=0, atol=1e-15)
+    plant.run(0.05)
+    plant.write_state(vector)
+    rotation, omega = vector[6:15].reshape(3, 3), vector[15:18]
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-14)
+    # R J omega is the same vector whichever body axes it is computed in: against the
+    # integrator's own principal-axis state [..., R_p, omega_p] and diagonal J_p
+    internal = plant.body._x
+    principal = internal[6:15].reshape(3, 3) @ (np.array(plant.body._inertia_moments) * internal[15:18])
+    np.testing.assert_allclose(rotation @ vehicle.inertia @ omega, principal, rtol=1e-13)
+    p = plant.state
+    np.testing.assert_array_equal(
+        vector, np.concatenate([p.position, p.velocity, p.rotation.ravel(), p.angular_velocity])
+    )

@@ -26,6 +26,11 @@ Anti-windup: the integral is frozen while the allocator reports ``saturated`` (t
 wrench asked for was not achieved) and each axis of ``ki * integral`` is bounded by
 ``integral_limit``.
 
+One step of these laws is one numba kernel, :func:`pose_control` (explicit signature,
+compiled on import and cached beside the module), which :meth:`PoseController.update`
+(the node) and :meth:`PoseController.update_state` (the headless loop) both run;
+:func:`thrust_attitude` and :func:`attitude_error` are its parts.
+
 Call sequence (the node and the headless loop)::
 
     gains = load_controller_gains('config/params/controller.yaml')
@@ -55,8 +60,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator.allocation.kernels import entry_point
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, number, read_yaml_file
@@ -74,9 +81,6 @@ NODE_KEYS = (NODE_NAME, ANY_NODE, f'{ANY_NODE}/{NODE_NAME}')
 #: asked for): the vt mode then keeps the body z axis vertical. 1e-9 N is far below
 #: any force a module makes.
 MIN_THRUST_DIRECTION = 1e-9
-
-E3 = np.array([0.0, 0.0, 1.0])
-E3.setflags(write=False)
 
 
 class ControlMode(enum.StrEnum):
@@ -264,37 +268,130 @@ class PoseSetpoint:
 
     position: NDArray[np.float64]
     rotation: NDArray[np.float64] = field(default_factory=lambda: np.eye(3))
+    _yaw: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # C-ordered float64 copies: what the compiled controller takes.
+        object.__setattr__(self, 'position', np.array(self.position, dtype=np.float64, order='C'))
+        object.__setattr__(self, 'rotation', np.array(self.rotation, dtype=np.float64, order='C'))
+        object.__setattr__(self, '_yaw', math.atan2(float(self.rotation[1, 0]), float(self.rotation[0, 0])))
 
     @classmethod
     def level(cls, position: ArrayLike, yaw: float = 0.0) -> PoseSetpoint:
         """Level attitude (R e3 = e3, the hover of Section V) with heading ``yaw`` (rad)."""
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return cls(position=np.asarray(position, dtype=float).copy(), rotation=rot)
+        return cls(position=np.asarray(position, dtype=float), rotation=rot)
 
     @property
     def yaw(self) -> float:
         """Heading of R* (rad), the ZYX yaw."""
-        return math.atan2(float(self.rotation[1, 0]), float(self.rotation[0, 0]))
+        return self._yaw
 
 
-def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """a x b for 3-vectors (np.cross is ten times slower on one pair)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+#: A 3-vector inside the kernels (a tuple: numba keeps it in registers).
+Vector = tuple[float, float, float]
+#: A 3x3 matrix inside the kernels, as its three rows.
+Matrix = tuple[Vector, Vector, Vector]
+
+
+@njit(cache=True)
+def _cross(a: Vector, b: Vector) -> Vector:
+    """a x b for 3-vectors in the same frame."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
+def _apply(matrix: Matrix, x: Vector) -> Vector:
+    """``matrix x``; each sum starts from +0.0, as numpy's, so that a zero is never -0.0."""
+    return (
+        0.0 + matrix[0][0] * x[0] + matrix[0][1] * x[1] + matrix[0][2] * x[2],
+        0.0 + matrix[1][0] * x[0] + matrix[1][1] * x[1] + matrix[1][2] * x[2],
+        0.0 + matrix[2][0] * x[0] + matrix[2][1] * x[1] + matrix[2][2] * x[2],
+    )
+
+
+@njit(cache=True)
+def _apply_transposed(matrix: Matrix, x: Vector) -> Vector:
+    """``matrix^T x``; sums from +0.0 as in :func:`_apply`."""
+    return (
+        0.0 + matrix[0][0] * x[0] + matrix[1][0] * x[1] + matrix[2][0] * x[2],
+        0.0 + matrix[0][1] * x[0] + matrix[1][1] * x[1] + matrix[2][1] * x[2],
+        0.0 + matrix[0][2] * x[0] + matrix[1][2] * x[1] + matrix[2][2] * x[2],
+    )
+
+
+@njit(cache=True)
+def _rows(flat: NDArray[np.float64], offset: int) -> Matrix:
+    """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset``."""
+    return (
+        (flat[offset], flat[offset + 1], flat[offset + 2]),
+        (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
+        (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
+    )
+
+
+@njit(cache=True)
+def _attitude_error(rotation: Matrix, desired: Matrix) -> Vector:
+    """e_R = 1/2 vee(R_d^T R - R^T R_d) (see :func:`attitude_error`), on rows."""
+    # m = R_d^T R; only its off-diagonal entries enter
+    m01 = desired[0][0] * rotation[0][1] + desired[1][0] * rotation[1][1] + desired[2][0] * rotation[2][1]
+    m02 = desired[0][0] * rotation[0][2] + desired[1][0] * rotation[1][2] + desired[2][0] * rotation[2][2]
+    m10 = desired[0][1] * rotation[0][0] + desired[1][1] * rotation[1][0] + desired[2][1] * rotation[2][0]
+    m12 = desired[0][1] * rotation[0][2] + desired[1][1] * rotation[1][2] + desired[2][1] * rotation[2][2]
+    m20 = desired[0][2] * rotation[0][0] + desired[1][2] * rotation[1][0] + desired[2][2] * rotation[2][0]
+    m21 = desired[0][2] * rotation[0][1] + desired[1][2] * rotation[1][1] + desired[2][2] * rotation[2][1]
+    return (0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01))
+
+
+@njit(cache=True)
+def _thrust_attitude(force_world: Vector, yaw: float, max_tilt: float) -> Matrix:
+    """R_d of :func:`thrust_attitude`, on rows."""
+    f0, f1, f2 = force_world
+    horizontal = math.hypot(f0, f1)
+    norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if norm < MIN_THRUST_DIRECTION:
+        b3 = (0.0, 0.0, 1.0)
+    else:
+        b3 = (-f0 / norm, -f1 / norm, -f2 / norm)
+        if b3[2] < math.cos(max_tilt):  # tilted more than max_tilt (or pointing down)
+            if horizontal < MIN_THRUST_DIRECTION:
+                b3 = (0.0, 0.0, 1.0)
+            else:  # b3 = -f/|f|: its horizontal part points along -f_h
+                b3 = (-f0 / horizontal * math.sin(max_tilt), -f1 / horizontal * math.sin(max_tilt), math.cos(max_tilt))
+    c = _cross(b3, (math.cos(yaw), math.sin(yaw), 0.0))
+    length = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])  # |b3 x heading| >= cos(max_tilt) > 0
+    b2 = (c[0] / length, c[1] / length, c[2] / length)
+    b1 = _cross(b2, b3)
+    return ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+
+
+def _as_rows(matrix: ArrayLike) -> Matrix:
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(matrix, dtype=float).reshape(3, 3).tolist()
+    return ((a, b, c), (d, e, f), (g, h, i))
 
 
 def attitude_error(rotation: ArrayLike, desired: ArrayLike) -> NDArray[np.float64]:
     """e_R = 1/2 vee(R_d^T R - R^T R_d), body FRD (3,); |e_R| = sin(angle between R and R_d)."""
-    rot, des = np.asarray(rotation, dtype=float), np.asarray(desired, dtype=float)
-    m = des.T @ rot
-    m = 0.5 * (m - m.T)
-    return np.array([m[2, 1], m[0, 2], m[1, 0]])
+    return np.array(_attitude_error(_as_rows(rotation), _as_rows(desired)))
+
+
+@njit('float64(float64[:, :], float64[:, :])', cache=True)
+def _rotation_angle(rotation: NDArray[np.float64], desired: NDArray[np.float64]) -> float:
+    """:func:`rotation_angle` on (3, 3) arrays: ``acos((trace(R_d^T R) - 1) / 2)``."""
+    trace = 0.0
+    for i in range(3):
+        for k in range(3):
+            trace += desired[k, i] * rotation[k, i]
+    return math.acos(min(1.0, max(-1.0, 0.5 * (trace - 1.0))))
+
+
+_rotation_angle_entry = entry_point(_rotation_angle)
 
 
 def rotation_angle(rotation: ArrayLike, desired: ArrayLike) -> float:
     """Angle (rad) of the rotation R_d^T R, in [0, pi]."""
-    m = np.asarray(desired, dtype=float).T @ np.asarray(rotation, dtype=float)
-    return math.acos(min(1.0, max(-1.0, 0.5 * (float(np.trace(m)) - 1.0))))
+    return float(_rotation_angle_entry(np.asarray(rotation, dtype=np.float64), np.asarray(desired, dtype=np.float64)))
 
 
 def thrust_attitude(force_world: ArrayLike, yaw: float, max_tilt: float) -> NDArray[np.float64]:
@@ -303,34 +400,128 @@ def thrust_attitude(force_world: ArrayLike, yaw: float, max_tilt: float) -> NDAr
     (3, 3) body FRD -> world NED. A force with no upward part keeps the tilt at
     ``max_tilt`` towards its horizontal direction.
     """
-    f = np.asarray(force_world, dtype=float)
-    horizontal = math.hypot(f[0], f[1])
-    norm = float(np.linalg.norm(f))
-    if norm < MIN_THRUST_DIRECTION:
-        b3 = E3.copy()
+    f0, f1, f2 = np.asarray(force_world, dtype=float).reshape(3).tolist()
+    return np.array(_thrust_attitude((f0, f1, f2), float(yaw), float(max_tilt)))
+
+
+#: The vector gains of :class:`ControllerGains` in the order of the rows of
+#: :func:`pose_control`'s ``gains`` (6, 3).
+GAIN_ROWS = ('position_kp', 'position_ki', 'position_kd', 'integral_limit', 'attitude_kp', 'attitude_kd')
+
+#: Layout of the state vector :func:`pose_control` takes: ``[p (3), v (3), R (9, row-major), omega (3)]``.
+STATE_SIZE = 18
+
+
+@njit(cache=True)
+def _position_axis(
+    axis: int,
+    state: NDArray[np.float64],
+    setpoint_position: NDArray[np.float64],
+    dt: float,
+    saturated: bool,
+    gains: NDArray[np.float64],
+    integral: NDArray[np.float64],
+    new_integral: NDArray[np.float64],
+) -> float:
+    """One world NED axis of the position loop (arguments as :func:`pose_control`): writes
+    the integral of ``p - p*`` into ``new_integral[axis]`` and returns a_cmd (m/s^2)."""
+    error = state[axis] - setpoint_position[axis]
+    value = integral[axis]
+    ki = gains[1, axis]
+    if not saturated:
+        # anti-windup bound: |ki * integral| <= integral_limit, axis by axis
+        bound = gains[3, axis] / ki if ki > 0 else 0.0
+        value = min(max(value + error * dt, -bound), bound)
+    new_integral[axis] = value
+    return -gains[0, axis] * error - gains[2, axis] * state[3 + axis] - ki * value
+
+
+@njit(
+    'boolean(float64[::1], float64[::1], float64[:, ::1], float64, float64, boolean, float64[::1], float64[::1],'
+    ' float64[::1], float64[:, ::1], float64[:, ::1], float64, float64, float64[:, ::1], boolean, float64)',
+    cache=True,
+)
+def pose_control(
+    state: NDArray[np.float64],
+    setpoint_position: NDArray[np.float64],
+    setpoint_rotation: NDArray[np.float64],
+    setpoint_yaw: float,
+    dt: float,
+    saturated: bool,
+    integral: NDArray[np.float64],
+    new_integral: NDArray[np.float64],
+    wrench: NDArray[np.float64],
+    desired: NDArray[np.float64],
+    gains: NDArray[np.float64],
+    mass: float,
+    gravity: float,
+    inertia: NDArray[np.float64],
+    fully_actuated: bool,
+    max_tilt: float,
+) -> bool:
+    """One step of the pose controller (the module docstring's laws), compiled.
+
+    Args:
+        state: (18,) ``[p (m), v (m/s)]`` world NED, R body FRD -> world NED (row-major),
+            omega (rad/s) body FRD.
+        setpoint_position, setpoint_rotation, setpoint_yaw: p* (3,) world NED, R* (3, 3),
+            its yaw (rad).
+        dt: time since the previous step (s), > 0; saturated: freeze the integral.
+        integral: (3,) integral of p - p* (m s), world NED, read only.
+        gains: (6, 3) the rows :data:`GAIN_ROWS`.
+        mass, gravity, inertia: M_m (kg), g (m/s^2), J_m (3, 3) body FRD (kg m^2).
+        fully_actuated: the ``fa`` mode, else ``vt``; max_tilt (rad) for ``vt``.
+
+    Writes ``new_integral`` (3,), ``wrench`` (6,) ``[f_c; tau_c]`` body FRD (N, N m) and
+    ``desired`` R_d (3, 3). Returns False, writing nothing, if an input is not finite.
+    """
+    for i in range(state.shape[0]):
+        if not math.isfinite(state[i]):
+            return False
+    for i in range(3):
+        if not math.isfinite(setpoint_position[i]):
+            return False
+        for j in range(3):
+            if not math.isfinite(setpoint_rotation[i, j]):
+                return False
+    a0 = _position_axis(0, state, setpoint_position, dt, saturated, gains, integral, new_integral)
+    a1 = _position_axis(1, state, setpoint_position, dt, saturated, gains, integral, new_integral)
+    a2 = _position_axis(2, state, setpoint_position, dt, saturated, gains, integral, new_integral)
+    force_world = (mass * a0, mass * a1, mass * (a2 - gravity))  # M (a_cmd - g e3)
+    rotation = _rows(state, 6)
+    if fully_actuated:
+        target = _rows(setpoint_rotation.ravel(), 0)
+        force_body = _apply_transposed(rotation, force_world)
     else:
-        b3 = -f / norm
-        if b3[2] < math.cos(max_tilt):  # tilted more than max_tilt (or pointing down)
-            if horizontal < MIN_THRUST_DIRECTION:
-                b3 = E3.copy()
-            else:
-                # b3 = -f/|f|: its horizontal part points along -f_h
-                b3 = np.array(
-                    [
-                        -f[0] / horizontal * math.sin(max_tilt),
-                        -f[1] / horizontal * math.sin(max_tilt),
-                        math.cos(max_tilt),
-                    ]
-                )
-    heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    b2 = _cross(b3, heading)
-    b2 /= math.sqrt(float(b2 @ b2))  # |b3 x heading| >= cos(max_tilt) > 0
-    b1 = _cross(b2, b3)
-    return np.column_stack([b1, b2, b3])
+        target = _thrust_attitude(force_world, setpoint_yaw, max_tilt)
+        thrust = force_world[0] * rotation[0][2] + force_world[1] * rotation[1][2] + force_world[2] * rotation[2][2]
+        force_body = (0.0, 0.0, thrust)
+    e_r = _attitude_error(rotation, target)
+    omega = (state[15], state[16], state[17])
+    kr, kw = gains[4], gains[5]
+    j_m = _rows(inertia.ravel(), 0)
+    angular = (
+        -kr[0] * e_r[0] - kw[0] * omega[0],
+        -kr[1] * e_r[1] - kw[1] * omega[1],
+        -kr[2] * e_r[2] - kw[2] * omega[2],
+    )
+    feedback = _apply(j_m, angular)
+    gyroscopic = _cross(omega, _apply(j_m, omega))
+    for i in range(3):
+        wrench[i] = force_body[i]
+        wrench[3 + i] = feedback[i] + gyroscopic[i]
+        for j in range(3):
+            desired[i, j] = target[i][j]
+    return True
+
+
+_pose_control = entry_point(pose_control)
 
 
 class PoseController:
     """Pose setpoint -> desired body wrench ``[f_c; tau_c]`` (FRD, N and N m); see the module docstring.
+
+    Both :meth:`update` and :meth:`update_state` run the one compiled step, :func:`pose_control`.
 
     Args:
         vehicle: gives M_m, J_m and g (payload included).
@@ -343,10 +534,14 @@ class PoseController:
         self.mode = ControlMode(mode)
         self.gains = gains
         self.mass = vehicle.total_mass
-        self.inertia = np.array(vehicle.inertia)
+        self.inertia = np.array(vehicle.inertia, dtype=np.float64)
         self.gravity = vehicle.gravity
         self.integral = np.zeros(3)  # integral of (p - p*), world NED (m s)
-        self.desired_rotation = np.eye(3)  # R_d of the last update, body FRD -> world NED
+        self.desired_rotation = np.eye(3)  # R_d of the last update, body FRD -> world NED (updated in place)
+        # pose_control's last arguments: the gains (6, 3) and the vehicle.
+        gain_rows = np.array([getattr(gains, name) for name in GAIN_ROWS], dtype=np.float64)
+        fully_actuated = self.mode is ControlMode.FULLY_ACTUATED
+        self._constants = (gain_rows, self.mass, self.gravity, self.inertia, fully_actuated, float(gains.max_tilt))
 
     def reset(self) -> None:
         """Zero the integral (e.g. on a new setpoint source or after a restart)."""
@@ -379,32 +574,26 @@ class PoseController:
         v = np.asarray(velocity, dtype=float)
         rot = np.asarray(rotation, dtype=float)
         w = np.asarray(angular_velocity, dtype=float)
-        total = float(p.sum() + v.sum() + rot.sum() + w.sum() + setpoint.position.sum() + setpoint.rotation.sum())
-        if not math.isfinite(total) or p.shape != (3,) or v.shape != (3,) or w.shape != (3,) or rot.shape != (3, 3):
+        if p.shape != (3,) or v.shape != (3,) or w.shape != (3,) or rot.shape != (3, 3):
             raise ValueError('controller input contains NaN or Inf, or has the wrong shape')
+        return self.update_state(np.concatenate([p, v, rot.reshape(-1), w]), setpoint, dt, saturated)
+
+    def update_state(
+        self, state: NDArray[np.float64], setpoint: PoseSetpoint, dt: float, saturated: bool = False
+    ) -> NDArray[np.float64]:
+        """:meth:`update` on the state vector ``[p (3), v (3), R (9, row-major), omega (3)]``
+        (18,) float64, frames and units as there (what the headless loop records)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f'dt must be finite and > 0, got {dt}')
-        g = self.gains
-        error = p - setpoint.position
-        if not saturated:
-            self.integral = self.integral + error * dt
-            # anti-windup bound: |ki * integral| <= integral_limit, axis by axis
-            active = g.position_ki > 0
-            bound = np.where(active, g.integral_limit / np.where(active, g.position_ki, 1.0), 0.0)
-            self.integral = np.clip(self.integral, -bound, bound)
-        accel = -g.position_kp * error - g.position_kd * v - g.position_ki * self.integral
-        force_world = self.mass * (accel - self.gravity * E3)
-        if self.mode is ControlMode.FULLY_ACTUATED:
-            desired = np.asarray(setpoint.rotation, dtype=float)
-            force_body = rot.T @ force_world
-        else:
-            desired = thrust_attitude(force_world, setpoint.yaw, g.max_tilt)
-            force_body = np.array([0.0, 0.0, float(force_world @ rot[:, 2])])
-        self.desired_rotation = desired
-        e_r = attitude_error(rot, desired)
-        j = self.inertia
-        torque = j @ (-g.attitude_kp * e_r - g.attitude_kd * w) + _cross(w, j @ w)
-        return np.concatenate([force_body, torque])
+        integral, wrench = np.empty(3), np.empty(6)  # new arrays: a caller may keep the previous ones
+        ok = state.shape == (STATE_SIZE,) and _pose_control(
+            state, setpoint.position, setpoint.rotation, setpoint.yaw, float(dt), bool(saturated), self.integral,
+            integral, wrench, self.desired_rotation, *self._constants,
+        )  # fmt: skip
+        if not ok:
+            raise ValueError('controller input contains NaN or Inf, or has the wrong shape')
+        self.integral = integral
+        return wrench
 
 
 __all__ = [

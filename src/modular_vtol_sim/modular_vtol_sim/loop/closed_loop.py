@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from modular_vtol_allocator.control.controller import (
     AUTO_MODE,
     DEFAULT_GAINS,
+    STATE_SIZE,
     ControllerGains,
     ControlMode,
     PoseController,
@@ -42,6 +43,7 @@ from modular_vtol_allocator.control.controller import (
 )
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.loop import metrics
+from modular_vtol_sim.plant.dynamics import Plant
 from modular_vtol_sim.plant.scenario import Scenario
 
 #: Part of a controller tick ignored when the duration is rounded up to whole ticks:
@@ -110,6 +112,83 @@ class SimulationResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(eq=False)
+class PreparedRun:
+    """The pieces of one closed-loop run, built by :func:`prepare_run` (shared by
+    :func:`run_closed_loop` and the batched loop, :mod:`modular_vtol_sim.loop.batched`).
+
+    Attributes:
+        loaded: the vehicle carrying the scenario's payload (controller, allocator, plant).
+        mode: the control mode.
+        controller, allocator, plant: the three parts; the plant's failed inputs are held.
+        steps_per_tick: plant steps per controller tick; tick: its length (s).
+        n_ticks: controller ticks of the run (the duration rounded up to whole ticks).
+    """
+
+    scenario: Scenario
+    loaded: Vehicle
+    mode: ControlMode
+    controller: PoseController
+    allocator: Allocator
+    plant: Plant
+    steps_per_tick: int
+    tick: float
+    n_ticks: int
+
+
+def prepare_run(
+    vehicle: Vehicle,
+    scenario: Scenario,
+    gains: ControllerGains = DEFAULT_GAINS,
+    allocator: Allocator | None = None,
+    duration: float | None = None,
+    failed_inputs: Mapping[int, float] | None = None,
+) -> PreparedRun:
+    """The parts of :func:`run_closed_loop` (same arguments), ready to run."""
+    loaded = scenario.vehicle_for(vehicle)
+    requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
+    mode = select_mode(loaded, requested)
+    controller = PoseController(loaded, mode, gains)
+    alloc = allocator if allocator is not None else default_allocator(loaded, mode)
+    plant = scenario.make_plant(vehicle)
+    if failed_inputs:
+        plant.actuators.fix_inputs(failed_inputs)
+    run_time = scenario.duration if duration is None else float(duration)
+    steps_per_tick = max(1, int(round(1.0 / (gains.rate * plant.dt))))
+    tick = steps_per_tick * plant.dt
+    n_ticks = max(1, int(math.ceil(run_time / tick - TICK_ROUNDING)))
+    return PreparedRun(scenario, loaded, mode, controller, alloc, plant, steps_per_tick, tick, n_ticks)
+
+
+@dataclass(eq=False)
+class Records:
+    """What a run records at its controller ticks 0..K (K + 1 rows, NaN where not reached).
+
+    Attributes:
+        time: (K + 1,) s; state: (K + 1, 18) ``[p, v, R row-major, omega]`` (Plant.write_state);
+        commands: (K + 1, N, 4); desired, achieved, true: (K + 1, 6) wrenches, body FRD;
+        saturated: (K + 1,) flags.
+    """
+
+    time: NDArray[np.float64]
+    state: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    desired: NDArray[np.float64]
+    achieved: NDArray[np.float64]
+    true: NDArray[np.float64]
+    saturated: NDArray[np.bool_]
+
+    @classmethod
+    def empty(cls, ticks: int, n_modules: int, runs: tuple[int, ...] = ()) -> Records:
+        """Records of ``ticks`` ticks (``ticks + 1`` rows), each row of shape ``runs + (...)``."""
+        rows = (ticks + 1, *runs)
+        return cls(
+            np.full(rows, np.nan), np.full((*rows, STATE_SIZE), np.nan), np.full((*rows, n_modules, 4), np.nan),
+            np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan),
+            np.zeros(rows, dtype=bool),
+        )  # fmt: skip
+
+
 def run_closed_loop(
     vehicle: Vehicle,
     scenario: Scenario,
@@ -132,91 +211,86 @@ def run_closed_loop(
     Raises:
         ModelError: the vehicle supports neither control mode (or not the one asked).
     """
-    loaded = scenario.vehicle_for(vehicle)
-    requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
-    mode = select_mode(loaded, requested)
-    controller = PoseController(loaded, mode, gains)
-    alloc = allocator if allocator is not None else default_allocator(loaded, mode)
-    plant = scenario.make_plant(vehicle)
-    if failed_inputs:
-        plant.actuators.fix_inputs(failed_inputs)
-    run_time = scenario.duration if duration is None else float(duration)
-    steps_per_tick = max(1, int(round(1.0 / (gains.rate * plant.dt))))
-    tick = steps_per_tick * plant.dt
-    n_ticks = max(1, int(math.ceil(run_time / tick - TICK_ROUNDING)))
-    n = loaded.n_modules
+    run = prepare_run(vehicle, scenario, gains, allocator, duration, failed_inputs)
+    controller, alloc, plant, tick, n_ticks = run.controller, run.allocator, run.plant, run.tick, run.n_ticks
     setpoint = scenario.setpoint
+    rec = Records.empty(n_ticks, run.loaded.n_modules)
+    rec_t, rec_x, rec_u, rec_wd, rec_wa = rec.time, rec.state, rec.commands, rec.desired, rec.achieved
+    rec_wt, rec_sat = rec.true, rec.saturated
 
-    rec_t = np.full(n_ticks + 1, np.nan)
-    rec_p = np.full((n_ticks + 1, 3), np.nan)
-    rec_v = np.full((n_ticks + 1, 3), np.nan)
-    rec_r = np.full((n_ticks + 1, 3, 3), np.nan)
-    rec_u = np.full((n_ticks + 1, n, 4), np.nan)
-    rec_wd = np.full((n_ticks + 1, 6), np.nan)
-    rec_wa = np.full((n_ticks + 1, 6), np.nan)
-    rec_wt = np.full((n_ticks + 1, 6), np.nan)
-    rec_d = np.full((n_ticks + 1, 6), np.nan)
-    rec_sat = np.zeros(n_ticks + 1, dtype=bool)
-
+    target_x, target_y, target_z = setpoint.position.tolist()
+    threshold = scenario.divergence_threshold
     saturated = False
     diverged = False
     solve_time = 0.0
     samples = 0
     wall_start = time.perf_counter()
     for k in range(n_ticks + 1):
-        s = plant.state
-        rec_t[k], rec_p[k], rec_v[k], rec_r[k] = plant.time, s.position, s.velocity, s.rotation
+        state = rec_x[k]
+        plant.write_state(state)
+        rec_t[k] = plant.time
         rec_wt[k] = plant.true_wrench
-        rec_d[k] = plant.disturbances.evaluate(plant.time)
         samples = k + 1
-        error = float(metrics.position_error(s.position, setpoint.position))
-        if plant.diverged or not math.isfinite(error) or error > scenario.divergence_threshold:
+        error = math.hypot(state[0] - target_x, state[1] - target_y, state[2] - target_z)  # |p - p*|, NaN-safe below
+        if plant.diverged or not error <= threshold:
             diverged = True
             break
         if k == n_ticks:
             break
-        wrench = controller.update(s.position, s.velocity, s.rotation, s.angular_velocity, setpoint, tick, saturated)
+        wrench = controller.update_state(state, setpoint, tick, saturated)
         t0 = time.perf_counter()
         result = alloc.allocate(wrench)
         solve_time += time.perf_counter() - t0
         saturated = result.status == metrics.SATURATED_STATUS
-        commands = np.asarray(result.commands, dtype=float)
+        commands = result.commands
         try:
             plant.set_commands(commands)
         except ValueError:  # a bad allocation never reaches the plant: hold the last commands
             saturated = True
         rec_u[k], rec_wd[k], rec_wa[k], rec_sat[k] = commands, wrench, result.achieved_wrench, saturated
-        for _ in range(steps_per_tick):
-            if not plant.step():
-                break
+        plant.advance(run.steps_per_tick)
     wall = time.perf_counter() - wall_start
+    return simulation_result(run, rec, samples, diverged, solve_time, wall)
 
+
+def simulation_result(
+    run: PreparedRun, rec: Records, samples: int, diverged: bool, solve_time: float, wall: float
+) -> SimulationResult:
+    """The :class:`SimulationResult` of ``run`` from its first ``samples`` records.
+
+    Args:
+        diverged: the run stopped on divergence.
+        solve_time: seconds spent allocating; wall: seconds of the loop (s).
+    """
     sl = slice(0, samples)
-    rot = rec_r[sl]
+    rot = rec.state[sl, 6:15].reshape(samples, 3, 3)
+    setpoint = run.scenario.setpoint
     att = metrics.attitude_error_deg(rot, setpoint.rotation)
     tilt = metrics.tilt_deg(rot)
-    result_ = SimulationResult(
-        time=rec_t[sl], position=rec_p[sl], velocity=rec_v[sl], rotation=rot, attitude_error_deg=att, tilt_deg=tilt,
-        commands=rec_u[sl], desired_wrench=rec_wd[sl], achieved_wrench=rec_wa[sl], true_wrench=rec_wt[sl],
-        disturbance=rec_d[sl], saturated=rec_sat[sl], setpoint=setpoint.position.copy(),
+    disturbance = run.plant.disturbances.evaluate_grid(rec.time[sl], run.tick)
+    result = SimulationResult(
+        time=rec.time[sl], position=rec.state[sl, 0:3], velocity=rec.state[sl, 3:6], rotation=rot,
+        attitude_error_deg=att, tilt_deg=tilt, commands=rec.commands[sl], desired_wrench=rec.desired[sl],
+        achieved_wrench=rec.achieved[sl], true_wrench=rec.true[sl], disturbance=disturbance,
+        saturated=rec.saturated[sl], setpoint=setpoint.position.copy(),
     )  # fmt: skip
-    result_.summary = summarise(result_, diverged=diverged)
-    ticks = max(1, min(samples, n_ticks))
-    result_.summary.update(
+    result.summary = summarise(result, diverged=diverged)
+    duration = float(rec.time[samples - 1])
+    result.summary.update(
         {
-            'vehicle': loaded.name,
-            'scenario': scenario.name,
-            'mode': mode.value,
-            'duration': float(rec_t[samples - 1]),
-            'controller_rate': 1.0 / tick,
-            'time_step': plant.dt,
-            'commands_clipped_by_plant': bool(plant.commands_clipped),
-            'mean_allocation_time': solve_time / ticks,
+            'vehicle': run.loaded.name,
+            'scenario': run.scenario.name,
+            'mode': run.mode.value,
+            'duration': duration,
+            'controller_rate': 1.0 / run.tick,
+            'time_step': run.plant.dt,
+            'commands_clipped_by_plant': bool(run.plant.commands_clipped),
+            'mean_allocation_time': solve_time / max(1, min(samples, run.n_ticks)),
             'wall_time': wall,
-            'real_time_factor': float(rec_t[samples - 1]) / wall if wall > 0 else math.inf,
+            'real_time_factor': duration / wall if wall > 0 else math.inf,
         }
     )
-    return result_
+    return result
 
 
 def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:

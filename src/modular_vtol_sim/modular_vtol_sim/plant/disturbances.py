@@ -7,6 +7,16 @@ time, so the integrator can evaluate it at its stage times and a run is reproduc
 
 Every disturbance returns 6 floats ``(f_d (N) x3 world NED, tau_d (N m) x3 body FRD)``.
 
+Every kind is one form: on a window ``[start, end)``, an offset plus a sum of sinusoids
+``a sin(omega (t - start) + phi)``, each on one axis (:class:`DisturbanceTerms`). A set of
+them is a :class:`DisturbanceTable` of arrays, summed by one numba kernel,
+:func:`disturbance_wrench`, which every ``__call__`` here goes through. The plant's
+compiled step, whose stage times are a grid of half-steps, sums the same table with
+:func:`stepped_wrench`: each sinusoid carried from one grid point to the next by a
+rotation (four products instead of a sine) and evaluated afresh every
+:data:`ROTATIONS_PER_ANCHOR` half-steps. It differs from the direct sum by about what
+one ulp of the time changes in it (1e-14 N at t ~ 1 s, 1e-12 N at t ~ 100 s).
+
 >>> d = DisturbanceSet([StepDisturbance(force=(0.0, 1.0, 0.0), start=2.0)])
 >>> d.evaluate(1.0)[1], d.evaluate(2.5)[1]
 (0.0, 1.0)
@@ -18,12 +28,15 @@ Every disturbance returns 6 floats ``(f_d (N) x3 world NED, tau_d (N m) x3 body 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator.allocation.kernels import entry_point
 from modular_vtol_model.model.validation import finite_vector
 
 #: A 3-vector as floats (frame and unit as documented where used).
@@ -35,6 +48,9 @@ Wrench = tuple[float, float, float, float, float, float]
 #: Six zeros: (f_d, tau_d) when nothing acts.
 ZERO_WRENCH: Wrench = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
+#: Axes of a wrench: f_d x, y, z (world NED), tau_d x, y, z (body FRD).
+AXES = 6
+
 #: Sinusoids summed by the gust model: enough for a smooth, broadband signal whose
 #: sample variance is within a few per cent of the requested one over a minute.
 GUST_COMPONENTS = 48
@@ -45,6 +61,250 @@ GUST_COMPONENTS = 48
 #: the gust rate, which a first-order spectrum leaves unbounded, physical.
 GUST_LOW_FACTOR = 100.0
 GUST_HIGH_FACTOR = 20.0
+
+
+class DisturbanceTerms(NamedTuple):
+    """One disturbance in the form :func:`disturbance_wrench` sums.
+
+    On ``start <= t < end`` (s) axis ``j`` is ``offset[j] + sum_k a_k sin(omega_k (t - start)
+    + phi_k)`` over the sinusoids ``k`` with ``axes[k] == j``; outside the window, zero.
+
+    Attributes:
+        start, end: the window (s); ``-inf`` and ``inf`` for always.
+        offset: the constant part (f_d world NED (N), tau_d body FRD (N m)).
+        axes: (S,) the axis 0-5 of each sinusoid.
+        sinusoids: (S, 3) ``[a (N or N m), omega (rad/s), phi (rad)]`` per sinusoid.
+    """
+
+    start: float
+    end: float
+    offset: Wrench
+    axes: NDArray[np.int64]
+    sinusoids: NDArray[np.float64]
+
+
+def _no_sinusoids() -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+
+
+class DisturbanceTable(NamedTuple):
+    """Disturbances as arrays for :func:`disturbance_wrench` (row 0: a run-time wrench).
+
+    Attributes:
+        items: (M, 8) per disturbance ``[start, end, offset (6)]`` (s, N, N m).
+        term_bounds: (M, 7): the sinusoids of item m on axis j are rows
+            ``term_bounds[m, j]:term_bounds[m, j + 1]`` of ``sinusoids``.
+        sinusoids: (S, 3) ``[a, omega (rad/s), phi (rad)]``, by item, then axis.
+    """
+
+    items: NDArray[np.float64]
+    term_bounds: NDArray[np.int64]
+    sinusoids: NDArray[np.float64]
+
+
+def tabulate(runtime: Wrench, disturbances: Sequence[DisturbanceTerms]) -> DisturbanceTable:
+    """The table of a constant ``runtime`` wrench (row 0, always acting) and ``disturbances`` in order."""
+    rows = [DisturbanceTerms(-math.inf, math.inf, runtime, *_no_sinusoids()), *disturbances]
+    items = np.array([[row.start, row.end, *row.offset] for row in rows], dtype=np.float64)
+    bounds = np.zeros((len(rows), AXES + 1), dtype=np.int64)
+    blocks = []
+    count = 0
+    for m, row in enumerate(rows):
+        order = np.argsort(row.axes, kind='stable')  # by axis, each axis's sinusoids in their given order
+        blocks.append(row.sinusoids[order])
+        bounds[m] = count + np.searchsorted(row.axes[order], np.arange(AXES + 1))
+        count += len(order)
+    return DisturbanceTable(items, bounds, np.ascontiguousarray(np.concatenate(blocks).reshape(-1, 3)))
+
+
+@njit(cache=True, inline='always')  # inlined: a call passing an array costs more than an empty sum
+def _axis_value(t: float, start: float, offset: float, first: int, stop: int, sinusoids: NDArray[np.float64]) -> float:
+    """One axis of one disturbance in its window: ``sum_k a_k sin(omega_k (t - start) + phi_k) + offset``."""
+    value = 0.0
+    for k in range(first, stop):
+        value += sinusoids[k, 0] * math.sin(sinusoids[k, 1] * (t - start) + sinusoids[k, 2])
+    return value + offset
+
+
+@njit('UniTuple(float64, 6)(float64, float64[:, ::1], int64[:, ::1], float64[:, ::1])', cache=True)
+def disturbance_wrench(
+    t: float, items: NDArray[np.float64], term_bounds: NDArray[np.int64], sinusoids: NDArray[np.float64]
+) -> Wrench:
+    """``(f_d world NED (N), tau_d body FRD (N m))`` at time ``t`` (s): the sum of a
+    :class:`DisturbanceTable`'s items in row order, each a :class:`DisturbanceTerms`."""
+    f0 = f1 = f2 = q0 = q1 = q2 = 0.0
+    for m in range(items.shape[0]):
+        start = items[m, 0]
+        if start <= t < items[m, 1]:
+            b = term_bounds
+            f0 += _axis_value(t, start, items[m, 2], b[m, 0], b[m, 1], sinusoids)
+            f1 += _axis_value(t, start, items[m, 3], b[m, 1], b[m, 2], sinusoids)
+            f2 += _axis_value(t, start, items[m, 4], b[m, 2], b[m, 3], sinusoids)
+            q0 += _axis_value(t, start, items[m, 5], b[m, 3], b[m, 4], sinusoids)
+            q1 += _axis_value(t, start, items[m, 6], b[m, 4], b[m, 5], sinusoids)
+            q2 += _axis_value(t, start, items[m, 7], b[m, 5], b[m, 6], sinusoids)
+    return (f0, f1, f2, q0, q1, q2)
+
+
+_disturbance_wrench = entry_point(disturbance_wrench)
+
+#: Half-steps a table's sinusoids are carried forward by rotation (:func:`stepped_wrench`)
+#: before they are evaluated afresh: a rotation adds ~2 ulp of round-off, so 64 of them
+#: stay within 1e-14 of a sinusoid, below the direct sum's own uncertainty from the
+#: rounding of t once t > 1 s.
+ROTATIONS_PER_ANCHOR = 64
+
+#: :attr:`Phasors.grid_index` of an item not evaluated yet: no grid index (>= 0) is it or follows it.
+NOT_EVALUATED = int(np.iinfo(np.int64).min)
+
+
+class Phasors(NamedTuple):
+    """A :class:`DisturbanceTable`'s sinusoids on a grid of half-steps ``h`` (s), for
+    :func:`stepped_wrench`: the state a plant keeps between its stage times.
+
+    Attributes:
+        values: (S, 2) ``[sin theta_k, cos theta_k]``, ``theta_k = omega_k (t - start) + phi_k``
+            at the grid index in ``index``.
+        turn: (S, 2) ``[sin(omega_k h), cos(omega_k h)]``: one half-step.
+        grid_index: (M,) grid index of each item's ``values``; :data:`NOT_EVALUATED` before the first.
+        rotations: (M,) half-steps each item was carried since it was evaluated afresh.
+    """
+
+    values: NDArray[np.float64]
+    turn: NDArray[np.float64]
+    grid_index: NDArray[np.int64]
+    rotations: NDArray[np.int64]
+
+
+def phasors(table: DisturbanceTable, half_step: float) -> Phasors:
+    """Fresh :class:`Phasors` of ``table`` for a grid of ``half_step`` (s), nothing evaluated yet."""
+    angle = table.sinusoids[:, 1] * half_step
+    turn = np.ascontiguousarray(np.column_stack([np.sin(angle), np.cos(angle)]))
+    values = np.zeros_like(turn)
+    rows = table.items.shape[0]
+    return Phasors(values, turn, np.full(rows, NOT_EVALUATED, dtype=np.int64), np.zeros(rows, dtype=np.int64))
+
+
+@njit(cache=True, inline='always')
+def _turn(values: NDArray[np.float64], turn: NDArray[np.float64], k: int) -> float:
+    """Turn sinusoid k of :class:`Phasors` by one half-step, in place; its new sine."""
+    s, c = values[k, 0], values[k, 1]
+    turned = s * turn[k, 1] + c * turn[k, 0]  # sin(theta + omega h)
+    values[k, 0] = turned
+    values[k, 1] = c * turn[k, 1] - s * turn[k, 0]  # cos(theta + omega h)
+    return turned
+
+
+@njit(cache=True, inline='always')
+def _stepped_axis(
+    t: float,
+    start: float,
+    offset: float,
+    first: int,
+    stop: int,
+    sinusoids: NDArray[np.float64],
+    values: NDArray[np.float64],
+    turn: NDArray[np.float64],
+    mode: int,
+) -> float:
+    """:func:`_axis_value` from :class:`Phasors`: ``mode`` 0 uses ``values`` as they are, 1
+    turns them one half-step first, 2 evaluates them afresh at ``t``."""
+    value = 0.0
+    if mode == 1:  # four partial sums, so that the additions need not wait on each other
+        p0 = p1 = p2 = p3 = 0.0
+        k = first
+        while k + 4 <= stop:
+            p0 += sinusoids[k, 0] * _turn(values, turn, k)
+            p1 += sinusoids[k + 1, 0] * _turn(values, turn, k + 1)
+            p2 += sinusoids[k + 2, 0] * _turn(values, turn, k + 2)
+            p3 += sinusoids[k + 3, 0] * _turn(values, turn, k + 3)
+            k += 4
+        while k < stop:
+            p0 += sinusoids[k, 0] * _turn(values, turn, k)
+            k += 1
+        value = (p0 + p1) + (p2 + p3)
+    elif mode == 2:
+        for k in range(first, stop):
+            theta = sinusoids[k, 1] * (t - start) + sinusoids[k, 2]
+            values[k, 0] = math.sin(theta)
+            values[k, 1] = math.cos(theta)
+            value += sinusoids[k, 0] * values[k, 0]
+    else:
+        for k in range(first, stop):
+            value += sinusoids[k, 0] * values[k, 0]
+    return value + offset
+
+
+@njit(
+    'UniTuple(float64, 6)(float64, int64, float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1],'
+    ' float64[:, ::1], int64[::1], int64[::1])',
+    cache=True,
+)
+def stepped_wrench(
+    t: float,
+    index: int,
+    items: NDArray[np.float64],
+    term_bounds: NDArray[np.int64],
+    sinusoids: NDArray[np.float64],
+    values: NDArray[np.float64],
+    turn: NDArray[np.float64],
+    grid_index: NDArray[np.int64],
+    rotations: NDArray[np.int64],
+) -> Wrench:
+    """:func:`disturbance_wrench` at ``t`` (s), grid index ``index`` of :class:`Phasors`
+    (``values``, ``turn``, ``grid_index``, ``rotations``; updated in place).
+
+    An item last evaluated at ``index - 1`` has its sinusoids turned by one half-step
+    (four products each instead of a sine), at most :data:`ROTATIONS_PER_ANCHOR` times in
+    a row; otherwise they are evaluated afresh at ``t``. The plant's stage times are the
+    grid ``t_0 + index h``, so this is the direct sum to round-off (that of t included).
+    """
+    f0 = f1 = f2 = q0 = q1 = q2 = 0.0
+    for m in range(items.shape[0]):
+        start = items[m, 0]
+        if start <= t < items[m, 1]:
+            if grid_index[m] == index:
+                mode = 0
+            elif grid_index[m] == index - 1 and rotations[m] < ROTATIONS_PER_ANCHOR:
+                mode = 1
+                rotations[m] += 1
+            else:
+                mode = 2
+                rotations[m] = 0
+            grid_index[m] = index
+            b = term_bounds
+            f0 += _stepped_axis(t, start, items[m, 2], b[m, 0], b[m, 1], sinusoids, values, turn, mode)
+            f1 += _stepped_axis(t, start, items[m, 3], b[m, 1], b[m, 2], sinusoids, values, turn, mode)
+            f2 += _stepped_axis(t, start, items[m, 4], b[m, 2], b[m, 3], sinusoids, values, turn, mode)
+            q0 += _stepped_axis(t, start, items[m, 5], b[m, 3], b[m, 4], sinusoids, values, turn, mode)
+            q1 += _stepped_axis(t, start, items[m, 6], b[m, 4], b[m, 5], sinusoids, values, turn, mode)
+            q2 += _stepped_axis(t, start, items[m, 7], b[m, 5], b[m, 6], sinusoids, values, turn, mode)
+    return (f0, f1, f2, q0, q1, q2)
+
+
+@njit(
+    'void(float64[::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1], float64[:, ::1],'
+    ' int64[::1], int64[::1], float64[:, ::1])',
+    cache=True,
+)
+def wrench_series(
+    times: NDArray[np.float64],
+    items: NDArray[np.float64],
+    term_bounds: NDArray[np.int64],
+    sinusoids: NDArray[np.float64],
+    values: NDArray[np.float64],
+    turn: NDArray[np.float64],
+    grid_index: NDArray[np.int64],
+    rotations: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:
+    """``out[k]`` (K, 6) = the table's wrench at ``times[k]`` (K,), consecutive points of the
+    grid of :class:`Phasors` (``values``, ``turn``, ``grid_index``, ``rotations``):
+    :func:`stepped_wrench` at index k."""
+    for k in range(times.shape[0]):
+        value = stepped_wrench(times[k], k, items, term_bounds, sinusoids, values, turn, grid_index, rotations)
+        for j in range(AXES):
+            out[k, j] = value[j]
 
 
 def _as_vector3(value: ArrayLike, name: str) -> Vector3:
@@ -60,43 +320,64 @@ def _window(start: float, end: float) -> None:
         raise ValueError(f'end must be after start, got start {start}, end {end}')
 
 
+class _Tabulated:
+    """``__call__`` of a disturbance through :func:`disturbance_wrench` on its own table
+    (built by ``__post_init__`` from its :meth:`terms`)."""
+
+    _table: DisturbanceTable
+
+    def terms(self) -> DisturbanceTerms:
+        raise NotImplementedError
+
+    def _tabulate(self) -> None:
+        object.__setattr__(self, '_table', tabulate(ZERO_WRENCH, [self.terms()]))
+
+    def __call__(self, t: float) -> Wrench:
+        """(f_d world NED (N), tau_d body FRD (N m)) at time ``t`` (s)."""
+        return _disturbance_wrench(t, *self._table)
+
+
 @dataclass(frozen=True)
-class ConstantDisturbance:
+class ConstantDisturbance(_Tabulated):
     """f_d (world NED, N) and tau_d (body FRD, N m), always acting."""
 
     force: Vector3 = (0.0, 0.0, 0.0)
     torque: Vector3 = (0.0, 0.0, 0.0)
+    _table: DisturbanceTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
         object.__setattr__(self, 'torque', _as_vector3(self.torque, 'torque'))
+        self._tabulate()
 
-    def __call__(self, t: float) -> Wrench:
-        return self.force + self.torque
+    def terms(self) -> DisturbanceTerms:
+        """The offset ``(force, torque)`` on ``(-inf, inf)``."""
+        return DisturbanceTerms(-math.inf, math.inf, self.force + self.torque, *_no_sinusoids())
 
 
 @dataclass(frozen=True)
-class StepDisturbance:
+class StepDisturbance(_Tabulated):
     """f_d, tau_d switched on at ``start`` and off at ``end`` (s; ``inf`` = never off)."""
 
     force: Vector3 = (0.0, 0.0, 0.0)
     torque: Vector3 = (0.0, 0.0, 0.0)
     start: float = 0.0
     end: float = math.inf
+    _table: DisturbanceTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
         object.__setattr__(self, 'torque', _as_vector3(self.torque, 'torque'))
         _window(self.start, self.end)
+        self._tabulate()
 
-    def __call__(self, t: float) -> Wrench:
-        if self.start <= t < self.end:
-            return self.force + self.torque
-        return ZERO_WRENCH
+    def terms(self) -> DisturbanceTerms:
+        """The offset ``(force, torque)`` on ``[start, end)``."""
+        return DisturbanceTerms(self.start, self.end, self.force + self.torque, *_no_sinusoids())
 
 
 @dataclass(frozen=True)
-class SinusoidDisturbance:
+class SinusoidDisturbance(_Tabulated):
     """``amplitude * sin(2 pi frequency (t - start) + phase)`` on ``[start, end)``.
 
     Attributes:
@@ -112,6 +393,7 @@ class SinusoidDisturbance:
     phase: float = 0.0
     start: float = 0.0
     end: float = math.inf
+    _table: DisturbanceTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'force', _as_vector3(self.force, 'force'))
@@ -121,17 +403,19 @@ class SinusoidDisturbance:
         if not math.isfinite(self.phase):
             raise ValueError('phase must be finite')
         _window(self.start, self.end)
+        self._tabulate()
 
-    def __call__(self, t: float) -> Wrench:
-        if not self.start <= t < self.end:
-            return ZERO_WRENCH
-        s = math.sin(2.0 * math.pi * self.frequency * (t - self.start) + self.phase)
-        f, q = self.force, self.torque
-        return (s * f[0], s * f[1], s * f[2], s * q[0], s * q[1], s * q[2])
+    def terms(self) -> DisturbanceTerms:
+        """One sinusoid per non-zero amplitude, all at ``omega = 2 pi frequency`` and ``phase``."""
+        amplitudes = np.array(self.force + self.torque)
+        axes = np.flatnonzero(amplitudes)
+        omega = 2.0 * math.pi * self.frequency
+        sinusoids = np.column_stack([amplitudes[axes], np.full(len(axes), omega), np.full(len(axes), self.phase)])
+        return DisturbanceTerms(self.start, self.end, ZERO_WRENCH, axes.astype(np.int64), sinusoids.reshape(-1, 3))
 
 
 @dataclass(frozen=True)
-class GustDisturbance:
+class GustDisturbance(_Tabulated):
     """Seeded turbulence: mean plus a random-phase sum of sinusoids on ``[start, end)``.
 
     Each of the six axes is an independent stationary signal with standard deviation
@@ -156,10 +440,8 @@ class GustDisturbance:
     seed: int = 0
     start: float = 0.0
     end: float = math.inf
-    _omega: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # (6K,) rad/s
-    _phase: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # (6K,) rad
-    _mixing: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # (6, 6K) amplitudes
-    _buffer: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # (6K,) scratch
+    _terms: DisturbanceTerms = field(init=False, repr=False, compare=False)
+    _table: DisturbanceTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ('force_std', 'torque_std', 'force_mean', 'torque_mean'):
@@ -174,30 +456,23 @@ class GustDisturbance:
             -math.log10(GUST_LOW_FACTOR), math.log10(GUST_HIGH_FACTOR), GUST_COMPONENTS + 1
         )
         width = np.diff(edges)
-        freq = edges[:-1] + width * rng.uniform(0.0, 1.0, size=(6, GUST_COMPONENTS))  # (6, K) Hz
+        freq = edges[:-1] + width * rng.uniform(0.0, 1.0, size=(AXES, GUST_COMPONENTS))  # (6, K) Hz
         weight = width / (1.0 + (freq / self.corner_frequency) ** 2)  # (6, K) S(f) df
         weight /= weight.sum(axis=1, keepdims=True)
         std = np.array(self.force_std + self.torque_std)[:, None]
         amplitude = std * np.sqrt(2.0 * weight)  # (6, K): sum_k a_k^2 / 2 = std^2
-        mixing = np.zeros((6, 6 * GUST_COMPONENTS))  # axis j sums its own K sinusoids
-        for j in range(6):
-            mixing[j, j * GUST_COMPONENTS : (j + 1) * GUST_COMPONENTS] = amplitude[j]
-        object.__setattr__(self, '_mixing', mixing)
-        object.__setattr__(self, '_omega', (2.0 * np.pi * freq).reshape(-1))
-        object.__setattr__(self, '_phase', rng.uniform(0.0, 2.0 * np.pi, size=6 * GUST_COMPONENTS))
-        object.__setattr__(self, '_buffer', np.empty(6 * GUST_COMPONENTS))
-
-    def __call__(self, t: float) -> Wrench:
-        if not self.start <= t < self.end:
-            return ZERO_WRENCH
-        phase = self._buffer
-        np.multiply(self._omega, t - self.start, out=phase)
-        np.add(phase, self._phase, out=phase)
-        np.sin(phase, out=phase)
-        value = (self._mixing @ phase).tolist()
+        phase = rng.uniform(0.0, 2.0 * np.pi, size=AXES * GUST_COMPONENTS)
+        sinusoids = np.column_stack([amplitude.reshape(-1), (2.0 * np.pi * freq).reshape(-1), phase])
+        axes = np.repeat(np.arange(AXES, dtype=np.int64), GUST_COMPONENTS)
+        used = sinusoids[:, 0] != 0.0  # an axis without gusts (std 0) has no sinusoids
         mean = self.force_mean + self.torque_mean
-        return (value[0] + mean[0], value[1] + mean[1], value[2] + mean[2],
-                value[3] + mean[3], value[4] + mean[4], value[5] + mean[5])  # fmt: skip
+        terms = DisturbanceTerms(self.start, self.end, mean, axes[used], np.ascontiguousarray(sinusoids[used]))
+        object.__setattr__(self, '_terms', terms)
+        self._tabulate()
+
+    def terms(self) -> DisturbanceTerms:
+        """:data:`GUST_COMPONENTS` sinusoids per axis with a non-zero std, offset the mean."""
+        return self._terms
 
 
 Disturbance = ConstantDisturbance | StepDisturbance | SinusoidDisturbance | GustDisturbance
@@ -206,18 +481,19 @@ Disturbance = ConstantDisturbance | StepDisturbance | SinusoidDisturbance | Gust
 class DisturbanceSet:
     """The disturbances acting on the plant: scenario ones plus a run-time wrench.
 
-    :meth:`evaluate` is what :class:`~modular_vtol_sim.plant.dynamics.RigidBody` calls.
-    Change it at run time with :meth:`add`, :meth:`clear` or :meth:`set_runtime_wrench`
-    (what a sim node's service or topic would call).
+    :meth:`evaluate` sums them at one time; :attr:`table` is their compiled form (row 0
+    the run-time wrench), which the plant's step sums at its stage times. Change it at
+    run time with :meth:`add`, :meth:`clear` or :meth:`set_runtime_wrench` (what a sim
+    node's service or topic would call).
     """
 
     def __init__(self, disturbances: Iterable[Disturbance] = ()) -> None:
         self._items: list[Disturbance] = list(disturbances)
         self._runtime: Wrench = ZERO_WRENCH
-        # The integrator asks for t + dt at the end of a step and for the same t at the
-        # start of the next: the last value is kept (invalidated by any change).
-        self._last_time = math.nan
-        self._last_value: Wrench = ZERO_WRENCH
+        self.table = tabulate(self._runtime, [item.terms() for item in self._items])
+        #: ``[t (s), wrench (6)]`` of the plant's last evaluation, at the end of its last
+        #: step, which the next step starts from (t NaN: none; cleared by any change).
+        self.last_evaluation = np.full(1 + AXES, math.nan)
         self.active = bool(self._items)  # anything scheduled, or a non-zero run-time wrench
 
     @property
@@ -225,18 +501,21 @@ class DisturbanceSet:
         """The scheduled disturbances."""
         return tuple(self._items)
 
+    def _retabulate(self) -> None:
+        self.table = tabulate(self._runtime, [item.terms() for item in self._items])
+        self.last_evaluation[0] = math.nan
+        self.active = bool(self._items) or self._runtime != ZERO_WRENCH
+
     def add(self, disturbance: Disturbance) -> None:
         """Add one disturbance (times are plant time, s)."""
         self._items.append(disturbance)
-        self._last_time = math.nan
-        self.active = True
+        self._retabulate()
 
     def clear(self) -> None:
         """Remove every scheduled disturbance and the run-time wrench."""
         self._items.clear()
         self._runtime = ZERO_WRENCH
-        self._last_time = math.nan
-        self.active = False
+        self._retabulate()
 
     def set_runtime_wrench(self, force: ArrayLike = (0.0, 0.0, 0.0), torque: ArrayLike = (0.0, 0.0, 0.0)) -> None:
         """Replace the run-time constant part: ``force`` world NED (N), ``torque`` body FRD (N m).
@@ -245,7 +524,8 @@ class DisturbanceSet:
             ValueError: not 3 finite numbers each (the previous value is kept).
         """
         self._runtime = _as_vector3(force, 'force') + _as_vector3(torque, 'torque')
-        self._last_time = math.nan
+        self.table.items[0, 2:] = self._runtime
+        self.last_evaluation[0] = math.nan
         self.active = bool(self._items) or self._runtime != ZERO_WRENCH
 
     @property
@@ -255,21 +535,16 @@ class DisturbanceSet:
 
     def evaluate(self, t: float) -> Wrench:
         """Sum of every disturbance at time ``t`` (s): (f_d world NED (N), tau_d body FRD (N m))."""
-        if not self._items:
-            return self._runtime
-        if t == self._last_time:
-            return self._last_value
-        f0, f1, f2, q0, q1, q2 = self._runtime
-        for item in self._items:
-            a, b, c, d, e, g = item(t)
-            f0 += a
-            f1 += b
-            f2 += c
-            q0 += d
-            q1 += e
-            q2 += g
-        value = (f0, f1, f2, q0, q1, q2)
-        self._last_time, self._last_value = t, value
-        return value
+        return _disturbance_wrench(t, *self.table)
+
+    def evaluate_grid(self, times: ArrayLike, spacing: float) -> NDArray[np.float64]:
+        """(K, 6) :meth:`evaluate` at ``times`` (K,), s, spaced ``spacing`` (s) apart (a
+        recorded run's ticks), in one compiled call (:func:`wrench_series`)."""
+        grid = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
+        out = np.empty((grid.shape[0], AXES))
+        table, state = self.table, phasors(self.table, float(spacing))
+        wrench_series(grid, table.items, table.term_bounds, table.sinusoids, state.values, state.turn,
+                      state.grid_index, state.rotations, out)  # fmt: skip
+        return out
 
     __call__ = evaluate

@@ -24,6 +24,12 @@ evaluated per stage, and one exponential map and one ``dexp^-1`` shared by every
 Euler's equation is integrated in the principal axes of J_m (diagonal there), converted
 at the boundary (see :class:`RigidBody`).
 
+The plant's step, :func:`advance_plant`, is one compiled call for any number of steps:
+the actuators (:func:`~modular_vtol_sim.plant.actuators.actuator_step`), the disturbances
+at the stage times (:func:`~modular_vtol_sim.plant.disturbances.disturbance_wrench`),
+:func:`rkmk4_step` and the ground contact, with no Python between steps; the headless
+loop advances the plant by one controller tick per call.
+
 >>> import numpy as np
 >>> body = RigidBody(mass=2.0, inertia=np.diag([0.1, 0.1, 0.2]), gravity=9.81)
 >>> body.step((0.0, 0.0, -2.0 * 9.81, 0.0, 0.0, 0.1), None, 0.0, 0.01)   # hover thrust, yaw torque
@@ -37,15 +43,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.control.controller import STATE_SIZE
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
-from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions
-from modular_vtol_sim.plant.disturbances import DisturbanceSet, Wrench
+from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions, actuator_step
+from modular_vtol_sim.plant.disturbances import DisturbanceSet, Wrench, phasors, stepped_wrench
 
 #: Default plant step (s), the issue's 1 ms.
 DEFAULT_TIME_STEP = 1e-3
@@ -272,6 +281,55 @@ def rkmk4_step(
     return True
 
 
+@njit('boolean(float64[::1], float64)', cache=True)
+def rest_on_ground(state: NDArray[np.float64], ground_z: float) -> bool:
+    """Keep the centre of mass of ``state`` (see :func:`rkmk4_step`) at or above the plane
+    ``z = ground_z`` (world NED, m), in place.
+
+    Contact is inelastic and sticky: below the plane the vehicle is put on it and
+    its velocity and angular velocity are zeroed while it pushes into the ground.
+    A deliberately simple model (the issue asks for an optional ground plane, not
+    landing dynamics). Returns whether the vehicle is in contact.
+    """
+    if state[2] < ground_z:
+        return False
+    state[2] = ground_z
+    state[3] = 0.0
+    state[4] = 0.0
+    state[5] = min(state[5], 0.0)
+    for i in range(15, 18):
+        state[i] = 0.0
+    return True
+
+
+@njit('void(float64[::1], float64[:, ::1], boolean, float64[::1])', cache=True)
+def body_state(
+    state: NDArray[np.float64], body_to_principal: NDArray[np.float64], principal: bool, out: NDArray[np.float64]
+) -> None:
+    """``out`` (18,): the integrator's ``state`` (see :func:`rkmk4_step`) in body FRD,
+    ``R = R_p Q^T`` and ``omega = Q omega_p`` with ``Q^T = body_to_principal``; a copy when
+    the body axes are the principal ones (``principal`` False)."""
+    if not principal:
+        for i in range(state.shape[0]):
+            out[i] = state[i]
+        return
+    for i in range(6):
+        out[i] = state[i]
+    for i in range(3):
+        for j in range(3):
+            total = 0.0
+            for k in range(3):
+                total += state[6 + 3 * i + k] * body_to_principal[k, j]
+            out[6 + 3 * i + j] = total
+        total = 0.0
+        for k in range(3):
+            total += body_to_principal[k, i] * state[15 + k]
+        out[15 + i] = total
+
+
+_body_state = entry_point(body_state)
+
+
 class RigidBody:
     """The rigid body of eq. (9), integrated by RKMK4 (see the module docstring).
 
@@ -316,7 +374,7 @@ class RigidBody:
         self._body_to_principal = np.ascontiguousarray(np.eye(3) if axes is None else axes.T)
         self._inertia_moments: Vector = (float(moments[0]), float(moments[1]), float(moments[2]))
         #: [p; v; R_p row-major; omega_p], (18,): see :func:`rkmk4_step`.
-        self._x = np.zeros(18)
+        self._x = np.zeros(STATE_SIZE)
         self.set_state(state or RigidBodyState())
 
     # ----- state --------------------------------------------------------------------
@@ -341,15 +399,21 @@ class RigidBody:
         rot = u @ vt
         if self.principal_axes is not None:
             rot, w = rot @ self.principal_axes, self.principal_axes.T @ w
-        self._x = np.concatenate([p, v, rot.ravel(), w])
+        self._x[:] = np.concatenate([p, v, rot.ravel(), w])  # in place: a plant's kernel holds the array
 
     def state(self) -> RigidBodyState:
         """A copy of the current state (body FRD, world NED)."""
-        x = self._x.copy()
-        rot, w = x[6:15].reshape(3, 3), x[15:18]
-        if self.principal_axes is not None:
-            rot, w = rot @ self.principal_axes.T, self.principal_axes @ w
-        return RigidBodyState(position=x[0:3], velocity=x[3:6], rotation=rot, angular_velocity=w)
+        x = np.empty(STATE_SIZE)
+        self.write_state(x)
+        rotation = x[6:15].reshape(3, 3)
+        return RigidBodyState(position=x[0:3], velocity=x[3:6], rotation=rotation, angular_velocity=x[15:18])
+
+    def write_state(self, out: NDArray[np.float64]) -> None:
+        """Write the state into ``out`` (18,): ``[p (m), v (m/s)]`` world NED, R body FRD ->
+        world NED (row-major), omega (rad/s) body FRD; the vector
+        :meth:`~modular_vtol_allocator.control.controller.PoseController.update_state` takes
+        (:func:`body_state`)."""
+        _body_state(self._x, self._body_to_principal, self.principal_axes is not None, out)
 
     def kinetic_energy(self) -> float:
         """1/2 M |v|^2 + 1/2 omega . J omega (J)."""
@@ -385,21 +449,9 @@ class RigidBody:
             raise DivergenceError(f'state diverged at t = {t:.6g} s (non-finite)')
 
     def rest_on_ground(self, ground_z: float) -> bool:
-        """Keep the centre of mass at or above the plane ``z = ground_z`` (NED, m).
-
-        Contact is inelastic and sticky: below the plane the vehicle is put on it and
-        its velocity and angular velocity are zeroed while it pushes into the ground.
-        A deliberately simple model (the issue asks for an optional ground plane, not
-        landing dynamics). Returns whether the vehicle is in contact.
-        """
-        x = self._x
-        if x[2] < ground_z:
-            return False
-        x[2] = ground_z
-        x[3:5] = 0.0
-        x[5] = min(x[5], 0.0)
-        x[15:18] = 0.0
-        return True
+        """Keep the centre of mass at or above the plane ``z = ground_z`` (NED, m); see
+        :func:`rest_on_ground`. Returns whether the vehicle is in contact."""
+        return bool(rest_on_ground(self._x, float(ground_z)))
 
 
 @dataclass(frozen=True)
@@ -407,6 +459,128 @@ class GroundPlane:
     """An optional ground: the plane ``z = height`` in world NED (m); height 0 is the origin's level."""
 
     height: float = 0.0
+
+
+class BodyArrays(NamedTuple):
+    """What :func:`advance_plant` takes of a plant after its per-call scalars: the rigid
+    body's and the actuators' state (updated in place) and constants, as named there."""
+
+    state: NDArray[np.float64]
+    body_to_principal: NDArray[np.float64]
+    inertia_moments: Vector
+    mass: float
+    gravity: float
+    dt: float
+    inputs: NDArray[np.float64]
+    target: NDArray[np.float64]
+    lag: float
+    vane_step: float
+    lift: NDArray[np.float64]
+    fa: NDArray[np.float64]
+    wrench: NDArray[np.float64]
+    applied: NDArray[np.float64]
+
+
+class DisturbanceArrays(NamedTuple):
+    """:func:`advance_plant`'s last arguments: the disturbance table, the set's last
+    evaluation and the plant's :class:`~modular_vtol_sim.plant.disturbances.Phasors` of it."""
+
+    items: NDArray[np.float64]
+    term_bounds: NDArray[np.int64]
+    sinusoids: NDArray[np.float64]
+    last_evaluation: NDArray[np.float64]
+    phasor_values: NDArray[np.float64]
+    phasor_turn: NDArray[np.float64]
+    phasor_grid_index: NDArray[np.int64]
+    phasor_rotations: NDArray[np.int64]
+
+
+@njit(
+    'Tuple((int64, boolean, boolean))(int64, float64, int64, boolean, boolean, boolean, boolean, float64,'
+    ' float64[::1], float64[:, ::1], UniTuple(float64, 3), float64, float64, float64, float64[::1], float64[::1],'
+    ' float64, float64, float64[::1], float64[:, ::1], float64[::1], float64[::1], float64[:, ::1], int64[:, ::1],'
+    ' float64[:, ::1], float64[::1], float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])',
+    cache=True,
+)
+def advance_plant(
+    steps: int,
+    start_time: float,
+    first_step: int,
+    settled: bool,
+    on_ground: bool,
+    disturbed: bool,
+    ground: bool,
+    ground_z: float,
+    state: NDArray[np.float64],
+    body_to_principal: NDArray[np.float64],
+    inertia_moments: Vector,
+    mass: float,
+    gravity: float,
+    dt: float,
+    inputs: NDArray[np.float64],
+    target: NDArray[np.float64],
+    lag: float,
+    vane_step: float,
+    lift: NDArray[np.float64],
+    fa: NDArray[np.float64],
+    wrench: NDArray[np.float64],
+    applied: NDArray[np.float64],
+    items: NDArray[np.float64],
+    term_bounds: NDArray[np.int64],
+    sinusoids: NDArray[np.float64],
+    last_evaluation: NDArray[np.float64],
+    phasor_values: NDArray[np.float64],
+    phasor_turn: NDArray[np.float64],
+    phasor_grid_index: NDArray[np.int64],
+    phasor_rotations: NDArray[np.int64],
+) -> tuple[int, bool, bool]:
+    """``steps`` plant steps of ``dt`` (s) in one call, in place: what :meth:`Plant.step` does.
+
+    Step k starts at ``t = start_time + (first_step + k) dt``. Each step moves the
+    actuators (:func:`~modular_vtol_sim.plant.actuators.actuator_step` on ``inputs``,
+    ``target``, ``wrench``, with ``lag``, ``vane_step``, ``lift``, ``fa``, ``settled``),
+    copies their wrench into ``applied`` (6,), evaluates the disturbance table (``items``,
+    ``term_bounds``, ``sinusoids``, with its :class:`~modular_vtol_sim.plant.disturbances.Phasors`
+    on the grid of half-steps from ``start_time``: ``phasor_*``;
+    :func:`~modular_vtol_sim.plant.disturbances.stepped_wrench`)
+    at t, t + dt/2, t + dt when ``disturbed`` (the value at t taken from
+    ``last_evaluation``, ``[t, wrench]`` (7,), when the previous step ended there, and
+    the one at t + dt left in it), takes one :func:`rkmk4_step` of ``state``
+    (body constants as there) and, with a ``ground``, applies :func:`rest_on_ground` at
+    ``ground_z``.
+
+    Returns ``(steps done, settled, on_ground)``; fewer steps than asked when a step
+    diverged (that step's state is not written).
+    """
+    start = middle = end = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    end_time = last_evaluation[0]
+    if disturbed:
+        end = (last_evaluation[1], last_evaluation[2], last_evaluation[3], last_evaluation[4], last_evaluation[5],
+               last_evaluation[6])  # fmt: skip
+    table = (items, term_bounds, sinusoids, phasor_values, phasor_turn, phasor_grid_index, phasor_rotations)
+    for k in range(steps):
+        t = start_time + (first_step + k) * dt
+        settled = actuator_step(inputs, target, lag, vane_step, lift, fa, wrench, settled)
+        for r in range(6):
+            applied[r] = wrench[r]
+        if disturbed:
+            grid = 2 * (first_step + k)  # half-steps from start_time
+            start = end if t == end_time else stepped_wrench(t, grid, *table)
+            middle = stepped_wrench(t + 0.5 * dt, grid + 1, *table)
+            end_time = t + dt
+            end = stepped_wrench(end_time, grid + 2, *table)
+            last_evaluation[0] = end_time
+            for r in range(6):
+                last_evaluation[1 + r] = end[r]
+        held = (wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5])
+        if not rkmk4_step(state, held, start, middle, end, body_to_principal, inertia_moments, mass, gravity, dt):
+            return k, settled, on_ground
+        if ground:
+            on_ground = rest_on_ground(state, ground_z)
+    return steps, settled, on_ground
+
+
+_advance_plant = entry_point(advance_plant)
 
 
 class Plant:
@@ -418,6 +592,7 @@ class Plant:
                       disturbances=DisturbanceSet([...]), initial_state=RigidBodyState.at_rest([0, 0, -1]))
         plant.set_commands(commands)        # (N, 4) [T, ax, ay, az]; held until replaced
         plant.step()                        # advance dt; plant.time += dt
+        plant.advance(5)                    # 5 steps in one compiled call, as 5 step() calls
         plant.state                         # RigidBodyState (world NED, body FRD)
         plant.true_wrench                   # (6,) [f_c; tau_c] body FRD of the last step
         plant.disturbance_wrench_body       # (6,) [R^T f_d; tau_d] body FRD at plant.time
@@ -456,7 +631,30 @@ class Plant:
         self.steps = 0
         self.diverged = False
         self.on_ground = False
-        self._wrench: tuple[float, ...] = self.actuators.body_wrench()
+        self._applied = self.actuators.wrench.copy()  # [f_c; tau_c] (6,) of the last step
+        body, act = self.body, self.actuators
+        self.body_arrays = BodyArrays(
+            body._x, body._body_to_principal, body._inertia_moments, body.mass, body.gravity, self.dt,
+            act.flat_inputs, act.flat_target, *act.step_constants(self.dt), act.lift, act.fa, act.wrench,
+            self._applied,
+        )  # fmt: skip
+        self._table = self.disturbances.table
+        self._disturbance_arrays = self._disturbance_state()
+
+    def _disturbance_state(self) -> DisturbanceArrays:
+        """The table, the set's last evaluation and fresh phasors of the table on this plant's half-steps."""
+        table, state = self._table, phasors(self._table, 0.5 * self.dt)
+        return DisturbanceArrays(
+            table.items, table.term_bounds, table.sinusoids, self.disturbances.last_evaluation, state.values,
+            state.turn, state.grid_index, state.rotations,
+        )  # fmt: skip
+
+    def disturbance_arrays(self) -> DisturbanceArrays:
+        """What :func:`advance_plant` takes of the disturbances, for the present table."""
+        if self.disturbances.table is not self._table:  # a disturbance added or removed, or a new set
+            self._table = self.disturbances.table
+            self._disturbance_arrays = self._disturbance_state()
+        return self._disturbance_arrays
 
     def set_commands(self, commands: ArrayLike) -> None:
         """Hold new module commands ``(N, 4) [T (N), alpha_x, alpha_y, alpha_z (rad)]``.
@@ -481,28 +679,29 @@ class Plant:
         """
         if commands is not None:
             self.set_commands(commands)
+        return self.advance(1)
+
+    def advance(self, steps: int) -> bool:
+        """``steps`` steps of ``dt`` with the held commands, in one compiled call
+        (:func:`advance_plant`), the same as that many :meth:`step` calls. False once diverged."""
         if self.diverged:
             return False
-        wrench = self.actuators.advance(self.dt)
-        self._wrench = wrench
-        disturbance = self.disturbances.evaluate if self.disturbances.active else None
-        try:
-            self.body.step(wrench, disturbance, self.time, self.dt)
-        except DivergenceError:
+        act, ground = self.actuators, self.ground
+        disturbance = self.disturbance_arrays()
+        done, act.settled, self.on_ground = _advance_plant(
+            steps, self._start_time, self.steps, act.settled, self.on_ground, self.disturbances.active,
+            ground is not None, 0.0 if ground is None else ground.height, *self.body_arrays, *disturbance,
+        )  # fmt: skip
+        self.steps += done
+        self.time = self._start_time + self.steps * self.dt  # no accumulated round-off
+        if done < steps:
             self.diverged = True
             return False
-        if self.ground is not None:
-            self.on_ground = self.body.rest_on_ground(self.ground.height)
-        self.steps += 1
-        self.time = self._start_time + self.steps * self.dt  # no accumulated round-off
         return True
 
     def run(self, duration: float) -> bool:
         """Step for ``duration`` (s) with the held commands; False once diverged."""
-        for _ in range(int(round(duration / self.dt))):
-            if not self.step():
-                return False
-        return True
+        return self.advance(int(round(duration / self.dt)))
 
     @property
     def state(self) -> RigidBodyState:
@@ -516,17 +715,22 @@ class Plant:
         self.time = self._start_time = float(time)
         self.steps = 0
         self.diverged = False
-        self._wrench = self.actuators.body_wrench()
+        self._applied[:] = self.actuators.wrench
+        self._disturbance_arrays = self._disturbance_state()  # a new time grid
 
     @property
     def module_inputs(self) -> NDArray[np.float64]:
         """The actual inputs after lag and rate limit, (N, 4) [T (N), alpha (rad) x3]."""
-        return self.actuators.inputs.copy()
+        return self.actuators.inputs
+
+    def write_state(self, out: NDArray[np.float64]) -> None:
+        """Write the state vector into ``out`` (18,): see :meth:`RigidBody.write_state`."""
+        self.body.write_state(out)
 
     @property
     def true_wrench(self) -> NDArray[np.float64]:
         """[f_c; tau_c] body FRD (N, N m) applied over the last step, from eq. (2) with the actual thrust."""
-        return np.array(self._wrench)
+        return self._applied.copy()
 
     @property
     def disturbance_force_world(self) -> NDArray[np.float64]:
