@@ -9,7 +9,9 @@ controller and allocator at 200 Hz. Engines, each a function in :data:`ENGINES`:
 * the local pool (:func:`modular_vtol_sim.loop.engines.local_engine`) with 1 and 2
   worker processes;
 * a Dask LocalCluster of 2 worker processes on 127.0.0.1
-  (:func:`modular_vtol_sim.loop.engines.dask_engine`).
+  (:func:`modular_vtol_sim.loop.engines.dask_engine`);
+* the batched closed loop in this process (:mod:`modular_vtol_sim.loop.batched`), B =
+  1, 64, 256 and 1024 failure-free runs advanced together, us per vehicle-step.
 
 Each engine is started and warmed up first (one short run per worker: process start,
 imports, the numba cache), reported as start-up, then timed on ``--repeats`` sweeps
@@ -58,6 +60,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DURATION = 5.0
 #: Runs of the default sweep.
 DEFAULT_RUNS = 16
+#: Batch sizes of the batched closed loop, and its simulated seconds per run.
+BATCHED_SIZES = (1, 64, 256, 1024)
+BATCHED_DURATION = 2.0
 #: Simulated time of a warm-up run (s): enough to import and call every kernel once.
 WARM_UP_DURATION = 0.05
 #: RotorPy's step (s): plant and controller together, so 200 Hz like our controller.
@@ -212,6 +217,21 @@ def bench_rotorpy_batched(runs: int) -> None:
           f"largest position error {data['max_error']:.3f} m")  # fmt: skip
 
 
+def bench_batched(sizes: tuple[int, ...]) -> None:
+    """The batched closed loop (:func:`modular_vtol_sim.loop.batched.batched_throughput`) on
+    the same vehicle and scenario, failure-free draws, B runs advanced together."""
+    from modular_vtol_sim.loop.batched import batched_throughput, throughput_table
+
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    batched_throughput(vehicle, scenario, sizes=(1,), duration=WARM_UP_DURATION)  # compile and warm up
+    rows = batched_throughput(vehicle, scenario, sizes=sizes, duration=BATCHED_DURATION)
+    print(f'batched closed loop, one process (planar3 / gusts, no failures, {BATCHED_DURATION:g} s per run):')
+    print(throughput_table(rows))
+    for row in rows:
+        print(f"  B = {row['runs']:.0f}: {row['real_time_factor'] / DURATION:.1f} five-second runs/s")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=DEFAULT_RUNS, help=f'runs per sweep (default {DEFAULT_RUNS})')
@@ -222,6 +242,7 @@ def main() -> int:
         parser.error('--runs and --repeats must be >= 1')
     print(f'Python {platform.python_version()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     bench_engines(args.runs, args.repeats)
+    bench_batched(BATCHED_SIZES)
     if not args.no_rotorpy:
         bench_rotorpy_batched(args.runs)
     print(f'(load average {os.getloadavg()[0]:.2f} at the end)')
