@@ -6,7 +6,8 @@ from __future__ import annotations
 import signal
 import subprocess
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -51,3 +52,22 @@ def started(node: Any) -> Any:
     raises what made it refuse."""
     node.start()
     return node
+
+
+#: Longest wait for a DDS condition in the node tests (s), generous for a loaded 2-core machine.
+DDS_WAIT_S = 30.0
+
+
+def wait_until(
+    condition: Callable[[], bool], timeout: float = DDS_WAIT_S, action: Callable[[], Any] | None = None
+) -> None:
+    """Poll ``condition`` (doing ``action`` before each look) until it holds; fail the
+    test after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if action is not None:
+            action()
+        if condition():
+            return
+        assert time.monotonic() < deadline, f'condition not met within {timeout} s'
+        time.sleep(0.005)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,26 +26,12 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'mavlink'))
 from harness import COMMAND_ROW, is_release, single_link_data, started_emulators  # noqa: E402
-from node_testing import spinning  # noqa: E402
+from node_testing import DDS_WAIT_S, spinning, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
 VEHICLE = REPO / 'config' / 'vehicles' / 'planar3.yaml'
-#: Longest wait for a DDS condition (s), generous for a loaded 2-core machine.
-WAIT = 30.0
-
-
-def wait_until(condition: Callable[[], bool], timeout: float = WAIT, action: Callable[[], Any] | None = None) -> None:
-    """Poll ``condition`` (doing ``action`` before each look) until it holds; fail after ``timeout``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        if action is not None:
-            action()
-        if condition():
-            return
-        assert time.monotonic() < deadline, f'condition not met within {timeout} s'
-        time.sleep(0.005)
 
 
 class Probe:
@@ -217,7 +202,7 @@ def test_sim_and_controller_run_only_while_active(ros_context) -> None:
         wait_until(lambda: sim.plant.time > held[2] and len(odom) > held[0])
         for name in names:
             assert probe.change_state(name, 'deactivate')
-    loop.join(timeout=WAIT)
+    loop.join(timeout=DDS_WAIT_S)
 
 
 def test_bridge_sends_nothing_until_active_and_releases_on_deactivate(ros_context, tmp_path) -> None:
@@ -294,11 +279,11 @@ def test_runner_brings_managed_processes_up_and_names_a_refusal(ros_context, tmp
     with spinning(ros_context, probe), open(log, 'w', encoding='utf-8') as stream:
         with Graph([good], '/lifecycle_runner_good', tmp_path / 'good', log=stream) as graph:
             assert probe.count_publishers('/lifecycle_runner_good/module_commands') == 0
-            graph.bring_up(probe, WAIT)
+            graph.bring_up(probe, DDS_WAIT_S)
             wait_until(lambda: probe.count_publishers('/lifecycle_runner_good/module_commands') == 1)
         with Graph([good, bad], '/lifecycle_runner_bad', tmp_path / 'bad', log=stream) as graph:
             with pytest.raises(GraphError) as refused:
-                graph.bring_up(probe, WAIT)
+                graph.bring_up(probe, DDS_WAIT_S)
             assert graph.exited() == []  # refused, not crashed
     text = str(refused.value)
     assert text.startswith('controller_node refused to configure: ') and 'nowhere.yaml' in text, text

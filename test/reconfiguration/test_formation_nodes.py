@@ -5,8 +5,6 @@ changes nothing and is reported on /diagnostics."""
 from __future__ import annotations
 
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,24 +12,12 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import spinning, started  # noqa: E402
+from node_testing import spinning, started, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[2]
 VEHICLE = REPO / 'config' / 'vehicles' / 'planar3.yaml'
-WAIT = 30.0
-
-
-def wait_until(condition: Callable[[], bool], action: Callable[[], Any] | None = None) -> None:
-    deadline = time.monotonic() + WAIT
-    while True:
-        if action is not None:
-            action()
-        if condition():
-            return
-        assert time.monotonic() < deadline, 'condition not met in time'
-        time.sleep(0.005)
 
 
 def latest(statuses: list[Any], key: str) -> str:
