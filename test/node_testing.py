@@ -59,10 +59,13 @@ DDS_WAIT_S = 30.0
 
 
 def wait_until(
-    condition: Callable[[], bool], timeout: float = DDS_WAIT_S, action: Callable[[], Any] | None = None
+    condition: Callable[[], bool],
+    timeout: float = DDS_WAIT_S,
+    action: Callable[[], Any] | None = None,
+    poll: float = 0.005,
 ) -> None:
-    """Poll ``condition`` (doing ``action`` before each look) until it holds; fail the
-    test after ``timeout`` seconds."""
+    """Poll ``condition`` every ``poll`` seconds (doing ``action`` before each look) until
+    it holds; fail the test after ``timeout`` seconds."""
     deadline = time.monotonic() + timeout
     while True:
         if action is not None:
@@ -70,4 +73,4 @@ def wait_until(
         if condition():
             return
         assert time.monotonic() < deadline, f'condition not met within {timeout} s'
-        time.sleep(0.005)
+        time.sleep(poll)

@@ -21,7 +21,13 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('modular_vtol_model', 'modular_vtol_allocator', 'modular_vtol_sim')
 EXECUTABLES = {
-    'modular_vtol_allocator': ('allocator_node', 'controller_node', 'mavlink_bridge'),
+    'modular_vtol_allocator': (
+        'allocator_node',
+        'controller_node',
+        'mavlink_bridge',
+        'payload_estimator',
+        'failure_detector',
+    ),
     'modular_vtol_sim': ('sim_node', 'recorder_node', 'player_node', 'mavlink_vehicle', 'modular-vtol'),
 }
 
@@ -34,7 +40,8 @@ CONFIG = REPO / 'config'
 INSTALLED_CONFIG = {
     'modular_vtol_model': sorted(CONFIG.glob('vehicles/*.yaml')),
     'modular_vtol_allocator': [
-        CONFIG / 'params' / f'{node}.yaml' for node in ('allocator', 'controller', 'mavlink_bridge')
+        CONFIG / 'params' / f'{node}.yaml'
+        for node in ('allocator', 'controller', 'mavlink_bridge', 'payload_estimator', 'failure_detector')
     ]
     + sorted(CONFIG.glob('mavlink/*.yaml')),
     'modular_vtol_sim': [CONFIG / 'params' / f'{node}.yaml' for node in ('sim', 'mavlink_vehicle')]
@@ -169,7 +176,15 @@ def test_installed_allocator_node_starts_from_another_folder(ros_context, worksp
     share = install / 'modular_vtol_allocator' / 'share' / 'modular_vtol_allocator'
     node = install / 'modular_vtol_allocator' / 'lib' / 'modular_vtol_allocator' / 'allocator_node'
     process = subprocess.Popen(
-        [sys.executable, str(node), '--ros-args', '-p', 'autostart:=true', '--params-file', str(share / 'config' / 'params' / 'allocator.yaml')],
+        [
+            sys.executable,
+            str(node),
+            '--ros-args',
+            '-p',
+            'autostart:=true',
+            '--params-file',
+            str(share / 'config' / 'params' / 'allocator.yaml'),
+        ],
         cwd=tmp_path,
         env=_install_env(install, ament=True),
         stdout=subprocess.PIPE,

@@ -1,8 +1,9 @@
 """ament_python package modular_vtol_allocator; built by colcon or installed by pip.
 
-Installs the parameter files of its nodes (allocator, controller, MAVLink bridge) and the
-MAVLink output maps into ``share/modular_vtol_allocator/config/{params,mavlink}``
-(``config/`` here links to the checkout's files).
+Installs the parameter files of its nodes (allocator, controller, MAVLink bridge, payload
+estimator, failure detector) and the MAVLink output maps into
+``share/modular_vtol_allocator/config/{params,mavlink}`` (``config/`` here links to the
+checkout's files).
 """
 
 from glob import glob
@@ -12,7 +13,10 @@ from setuptools import find_packages, setup
 PACKAGE_NAME = 'modular_vtol_allocator'
 
 #: Parameter files of this package's nodes.
-NODE_PARAMS = [f'config/params/{node}.yaml' for node in ('allocator', 'controller', 'mavlink_bridge')]
+NODE_PARAMS = [
+    f'config/params/{node}.yaml'
+    for node in ('allocator', 'controller', 'mavlink_bridge', 'payload_estimator', 'failure_detector')
+]
 
 setup(
     name=PACKAGE_NAME,
@@ -37,6 +41,8 @@ setup(
             'allocator_node = modular_vtol_allocator.ros.allocator_node:main',
             'controller_node = modular_vtol_allocator.ros.controller_node:main',
             'mavlink_bridge = modular_vtol_allocator.ros.mavlink_bridge_node:main',
+            'payload_estimator = modular_vtol_allocator.ros.payload_estimator_node:main',
+            'failure_detector = modular_vtol_allocator.ros.failure_detector_node:main',
         ],
     },
 )

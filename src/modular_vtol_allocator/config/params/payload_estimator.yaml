@@ -1,0 +1,1 @@
+../../../../config/params/payload_estimator.yaml
