@@ -20,6 +20,8 @@ ms and in control periods of 1 ms), and the node's own figure (``max_formation_l
 on ``/diagnostics``: arrival of the update at the node to the first command published on
 it). Commands matching neither model (there should be none) are counted.
 
+Setpoints count from the first answered one on (the warm-up waits for the answer path).
+
 The comparison in the same run: the time one re-plan takes when built on the control
 thread instead (the allocator of the new formation and its bounds, measured here in
 this process), i.e. how long a cycle would stall without the background build.
@@ -93,6 +95,7 @@ def main() -> int:
     commands: list[tuple[float, int]] = []  # (arrival, model: 0 nominal, 1 loaded, -1 neither)
     answered: set[int] = set()
     node_latency = [0.0]
+    node_status: dict[str, str] = {}
 
     def on_commands(msg: Any) -> None:
         data = np.array(msg.data).reshape(-1, 4)
@@ -105,6 +108,7 @@ def main() -> int:
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
             for value in status.values:
+                node_status[value.key] = value.value
                 if value.key == 'max_formation_latency_ms':
                     node_latency[0] = float(value.value)
 
@@ -125,6 +129,13 @@ def main() -> int:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > end:
                 raise SystemExit('allocator_node did not come up')
+        while not answered:  # both directions matched: an answer came back
+            setpoints.publish(message)
+            executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() > end:
+                raise SystemExit('allocator_node did not answer')
+        answered.clear()
+        commands.clear()
         start = time.perf_counter()
         duration = (args.updates + 1) * args.interval
         next_update = args.interval
@@ -170,6 +181,8 @@ def main() -> int:
     print(f'updates followed {len(latencies)} of {len(published)}')
     print(f'update -> first command on it, at the probe (ms = control periods): {percentile_row(latencies)}')
     print(f'node: update arrival -> first command published on it, max {node_latency[0]:.3f} ms')
+    applied, refused = node_status.get('formation_updates_applied'), node_status.get('formation_updates_refused')
+    print(f"node: updates applied {applied}, refused {refused} ({node_status.get('last_formation_refusal')})")
     print(f'the same re-plan on the control thread would stall one cycle by (ms): {percentile_row(builds)}')
     return 0
 
