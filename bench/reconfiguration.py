@@ -9,7 +9,8 @@ Usage (from the repository root; DDS runs only in the loopback-only namespace)::
 ``config/params/allocator.yaml``, planar3). A probe publishes the nominal hover wrench as
 ``wrench_setpoint`` at 1 kHz (catching up on late ticks) and, every ``--interval``
 seconds, a formation update on ``formation_update``: a 0.5 kg payload 5 cm off-axis
-attached, then detached, alternately. Each ``module_commands`` is classified by the model
+attached, then detached, alternately (whole-formation updates, as the suite's estimators
+publish them). Each ``module_commands`` is classified by the model
 that made it: the commands of the nominal and of the loaded vehicle for that wrench are
 computed here with the library allocator, and a command is the one it is within 1e-6 of.
 
@@ -72,7 +73,12 @@ def main() -> int:
     from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_allocator.ros.formation import FORMATION_QOS
     from modular_vtol_model import load_vehicle
-    from modular_vtol_model.model.reconfiguration import FlightFormation, apply_update, change_message
+    from modular_vtol_model.model.reconfiguration import (
+        FlightFormation,
+        apply_update,
+        change_message,
+        formation_message,
+    )
 
     vehicle = load_vehicle(VEHICLE)
     wrench = vehicle.hover_wrench()
@@ -148,7 +154,7 @@ def main() -> int:
                 sent.append(now.nanoseconds)
             if elapsed >= next_update and len(published) < args.updates:
                 k = len(published)
-                updates.publish(String(data=change_message(formations[k], [_change(k)])))
+                updates.publish(String(data=formation_message(formations[k + 1])))
                 published.append(time.monotonic())
                 next_update += args.interval
             executor.spin_once(timeout_sec=0.0002)
