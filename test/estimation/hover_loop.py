@@ -5,12 +5,9 @@
 :class:`~modular_vtol_sim.plant.dynamics.Plant` at 1 kHz with the commands held in
 between, as ``run_closed_loop`` does, plus what that loop cannot do mid-flight:
 
-* :meth:`HoverLoop.pick_up`: the plant's vehicle gets a payload. The plant cannot change
-  its vehicle, so a second plant (the loaded vehicle) continues the first one's state:
-  same attitude and angular velocity, its centre of mass where the loaded centre of mass
-  is, moving with the structure (``v + R (w x c)``), the actual module inputs carried
-  over (clipped to the loaded vehicle's input box, centred at its T_hov), the same
-  disturbance set, its clock restarted at the pick-up time (``Plant.reset``).
+* :meth:`HoverLoop.pick_up`: the plant picks up a payload at rest
+  (``Plant.apply_event(AttachPayload(...))``: momentum conserved, the actual module
+  inputs carried over, the time running on).
 * :meth:`HoverLoop.fail`: inputs held at a value from now on (``ActuatorModel.fix_inputs``).
 * :meth:`HoverLoop.use_control_vehicle`: controller and allocator rebuilt for another
   vehicle model (the controller's integral kept).
@@ -49,6 +46,7 @@ from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_sim.plant.actuators import ActuatorOptions
 from modular_vtol_sim.plant.disturbances import DisturbanceSet, GustDisturbance
 from modular_vtol_sim.plant.dynamics import Plant
+from modular_vtol_sim.plant.events import AttachPayload
 from modular_vtol_sim.plant.scenario import load_scenario
 
 #: Plant step (s) and plant steps per controller tick: 1 kHz and 200 Hz.
@@ -131,16 +129,8 @@ class HoverLoop:
         return shifted(self.plant.state, self.control_vehicle.center_of_mass - self.plant.vehicle.center_of_mass)
 
     def pick_up(self, payload: Payload) -> None:
-        """From now on the plant's vehicle carries ``payload`` (structure frame)."""
-        old = self.plant
-        loaded = old.vehicle.with_payload(payload)
-        state = self._plant_state(self.odometry(), loaded)
-        plant = Plant(
-            loaded, dt=old.dt, actuators=old.actuators.options, disturbances=old.disturbances,
-            initial_state=state, initial_inputs=old.module_inputs,
-        )  # fmt: skip
-        plant.reset(state, time=old.time)
-        self.plant = plant
+        """From now on the plant's vehicle carries ``payload`` (structure frame), picked up at rest."""
+        self.plant.apply_event(AttachPayload(payload))
 
     def fail(self, fixed_inputs: Mapping[int, float]) -> None:
         """Hold entries ``4 i + j`` of the plant's inputs at their values from now on."""

@@ -1,8 +1,8 @@
 """The payload estimator: a pick-up in closed-loop hover on planar3, excited open-loop
 flight, what is observable, the assumptions' re-check and bad input.
 
-The pick-up happens mid-flight (``HoverLoop.pick_up``: a second plant continues the
-first's state with the loaded vehicle). planar3's thrust box (T_hov +- 1.2 N per module)
+The pick-up happens mid-flight (``HoverLoop.pick_up``: the plant picks up the payload at
+rest, ``Plant.apply_event``). planar3's thrust box (T_hov +- 1.2 N per module)
 cannot lift 0.5 kg more (3.6 N < 4.9 N), so for that payload the controller and allocator
 are switched at the pick-up to the nominal geometry carrying the payload's mass at the
 nominal centre of mass (T_hov and thrust box at the loaded hover thrust; B_FA, centre of

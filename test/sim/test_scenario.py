@@ -16,7 +16,7 @@ from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 SCENARIOS = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
 
 
-@pytest.mark.parametrize('name', ['hover', 'lateral_step', 'beyond_margin', 'gusts'])
+@pytest.mark.parametrize('name', ['hover', 'lateral_step', 'beyond_margin', 'gusts', 'reconfigure'])
 def test_shipped_scenarios_load(name):
     scenario = load_scenario(SCENARIOS / f'{name}.yaml')
     assert scenario.name == name

@@ -483,10 +483,14 @@ def run_batch(
 
     Raises:
         ModelError: no runs, or runs that differ in module count, time step or number of
-            controller ticks; a vehicle supports neither control mode.
+            controller ticks; a vehicle supports neither control mode; a scenario with
+            events (the batch's bodies do not change: run those one by one).
     """
     if not runs:
         raise ModelError('a batch needs at least one run')
+    with_events = [k for k, run in enumerate(runs) if run.scenario.events]
+    if with_events:
+        raise ModelError(f'runs {with_events} have scenario events: the batched loop does not change bodies')
     prepared = [prepare_run(r.vehicle, r.scenario, gains, r.allocator, duration, r.failed_inputs) for r in runs]
     first = prepared[0]
     shape = (first.loaded.n_modules, first.plant.dt, first.steps_per_tick, first.n_ticks)

@@ -19,6 +19,19 @@ model) and the allocator's status of the previous tick drives its anti-windup.
 ('fa', False, 0.0, True)
 
 A run never raises for divergence: it stops, and ``summary['diverged']`` says so.
+
+**Events** of the scenario (a payload picked up, a module docked, a fan stopped, ...)
+happen in the plant at their times (:class:`~modular_vtol_sim.plant.dynamics.Plant`).
+By default the controller and the allocator are not told: they fly on for the vehicle
+they know, as they would until an estimator or a fault detector spoke (and after a dock
+or an undock their commands no longer fit the plant, which refuses them and holds the
+last ones). With ``informed`` they get each event's formation update
+(:meth:`~modular_vtol_sim.plant.scenario.Scenario.formations`) at the first controller
+tick at or after it: a controller and an allocator for the new formation (built before
+the run), the integral and the allocator's last commands carried over, the failures
+declared (:func:`~modular_vtol_allocator.reconfiguration.replanner.declare_failures`), as
+the controller and allocator nodes do on a formation update. The recorded position is
+that of the centre of mass, which jumps when a part joins or leaves.
 """
 
 from __future__ import annotations
@@ -27,7 +40,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,10 +54,15 @@ from modular_vtol_allocator.control.controller import (
     PoseController,
     select_mode,
 )
+from modular_vtol_model.errors import ModelError
+from modular_vtol_model.model.reconfiguration import FlightFormation
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.loop import metrics
 from modular_vtol_sim.plant.dynamics import Plant
 from modular_vtol_sim.plant.scenario import Scenario
+
+if TYPE_CHECKING:
+    from modular_vtol_allocator.allocation.allocator import Allocator as ProjectAllocator
 
 #: Part of a controller tick ignored when the duration is rounded up to whole ticks:
 #: absorbs the round-off of ``duration / tick`` (10 s / 5 ms is 2000.0000000000002).
@@ -73,6 +91,44 @@ def default_allocator(vehicle: Vehicle, mode: ControlMode) -> Allocator:
     from modular_vtol_allocator.allocation.allocator import Allocator as ProjectAllocator
 
     return ProjectAllocator(vehicle, mode=mode.value)
+
+
+@dataclass(eq=False)
+class InformedControl:
+    """What an informed run swaps in when its plant applies an event: the controller and
+    the project's allocator for the formation after it (failures declared)."""
+
+    formation: FlightFormation
+    controller: PoseController
+    allocator: ProjectAllocator
+
+    def take_over(self, controller: PoseController, allocator: Any) -> tuple[PoseController, Any]:
+        """This controller and allocator, from those flown until now (the project's
+        allocator): the integral carried over, and the last commands when the module
+        count stays (the allocator's rate limits go on from them)."""
+        self.controller.integral = controller.integral.copy()
+        if self.allocator.n_modules == allocator.n_modules:
+            self.allocator.reset(allocator.last_commands())
+        return self.controller, self.allocator
+
+
+def informed_controls(
+    formations: tuple[FlightFormation, ...], requested: str, gains: ControllerGains
+) -> list[InformedControl]:
+    """The controller and allocator of each formation, in ``requested`` mode (or the one it supports).
+
+    Raises:
+        ModelError: a formation supports neither control mode (or not the one asked).
+    """
+    from modular_vtol_allocator.reconfiguration.replanner import declare_failures
+
+    controls = []
+    for formation in formations:
+        mode = select_mode(formation.vehicle, requested)
+        allocator = cast('ProjectAllocator', default_allocator(formation.vehicle, mode))
+        declare_failures(allocator, formation)
+        controls.append(InformedControl(formation, PoseController(formation.vehicle, mode, gains), allocator))
+    return controls
 
 
 @dataclass(eq=False)
@@ -196,6 +252,7 @@ def run_closed_loop(
     allocator: Allocator | None = None,
     duration: float | None = None,
     failed_inputs: Mapping[int, float] | None = None,
+    informed: bool | None = None,
 ) -> SimulationResult:
     """Simulate ``scenario`` for ``vehicle`` (its payload applied) in closed loop.
 
@@ -207,14 +264,32 @@ def run_closed_loop(
         duration: overrides ``scenario.duration`` (s).
         failed_inputs: entries ``4 i + j`` of the plant's inputs held at a value from t = 0
             (a failure; see :meth:`ActuatorModel.fix_inputs`). Tell the allocator too.
+        informed: tell the controller and the allocator of the scenario's events (see
+            the module docstring); ``scenario.informed`` by default. The project's
+            allocator is built for each formation, so neither ``allocator`` nor
+            ``failed_inputs`` may be given with it.
 
     Raises:
-        ModelError: the vehicle supports neither control mode (or not the one asked).
+        ModelError: the vehicle, or in an informed run a formation after an event,
+            supports neither control mode (or not the one asked); or ``informed`` with
+            ``allocator`` or ``failed_inputs``.
     """
+    informed = scenario.informed if informed is None else informed
+    if informed and scenario.events and (allocator is not None or failed_inputs):
+        raise ModelError(
+            f'{scenario.name}: an informed run builds the allocator of each formation after an event, so it takes'
+            ' no allocator or failed inputs of its own (fly it uninformed, or give its failures as events)'
+        )
     run = prepare_run(vehicle, scenario, gains, allocator, duration, failed_inputs)
     controller, alloc, plant, tick, n_ticks = run.controller, run.allocator, run.plant, run.tick, run.n_ticks
     setpoint = scenario.setpoint
-    rec = Records.empty(n_ticks, run.loaded.n_modules)
+    controls: list[InformedControl] = []
+    if informed:
+        requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
+        controls = informed_controls(scenario.formations(vehicle), requested, gains)
+    told = 0  # events the controller and allocator were told of
+    n_modules = max([run.loaded.n_modules] + [c.formation.vehicle.n_modules for c in controls])
+    rec = Records.empty(n_ticks, n_modules)
     rec_t, rec_x, rec_u, rec_wd, rec_wa = rec.time, rec.state, rec.commands, rec.desired, rec.achieved
     rec_wt, rec_sat = rec.true, rec.saturated
 
@@ -237,6 +312,9 @@ def run_closed_loop(
             break
         if k == n_ticks:
             break
+        while told < min(len(controls), len(plant.events_applied)):
+            controller, alloc = controls[told].take_over(controller, alloc)
+            told += 1
         wrench = controller.update_state(state, setpoint, tick, saturated)
         t0 = time.perf_counter()
         result = alloc.allocate(wrench)
@@ -247,7 +325,8 @@ def run_closed_loop(
             plant.set_commands(commands)
         except ValueError:  # a bad allocation never reaches the plant: hold the last commands
             saturated = True
-        rec_u[k], rec_wd[k], rec_wa[k], rec_sat[k] = commands, wrench, result.achieved_wrench, saturated
+        rec_u[k, : len(commands)] = commands  # fewer modules than recorded: NaN beyond
+        rec_wd[k], rec_wa[k], rec_sat[k] = wrench, result.achieved_wrench, saturated
         plant.advance(run.steps_per_tick)
     wall = time.perf_counter() - wall_start
     return simulation_result(run, rec, samples, diverged, solve_time, wall)

@@ -232,8 +232,16 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     factory = project_allocator if task.allocator_factory is None else task.allocator_factory
     allocator = factory(loaded, select_mode(loaded, requested).value, task.failure)
     failed = None if task.failure is None else task.failure.fixed_inputs(loaded)
+    # The run's own allocator holds the drawn failure; scenario events still happen in the
+    # plant, unannounced to the controller and allocator (informed=False).
     summary = run_closed_loop(
-        task.vehicle, task.scenario, task.gains, allocator=allocator, duration=task.duration, failed_inputs=failed
+        task.vehicle,
+        task.scenario,
+        task.gains,
+        allocator=allocator,
+        duration=task.duration,
+        failed_inputs=failed,
+        informed=False,
     ).summary
     payload = task.scenario.payload
     where = np.zeros(3) if payload is None else payload.position

@@ -33,7 +33,7 @@ has one home.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -296,6 +296,49 @@ class ActuatorModel:
     def fixed_inputs(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """The failed inputs of :meth:`fix_inputs`: their flat indices ``4 i + j`` and values (copies)."""
         return self._fixed_index.copy(), self._fixed_value.copy()
+
+    @property
+    def fixed_mapping(self) -> dict[int, float]:
+        """The failed inputs of :meth:`fix_inputs` as ``{4 i + j: value}``."""
+        return dict(zip(self._fixed_index.tolist(), self._fixed_value.tolist(), strict=True))
+
+    def for_changed_body(self, vehicle: Vehicle, previous: Sequence[int | None]) -> ActuatorModel:
+        """The actuators of ``vehicle``, the body after a part joined or left, whose module
+        k was module ``previous[k]`` of this model (None: a module that docked).
+
+        A module that stays keeps its state: its actual inputs (the lagged thrust, the
+        vane angles) as they are, its held command re-clipped to ``vehicle``'s input box
+        (eq. 4 moves with T_hov), its failed inputs. A docked module arrives with the
+        thrust that held it up alone, ``T = M g`` (the new T_hov when there is no
+        payload), vanes centred, and holds that until commanded.
+        """
+        if len(previous) != vehicle.n_modules:
+            raise ValueError(f'{len(previous)} previous modules given for {vehicle.n_modules} modules')
+        model = ActuatorModel(vehicle, self.options)
+        arriving = np.array([vehicle.module.mass * vehicle.gravity, 0.0, 0.0, 0.0])
+        inputs = self.flat_inputs.reshape(self.n_modules, INPUTS_PER_MODULE)
+        target = self.flat_target.reshape(self.n_modules, INPUTS_PER_MODULE)
+        new_inputs = model.flat_inputs.reshape(model.n_modules, INPUTS_PER_MODULE)  # views
+        new_target = model.flat_target.reshape(model.n_modules, INPUTS_PER_MODULE)
+        failed = self.fixed_mapping
+        fixed: dict[int, float] = {}
+        commanded = np.zeros(model.flat_target.shape, dtype=bool)  # held commands carried over, not failed
+        for k, i in enumerate(previous):
+            if i is None:
+                new_inputs[k], new_target[k] = arriving, arriving
+                continue
+            new_inputs[k], new_target[k] = inputs[i], target[i]
+            for j in range(INPUTS_PER_MODULE):
+                old, new = INPUTS_PER_MODULE * i + j, INPUTS_PER_MODULE * k + j
+                if old in failed:
+                    fixed[new] = failed[old]
+                else:
+                    commanded[new] = True
+        held = model.flat_target.copy()
+        np.clip(held, model._lower_flat, model._upper_flat, out=model.flat_target)
+        model.clipped = self.clipped or bool(np.any(model.flat_target[commanded] != held[commanded]))
+        model.fix_inputs(fixed)  # failed values back (outside the box if need be), the wrench, settled
+        return model
 
     @property
     def flat_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

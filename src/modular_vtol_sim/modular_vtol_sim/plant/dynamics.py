@@ -41,7 +41,7 @@ loop advances the plant by one controller tick per call.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -54,7 +54,9 @@ from modular_vtol_allocator.control.controller import STATE_SIZE
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions, actuator_step
+from modular_vtol_sim.plant.body_change import BodyChange
 from modular_vtol_sim.plant.disturbances import DisturbanceSet, Wrench, phasors, stepped_wrench
+from modular_vtol_sim.plant.events import AppliedEvent, PlantEvent, ScheduledEvent, StickVane, StopFan
 
 #: Default plant step (s), the issue's 1 ms.
 DEFAULT_TIME_STEP = 1e-3
@@ -68,6 +70,11 @@ SMALL_ANGLE_SQUARED = 1e-4
 #: body axes are then principal): 1e-12 is round-off on inertias assembled from module
 #: positions, far below any physical product of inertia.
 PRINCIPAL_AXIS_TOLERANCE = 1e-12
+
+#: Part of a step ignored when an event's time is turned into the step it falls due at:
+#: absorbs the round-off of ``time / dt`` (3 s / 1 ms is 3000.0000000000005), so an event
+#: on a step boundary falls due there and not one step later.
+EVENT_TIME_ROUNDING = 1e-9
 
 #: A function of time (s) giving the disturbance ``(f_d world NED (N) x3, tau_d body FRD (N m) x3)``.
 DisturbanceFunction = Callable[[float], Wrench]
@@ -597,6 +604,26 @@ class Plant:
         plant.true_wrench                   # (6,) [f_c; tau_c] body FRD of the last step
         plant.disturbance_wrench_body       # (6,) [R^T f_d; tau_d] body FRD at plant.time
         plant.disturbances.set_runtime_wrench(force_ned, torque_frd)   # at run time
+        plant.apply_event(AttachPayload(payload))   # now; or Plant(..., events=[ScheduledEvent(t, ...)])
+        plant.events_applied                # [AppliedEvent(time, event, com_shift)]
+
+    **Events** (:mod:`modular_vtol_sim.plant.events`) change the body or hold inputs in
+    flight. A scheduled event is applied at the first step boundary at or after its time:
+    :meth:`advance` stops its compiled call there, applies it and goes on, so a run in one
+    call is the same as one step at a time. A body event (:meth:`change_body`) swaps in
+    the new vehicle (mass, centre of mass, inertia, the module geometry psi_i, r_i, h_i
+    about the new centre of mass, B_FA, the input box at the new T_hov) and the state that
+    conserves linear and angular momentum (:mod:`modular_vtol_sim.plant.body_change`); the
+    modules that stay keep their actuator states and failures, a docked module arrives at
+    its own hover thrust (``T = M g``, vanes centred; see
+    :meth:`~modular_vtol_sim.plant.actuators.ActuatorModel.for_changed_body`); the time runs on.
+    A failure (:meth:`hold_inputs`) holds inputs from then on.
+
+    **The odometry reference point is the centre of mass** (of the vehicle flown now):
+    :attr:`state`'s position and velocity are those of the centre of mass, so they jump
+    by :attr:`AppliedEvent.com_shift <modular_vtol_sim.plant.events.AppliedEvent.com_shift>`
+    (world NED) when a part joins or leaves, while the structure's own points (``p + R
+    (s - c)``, structure-frame s, centre of mass c) do not move.
 
     Args:
         vehicle: the vehicle (mass, inertia, B_FA, limits; payload included).
@@ -606,6 +633,11 @@ class Plant:
         ground: optional ground plane.
         initial_state: initial state; at rest at the origin by default.
         initial_inputs: (N, 4) initial actual module inputs; hover by default.
+        events: events at their plant times (any order; equal times in the order given).
+
+    Raises:
+        ModelError: an event the vehicle flown at its time cannot take (a module out of
+            range, no payload to let go, ...), when it is due.
     """
 
     def __init__(
@@ -617,6 +649,7 @@ class Plant:
         ground: GroundPlane | None = None,
         initial_state: RigidBodyState | None = None,
         initial_inputs: ArrayLike | None = None,
+        events: Sequence[ScheduledEvent] = (),
     ) -> None:
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f'dt must be finite and > 0, got {dt}')
@@ -632,14 +665,23 @@ class Plant:
         self.diverged = False
         self.on_ground = False
         self._applied = self.actuators.wrench.copy()  # [f_c; tau_c] (6,) of the last step
+        self.body_arrays = self._body_arrays()
+        self._table = self.disturbances.table
+        self._disturbance_arrays = self._disturbance_state()
+        #: Events not yet applied, in the order they fall due.
+        self.pending_events: list[ScheduledEvent] = sorted(events, key=lambda scheduled: scheduled.time)
+        #: The events applied so far, in order.
+        self.events_applied: list[AppliedEvent] = []
+        self._apply_due_events()
+
+    def _body_arrays(self) -> BodyArrays:
+        """What :func:`advance_plant` takes of the rigid body and the actuators now."""
         body, act = self.body, self.actuators
-        self.body_arrays = BodyArrays(
+        return BodyArrays(
             body._x, body._body_to_principal, body._inertia_moments, body.mass, body.gravity, self.dt,
             act.flat_inputs, act.flat_target, *act.step_constants(self.dt), act.lift, act.fa, act.wrench,
             self._applied,
         )  # fmt: skip
-        self._table = self.disturbances.table
-        self._disturbance_arrays = self._disturbance_state()
 
     def _disturbance_state(self) -> DisturbanceArrays:
         """The table, the set's last evaluation and fresh phasors of the table on this plant's half-steps."""
@@ -683,9 +725,21 @@ class Plant:
 
     def advance(self, steps: int) -> bool:
         """``steps`` steps of ``dt`` with the held commands, in one compiled call
-        (:func:`advance_plant`), the same as that many :meth:`step` calls. False once diverged."""
+        (:func:`advance_plant`) between two events, the same as that many :meth:`step`
+        calls. The events that fall due are applied at their step boundaries, also at the
+        one this call ends on, so :attr:`state` at an event's time is the state after it.
+        False once diverged."""
         if self.diverged:
             return False
+        end = self.steps + int(steps)
+        while self.pending_events and (due := self._due_step(self.pending_events[0])) <= end:
+            if not self._run(due - self.steps):
+                return False
+            self._apply_due_events()
+        return self.steps == end or self._run(end - self.steps)
+
+    def _run(self, steps: int) -> bool:
+        """``steps`` steps in one compiled call; False (and :attr:`diverged`) when one diverged."""
         act, ground = self.actuators, self.ground
         disturbance = self.disturbance_arrays()
         done, act.settled, self.on_ground = _advance_plant(
@@ -699,6 +753,60 @@ class Plant:
             return False
         return True
 
+    # ----- events ---------------------------------------------------------------------
+    def _due_step(self, scheduled: ScheduledEvent) -> int:
+        """The step count (from :attr:`time` at the last reset) at which ``scheduled`` falls
+        due: the first step boundary at or after its time."""
+        steps = (scheduled.time - self._start_time) / self.dt
+        return max(0, math.ceil(steps - EVENT_TIME_ROUNDING))
+
+    def _apply_due_events(self) -> None:
+        while self.pending_events and self._due_step(self.pending_events[0]) <= self.steps:
+            self.apply_event(self.pending_events.pop(0).event)
+
+    def apply_event(self, event: PlantEvent) -> AppliedEvent:
+        """Apply ``event`` now (see the class docstring) and record it in :attr:`events_applied`.
+
+        Raises:
+            ModelError: the vehicle flown now cannot take it (nothing changes).
+        """
+        if isinstance(event, StopFan | StickVane):
+            self.hold_inputs(event.held_inputs(self.vehicle))
+            applied = AppliedEvent(self.time, event)
+        else:
+            change, previous = event.body_change(self.state, self.vehicle)
+            self.change_body(change, previous)
+            applied = AppliedEvent(self.time, event, change.com_shift.copy())
+        self.events_applied.append(applied)
+        return applied
+
+    def change_body(self, change: BodyChange, previous: Sequence[int | None] | None = None) -> None:
+        """Fly on as ``change.vehicle`` from ``change.state`` (a
+        :class:`~modular_vtol_sim.plant.body_change.BodyChange`): new rigid body (mass,
+        inertia, principal axes) and actuators (B_FA about the new centre of mass, the
+        input box at the new T_hov) with the carried actuator states
+        (:meth:`~modular_vtol_sim.plant.actuators.ActuatorModel.for_changed_body`), the
+        same time, commands, disturbances and ground.
+
+        Args:
+            change: the vehicle and its state (world NED, body FRD) after the change.
+            previous: ``previous[k]`` is the index before the change of module k after it,
+                None for a module that joined; by default the modules stay as they are.
+        """
+        vehicle = change.vehicle
+        if previous is None:
+            previous = range(vehicle.n_modules)
+        actuators = self.actuators.for_changed_body(vehicle, list(previous))
+        self.body = RigidBody(vehicle.total_mass, vehicle.inertia, vehicle.gravity, change.state)
+        self.vehicle, self.actuators = vehicle, actuators
+        self.body_arrays = self._body_arrays()
+
+    def hold_inputs(self, fixed: Mapping[int, float]) -> None:
+        """Inputs ``4 i + j`` held at their values from now on, whatever is commanded (a
+        failure, :meth:`~modular_vtol_sim.plant.actuators.ActuatorModel.fix_inputs`), with
+        those held already."""
+        self.actuators.fix_inputs({**self.actuators.fixed_mapping, **fixed})
+
     def run(self, duration: float) -> bool:
         """Step for ``duration`` (s) with the held commands; False once diverged."""
         return self.advance(int(round(duration / self.dt)))
@@ -709,7 +817,10 @@ class Plant:
         return self.body.state()
 
     def reset(self, state: RigidBodyState | None = None, time: float = 0.0) -> None:
-        """Restart at ``state`` (at rest at the origin by default), actuators at hover."""
+        """Restart at ``state`` (at rest at the origin by default), actuators at hover.
+
+        The vehicle flown now stays, and so do the events not yet applied (due from
+        their plant times on)."""
         self.body.set_state(state or RigidBodyState())
         self.actuators.reset()
         self.time = self._start_time = float(time)
@@ -717,6 +828,7 @@ class Plant:
         self.diverged = False
         self._applied[:] = self.actuators.wrench
         self._disturbance_arrays = self._disturbance_state()  # a new time grid
+        self._apply_due_events()
 
     @property
     def module_inputs(self) -> NDArray[np.float64]:

@@ -25,6 +25,22 @@ optional)::
       - {type: sinusoid, force: [0.5, 0, 0], frequency: 0.5, phase: 0.0, start: 0, end: 10}
       - {type: gust, force_std: [0.3, 0.3, 0.1], torque_std: [0, 0, 0],
          force_mean: [0, 0, 0], torque_mean: [0, 0, 0], corner_frequency: 0.5, seed: 7}
+    events:                             # in time order (s of plant time); one change each
+      - {time: 3.0, attach_payload: {mass: 0.5, position: [0.05, 0, 0]}}   # kg, structure FRD (m), at rest; none yet
+      - {time: 4.0, dock_module: {position: [1.4, 0, 0], yaw: 0.0}}        # structure FRD (m), rad; the last module
+      - {time: 5.0, undock_module: 2}                                      # those after it renumbered
+      - {time: 6.0, detach_payload: true}
+      - {time: 7.0, stop_fan: 1}                                           # T = 0, vanes make nothing
+      - {time: 8.0, stick_vane: {module: 0, vane: vane_x, angle: 0.1}}     # vane_x | vane_y | vane_z, rad
+    informed: false                     # tell the controller and allocator of each event at its time
+
+Each event happens in the plant at the first step boundary at or after its time
+(:mod:`modular_vtol_sim.plant.events`); module indices are those of the vehicle flown at
+that time. Whether the events fit the vehicle (indices, a payload to let go, vane limits,
+a module left to fly) is checked when the plant is made (:meth:`Scenario.formations`).
+Without ``informed`` the controller and the allocator learn of an event only as an
+estimator or a fault detector would; with it the headless loop gives them each event's
+formation update at its time (:func:`~modular_vtol_sim.loop.closed_loop.run_closed_loop`).
 """
 
 from __future__ import annotations
@@ -38,6 +54,7 @@ from modular_vtol_allocator.control.controller import AUTO_MODE, ControlMode, Po
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import payload_from_mapping
 from modular_vtol_model.model.frames import rotation_from_euler
+from modular_vtol_model.model.reconfiguration import FlightFormation, apply_update, change_message
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, no_unknown, number, read_yaml_file, type_name, vector3
@@ -51,6 +68,18 @@ from modular_vtol_sim.plant.disturbances import (
     StepDisturbance,
 )
 from modular_vtol_sim.plant.dynamics import DEFAULT_TIME_STEP, GroundPlane, Plant
+from modular_vtol_sim.plant.events import (
+    EVENT_NAMES,
+    VANE_NAMES,
+    AttachPayload,
+    DetachPayload,
+    DockModule,
+    PlantEvent,
+    ScheduledEvent,
+    StickVane,
+    StopFan,
+    UndockModule,
+)
 
 #: Default length of a run (s).
 DEFAULT_DURATION = 10.0
@@ -62,7 +91,7 @@ DEFAULT_SETPOINT = (0.0, 0.0, -1.0)
 
 _TOP_KEYS = {
     'name', 'duration', 'time_step', 'mode', 'setpoint', 'initial', 'payload', 'actuators', 'ground',
-    'divergence_threshold', 'disturbances',
+    'divergence_threshold', 'disturbances', 'events', 'informed',
 }  # fmt: skip
 _SETPOINT_KEYS = {'position', 'yaw'}
 _INITIAL_KEYS = {'position', 'velocity', 'attitude', 'angular_velocity'}
@@ -75,6 +104,8 @@ _DISTURBANCE_KEYS: dict[str, set[str]] = {
     'sinusoid': {'force', 'torque', 'frequency', 'phase'} | _WINDOW,
     'gust': {'force_std', 'torque_std', 'force_mean', 'torque_mean', 'corner_frequency', 'seed'} | _WINDOW,
 }
+_DOCK_KEYS = {'position', 'yaw'}
+_STICK_KEYS = {'module', 'vane', 'angle'}
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +124,8 @@ class Scenario:
         actuators: thrust lag and vane rate limit.
         ground: optional ground plane.
         divergence_threshold: m.
+        events: what happens to the vehicle in flight, in time order.
+        informed: the headless loop tells the controller and allocator of each event.
         source: file it came from.
     """
 
@@ -107,6 +140,8 @@ class Scenario:
     actuators: ActuatorOptions = field(default_factory=ActuatorOptions)
     ground: GroundPlane | None = None
     divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD
+    events: tuple[ScheduledEvent, ...] = ()
+    informed: bool = False
     source: str = '<default>'
 
     def vehicle_for(self, vehicle: Vehicle) -> Vehicle:
@@ -118,7 +153,9 @@ class Scenario:
         return vehicle if self.payload is None else vehicle.with_payload(self.payload)
 
     def make_plant(self, vehicle: Vehicle, dt: float | None = None) -> Plant:
-        """The plant of this scenario for ``vehicle`` (payload applied), step ``dt`` or :attr:`time_step`."""
+        """The plant of this scenario for ``vehicle`` (payload applied), step ``dt`` or
+        :attr:`time_step`, with the events (checked first: :meth:`formations`)."""
+        self.formations(vehicle)
         return Plant(
             self.vehicle_for(vehicle),
             dt=self.time_step if dt is None else dt,
@@ -126,7 +163,37 @@ class Scenario:
             disturbances=DisturbanceSet(self.disturbances),
             ground=self.ground,
             initial_state=self.initial_state,
+            events=self.events,
         )
+
+    def formations(self, vehicle: Vehicle) -> tuple[FlightFormation, ...]:
+        """The formation flown after each event, for ``vehicle`` (payload applied): the
+        formation updates of :mod:`modular_vtol_model.model.reconfiguration` (versions 1,
+        2, ...), through the one vehicle loader.
+
+        Raises:
+            ConfigError: an event the vehicle flown at its time cannot take (a module
+                out of range, a second payload, none to let go, a vane angle beyond the
+                limit, no module or no fan left), naming this file and ``events[k]``.
+        """
+        formation = FlightFormation(self.vehicle_for(vehicle))
+        after = []
+        for k, scheduled in enumerate(self.events):
+            event, where = scheduled.event, f'events[{k}].{scheduled.event.name}'
+            payload = formation.vehicle.payload
+            if isinstance(event, AttachPayload) and payload is not None:
+                raise ConfigError(self.source, where, f'the vehicle carries a payload ({payload.mass:g} kg) already')
+            if isinstance(event, DetachPayload) and payload is None:
+                raise ConfigError(self.source, where, 'the vehicle carries no payload to let go')
+            change = event.formation_change
+            try:
+                formation = apply_update(formation, change_message(formation, [change]))
+            except ConfigError as exc:  # named as a formation update: name the event, and what of it
+                (kind,) = change
+                detail = exc.field.removeprefix('changes[0]').removeprefix(f'.{kind}').lstrip('.')
+                raise ConfigError(self.source, f'{where} ({detail})' if detail else where, exc.problem) from None
+            after.append(formation)
+        return tuple(after)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -163,10 +230,14 @@ def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: st
         top.get('divergence_threshold', DEFAULT_DIVERGENCE_THRESHOLD), source, 'divergence_threshold', positive=True
     )
     disturbances = _disturbances(top.get('disturbances', []), source)
+    events = _events(top.get('events', []), source)
+    informed = top.get('informed', False)
+    if not isinstance(informed, bool):
+        raise ConfigError(source, 'informed', f'must be true or false, got {type_name(informed)}')
     return Scenario(
         name=name, duration=duration, time_step=time_step, mode=mode, setpoint=setpoint, initial_state=initial,
         disturbances=disturbances, payload=payload, actuators=actuators, ground=ground,
-        divergence_threshold=threshold, source=source,
+        divergence_threshold=threshold, events=events, informed=informed, source=source,
     )  # fmt: skip
 
 
@@ -265,3 +336,67 @@ def _disturbance(value: Any, source: str, where: str) -> Disturbance:
         force_std=force_std, torque_std=torque_std, force_mean=vec('force_mean'), torque_mean=vec('torque_mean'),
         corner_frequency=corner, seed=seed, **window,
     )  # fmt: skip
+
+
+def _events(value: Any, source: str) -> tuple[ScheduledEvent, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise ConfigError(source, 'events', f'must be a list, got {type_name(value)}')
+    events: list[ScheduledEvent] = []
+    for k, entry in enumerate(value):
+        where = f'events[{k}]'
+        data = mapping(entry, source, where)
+        if 'time' not in data:
+            raise ConfigError(source, f'{where}.time', 'missing (required)')
+        time = number(data['time'], source, f'{where}.time', non_negative=True)
+        if events and time < events[-1].time:
+            raise ConfigError(source, f'{where}.time', f'{time:g} s is before the event above ({events[-1].time:g} s)')
+        kinds = [key for key in data if key != 'time']
+        for key in kinds:
+            if key not in EVENT_NAMES:
+                raise ConfigError(source, f'{where}.{key}', f"unknown event (known: {', '.join(EVENT_NAMES)})")
+        if len(kinds) != 1:
+            raise ConfigError(source, where, f"must hold time and one event of {', '.join(EVENT_NAMES)}")
+        events.append(ScheduledEvent(time, _event(kinds[0], data[kinds[0]], source, f'{where}.{kinds[0]}')))
+    return tuple(events)
+
+
+def _event(kind: str, value: Any, source: str, where: str) -> PlantEvent:
+    if kind == AttachPayload.name:
+        try:
+            return AttachPayload(payload_from_mapping(value, source))
+        except ConfigError as exc:  # named as the payload section: name the event instead
+            raise ConfigError(source, where + exc.field.removeprefix('payload'), exc.problem) from None
+    if kind == DetachPayload.name:
+        if value is not True:
+            raise ConfigError(source, where, f'must be true, got {value!r}')
+        return DetachPayload()
+    if kind == DockModule.name:
+        data = mapping(value, source, where)
+        no_unknown(data, _DOCK_KEYS, source, f'{where}.')
+        if 'position' not in data:
+            raise ConfigError(source, f'{where}.position', 'missing (required)')
+        position = vector3(data['position'], source, f'{where}.position')
+        return DockModule(position, number(data.get('yaw', 0.0), source, f'{where}.yaw'))
+    if kind == UndockModule.name:
+        return UndockModule(_index(value, source, where))
+    if kind == StopFan.name:
+        return StopFan(_index(value, source, where))
+    data = mapping(value, source, where)
+    no_unknown(data, _STICK_KEYS, source, f'{where}.')
+    for key in sorted(_STICK_KEYS):
+        if key not in data:
+            raise ConfigError(source, f'{where}.{key}', 'missing (required)')
+    if data['vane'] not in VANE_NAMES:
+        raise ConfigError(source, f'{where}.vane', f"must be one of {', '.join(VANE_NAMES)}, got {data['vane']!r}")
+    module = _index(data['module'], source, f'{where}.module')
+    angle = number(data['angle'], source, f'{where}.angle')
+    return StickVane(module, 1 + VANE_NAMES.index(data['vane']), angle)
+
+
+def _index(value: Any, source: str, where: str) -> int:
+    """A module index: an integer >= 0 (the vehicle gives the upper end, :meth:`Scenario.formations`)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ConfigError(source, where, f'must be a module index (an integer >= 0), got {value!r}')
+    return value

@@ -18,6 +18,18 @@ the recorder has subscribed every topic, so the bag holds the flight from t = 0.
 Invalid input (NaN, Inf, wrong size, a disturbance that overflows in the world frame)
 is rejected, counted and reported; the held commands and disturbance stay.
 
+The scenario's events (a payload picked up or let go, a module docked or undocked, a
+fan stopped, a vane stuck) happen in the plant at their times
+(:class:`~modular_vtol_sim.plant.dynamics.Plant` applies them at the step boundary at or
+after each); the node logs each one and counts them in its diagnostics
+(``events_applied``, ``last_event``). It tells no other node: the controller and the
+allocator learn of an event from a formation update (an estimator's or a detector's,
+or an operator's). After a dock or an undock ``module_commands`` must have the new
+number of rows; commands of the old size are rejected. **odom is the centre of mass**
+of the vehicle flown now: its position and velocity jump when a part joins or leaves (by
+the logged centre-of-mass shift, in the world frame), while the structure itself does not
+move in that instant.
+
 A managed node (:mod:`modular_vtol_allocator.ros.lifecycle`): configure loads the
 vehicle and the scenario and builds the plant, activate starts the loop's stepping and
 publishing (paced as above from there), deactivate stops both after the current turn
@@ -56,7 +68,9 @@ from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, Parame
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model import frames
 from modular_vtol_model.model.config import load_vehicle
+from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.plant.dynamics import Plant
+from modular_vtol_sim.plant.events import AppliedEvent
 from modular_vtol_sim.plant.scenario import load_scenario
 
 #: Wall seconds between two diagnostics messages.
@@ -118,7 +132,7 @@ class SimNode(ManagedNode):
             self.plant = scenario.make_plant(vehicle, dt=param('time_step'))
         else:
             self.plant = Plant(vehicle, dt=param('time_step'))
-        self.vehicle = self.plant.vehicle
+        self._events_logged = len(self.plant.events_applied)  # those at t = 0 are applied already
         rate = float(param('publish_rate'))
         self.steps_per_publish = max(1, int(round(1.0 / (rate * self.plant.dt))))
         self.real_time_factor = float(param('real_time_factor'))
@@ -151,6 +165,11 @@ class SimNode(ManagedNode):
             f'lockstep {self.lockstep}'
         )
 
+    @property
+    def vehicle(self) -> Vehicle:
+        """The vehicle the plant flies now (the scenario's events change it)."""
+        return self.plant.vehicle
+
     def activate(self) -> None:
         """The loop publishes from its next turn on; the plant moves once commands arrive."""
         self.loop_rate.reset()
@@ -165,8 +184,8 @@ class SimNode(ManagedNode):
     # ----- inputs -----------------------------------------------------------------------
     def _on_commands(self, msg: Float64MultiArray) -> None:
         try:
-            commands = rm.module_commands_from_msg(msg, self.vehicle.n_modules)
-            with self._lock:
+            with self._lock:  # the module count changes with a dock or an undock
+                commands = rm.module_commands_from_msg(msg, self.plant.vehicle.n_modules)
                 self.plant.set_commands(commands)
                 self._started = True
         except (rm.MessageError, ValueError) as exc:
@@ -262,6 +281,8 @@ class SimNode(ManagedNode):
             'last_rejection': self.last_rejection,
             'commands_clipped': str(plant.commands_clipped),
             'lockstep_timeouts': str(self.lockstep_timeouts),
+            'events_applied': str(len(plant.events_applied)),
+            'last_event': describe_event(plant.events_applied[-1]) if plant.events_applied else '',
             **self.lifecycle_values(),
             **self.loop_rate.status_values(time.monotonic()),
             **{k: str(v) for k, v in self.guard.status_values().items()},
@@ -313,12 +334,22 @@ class SimNode(ManagedNode):
                     if not self.plant.step():
                         break
                 sim_elapsed = self.plant.time
+                applied = self.plant.events_applied[self._events_logged :]
+                self._events_logged += len(applied)
+            for event in applied:
+                self.get_logger().info(describe_event(event))
             if wall_start is None:
                 wall_start, sim_start = time.monotonic(), sim_elapsed - period
             if self.real_time_factor > 0:
                 delay = wall_start + (sim_elapsed - sim_start) / self.real_time_factor - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+
+
+def describe_event(applied: AppliedEvent) -> str:
+    """One line: when, what, and how far the centre of mass (odom) jumped, world NED."""
+    shift = ', '.join(f'{c:+.4f}' for c in applied.com_shift)
+    return f't = {applied.time:.3f} s: {applied.event.name}; centre of mass moved by [{shift}] m (NED)'
 
 
 def _spin_and_step(node: SimNode) -> None:
