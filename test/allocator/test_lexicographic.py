@@ -30,6 +30,7 @@ from random_modules import random_module  # noqa: E402
 from modular_vtol_allocator.allocation.allocator import Allocator  # noqa: E402
 from modular_vtol_allocator.allocation.rate_limits import RateLimits  # noqa: E402
 from modular_vtol_model import load_vehicle  # noqa: E402
+from modular_vtol_model.model.module import ModuleParams  # noqa: E402
 from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
 
 VEHICLES = Path(__file__).resolve().parents[2] / 'config' / 'vehicles'
@@ -308,3 +309,69 @@ def test_reference_stage_two_is_preferred_solution_when_attainable(case: Case) -
         expected = preferred_solution(b, t, setup.lower, setup.upper, setup.input_weights_w, setup.preferred_w)
         np.testing.assert_allclose(w, expected, atol=REFERENCE_TOLERANCE)
         checked += 1
+
+
+# ----- symmetric formations on a smooth path -----------------------------------------
+#: Share of the re-allocations that must take the fewest iterations (one per level the
+#: answer misses and one for stage 2); each spurious release costs one more.
+FIXED_POINT_SHARE = 0.8
+
+
+def _ring(n: int) -> Vehicle:
+    """N prototype modules evenly on a ring, h alternating +-0.1 m: symmetric, so the
+    rows of B over the free inputs often depend on each other when inputs saturate."""
+    module = ModuleParams(mass=1.5, thrust_range=1.2, vane_limit=0.4, k_lift=0.204, k_lift_yaw=0.082)
+    psi = 2 * np.pi * np.arange(n) / n
+    return Vehicle.from_formation(module, psi=psi, r=[0.7] * n, h=[0.1 * (-1) ** i for i in range(n)], name=f'ring{n}')
+
+
+def _smooth_path(vehicle: Vehicle, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Body wrenches along a smooth closed curve of directions about hover, each a
+    fraction 0.85-1.25 of the attainable boundary in its direction (LP)."""
+    b = vehicle.fa_matrix
+    lower, upper = vehicle.wrench_box()
+    centre = b @ vehicle.hover_module_wrench()
+    half = (upper - lower) / 2
+    phases = rng.uniform(0, 2 * np.pi, (2, b.shape[1]))
+    path = []
+    for k in range(count):
+        angle = 2 * np.pi * k / count
+        ray = b @ (half * (np.sin(angle + phases[0]) + np.sin(2 * angle + phases[1])))
+        ray = ray / np.linalg.norm(ray)
+        s = 1.05 + 0.2 * np.sin(3 * angle)
+        path.append(centre + s * attainable_scale(b, lower, upper, centre, centre + ray) * ray)
+    return path
+
+
+@pytest.mark.parametrize('n', [3, 4, 6])
+def test_symmetric_ring_on_a_smooth_path_is_exact_and_its_answers_are_fixed_points(n: int) -> None:
+    """Warm-started from each other along a smooth path through saturation, every answer
+    is the lexicographic reference's (1e-6); re-allocating a target from its own answer
+    returns it unchanged and, nearly always, sees at once that it is optimal: with held
+    rows that depend on each other over the free inputs, the multipliers of the held
+    inputs are not unique and the optimality test must find one that passes."""
+    vehicle = _ring(n)
+    alloc = Allocator(vehicle, 'fa')
+    b = vehicle.fa_matrix
+    lower, upper = vehicle.wrench_box()
+    levels = [[NAMES.index(c) for c in level] for level in DEFAULT_LEVELS['fa']]
+    module = vehicle.module
+    gain = np.tile(np.diag(module.gain(vehicle.hover_thrust)), n)
+    ranges = np.array([module.thrust_range, module.vane_limit, module.vane_limit, module.vane_limit])
+    input_weights = np.tile(1.0 / ranges, n) / gain
+    fewest, reallocations = 0, 0
+    for target in _smooth_path(vehicle, 40, np.random.default_rng(n)):
+        first = alloc.allocate(target)
+        reference, achieved = lexicographic_solution(
+            b, target, lower, upper, levels, np.ones(6), input_weights, vehicle.hover_module_wrench()
+        )
+        np.testing.assert_allclose(first.module_wrenches, reference, atol=INPUT_TOLERANCE)
+        again = alloc.allocate(target)
+        np.testing.assert_allclose(again.module_wrenches, first.module_wrenches, atol=1e-12)
+        if again.iterations:
+            missed = sum(
+                float(np.max(np.abs(r - target[level]))) > 1e-9 for level, r in zip(levels, achieved, strict=True)
+            )
+            fewest += again.iterations == missed + 1
+            reallocations += 1
+    assert reallocations > 0 and fewest >= FIXED_POINT_SHARE * reallocations, f'{fewest} of {reallocations}'

@@ -15,10 +15,13 @@ scaling, each row belonging to one priority level. Phase ``k < K`` solves level 
 One method solves every phase. The working set is the set of inputs held at a bound
 (``state``: -1 lower, +1 upper, 0 free). Each iteration:
 
-1. orthonormalises the rows of the phase (held rows first, then the level's rows)
-   over the free inputs (modified Gram-Schmidt, twice; a row with less than
-   :data:`DEPENDENT_ROW` of its norm left is dependent and dropped: a rank-deficient B
-   or a level that the held rows already fix);
+1. orthonormalises the rows of the phase over the free inputs, level by level in
+   priority order (the held rows, then the level's rows: modified Gram-Schmidt, twice;
+   a row with less than :data:`DEPENDENT_ROW` of its norm left is dependent and
+   dropped: a rank-deficient B, a level that the held rows already fix, or fewer free
+   inputs than rows). Only rows not yet orthonormalised over the same free inputs are:
+   when a phase ends without a change of the working set, the next phase adds its
+   level's rows to the ones it has;
 2. computes the step to the phase's minimiser on the free inputs that keeps the held
    rows: for a level, the least-squares step of smallest norm, ``d = Q_k^T beta``; for
    stage 2, ``d = -(I - Q_E^T Q_E)(x - x_pref)``;
@@ -28,7 +31,10 @@ One method solves every phase. The working set is the set of inputs held at a bo
    gradient of the phase plus the held rows' multipliers): an input whose multiplier
    says it would improve the phase leaves the working set; if there is none, the point
    is optimal for the phase (KKT) and the next phase starts from it, with the same
-   working set.
+   working set. With dependent held rows the multipliers are not unique: the point is
+   optimal if any of them passes (:func:`_leaving_input`, for up to two dependent
+   rows), which saves the iterations that would release inputs one by one only to
+   pick other multipliers (steps of length 0).
 
 Every iterate is in the box and keeps what the earlier phases achieved, and each
 phase's objective never increases; so when the iteration budget runs out
@@ -43,7 +49,8 @@ read before each iteration (the kernel calls the C library's ``clock_gettime``).
 
 Cost of one iteration: O(m^2 n) (m <= 6 rows, n <= 4000 inputs). From the previous
 allocation's point and working set, a smooth sequence of targets needs a few
-iterations per allocation; a new saturation adds one input per iteration.
+iterations per allocation (one per phase at the least: 4 for the default FA levels);
+a new saturation adds one input per iteration.
 """
 
 from __future__ import annotations
@@ -80,6 +87,12 @@ FAST_MATH = {'reassoc', 'contract'}
 #: A level whose every row misses its target by at most this (relative to 1 + |target|,
 #: weighted) is met: rounding of B x, not a shortfall.
 LEVEL_MET = 1e-13
+
+#: The array types of the compiled signatures (here and in :mod:`.kernels`):
+#: C-contiguous, as every array the allocator passes is, so that the loops vectorise.
+VECTOR = types.float64[::1]
+MATRIX = types.float64[:, ::1]
+INDICES = types.int64[::1]
 
 #: ``progress[0]`` once every phase is done.
 FINISHED = -1
@@ -158,12 +171,31 @@ def _next_phase(phase: int, n_levels: int) -> int:
 
 
 @njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _row_dot(u: NDArray[np.float64], a: int, v: NDArray[np.float64], k: int, n: int) -> float:
+    """``u[a, :n] . v[k, :n]`` in four interleaved sums."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    c = 0
+    while c + 4 <= n:
+        s0 += u[a, c] * v[k, c]
+        s1 += u[a, c + 1] * v[k, c + 1]
+        s2 += u[a, c + 2] * v[k, c + 2]
+        s3 += u[a, c + 3] * v[k, c + 3]
+        c += 4
+    while c < n:
+        s0 += u[a, c] * v[k, c]
+        c += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
 def _orthonormalise(
     b: NDArray[np.float64],
-    row_weights: NDArray[np.float64],
     row_norms: NDArray[np.float64],
     order: NDArray[np.int64],
-    n_held: int,
+    first: int,
     n_rows: int,
     free: NDArray[np.int64],
     n_free: int,
@@ -171,42 +203,33 @@ def _orthonormalise(
     coefficients: NDArray[np.float64],
     kept: NDArray[np.bool_],
 ) -> None:
-    """Rows ``order[:n_rows]`` of B over the free inputs (held rows as they are, level
-    rows times their weights) as ``row_a = sum_c coefficients[a, c] q_c`` with
-    orthonormal ``q_c`` (kept rows only). Gram-Schmidt twice, for orthogonality to
-    rounding whatever the conditioning."""
-    for a in range(n_rows):
+    """Rows ``order[first:n_rows]`` of B over the free inputs as ``row_a = sum_c
+    coefficients[a, c] q_c`` with orthonormal ``q_c`` (kept rows only), the rows before
+    ``first`` already done for these free inputs. Gram-Schmidt twice, for
+    orthogonality to rounding whatever the conditioning."""
+    m = coefficients.shape[0]
+    for a in range(first, n_rows):
         j = order[a]
-        weight = 1.0 if a < n_held else row_weights[j]
-        size = weight * row_norms[j]  # of the whole row, all inputs: what "dependent" is relative to
         for c in range(n_free):
-            q[a, c] = weight * b[j, free[c]]
-        for k in range(n_rows):
+            q[a, c] = b[j, free[c]]
+        for k in range(m):
             coefficients[a, k] = 0.0
-        left = 0.0
-        for c in range(n_free):
-            left += q[a, c] * q[a, c]
-        left = math.sqrt(left)
+        left = math.sqrt(_row_dot(q, a, q, a, n_free))
         for _ in range(2):  # a second pass only if the first cancelled much ("twice is enough")
             for k in range(a):
                 if not kept[k]:
                     continue
-                along = 0.0
-                for c in range(n_free):
-                    along += q[k, c] * q[a, c]
+                along = _row_dot(q, k, q, a, n_free)
                 coefficients[a, k] += along
                 for c in range(n_free):
                     q[a, c] -= along * q[k, c]
             previous = left
-            left = 0.0
-            for c in range(n_free):
-                left += q[a, c] * q[a, c]
-            left = math.sqrt(left)
+            left = math.sqrt(_row_dot(q, a, q, a, n_free))
             if a == 0 or left > 0.5 * previous:
                 break
-        kept[a] = left > DEPENDENT_ROW * size and left > 0.0
+        kept[a] = left > DEPENDENT_ROW * row_norms[j] and left > 0.0  # relative to the whole row, all inputs
+        coefficients[a, a] = left  # of a dependent row: what is left of it, for _leaving_input
         if kept[a]:
-            coefficients[a, a] = left
             for c in range(n_free):
                 q[a, c] /= left
 
@@ -214,6 +237,7 @@ def _orthonormalise(
 @njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
 def _least_squares_coefficients(
     coefficients: NDArray[np.float64],
+    weights: NDArray[np.float64],
     kept: NDArray[np.bool_],
     n_held: int,
     n_rows: int,
@@ -226,8 +250,9 @@ def _least_squares_coefficients(
     factor: NDArray[np.float64],
 ) -> None:
     """beta on the kept level rows minimising ``|| residual + C beta ||``, where
-    ``C[a, c] = coefficients[a, c]`` for level rows a and kept level rows c (lower
-    trapezoidal with a non-zero diagonal: full column rank). Normal equations, Cholesky."""
+    ``C[a, c] = weights[a] coefficients[a, c]`` for level rows a and kept level rows c
+    (lower trapezoidal with a non-zero diagonal: full column rank). Normal equations,
+    Cholesky."""
     n_columns = 0
     for a in range(n_held, n_rows):
         beta[a] = 0.0
@@ -240,11 +265,11 @@ def _least_squares_coefficients(
         for v in range(n_columns):
             total = 0.0
             for a in range(n_held, n_rows):
-                total += coefficients[a, columns[u]] * coefficients[a, columns[v]]
+                total += weights[a] * weights[a] * coefficients[a, columns[u]] * coefficients[a, columns[v]]
             normal[u, v] = total
         total = 0.0
         for a in range(n_held, n_rows):
-            total -= coefficients[a, columns[u]] * residual[a]
+            total -= weights[a] * coefficients[a, columns[u]] * residual[a]
         rhs[u] = total
     _cholesky_solve(normal, rhs, solution, factor, n_columns)
     for u in range(n_columns):
@@ -286,6 +311,158 @@ def _held_row_multipliers(
 
 
 @njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _smallest_shift(
+    coupling: NDArray[np.float64], room: NDArray[np.float64], state: NDArray[np.int8], shift: NDArray[np.float64]
+) -> bool:
+    """The shortest ``shift`` (2,) with ``coupling[:, i] . shift <= room[i]`` for every
+    held input i, if there is one (returns whether there is): Seidel's incremental
+    method in the plane. When a constraint cuts off the best point so far, the new best
+    point lies on its line, and the constraints before it leave an interval of that line."""
+    shift[0] = 0.0
+    shift[1] = 0.0
+    for k in range(state.shape[0]):
+        if state[k] == 0 or coupling[0, k] * shift[0] + coupling[1, k] * shift[1] <= room[k]:
+            continue
+        size = coupling[0, k] * coupling[0, k] + coupling[1, k] * coupling[1, k]
+        if size == 0.0:
+            return False
+        foot_0, foot_1 = room[k] * coupling[0, k] / size, room[k] * coupling[1, k] / size  # nearest to 0
+        along_0, along_1 = -coupling[1, k], coupling[0, k]  # the line's direction
+        lowest, highest = -math.inf, math.inf
+        for j in range(k):
+            if state[j] == 0:
+                continue
+            slope = coupling[0, j] * along_0 + coupling[1, j] * along_1
+            left = room[j] - coupling[0, j] * foot_0 - coupling[1, j] * foot_1
+            if slope > 0.0:
+                highest = min(highest, left / slope)
+            elif slope < 0.0:
+                lowest = max(lowest, left / slope)
+            elif left < 0.0:
+                return False
+        if lowest > highest:
+            return False
+        position = min(max(0.0, lowest), highest)
+        shift[0] = foot_0 + position * along_0
+        shift[1] = foot_1 + position * along_1
+    return True
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
+def _leaving_input(
+    b: NDArray[np.float64],
+    row_norms: NDArray[np.float64],
+    order: NDArray[np.int64],
+    n_held: int,
+    coefficients: NDArray[np.float64],
+    kept: NDArray[np.bool_],
+    state: NDArray[np.int8],
+    gradient: NDArray[np.float64],
+    mu: NDArray[np.float64],
+    tolerance: float,
+    wrong: NDArray[np.float64],
+    coupling: NDArray[np.float64],
+    room: NDArray[np.float64],
+    dependency: NDArray[np.float64],
+    shift: NDArray[np.float64],
+    leaving: NDArray[np.int64],
+) -> int:
+    """The held inputs to release after a full step, ``leaving[:count]``; count 0 when
+    the point is optimal for the phase (KKT).
+
+    A held input's multiplier is ``g_i + (B_E^T mu)_i``; ``wrong_i`` (its sign turned
+    so that > 0 means moving inwards improves the phase) above ``tolerance`` lets it
+    go. When held rows depend on the others over the free inputs (dropped by
+    :func:`_orthonormalise`), the multipliers are not unique: with the dependencies
+    ``n_d`` (``row_d = sum_k dependency[d, k] row_k``) they are ``mu + sum_d s_d n_d``,
+    ``mu`` the one with s = 0. Releasing an input that a dependency couples would only
+    pick another s (a step of length 0, an iteration lost), so for one or two dependent
+    rows the point is optimal if some s within rounding of the dependencies makes every
+    ``wrong_i <= tolerance`` (:func:`_smallest_shift`); otherwise an input that no
+    dependency couples goes first. With one dependency and only coupled inputs to
+    release, the worst one i goes with the input the next test would release: once i
+    is free the multipliers are the ones with ``wrong_i = 0`` (its step is 0), so that
+    test is known now."""
+    n = state.shape[0]
+    for i in range(n):
+        wrong[i] = gradient[i]
+    for a in range(n_held):  # row by row: contiguous, vectorised
+        if kept[a]:
+            along, j = mu[a], order[a]  # locals: the work arrays share one buffer (possible aliases)
+            for i in range(n):
+                wrong[i] += along * b[j, i]
+    for i in range(n):
+        if state[i] < 0:
+            wrong[i] = -wrong[i]
+    n_dropped = 0
+    for a in range(n_held):
+        if not kept[a]:
+            n_dropped += 1
+    coupled = 0 < n_dropped <= 2
+    if coupled:
+        leftover = 0.0  # what the dependencies leave on the free inputs, per unit of shift
+        d = 0
+        for dropped in range(n_held):
+            if kept[dropped]:
+                continue
+            size = row_norms[order[dropped]]
+            for k in range(dropped - 1, -1, -1):
+                dependency[d, k] = 0.0
+                if kept[k]:
+                    value = coefficients[dropped, k]
+                    for later in range(k + 1, dropped):
+                        if kept[later]:
+                            value -= coefficients[later, k] * dependency[d, later]
+                    dependency[d, k] = value / coefficients[k, k]
+                    size += abs(dependency[d, k]) * row_norms[order[k]]
+            leftover = max(leftover, coefficients[dropped, dropped])
+            for i in range(n):
+                coupling[d, i] = b[order[dropped], i]
+            for k in range(dropped):
+                if kept[k]:
+                    along, j = dependency[d, k], order[k]
+                    for i in range(n):
+                        coupling[d, i] -= along * b[j, i]
+            for i in range(n):
+                if abs(coupling[d, i]) <= DEPENDENT_ROW * size:
+                    coupling[d, i] = 0.0
+                elif state[i] < 0:
+                    coupling[d, i] = -coupling[d, i]
+            d += 1
+        for i in range(n):
+            if state[i] != 0:
+                if n_dropped == 1:
+                    coupling[1, i] = 0.0
+                room[i] = 0.5 * tolerance - wrong[i]  # half: rounding must not tip it over
+        if _smallest_shift(coupling, room, state, shift) and (abs(shift[0]) + abs(shift[1])) * leftover <= tolerance:
+            return 0
+    worst = tolerance
+    leaving[0] = -1
+    for i in range(n):
+        if state[i] != 0 and wrong[i] > worst and not (coupled and (coupling[0, i] != 0.0 or coupling[1, i] != 0.0)):
+            worst, leaving[0] = wrong[i], i
+    if leaving[0] >= 0:
+        return 1
+    for i in range(n):
+        if state[i] != 0 and wrong[i] > worst:
+            worst, leaving[0] = wrong[i], i
+    if leaving[0] < 0:
+        return 0
+    if n_dropped != 1:
+        return 1
+    first = leaving[0]
+    along = -wrong[first] / coupling[0, first]  # the shift at which its multiplier is 0
+    if abs(along) * leftover > tolerance:
+        return 1
+    worst = tolerance
+    leaving[1] = -1
+    for i in range(n):
+        if state[i] != 0 and i != first and wrong[i] + along * coupling[0, i] > worst:
+            worst, leaving[1] = wrong[i] + along * coupling[0, i], i
+    return 1 if leaving[1] < 0 else 2
+
+
+@njit(cache=True, error_model='numpy', fastmath=FAST_MATH, inline='always')
 def _cholesky_solve(
     matrix: NDArray[np.float64],
     rhs: NDArray[np.float64],
@@ -318,8 +495,23 @@ def _cholesky_solve(
 
 
 @njit(
-    'int64(float64[:, :], float64[:], int64[:], int64, float64[:], float64[:], float64[:], float64[:],'
-    ' float64[:], float64[:], float64[:], int8[:], int64[:], int64, float64)',
+    types.int64(
+        MATRIX,
+        VECTOR,
+        INDICES,
+        types.int64,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        VECTOR,
+        types.int8[::1],
+        INDICES,
+        types.int64,
+        types.float64,
+    ),
     cache=True,
     error_model='numpy',
     fastmath=FAST_MATH,
@@ -354,8 +546,8 @@ def solve_cascade(
     m, n = b.shape
     # Work arrays as views of two allocations (one per type): about 20 small arrays
     # allocated one by one cost ~1 us per call, a tenth of an allocation at N = 3.
-    real = np.empty(m * n + 3 * m * m + 7 * m + 5 * n)
-    whole = np.empty(2 * n + 2 * m + 2, dtype=np.int64)
+    real = np.empty(m * n + 3 * m * m + 10 * m + 9 * n + 2)
+    whole = np.empty(2 * n + 3 * m + 4, dtype=np.int64)
     q = real[: m * n].reshape((m, n))  # orthonormal rows over the free inputs (compacted)
     used = m * n
     coefficients = real[used : used + m * m].reshape((m, m))  # row a = sum_c coefficients[a, c] q_c
@@ -369,17 +561,25 @@ def solve_cascade(
     rhs = real[used + 4 * m : used + 5 * m]
     solution = real[used + 5 * m : used + 6 * m]
     row_norms = real[used + 6 * m : used + 7 * m]  # |B_j| over every input
-    used += 7 * m
+    weights = real[used + 7 * m : used + 8 * m]  # row_weights in the order of ``order``
+    dependency = real[used + 8 * m : used + 10 * m].reshape((2, m))
+    used += 10 * m
     step = real[used : used + n]
     gradient = real[used + n : used + 2 * n]
     x = real[used + 2 * n : used + 3 * n]
     x_lower = real[used + 3 * n : used + 4 * n]
     x_upper = real[used + 4 * n : used + 5 * n]
+    wrong = real[used + 5 * n : used + 6 * n]  # of the held inputs' multipliers, by input
+    room = real[used + 6 * n : used + 7 * n]
+    coupling = real[used + 7 * n : used + 9 * n].reshape((2, n))
+    shift = real[used + 9 * n : used + 9 * n + 2]
     free = whole[:n]
     released = whole[n : 2 * n]  # 1: released by the last iteration
     order = whole[2 * n : 2 * n + m]
     columns = whole[2 * n + m : 2 * n + 2 * m]
-    clock = whole[2 * n + 2 * m :]
+    level_end = whole[2 * n + 2 * m : 2 * n + 3 * m]  # order[:level_end[k]]: the rows of levels <= k
+    leaving = whole[2 * n + 3 * m : 2 * n + 3 * m + 2]  # the inputs to release
+    clock = whole[2 * n + 3 * m + 2 :]
     kept = np.zeros(m, dtype=np.bool_)
     for j in range(m):
         total = 0.0
@@ -393,6 +593,16 @@ def solve_cascade(
     w_lower, w_upper = lower, upper
     lower, upper = x_lower, x_upper
     _warm_start(x, lower, upper, state)
+    n_ordered = 0
+    for level in range(n_levels):  # the rows by level, the most important first
+        for j in range(m):
+            if row_levels[j] == level:
+                order[n_ordered] = j
+                weights[n_ordered] = row_weights[j]
+                n_ordered += 1
+        level_end[level] = n_ordered
+    n_factored = 0  # rows order[:n_factored] are orthonormalised over the current free inputs
+    n_free = 0
     phase = 0
     iterations = 0
     released.fill(0)
@@ -404,23 +614,17 @@ def solve_cascade(
             phase += 1  # its objective is 0 already: optimal, nothing to iterate
             continue
         iterations += 1
-        n_free = 0
-        for i in range(n):
-            if state[i] == 0:
-                free[n_free] = i
-                n_free += 1
-        n_held = 0
-        for j in range(m):
-            if row_levels[j] < phase:
-                order[n_held] = j
-                n_held += 1
-        n_rows = n_held
-        if phase < n_levels:
-            for j in range(m):
-                if row_levels[j] == phase:
-                    order[n_rows] = j
-                    n_rows += 1
-        _orthonormalise(b, row_weights, row_norms, order, n_held, n_rows, free, n_free, q, coefficients, kept)
+        if n_factored == 0:
+            n_free = 0
+            for i in range(n):
+                if state[i] == 0:
+                    free[n_free] = i
+                    n_free += 1
+        n_held = 0 if phase == 0 else level_end[phase - 1]
+        n_rows = level_end[phase] if phase < n_levels else n_held
+        if n_rows > n_factored:
+            _orthonormalise(b, row_norms, order, n_factored, n_rows, free, n_free, q, coefficients, kept)
+            n_factored = n_rows
         # The step towards the phase's minimiser over the free inputs.
         for c in range(n_free):
             step[c] = 0.0
@@ -428,12 +632,13 @@ def solve_cascade(
             for a in range(n_held, n_rows):
                 residual[a] = errors[order[a]]
             _least_squares_coefficients(
-                coefficients, kept, n_held, n_rows, residual, beta, columns, normal, rhs, solution, factor
+                coefficients, weights, kept, n_held, n_rows, residual, beta, columns, normal, rhs, solution, factor
             )
             for a in range(n_held, n_rows):
                 if kept[a]:
+                    along = beta[a]
                     for c in range(n_free):
-                        step[c] += beta[a] * q[a, c]
+                        step[c] += along * q[a, c]
         else:
             for c in range(n_free):
                 step[c] = preferred[free[c]] - x[free[c]]
@@ -464,6 +669,7 @@ def solve_cascade(
             # point is optimal for this phase.
             state[free[blocking]] = np.int8(blocking_side)
             released[free[blocking]] = 0
+            n_factored = 0
             if n_released == 1:
                 phase = _next_phase(phase, n_levels)
                 released.fill(0)
@@ -478,6 +684,7 @@ def solve_cascade(
             i = free[blocking]
             x[i] = lower[i] if blocking_side < 0 else upper[i]
             state[i] = np.int8(blocking_side)
+            n_factored = 0
             continue
         # A full step: the KKT test on the held inputs.
         largest = 1.0
@@ -496,23 +703,29 @@ def solve_cascade(
         for i in range(n):
             largest = max(largest, abs(gradient[i]))
         _held_row_multipliers(b, order, n_held, free, n_free, q, coefficients, kept, gradient, mu, rhs)
-        worst = MULTIPLIER_TOLERANCE * largest
-        leaving = -1
-        for i in range(n):
-            if state[i] == 0:
-                continue
-            multiplier = gradient[i]
-            for a in range(n_held):
-                if kept[a]:
-                    multiplier += mu[a] * b[order[a], i]
-            wrong = -multiplier if state[i] < 0 else multiplier  # > 0: moving inwards improves
-            if wrong > worst:
-                worst, leaving = wrong, i
-        if leaving >= 0:
-            state[leaving] = np.int8(0)
-            released[leaving] = 1
-            n_released = 1
-        else:
+        n_released = _leaving_input(
+            b,
+            row_norms,
+            order,
+            n_held,
+            coefficients,
+            kept,
+            state,
+            gradient,
+            mu,
+            MULTIPLIER_TOLERANCE * largest,
+            wrong,
+            coupling,
+            room,
+            dependency,
+            shift,
+            leaving,
+        )
+        for k in range(n_released):
+            state[leaving[k]] = np.int8(0)
+            released[leaving[k]] = 1
+            n_factored = 0
+        if n_released == 0:
             phase = _next_phase(phase, n_levels)
     for i in range(n):
         w[i] = min(max(x[i] / scale[i], w_lower[i]), w_upper[i])

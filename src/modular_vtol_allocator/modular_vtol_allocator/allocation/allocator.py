@@ -24,19 +24,20 @@ cascade without limits cannot make (outside the range of B once the levels befor
 are held), :attr:`AllocationResult.dropped` the components the mode does not
 assign (VT-CCAP: fx, fy) that the answer does not meet.
 
-One allocation, in order (:meth:`Allocator.allocate`; steps 3-4 are one compiled call,
-:func:`.kernels.cascade_allocation`):
+One allocation, in order (:meth:`Allocator.allocate`; steps 2-4 are one compiled call,
+:func:`.kernels.cascade_allocation`, after an answer of the cascade; after one of the
+fast path, step 2 is a call of its own, :func:`.kernels.minimum_norm_allocation`, which
+takes fewer arguments, and steps 2-4 follow only if its answer leaves the box):
 
 1. Check the target (6 numbers) and take the box (the rate-limited box when ``dt`` is
    given).
-2. **Fast path** (:func:`.kernels.minimum_norm_allocation`): the weighted minimum-norm
-   solution about the preferred input, ``w = w_0 + P t`` (precomputed per weights,
-   preferred input and failure set). If it lies in the box and meets the target it is
-   the answer of both stages (the box is inactive). It buys the median: most targets
-   of a flight are well inside the attainable set (about 2.5 us at N = 3). Tried even
-   when the last answer held inputs at bounds: skipping it then cost the cascade
-   several times more iterations (N = 16: median 7 -> 24) whenever the target
-   moved back inside.
+2. **Fast path**: the weighted minimum-norm solution about the preferred input,
+   ``w = w_0 + P t`` (precomputed per weights, preferred input and failure set). If it
+   lies in the box and meets the target it is the answer of both stages (the box is
+   inactive). It buys the median: most targets of a flight are well inside the
+   attainable set (about 2.5 us at N = 3). Tried even when the last answer held inputs
+   at bounds: skipping it then cost the cascade several times more iterations
+   (N = 16: median 7 -> 24) whenever the target moved back inside.
 3. A target farther than :data:`FAR_TARGET_FACTOR` times the attainable set's reach is
    pulled in (:func:`.kernels.pull_in`) along each priority level's own direction (the answer stays the same; it
    keeps every number of the solve finite up to the largest float).
@@ -44,9 +45,9 @@ One allocation, in order (:meth:`Allocator.allocate`; steps 3-4 are one compiled
    solves level after level, then stage 2, from the previous allocation's point and
    active bounds (warm start). Every iterate is inside the box and keeps the levels
    already met, so the budget can stop it anywhere: ``max_iterations`` in total, and
-   ``max_solve_time`` checked before every iteration (one iteration: about 1 us at
-   N = 3, 5 us at N = 32). A cut-short answer is the best feasible point reached,
-   flagged ``cut_short``.
+   ``max_solve_time`` checked before every iteration (one iteration: about 0.5 us at
+   N = 3, 1.5 us at N = 32; one per level and one for stage 2 at the least). A
+   cut-short answer is the best feasible point reached, flagged ``cut_short``.
 5. Status, the unreachable and dropped components, the commands ``u = K^-1 w`` (eq. 3).
 
 If the compiled solve still returned a non-finite point, the clipped minimum-norm
@@ -333,6 +334,10 @@ class Allocator:
         self._failed_commands = np.zeros((0, ACTUATORS_PER_MODULE))
         self._stuck: dict[tuple[int, int], float] = {}
         self._previous = vehicle.hover_module_wrench()
+        self._n_levels = len(self.levels)
+        #: Whether the last answer was the fast path's: then the next allocation tries
+        #: it alone first (:func:`.kernels.minimum_norm_allocation`, the cheaper call).
+        self._inside = True
         self._build()
 
     # ----- public API -----------------------------------------------------------------
@@ -440,45 +445,47 @@ class Allocator:
         full = self._fixed_template.copy()
         commands = np.empty((self.n_modules, ACTUATORS_PER_MODULE))
         achieved = np.empty(6)
-        residual = minimum_norm_allocation(
-            target,
-            self._rows,
-            self._w0,
-            self._pinv,
-            self._range_gap,
-            self._r0,
-            lower,
-            upper,
-            self._free_index,
-            self._gain,
-            self._fa,
-            EXACT_TOLERANCE,
-            full,
-            commands,
-            achieved,
-        )
-        if residual == NOT_FINITE:
-            raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
-        method, cut_short, iterations = FAST_PATH_METHOD, False, 0
-        free_target = None
-        if residual == NOT_IN_BOX:
-            method = CASCADE_METHOD
-            free_target, progress = self._free_target, self._progress
-            residual = cascade_allocation(
+        residual, method, phase, iterations, free_target = NOT_IN_BOX, FAST_PATH_METHOD, FINISHED, 0, None
+        if self._inside:
+            residual = minimum_norm_allocation(
                 target,
                 self._rows,
+                self._w0,
+                self._pinv,
+                self._range_gap,
+                self._r0,
                 lower,
                 upper,
                 self._free_index,
                 self._gain,
                 self._fa,
+                EXACT_TOLERANCE,
+                full,
+                commands,
+                achieved,
+            )
+        if residual == NOT_IN_BOX:
+            free_target, progress = self._free_target, self._progress
+            residual = cascade_allocation(
+                target,
+                self._rows,
+                self._w0,
+                self._pinv,
+                self._range_gap,
+                self._r0,
+                lower,
+                upper,
+                self._free_index,
+                self._gain,
+                self._fa,
+                EXACT_TOLERANCE,
                 self._target_centre,
                 self._far_reach,
                 self._fixed_wrench,
                 self._scaled_b,
                 self._row_weights,
                 self._row_levels,
-                len(self.levels),
+                self._n_levels,
                 self._x_preferred,
                 self._scale,
                 self._previous,
@@ -490,36 +497,42 @@ class Allocator:
                 free_target,
                 progress,
             )
-            cut_short, iterations = bool(progress[0] != FINISHED), int(progress[1])
+            phase, iterations = progress.tolist()
+            if iterations > 0:
+                method = CASCADE_METHOD
             if residual == SOLVE_FAILED:
-                method, cut_short = FALLBACK_METHOD, False
+                method, phase = FALLBACK_METHOD, FINISHED
                 w = self._fallback(free_target, lower, upper)
                 residual = write_answer(
                     w, self._free_index, self._gain, self._fa, target, self._rows, full, commands, achieved
                 )
+        if residual == NOT_FINITE:
+            raise ModelError(f'wrench must be 6 finite numbers, got {target.tolist()!r}')
+        self._inside = method == FAST_PATH_METHOD
         status = AllocationStatus.EXACT
         unreachable: tuple[str, ...] = ()
         if residual > EXACT_TOLERANCE:
-            if free_target is None:  # the fast path, within rounding of the tolerance
+            if free_target is None:  # the fast path's answer, within rounding of the tolerance
                 free_target = target[self._target_index] - self._fixed_wrench
             status, unreachable = self._shortfall(free_target, achieved)
         if self._free is not None:
             commands.reshape(-1)[self._fixed_columns] = self._fixed_inputs  # exactly as set, no round trip through K
         self._previous = full
+        # Positional: keyword arguments cost 0.5 us more per allocation (N = 3: a tenth).
         return AllocationResult(
-            status=status,
-            commands=commands,
-            module_wrenches=full,
-            achieved_wrench=achieved,
-            target_wrench=target,
-            residual=residual,
-            solve_time=time.perf_counter() - start,
-            method=method,
-            box=(lower, upper, self._free),
-            cut_short=cut_short,
-            iterations=iterations,
-            unreachable=unreachable,
-            unassigned=self._unassigned,
+            status,
+            commands,
+            full,
+            achieved,
+            target,
+            residual,
+            time.perf_counter() - start,
+            method,
+            (lower, upper, self._free),
+            phase != FINISHED,
+            iterations,
+            unreachable,
+            self._unassigned,
         )
 
     def attainable_magnitude_bounds(self) -> tuple[float, float]:

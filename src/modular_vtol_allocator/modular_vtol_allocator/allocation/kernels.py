@@ -2,18 +2,23 @@
 
 At N <= 8 an allocation is a few dozen numpy calls on arrays of 12-32 entries, each
 costing ~0.5-1 us of interpreter and dispatch overhead here, more than the arithmetic.
-An allocation is at most two compiled calls: the fast path
+An allocation is one compiled call, two at most: the fast path
 (:func:`minimum_norm_allocation`, measured at N = 3: 2.5 us per allocation against 7 us
-as numpy calls), then, if its answer leaves the box, :func:`cascade_allocation`: the
-pull-in of far targets (:func:`pull_in`), the cascade of :mod:`.active_set` and the
-writing of the answer (:func:`write_answer`). One call there instead of four saves
-about 1 us of dispatch and interpreter work (N = 3); one call for both routes cost the
-fast path 1-2 us more (its arguments are few, the merged call's many).
+as numpy calls), or :func:`cascade_allocation`: the fast path again, then, if its answer
+leaves the box, the pull-in of far targets (:func:`pull_in`), the cascade of
+:mod:`.active_set` and the writing of the answer (:func:`write_answer`). The allocator
+calls the first while its answers stay inside the box and the second after an answer
+of the cascade (both after a fast path's answer leaves the box): each array argument
+costs ~50 ns to pass, so the fast path alone is the cheaper call (15 arguments against
+29: 1.0 against 1.8 us at N = 3), and one call instead of two saves ~1 us per
+allocation on a saturated sequence of targets.
 
 They are compiled when this module is imported (explicit signatures) and cached next
 to it (``cache=True``): a few seconds once per machine and version, then ~0.1 s.
 ``scripts/setup-venv`` imports the allocator once so that no node pays the compilation
-on start.
+on start. numba keys the cache on this file only: :func:`cascade_allocation` compiled
+in :func:`.active_set.solve_cascade`, so after a change to ``active_set.py`` delete
+``__pycache__/kernels.*.nb[ic]`` beside them, or the old cascade stays in use.
 """
 
 from __future__ import annotations
@@ -23,10 +28,10 @@ import sys
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 from numpy.typing import NDArray
 
-from modular_vtol_allocator.allocation.active_set import solve_cascade
+from modular_vtol_allocator.allocation.active_set import FINISHED, INDICES, MATRIX, VECTOR, solve_cascade
 
 #: Below this largest entry (N, N m) the squares of a 6-vector cannot overflow (sqrt of
 #: the largest float over 6, rounded down): the residual is then summed directly.
@@ -42,8 +47,7 @@ SOLVE_FAILED = -3.0
 
 
 @njit(
-    'float64(float64[:], int64[:], float64[:], float64[:, :], float64[:], int64[:], float64[:], float64[:, :],'
-    ' float64[:])',
+    types.float64(VECTOR, INDICES, VECTOR, MATRIX, VECTOR, INDICES, VECTOR, MATRIX, VECTOR),
     cache=True,
 )
 def write_answer(
@@ -84,10 +88,12 @@ def write_answer(
 
 
 @njit(
-    'float64(float64[:], int64[:], float64[:], float64[:, :], float64[:, :], float64[:], float64[:], float64[:],'
-    ' int64[:], float64[:], float64[:, :], float64, float64[:], float64[:, :], float64[:])',
+    types.float64(
+        VECTOR, INDICES, VECTOR, MATRIX, MATRIX, VECTOR, VECTOR, VECTOR, INDICES, VECTOR, MATRIX, types.float64,
+        VECTOR, MATRIX, VECTOR,
+    ),
     cache=True,
-)
+)  # fmt: skip
 def minimum_norm_allocation(
     target: NDArray[np.float64],
     rows: NDArray[np.int64],
@@ -141,7 +147,7 @@ def minimum_norm_allocation(
     return write_answer(w, free, gain, effectiveness, target, rows, full, commands, achieved)
 
 
-@njit('void(float64[:], float64[:], float64, int64[:], int64)', cache=True)
+@njit(types.void(VECTOR, VECTOR, types.float64, INDICES, types.int64), cache=True)
 def pull_in(
     t: NDArray[np.float64],
     centre: NDArray[np.float64],
@@ -172,7 +178,7 @@ def entry_point(kernel: Any) -> Any:
     return kernel.overloads[kernel.signatures[0]].entry_point
 
 
-@njit('boolean(float64[:])', cache=True)
+@njit(types.boolean(VECTOR), cache=True)
 def all_finite(values: NDArray[np.float64]) -> bool:
     """Whether every entry is finite (neither NaN nor +-Inf); 0.2 us, np.isfinite(x).all() 1 us."""
     for value in values:
@@ -182,19 +188,26 @@ def all_finite(values: NDArray[np.float64]) -> bool:
 
 
 @njit(
-    'float64(float64[:], int64[:], float64[:], float64[:], int64[:], float64[:], float64[:, :], float64[:], float64,'
-    ' float64[:], float64[:, :], float64[:], int64[:], int64, float64[:], float64[:], float64[:], int64, float64,'
-    ' float64[:], float64[:, :], float64[:], float64[:], int64[:])',
+    types.float64(
+        VECTOR, INDICES, VECTOR, MATRIX, MATRIX, VECTOR, VECTOR, VECTOR, INDICES, VECTOR, MATRIX, types.float64,
+        VECTOR, types.float64, VECTOR, MATRIX, VECTOR, INDICES, types.int64, VECTOR, VECTOR, VECTOR, types.int64,
+        types.float64, VECTOR, MATRIX, VECTOR, VECTOR, INDICES,
+    ),
     cache=True,
-)
+)  # fmt: skip
 def cascade_allocation(
     target: NDArray[np.float64],
     rows: NDArray[np.int64],
+    w0: NDArray[np.float64],
+    pinv: NDArray[np.float64],
+    range_gap: NDArray[np.float64],
+    r0: NDArray[np.float64],
     lower: NDArray[np.float64],
     upper: NDArray[np.float64],
     free: NDArray[np.int64],
     gain: NDArray[np.float64],
     effectiveness: NDArray[np.float64],
+    tolerance: float,
     centre: NDArray[np.float64],
     reach: float,
     fixed_wrench: NDArray[np.float64],
@@ -213,8 +226,9 @@ def cascade_allocation(
     free_target: NDArray[np.float64],
     progress: NDArray[np.int64],
 ) -> float:
-    """Steps 3-4 of the allocator's docstring in one compiled call, for a finite target
-    whose fast-path answer left the box.
+    """Steps 2-4 of the allocator's docstring in one compiled call: the fast path
+    (:func:`minimum_norm_allocation`, its arguments first), then, if its answer leaves
+    the box, the cascade.
 
     The assigned components of ``target`` (``rows``), pulled in (:func:`pull_in`:
     ``centre``, ``reach``) and minus the fixed inputs' wrench, go into ``free_target``;
@@ -222,10 +236,11 @@ def cascade_allocation(
     solves it, warm-started from the free entries of ``previous`` (4N, the last
     answer). ``full`` enters holding the fixed inputs' wrenches; it, ``commands`` and
     ``achieved`` get the answer (:func:`write_answer`), ``progress`` (2,) [phase
-    reached, iterations].
+    reached, iterations]: [FINISHED, 0] for the fast path's answer.
 
-    Returns the residual, or SOLVE_FAILED (the cascade's point is not finite; nothing
-    written but ``free_target`` and ``progress``).
+    Returns the residual, NOT_FINITE (the target has NaN or Inf; nothing written), or
+    SOLVE_FAILED (the cascade's point is not finite; nothing written but
+    ``free_target`` and ``progress``).
     """
     m = rows.shape[0]
     for k in range(m):
@@ -233,6 +248,14 @@ def cascade_allocation(
     pull_in(free_target, centre, reach, row_levels, n_levels)
     for k in range(m):
         free_target[k] -= fixed_wrench[k]
+    progress[0] = FINISHED
+    progress[1] = 0
+    residual = minimum_norm_allocation(
+        target, rows, w0, pinv, range_gap, r0, lower, upper, free, gain, effectiveness, tolerance, full, commands,
+        achieved,
+    )  # fmt: skip
+    if residual != NOT_IN_BOX:
+        return residual
     n_free = free.shape[0]
     start = np.empty(n_free)
     for i in range(n_free):

@@ -127,6 +127,9 @@ def declare_failures(allocator: Allocator, formation: FlightFormation, held: Seq
     failed module at T = 0 with its vanes at 0 (they make nothing, eq. 2), a stuck
     actuator holds its value; ``held`` are further failed modules that keep their last
     command (the allocator node's ``failed_modules`` parameter)."""
+    for i in held:
+        if not 0 <= i < allocator.n_modules:
+            raise ModelError(f'module index {i} out of range 0..{allocator.n_modules - 1}')
     stopped = [i for i in formation.failed_modules if i not in held]
     last = allocator.last_commands()
     modules = [*stopped, *held]
