@@ -225,7 +225,16 @@ def test_executable_runs_as_a_separate_process(ros_context) -> None:
 
     assert EXECUTABLE.exists(), 'run scripts/setup-venv first'
     process = subprocess.Popen(
-        [str(EXECUTABLE), '--ros-args', '-p', 'autostart:=true', '--params-file', str(PARAMS), '-p', f'vehicle_file:={VEHICLE}'],
+        [
+            str(EXECUTABLE),
+            '--ros-args',
+            '-p',
+            'autostart:=true',
+            '--params-file',
+            str(PARAMS),
+            '-p',
+            f'vehicle_file:={VEHICLE}',
+        ],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

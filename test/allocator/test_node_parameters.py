@@ -96,7 +96,10 @@ def test_controller_parameters_are_described_and_fixed(ros_context) -> None:
 def test_unknown_key_of_a_parameter_file_is_named_in_a_warning(ros_context, tmp_path) -> None:
     params = tmp_path / 'allocator.yaml'
     params.write_text(f'/**:\n  ros__parameters:\n    vehicle_file: {VEHICLE}\n    mdoe: vt\n')
-    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (process, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (
+        process,
+        watch,
+    ):
         line = watch.wait_for('[WARN]', "'mdoe'", str(params))
         assert line is not None, '\n'.join(watch.lines)
         assert watch.wait_for('allocating for') is not None  # it runs on
@@ -108,7 +111,10 @@ def test_unknown_key_stops_the_node_when_strict(ros_context, tmp_path) -> None:
     params.write_text(
         f'/**:\n  ros__parameters:\n    vehicle_file: {VEHICLE}\n    strict_parameters: true\n    mdoe: vt\n'
     )
-    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (process, watch):
+    with node_process([ALLOCATOR, '--ros-args', '-p', 'autostart:=true', '--params-file', str(params)]) as (
+        process,
+        watch,
+    ):
         assert process.wait(timeout=60) == 2
         watch.thread.join(timeout=10)
     output = '\n'.join(watch.lines)

@@ -147,7 +147,14 @@ def test_vehicle_node_serves_odom(ros_context):
 
 def test_bridge_entry_point_rejects_a_bad_map(tmp_path):
     result = subprocess.run(
-        [str(BRIDGE_SCRIPT), '--ros-args', '-p', 'autostart:=true', '-p', f'output_map_file:={tmp_path / "missing.yaml"}'],
+        [
+            str(BRIDGE_SCRIPT),
+            '--ros-args',
+            '-p',
+            'autostart:=true',
+            '-p',
+            f'output_map_file:={tmp_path / "missing.yaml"}',
+        ],
         capture_output=True,
         text=True,
         timeout=60,
