@@ -14,7 +14,9 @@ publish them). Each ``module_commands`` is classified by the model
 that made it: the commands of the nominal and of the loaded vehicle for that wrench are
 computed here with the library allocator, and a command is the one it is within 1e-6 of.
 
-Printed, over all updates: setpoints sent and answered (``achieved_wrench`` carries the
+Printed, over all updates: the control cycles an update took, i.e. the setpoints sent after
+it that were still answered on the old formation (0: the very next setpoint flew the new
+one); setpoints sent and answered (``achieved_wrench`` carries the
 setpoint's stamp), missed (no answer); per update, the latency from its publication at the
 probe to the first command on the new model arriving at the probe (median, p99, max, in
 ms and in control periods of 1 ms), and the node's own figure (``max_formation_latency_ms``
@@ -100,6 +102,7 @@ def main() -> int:
     keep_all = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     commands: list[tuple[float, int]] = []  # (arrival, model: 0 nominal, 1 loaded, -1 neither)
     answered: set[int] = set()
+    answer_stamps: list[int] = []  # setpoint stamps of the answers, in order: the i-th is commands[i]'s
     node_latency = [0.0]
     node_status: dict[str, str] = {}
 
@@ -109,7 +112,9 @@ def main() -> int:
         commands.append((time.monotonic(), model))
 
     def on_achieved(msg: Any) -> None:
-        answered.add(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        answered.add(stamp)
+        answer_stamps.append(stamp)
 
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
@@ -129,6 +134,7 @@ def main() -> int:
     clock = node.get_clock()
     sent: list[int] = []
     published: list[float] = []
+    published_stamps: list[int] = []  # node-clock stamps of the updates, to compare with setpoint stamps
     try:
         end = time.monotonic() + 30.0
         while node.count_subscribers('wrench_setpoint') < 1 or node.count_subscribers('formation_update') < 1:
@@ -141,6 +147,7 @@ def main() -> int:
             if time.monotonic() > end:
                 raise SystemExit('allocator_node did not answer')
         answered.clear()
+        answer_stamps.clear()
         commands.clear()
         start = time.perf_counter()
         duration = (args.updates + 1) * args.interval
@@ -156,6 +163,7 @@ def main() -> int:
                 k = len(published)
                 updates.publish(String(data=formation_message(formations[k + 1])))
                 published.append(time.monotonic())
+                published_stamps.append(clock.now().nanoseconds)
                 next_update += args.interval
             executor.spin_once(timeout_sec=0.0002)
         drain = time.monotonic() + 2.0
@@ -173,6 +181,19 @@ def main() -> int:
         first = next((t for t, model in commands if t >= at and model == target), None)
         if first is not None:
             latencies.append((first - at) * 1e3)
+    # control cycles: setpoints sent after the update that were still answered on the old model
+    cycles = []
+    pairs = list(zip(answer_stamps, (model for _, model in commands), strict=False))
+    for k, at in enumerate(published_stamps):
+        target = 1 if k % 2 == 0 else 0
+        old = 0
+        for stamp, model in pairs:
+            if stamp <= at:
+                continue
+            if model == target:
+                cycles.append(float(old))
+                break
+            old += 1
     missed = sum(1 for stamp in sent if stamp not in answered)
     neither = sum(1 for _, model in commands if model == -1)
     print(f'machine: {cpu_model()}, {load()}')
@@ -186,6 +207,7 @@ def main() -> int:
     )
     print(f'updates followed {len(latencies)} of {len(published)}')
     print(f'update -> first command on it, at the probe (ms = control periods): {percentile_row(latencies)}')
+    print(f'setpoints sent after an update and still answered on the old formation: {percentile_row(cycles)}')
     print(f'node: update arrival -> first command published on it, max {node_latency[0]:.3f} ms')
     applied, refused = node_status.get('formation_updates_applied'), node_status.get('formation_updates_refused')
     print(f"node: updates applied {applied}, refused {refused} ({node_status.get('last_formation_refusal')})")
