@@ -62,6 +62,8 @@ SIM_NODE = 'sim_node'
 CONTROLLER_NODE = 'controller_node'
 ALLOCATOR_NODE = 'allocator_node'
 RECORDER_NODE = 'recorder_node'
+PAYLOAD_ESTIMATOR_NODE = 'payload_estimator'
+FAILURE_DETECTOR_NODE = 'failure_detector'
 
 #: This process's node (the ``odom`` monitor and the ``pose_setpoint`` publisher).
 MONITOR_NODE = 'run_monitor'
@@ -126,6 +128,8 @@ class RunOptions:
         vehicle_file: the vehicle YAML given to the sim.
         vehicle: that vehicle with the scenario's payload (what controller and allocator use).
         setpoint: the pose to hold (world NED), published on ``pose_setpoint``.
+        estimators: also run ``payload_estimator`` and ``failure_detector``, which tell the
+            controller and allocator of a payload or a failure through ``formation_update``.
     """
 
     vehicle_file: Path
@@ -138,6 +142,7 @@ class RunOptions:
     real_time_factor: float = 1.0
     lockstep: bool = False
     params_dir: Path = field(default_factory=default_params_dir)
+    estimators: bool = False
 
 
 def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) -> list[NodeSpec]:
@@ -184,6 +189,15 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
         NodeSpec('modular_vtol_allocator', 'controller_node', CONTROLLER_NODE, controller, managed=True),
         NodeSpec('modular_vtol_allocator', 'allocator_node', ALLOCATOR_NODE, allocator, managed=True),
     ]
+    if options.estimators:
+        for name in (PAYLOAD_ESTIMATOR_NODE, FAILURE_DETECTOR_NODE):
+            parameters = (
+                load_node_parameters(options.params_dir / f'{name}.yaml')
+                | common
+                | {'vehicle_file': controlled}
+                | managed
+            )
+            specs.append(NodeSpec('modular_vtol_allocator', name, name, parameters, managed=True))
     if options.record_dir is not None:
         recorder = (
             load_node_parameters(options.params_dir / 'recorder.yaml')

@@ -44,6 +44,12 @@ def register(subparsers: Any) -> None:
     add_real_time_factor_argument(parser)
     parser.add_argument('--lockstep', action='store_true', help='the sim waits for each command (no command missed)')
     parser.add_argument('--params-dir', type=Path, metavar='DIR', help='ROS parameter files (default config/params)')
+    parser.add_argument(
+        '--estimators',
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help='run payload_estimator and failure_detector (default: when the scenario has events)',
+    )
     parser.add_argument('--json', action='store_true', help='print the summary as JSON')
     parser.set_defaults(handler=run)
 
@@ -76,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         namespace=args.namespace,
         real_time_factor=args.real_time_factor,
         lockstep=args.lockstep,
+        estimators=bool(scenario.events) if args.estimators is None else args.estimators,
     )
     if args.params_dir is not None:
         options.params_dir = args.params_dir
