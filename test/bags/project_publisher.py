@@ -48,6 +48,7 @@ def main() -> int:
     args = parser.parse_args()
 
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -57,7 +58,8 @@ def main() -> int:
 
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    rclpy.init()
+    # rclpy's own SIGTERM handler would invalidate the context before the last tick.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('project_publisher', namespace=args.namespace)
     odom = node.create_publisher(Odometry, 'odom', QoSProfile(depth=1000))
     commands = node.create_publisher(

@@ -46,6 +46,7 @@ def main() -> int:
     args = parser.parse_args()
 
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile
@@ -57,7 +58,8 @@ def main() -> int:
     }
     stop: list[bool] = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    rclpy.init()
+    # rclpy's own SIGTERM handler would invalidate the context before the last tick.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('stamped_publisher', namespace=args.namespace)
     publishers = [node.create_publisher(classes[t], name, QoSProfile(depth=1000)) for name, t in TOPICS.items()]
     messages = [classes[t]() for t in TOPICS.values()]
