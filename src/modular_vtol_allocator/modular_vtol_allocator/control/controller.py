@@ -63,7 +63,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_allocator import vector3
 from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.vector3 import Matrix, Vector
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import mapping, number, read_yaml_file
@@ -289,48 +291,6 @@ class PoseSetpoint:
         return self._yaw
 
 
-#: A 3-vector inside the kernels (a tuple: numba keeps it in registers).
-Vector = tuple[float, float, float]
-#: A 3x3 matrix inside the kernels, as its three rows.
-Matrix = tuple[Vector, Vector, Vector]
-
-
-@njit(cache=True)
-def _cross(a: Vector, b: Vector) -> Vector:
-    """a x b for 3-vectors in the same frame."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-@njit(cache=True)
-def _apply(matrix: Matrix, x: Vector) -> Vector:
-    """``matrix x``; each sum starts from +0.0, as numpy's, so that a zero is never -0.0."""
-    return (
-        0.0 + matrix[0][0] * x[0] + matrix[0][1] * x[1] + matrix[0][2] * x[2],
-        0.0 + matrix[1][0] * x[0] + matrix[1][1] * x[1] + matrix[1][2] * x[2],
-        0.0 + matrix[2][0] * x[0] + matrix[2][1] * x[1] + matrix[2][2] * x[2],
-    )
-
-
-@njit(cache=True)
-def _apply_transposed(matrix: Matrix, x: Vector) -> Vector:
-    """``matrix^T x``; sums from +0.0 as in :func:`_apply`."""
-    return (
-        0.0 + matrix[0][0] * x[0] + matrix[1][0] * x[1] + matrix[2][0] * x[2],
-        0.0 + matrix[0][1] * x[0] + matrix[1][1] * x[1] + matrix[2][1] * x[2],
-        0.0 + matrix[0][2] * x[0] + matrix[1][2] * x[1] + matrix[2][2] * x[2],
-    )
-
-
-@njit(cache=True)
-def _rows(flat: NDArray[np.float64], offset: int) -> Matrix:
-    """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset``."""
-    return (
-        (flat[offset], flat[offset + 1], flat[offset + 2]),
-        (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
-        (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
-    )
-
-
 @njit(cache=True)
 def _attitude_error(rotation: Matrix, desired: Matrix) -> Vector:
     """e_R = 1/2 vee(R_d^T R - R^T R_d) (see :func:`attitude_error`), on rows."""
@@ -359,10 +319,10 @@ def _thrust_attitude(force_world: Vector, yaw: float, max_tilt: float) -> Matrix
                 b3 = (0.0, 0.0, 1.0)
             else:  # b3 = -f/|f|: its horizontal part points along -f_h
                 b3 = (-f0 / horizontal * math.sin(max_tilt), -f1 / horizontal * math.sin(max_tilt), math.cos(max_tilt))
-    c = _cross(b3, (math.cos(yaw), math.sin(yaw), 0.0))
+    c = vector3.cross(b3, (math.cos(yaw), math.sin(yaw), 0.0))
     length = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])  # |b3 x heading| >= cos(max_tilt) > 0
     b2 = (c[0] / length, c[1] / length, c[2] / length)
-    b1 = _cross(b2, b3)
+    b1 = vector3.cross(b2, b3)
     return ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
 
 
@@ -488,10 +448,10 @@ def pose_control(
     a1 = _position_axis(1, state, setpoint_position, dt, saturated, gains, integral, new_integral)
     a2 = _position_axis(2, state, setpoint_position, dt, saturated, gains, integral, new_integral)
     force_world = (mass * a0, mass * a1, mass * (a2 - gravity))  # M (a_cmd - g e3)
-    rotation = _rows(state, 6)
+    rotation = vector3.rows(state, 6)
     if fully_actuated:
-        target = _rows(setpoint_rotation.ravel(), 0)
-        force_body = _apply_transposed(rotation, force_world)
+        target = vector3.rows(setpoint_rotation.ravel(), 0)
+        force_body = vector3.apply_transposed(rotation, force_world)
     else:
         target = _thrust_attitude(force_world, setpoint_yaw, max_tilt)
         thrust = force_world[0] * rotation[0][2] + force_world[1] * rotation[1][2] + force_world[2] * rotation[2][2]
@@ -499,14 +459,14 @@ def pose_control(
     e_r = _attitude_error(rotation, target)
     omega = (state[15], state[16], state[17])
     kr, kw = gains[4], gains[5]
-    j_m = _rows(inertia.ravel(), 0)
+    j_m = vector3.rows(inertia.ravel(), 0)
     angular = (
         -kr[0] * e_r[0] - kw[0] * omega[0],
         -kr[1] * e_r[1] - kw[1] * omega[1],
         -kr[2] * e_r[2] - kw[2] * omega[2],
     )
-    feedback = _apply(j_m, angular)
-    gyroscopic = _cross(omega, _apply(j_m, omega))
+    feedback = vector3.apply(j_m, angular)
+    gyroscopic = vector3.cross(omega, vector3.apply(j_m, omega))
     for i in range(3):
         wrench[i] = force_body[i]
         wrench[3 + i] = feedback[i] + gyroscopic[i]

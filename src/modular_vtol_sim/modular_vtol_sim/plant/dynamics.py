@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_allocator.allocation.kernels import entry_point
 from modular_vtol_allocator.control.controller import STATE_SIZE
+from modular_vtol_allocator.vector3 import Matrix, Vector, add_scaled, apply, cross, is_finite, product, rows, store
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions, actuator_step
@@ -86,69 +87,10 @@ class DivergenceError(ArithmeticError):
 
 _NO_DISTURBANCE: Wrench = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-#: A 3-vector inside the kernel. Vectors are tuples of floats and matrices tuples of
-#: rows there: numba keeps tuples in registers, where every 3-element array would be a
-#: heap allocation (about sixty per step, costing more than the arithmetic).
-Vector = tuple[float, float, float]
-#: A 3x3 matrix as its three rows.
-Matrix = tuple[Vector, Vector, Vector]
 #: The RKMK4 state ``(p, v, theta, omega)`` of eq. (9) (see :func:`eq9_rates`), or its rate.
 StageState = tuple[Vector, Vector, Vector, Vector]
 #: ``(diagonal of J_m in the principal axes (kg m^2), M_m (kg), g (m/s^2))``.
 BodyConstants = tuple[Vector, float, float]
-
-
-@njit(cache=True)
-def _add_scaled(x: Vector, scale: float, y: Vector) -> Vector:
-    """``x + scale y`` for two 3-vectors in the same frame."""
-    return (x[0] + scale * y[0], x[1] + scale * y[1], x[2] + scale * y[2])
-
-
-@njit(cache=True)
-def _cross(a: Vector, b: Vector) -> Vector:
-    """``a x b = skew(a) b`` for two 3-vectors in the same frame."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-@njit(cache=True)
-def _apply(matrix: Matrix, x: Vector) -> Vector:
-    """``matrix x``: x in the matrix's source frame, the result in its target frame."""
-    return (
-        matrix[0][0] * x[0] + matrix[0][1] * x[1] + matrix[0][2] * x[2],
-        matrix[1][0] * x[0] + matrix[1][1] * x[1] + matrix[1][2] * x[2],
-        matrix[2][0] * x[0] + matrix[2][1] * x[1] + matrix[2][2] * x[2],
-    )
-
-
-@njit(cache=True)
-def _product(a: Matrix, b: Matrix) -> Matrix:
-    """``a b`` (rows)."""
-    columns = ((b[0][0], b[1][0], b[2][0]), (b[0][1], b[1][1], b[2][1]), (b[0][2], b[1][2], b[2][2]))
-    return (_apply(columns, a[0]), _apply(columns, a[1]), _apply(columns, a[2]))
-
-
-@njit(cache=True)
-def _rows(matrix: NDArray[np.float64], offset: int) -> Matrix:
-    """The 3x3 matrix stored row-major in ``matrix`` (any shape, C order) from flat index ``offset``."""
-    flat = matrix.ravel()
-    return (
-        (flat[offset], flat[offset + 1], flat[offset + 2]),
-        (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
-        (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
-    )
-
-
-@njit(cache=True)
-def _store(array: NDArray[np.float64], offset: int, x: Vector) -> None:
-    """Write ``x`` into ``array[offset:offset + 3]``."""
-    for i in range(3):
-        array[offset + i] = x[i]
-
-
-@njit(cache=True)
-def _is_finite(x: Vector) -> bool:
-    """Whether no entry is NaN or +-Inf (the sum also overflows only past 1e308: divergence too)."""
-    return math.isfinite(x[0] + x[1] + x[2])
 
 
 @njit(cache=True)
@@ -186,8 +128,8 @@ def dexp_inverse(theta: Vector, omega: Vector) -> Vector:
     the second bracket, ``omega + 1/2 theta x omega + 1/12 theta x (theta x omega)``: the
     next term is O(|theta|^4 |omega|) = O(dt^4), beyond what fourth order needs.
     """
-    theta_x_omega = _cross(theta, omega)
-    return _add_scaled(_add_scaled(omega, 0.5, theta_x_omega), 1.0 / 12.0, _cross(theta, theta_x_omega))
+    theta_x_omega = cross(theta, omega)
+    return add_scaled(add_scaled(omega, 0.5, theta_x_omega), 1.0 / 12.0, cross(theta, theta_x_omega))
 
 
 @njit(cache=True)
@@ -210,9 +152,9 @@ def eq9_rates(
     _, velocity, theta, omega = stage
     disturbance_force, torque = load
     (jx, jy, jz), mass, gravity = constants
-    total_force = _add_scaled(_apply(rotation, _apply(exp_so3(theta), force)), 1.0, disturbance_force)
+    total_force = add_scaled(apply(rotation, apply(exp_so3(theta), force)), 1.0, disturbance_force)
     acceleration = (total_force[0] / mass, total_force[1] / mass, total_force[2] / mass + gravity)
-    gyroscopic = _cross(omega, (jx * omega[0], jy * omega[1], jz * omega[2]))
+    gyroscopic = cross(omega, (jx * omega[0], jy * omega[1], jz * omega[2]))
     angular_acceleration = ((torque[0] - gyroscopic[0]) / jx, (torque[1] - gyroscopic[1]) / jy,
                             (torque[2] - gyroscopic[2]) / jz)  # fmt: skip
     return velocity, acceleration, dexp_inverse(theta, omega), angular_acceleration
@@ -222,10 +164,10 @@ def eq9_rates(
 def _advance(stage: StageState, h: float, rate: StageState) -> StageState:
     """``stage + h rate``, part by part."""
     return (
-        _add_scaled(stage[0], h, rate[0]),
-        _add_scaled(stage[1], h, rate[1]),
-        _add_scaled(stage[2], h, rate[2]),
-        _add_scaled(stage[3], h, rate[3]),
+        add_scaled(stage[0], h, rate[0]),
+        add_scaled(stage[1], h, rate[1]),
+        add_scaled(stage[2], h, rate[2]),
+        add_scaled(stage[3], h, rate[3]),
     )
 
 
@@ -258,13 +200,13 @@ def rkmk4_step(
     ``R_{k+1} = R_k exp(skew(theta_{k+1}))``. Returns False, leaving ``state`` untouched,
     if the new state is not finite.
     """
-    to_principal = _rows(body_to_principal, 0)
-    rotation = _rows(state, 6)
-    force = _apply(to_principal, wrench[0:3])
+    to_principal = rows(body_to_principal, 0)
+    rotation = rows(state, 6)
+    force = apply(to_principal, wrench[0:3])
 
     def load(disturbance: Wrench) -> tuple[Vector, Vector]:
         """(f_d world NED, tau_c + tau_d principal axes) at one stage time."""
-        return disturbance[0:3], _apply(to_principal, _add_scaled(wrench[3:6], 1.0, disturbance[3:6]))
+        return disturbance[0:3], apply(to_principal, add_scaled(wrench[3:6], 1.0, disturbance[3:6]))
 
     load_start, load_middle, load_end = load(disturbance_start), load(disturbance_middle), load(disturbance_end)
     constants = (inertia_moments, mass, gravity)
@@ -277,14 +219,14 @@ def rkmk4_step(
     # y_{k+1} = y_k + dt/6 k1 + dt/3 k2 + dt/3 k3 + dt/6 k4
     partial = _advance(_advance(start, dt / 6.0, k1), dt / 3.0, k2)
     position, velocity, theta, omega = _advance(_advance(partial, dt / 3.0, k3), dt / 6.0, k4)
-    if not (_is_finite(position) and _is_finite(velocity) and _is_finite(theta) and _is_finite(omega)):
+    if not (is_finite(position) and is_finite(velocity) and is_finite(theta) and is_finite(omega)):
         return False
-    new_rotation = _product(rotation, exp_so3(theta))
-    _store(state, 0, position)
-    _store(state, 3, velocity)
+    new_rotation = product(rotation, exp_so3(theta))
+    store(state, 0, position)
+    store(state, 3, velocity)
     for row in range(3):
-        _store(state, 6 + 3 * row, new_rotation[row])
-    _store(state, 15, omega)
+        store(state, 6 + 3 * row, new_rotation[row])
+    store(state, 15, omega)
     return True
 
 
