@@ -593,7 +593,10 @@ class Allocator:
             fixed.setdefault(ACTUATORS_PER_MODULE * i + j, value)
         if len(fixed) == self._gain.shape[0]:
             raise ModelError('every input is failed or stuck: nothing left to allocate')
-        self._fixed = {c: v * self._gain[c] for c, v in fixed.items()}
+        scaled = {c: v * self._gain[c] for c, v in fixed.items()}
+        if scaled == self._fixed:  # the same inputs at the same values: nothing to set up again
+            return
+        self._fixed = scaled
         self._fixed_columns = np.array(sorted(fixed), dtype=int)
         self._fixed_inputs = np.array([fixed[c] for c in self._fixed_columns])
         self._build()
