@@ -1,4 +1,5 @@
-"""File names in parameter files: plain paths and ``package://<package>/<path>``.
+"""File names in parameter files and on the command line: plain paths,
+``package://<package>/<path>`` and the bare names of shipped files.
 
 A plain path is taken as it is, relative to the current working folder. A package URL,
 ``package://modular_vtol_model/config/vehicles/planar3.yaml``, names the file
@@ -17,6 +18,10 @@ share directory is the first of these that holds the package's ``package.xml``:
 3. the install prefix of this package, ``modular_vtol_model``, and beside it colcon's
    isolated layout ``<prefix>/../<package>``: ``share/<package>`` under each.
 4. ``sys.prefix/share/<package>`` (a pip install into the running environment).
+
+A command argument may also name a file the packages ship by its bare name
+(:func:`shipped_file`): a scenario ``reconfigure``, not an existing path, is
+``config/scenarios/reconfigure.yaml`` of ``modular_vtol_sim``'s share directory.
 
 >>> resolve_path('config/vehicles/planar3.yaml')
 PosixPath('config/vehicles/planar3.yaml')
@@ -83,6 +88,42 @@ def resolve_path(name: str | Path) -> Path:
     if not path.is_file():
         raise ConfigError(url, '<file>', f'no such file in the share directory {share} of {package}')
     return path
+
+
+def shipped_file(name: str | Path, package: str, folder: str, kind: str) -> Path:
+    """The file a command argument ``name`` names, where ``package`` ships files of one
+    ``kind`` (scenarios, ...) as ``<share directory>/<folder>/<name>.yaml``.
+
+    A bare name (no folder, no suffix) that is not an existing path is the shipped file
+    of that name; anything else is what :func:`resolve_path` makes of it (a plain path,
+    whose reader says whether it exists, or a package URL).
+
+    >>> shipped_file('ring8', 'modular_vtol_model', 'config/vehicles', 'vehicle').name
+    'ring8.yaml'
+
+    Raises:
+        ConfigError: field ``<file>``, naming ``name``: a bare name no shipped file has
+            (listing the shipped names), or what :func:`resolve_path` raises.
+    """
+    text = str(name)
+    bare = bool(text) and PurePosixPath(text).name == text and not PurePosixPath(text).suffix
+    if not bare or Path(text).exists():
+        return resolve_path(name)
+    shipped = shipped_files(package, folder)
+    if text in shipped:
+        return shipped[text]
+    names = ', '.join(shipped) or f'none found: no share directory of {package} with {folder}'
+    raise ConfigError(text, '<file>', f'no such file, nor a shipped {kind} (shipped: {names})')
+
+
+def shipped_files(package: str, folder: str) -> dict[str, Path]:
+    """The ``.yaml`` files in ``<folder>`` of ``package``'s share directory by name (the
+    file's stem), sorted; {} when there is none."""
+    share = package_share_directory(package)
+    if share is None:
+        return {}
+    files = share.joinpath(*PurePosixPath(folder).parts).glob('*.yaml')
+    return {p.stem: p for p in sorted(files) if p.is_file()}
 
 
 def package_share_directory(package: str) -> Path | None:

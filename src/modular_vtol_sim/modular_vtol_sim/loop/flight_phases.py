@@ -1,12 +1,21 @@
-"""Per-phase figures of a recorded flight: how well each disturbance was rejected.
+"""Per-phase figures of a flight: how well each disturbance or change was met.
 
-A scenario's disturbance windows split a flight into phases. From a bag's ``odom``
-(position, attitude), ``wrench_setpoint`` and ``achieved_wrench`` (matched by header
-stamp: the allocator stamps its answer with the setpoint's stamp), each phase gets its
-largest position error, largest tilt, and the fraction of allocations that were
-saturated (achieved differs from requested by more than
-:data:`~modular_vtol_sim.loop.metrics.SATURATION_TOLERANCE`), as defined in
-:mod:`modular_vtol_sim.loop.metrics`. Times are the messages' header stamps: simulated time.
+A scenario splits a flight into phases (:func:`scenario_phases`): its events
+(:func:`phases_from_events`: hover until the first, then one phase per event, named
+after it) or else its disturbance windows (:func:`phases_from_windows`). Each phase gets its largest
+position error, largest tilt, and the fraction of allocations that were saturated, as
+defined in :mod:`modular_vtol_sim.loop.metrics`, from a :class:`FlightRecord`: read
+from a bag (:func:`read_flight`) or made from a headless run. From a bag, a phase
+also gets the formation version the allocator reported running on at its end and the
+formation updates that were published in it (:class:`FormationUpdate`).
+
+From a bag: ``odom`` (position, attitude), ``wrench_setpoint`` and ``achieved_wrench``
+(matched by header stamp: the allocator stamps its answer with the setpoint's stamp;
+saturated when achieved differs from requested by more than
+:data:`~modular_vtol_sim.loop.metrics.SATURATION_TOLERANCE`), the allocator's
+``formation_version`` on ``/diagnostics``, and ``formation_update``. Times are simulated
+time: header stamps, and for ``formation_update`` (a std_msgs/String, no header) the
+``/clock`` value the recorder had received last before it (:func:`sim_time_of_receipt`).
 """
 
 from __future__ import annotations
@@ -15,14 +24,40 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model import frames
+from modular_vtol_model.model.reconfiguration import FlightFormation, StaleUpdate, apply_update
 from modular_vtol_sim.loop import metrics
+from modular_vtol_sim.plant.events import (
+    VANE_NAMES,
+    AttachPayload,
+    DetachPayload,
+    DockModule,
+    PlantEvent,
+    ScheduledEvent,
+    StopFan,
+    UndockModule,
+)
 from modular_vtol_sim.ros import topics
+
+if TYPE_CHECKING:
+    from modular_vtol_sim.plant.scenario import Scenario
+
+#: Diagnostic status names (substring, lower case) taken as the allocator's.
+ALLOCATOR_STATUS = 'allocator'
+#: The diagnostic value of the formation version a node runs on.
+FORMATION_VERSION_KEY = 'formation_version'
+#: Kinds of formation update: a failure found (the failure detector's) or anything else
+#: (the payload estimator's: the payload).
+DETECTED = 'detected'
+ESTIMATED = 'estimated'
+#: Width of the phase column of :func:`phase_table` at least.
+PHASE_COLUMN = 14
 
 
 @dataclass(frozen=True)
@@ -35,14 +70,131 @@ class Phase:
 
 
 @dataclass(frozen=True)
+class FormationUpdate:
+    """A formation update published during a flight.
+
+    Attributes:
+        time: simulated time it was published at (s).
+        version: its formation version.
+        kind: :data:`DETECTED` (the failures changed) or :data:`ESTIMATED`.
+        change: what it changed (``module 4 fan stopped``, ``payload 0.497 kg at ...``).
+        formation: the formation it brought (:meth:`FlightFormation.describe`).
+    """
+
+    time: float
+    version: int
+    kind: str
+    change: str
+    formation: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {
+            'time': self.time,
+            'version': self.version,
+            'kind': self.kind,
+            'change': self.change,
+            'formation': self.formation,
+        }
+
+
+@dataclass(frozen=True)
 class PhaseFigures:
-    """Figures of one phase (SI units; degrees for angles)."""
+    """Figures of one phase (SI units; degrees for angles).
+
+    Attributes:
+        formation_version: the version the allocator reported running on last before
+            the phase's end, None when nothing said.
+        formation_updates: the updates published in the phase.
+    """
 
     phase: Phase
     max_position_error: float
     max_tilt_deg: float
     saturated_fraction: float
     samples: int
+    formation_version: int | None = None
+    formation_updates: tuple[FormationUpdate, ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form (NaN where a phase had no sample)."""
+        return {
+            'phase': self.phase.name,
+            'start': self.phase.start,
+            'end': self.phase.end,
+            'max_position_error': self.max_position_error,
+            'max_tilt_deg': self.max_tilt_deg,
+            'saturated_fraction': self.saturated_fraction,
+            'odom_samples': self.samples,
+            'formation_version_at_end': self.formation_version,
+            'formation_updates': [u.as_dict() for u in self.formation_updates],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class FlightRecord:
+    """The time series a flight is judged by.
+
+    Attributes:
+        odom_time: (K,) s.
+        position: (K, 3) world NED (m).
+        tilt_deg: (K,) angle between body z and world z (deg).
+        allocation_time: (M,) s, one per allocation.
+        saturated: (M,) the allocation was saturated.
+        allocator_versions: (time s, formation version) the allocator reported, in time order.
+        formation_updates: the updates published, in time order.
+    """
+
+    odom_time: NDArray[np.float64]
+    position: NDArray[np.float64]
+    tilt_deg: NDArray[np.float64]
+    allocation_time: NDArray[np.float64]
+    saturated: NDArray[np.bool_]
+    allocator_versions: tuple[tuple[float, int], ...] = ()
+    formation_updates: tuple[FormationUpdate, ...] = ()
+
+
+def event_label(event: PlantEvent) -> str:
+    """What an event does, in a few words (a phase's name).
+
+    >>> from modular_vtol_sim.plant.events import StickVane
+    >>> event_label(StopFan(4)), event_label(StickVane(0, 1, 0.1))
+    ('module 4 fan stopped', 'module 0 vane_x stuck at 0.1 rad')
+    """
+    if isinstance(event, AttachPayload):
+        return f'payload attached {event.payload.mass:g} kg'
+    if isinstance(event, DetachPayload):
+        return 'payload let go'
+    if isinstance(event, DockModule):
+        return 'module docked at [{:g}, {:g}, {:g}] m'.format(*np.asarray(event.position, dtype=float))
+    if isinstance(event, UndockModule):
+        return f'module {event.module} undocked'
+    if isinstance(event, StopFan):
+        return f'module {event.module} fan stopped'
+    return f'module {event.module} {VANE_NAMES[event.vane - 1]} stuck at {event.angle:g} rad'
+
+
+def phases_from_events(duration: float, events: Iterable[ScheduledEvent]) -> list[Phase]:
+    """Consecutive phases covering [0, duration]: hover until the first event, then one
+    per event until the next, named after it (:func:`event_label`); events at the same
+    time share a phase, events after ``duration`` make none.
+
+    >>> [(p.name, p.start, p.end) for p in phases_from_events(8.0, [ScheduledEvent(3.0, StopFan(1))])]
+    [('hover', 0.0, 3.0), ('module 1 fan stopped', 3.0, 8.0)]
+    """
+    phases: list[Phase] = []
+    name, start = 'hover', 0.0
+    for scheduled in events:
+        label = event_label(scheduled.event)
+        at = min(max(scheduled.time, 0.0), duration)
+        if at > start:
+            phases.append(Phase(name, start, at))
+            name, start = label, at
+        else:  # at the same time as the one before (or at t = 0): the same phase
+            name = label if not phases and name == 'hover' else f'{name}, {label}'
+    if start < duration:
+        phases.append(Phase(name, start, duration))
+    return phases
 
 
 def phases_from_windows(duration: float, windows: Iterable[tuple[str, float, float]]) -> list[Phase]:
@@ -63,8 +215,71 @@ def phases_from_windows(duration: float, windows: Iterable[tuple[str, float, flo
     return phases
 
 
+def scenario_phases(scenario: Scenario, duration: float | None = None) -> list[Phase]:
+    """The phases of a flight of ``scenario`` lasting ``duration`` (s, default the
+    scenario's): from its events if it has any, else from its windowed pushes (step and
+    sinusoid disturbances, named by their force: ``1 N push``); one ``hover`` phase
+    without either.
+
+    >>> from modular_vtol_sim.plant.scenario import scenario_from_mapping
+    >>> step = {'type': 'step', 'force': [0, 2, 0], 'start': 1}
+    >>> push = scenario_from_mapping({'duration': 6, 'disturbances': [step]})
+    >>> [p.name for p in scenario_phases(push)]
+    ['hover', '2 N push']
+    """
+    from modular_vtol_sim.plant.disturbances import SinusoidDisturbance, StepDisturbance
+
+    length = scenario.duration if duration is None else duration
+    if scenario.events:
+        return phases_from_events(length, scenario.events)
+    windows = [
+        (f'{np.linalg.norm(d.force):g} N push', d.start, d.end)
+        for d in scenario.disturbances
+        if isinstance(d, StepDisturbance | SinusoidDisturbance)
+    ]
+    return phases_from_windows(length, windows)
+
+
+def sim_time_of_receipt(clock_receive: ArrayLike, clock_value: ArrayLike, receive: ArrayLike) -> NDArray[np.int64]:
+    """The simulated time (ns) of messages without a header stamp: the ``/clock`` value
+    received last at or before each receive time (ns; the first value for a message
+    received before any). ``clock_receive`` is sorted, ``clock_value`` in the same order.
+
+    >>> sim_time_of_receipt([10, 20, 30], [0, 5, 10], [5, 20, 25, 99]).tolist()
+    [0, 5, 5, 10]
+    """
+    received = np.asarray(clock_receive, dtype=np.int64)
+    values = np.asarray(clock_value, dtype=np.int64)
+    k = np.searchsorted(received, np.asarray(receive, dtype=np.int64), side='right') - 1
+    return np.asarray(values[np.clip(k, 0, None)], dtype=np.int64)
+
+
+def formation_change(before: FlightFormation, after: FlightFormation) -> tuple[str, str]:
+    """(kind, what changed) of the update from ``before`` to ``after``: :data:`DETECTED`
+    when the failures changed, else :data:`ESTIMATED`."""
+    parts: list[str] = []
+    if after.vehicle.n_modules != before.vehicle.n_modules:
+        parts.append(f'{after.vehicle.n_modules} modules (were {before.vehicle.n_modules})')
+    old, new = before.vehicle.payload, after.vehicle.payload
+    if new is None and old is not None:
+        parts.append('payload let go')
+    elif new is not None and (old is None or old.mass != new.mass or not np.array_equal(old.position, new.position)):
+        parts.append('payload {:.3f} kg at [{:.3f}, {:.3f}, {:.3f}] m'.format(new.mass, *new.position))
+    failed = set(after.failed_modules) - set(before.failed_modules)
+    recovered = set(before.failed_modules) - set(after.failed_modules)
+    parts += [f'module {i} fan stopped' for i in sorted(failed)]
+    parts += [f'module {i} fan running' for i in sorted(recovered)]
+    stuck = [s for s in after.stuck if s not in before.stuck]
+    still_stuck = {(s.module, s.actuator) for s in after.stuck}
+    freed = [s for s in before.stuck if (s.module, s.actuator) not in still_stuck]
+    parts += [f'module {s.module} {s.name} stuck at {s.value:.3g}' for s in stuck]
+    parts += [f'module {s.module} {s.name} free' for s in freed]
+    kind = DETECTED if failed or recovered or stuck or freed else ESTIMATED
+    return kind, ', '.join(parts) or 'no change'
+
+
 def _seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    return float(stamp.sec + stamp.nanosec * 1e-9)
 
 
 def _wrench(msg: Any) -> NDArray[np.float64]:
@@ -72,48 +287,152 @@ def _wrench(msg: Any) -> NDArray[np.float64]:
     return np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=float)
 
 
-def flight_figures(bag: str | Path, phases: Sequence[Phase], setpoint_ned: NDArray[np.float64]) -> list[PhaseFigures]:
-    """The figures of each phase from the bag at ``bag`` (topics in any namespace)."""
+def _allocator_version(msg: Any) -> int | None:
+    for status in msg.status:
+        if ALLOCATOR_STATUS not in status.name.lower():
+            continue
+        for kv in status.values:
+            if kv.key == FORMATION_VERSION_KEY:
+                try:
+                    return int(kv.value)
+                except ValueError:
+                    return None
+    return None
+
+
+def read_flight(bag: str | Path, start: FlightFormation | None = None) -> FlightRecord:
+    """The :class:`FlightRecord` of the bag at ``bag`` (topics in any namespace).
+
+    Formation updates are followed from ``start``, the formation the graph started on
+    (version 0), as every node follows them: repeated or older ones (stale) and refused
+    ones are left out. Without ``start`` none is read.
+    """
+    from modular_vtol_allocator.ros.formation import FORMATION_UPDATE
     from modular_vtol_sim.bags.reader import iter_decoded, read_summary
 
-    wanted = (topics.ODOM, topics.WRENCH_SETPOINT, topics.ACHIEVED_WRENCH)
+    wanted: tuple[str, ...] = (
+        topics.ODOM,
+        topics.WRENCH_SETPOINT,
+        topics.ACHIEVED_WRENCH,
+        topics.DIAGNOSTICS,
+        topics.CLOCK,
+    )
+    wanted += (FORMATION_UPDATE,) if start is not None else ()
     names = [t.name for t in read_summary(bag).topics if topics.basename(t.name) in wanted]
     odom_t: list[float] = []
     positions: list[NDArray[np.float64]] = []  # world NED (m)
     attitudes: list[NDArray[np.float64]] = []  # body FLU -> world ENU
     requested: dict[float, NDArray[np.float64]] = {}
     achieved: dict[float, NDArray[np.float64]] = {}
-    for topic, _, msg in iter_decoded(bag, names):
+    versions: list[tuple[float, int]] = []
+    clock: list[tuple[int, int]] = []  # (receive ns, sim ns)
+    updates: list[tuple[int, str]] = []  # (receive ns, text)
+    for topic, receive, msg in iter_decoded(bag, names):
         kind = topics.basename(topic)
-        t = _seconds(msg.header.stamp)
-        if kind == topics.ODOM:
+        if kind == topics.CLOCK:
+            clock.append((receive, int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)))
+        elif kind == FORMATION_UPDATE:
+            updates.append((receive, msg.data))
+        elif kind == topics.DIAGNOSTICS:
+            version = _allocator_version(msg)
+            if version is not None:
+                versions.append((_seconds(msg.header.stamp), version))
+        elif kind == topics.ODOM:
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
-            odom_t.append(t)
+            odom_t.append(_seconds(msg.header.stamp))
             positions.append(frames.enu_to_ned([p.x, p.y, p.z]))
             attitudes.append(frames.quaternion_to_matrix([q.x, q.y, q.z, q.w]))
         elif kind == topics.WRENCH_SETPOINT:
-            requested[t] = _wrench(msg)
+            requested[_seconds(msg.header.stamp)] = _wrench(msg)
         else:
-            achieved[t] = _wrench(msg)
-    times = np.asarray(odom_t)
-    errors = metrics.position_error(np.reshape(positions, (-1, 3)), setpoint_ned)
-    tilts = metrics.tilt_deg(np.reshape(attitudes, (-1, 3, 3)))
+            achieved[_seconds(msg.header.stamp)] = _wrench(msg)
     matched = sorted(set(requested) & set(achieved))
-    sat_t = np.asarray(matched)
     saturated = metrics.saturated_by_residual(
         np.reshape([achieved[t] for t in matched], (-1, 6)), np.reshape([requested[t] for t in matched], (-1, 6))
     )
+    return FlightRecord(
+        odom_time=np.asarray(odom_t, dtype=float),
+        position=np.reshape(positions, (-1, 3)),
+        tilt_deg=metrics.tilt_deg(np.reshape(attitudes, (-1, 3, 3))),
+        allocation_time=np.asarray(matched, dtype=float),
+        saturated=saturated,
+        allocator_versions=tuple(sorted(versions)),
+        formation_updates=_followed(start, updates, sorted(clock)) if start is not None else (),
+    )
+
+
+def _followed(
+    start: FlightFormation, updates: list[tuple[int, str]], clock: list[tuple[int, int]]
+) -> tuple[FormationUpdate, ...]:
+    """The updates taken from ``start`` on, at the simulated time they were received."""
+    if not updates:
+        return ()
+    updates.sort()
+    times = (
+        sim_time_of_receipt([c[0] for c in clock], [c[1] for c in clock], [u[0] for u in updates]) / 1e9
+        if clock
+        else np.full(len(updates), math.nan)
+    )
+    formation = start
+    taken: list[FormationUpdate] = []
+    for (_, text), at in zip(updates, times, strict=True):
+        try:
+            after = apply_update(formation, text)
+        except StaleUpdate:  # a repeat (the topic keeps its last updates for late joiners)
+            continue
+        except ConfigError:  # refused by every follower too: nothing changed
+            continue
+        kind, change = formation_change(formation, after)
+        taken.append(FormationUpdate(float(at), after.version, kind, change, after.describe()))
+        formation = after
+    return tuple(taken)
+
+
+def phase_figures(record: FlightRecord, phases: Sequence[Phase], setpoint_ned: ArrayLike) -> list[PhaseFigures]:
+    """The figures of each phase of ``record`` (samples in [start, end); the formation
+    updates of the last phase include those after its end)."""
+    times, sat_t = record.odom_time, record.allocation_time
+    errors = metrics.position_error(record.position, setpoint_ned)
     figures = []
-    for phase in phases:
+    for k, phase in enumerate(phases):
         in_phase = (times >= phase.start) & (times < phase.end)
-        in_sat = (sat_t >= phase.start) & (sat_t < phase.end) if sat_t.size else np.zeros(0, dtype=bool)
+        in_sat = (sat_t >= phase.start) & (sat_t < phase.end)
+        upper = math.inf if k == len(phases) - 1 else phase.end
+        reported = [v for t, v in record.allocator_versions if t <= phase.end]
         figures.append(
             PhaseFigures(
                 phase=phase,
                 max_position_error=float(np.max(errors[in_phase])) if in_phase.any() else math.nan,
-                max_tilt_deg=float(np.max(tilts[in_phase])) if in_phase.any() else math.nan,
-                saturated_fraction=metrics.saturated_fraction(saturated[in_sat]),
+                max_tilt_deg=float(np.max(record.tilt_deg[in_phase])) if in_phase.any() else math.nan,
+                saturated_fraction=metrics.saturated_fraction(record.saturated[in_sat]),
                 samples=int(in_phase.sum()),
+                formation_version=reported[-1] if reported else None,
+                formation_updates=tuple(u for u in record.formation_updates if phase.start <= u.time < upper),
             )
         )
     return figures
+
+
+def flight_figures(
+    bag: str | Path, phases: Sequence[Phase], setpoint_ned: ArrayLike, start: FlightFormation | None = None
+) -> list[PhaseFigures]:
+    """The figures of each phase from the bag at ``bag`` (:func:`read_flight`, :func:`phase_figures`)."""
+    return phase_figures(read_flight(bag, start), phases, setpoint_ned)
+
+
+def phase_table(figures: Sequence[PhaseFigures], versions: bool = False) -> list[str]:
+    """The per-phase figures as text lines: a header and one row per phase; with
+    ``versions`` also the formation version the allocator ran on at the phase's end."""
+    width = max([PHASE_COLUMN, *(len(f.phase.name) for f in figures)])
+    header = f'{"phase":<{width}} {"time (s)":>12} {"max pos err (m)":>16} {"max tilt (deg)":>15} {"saturated":>10}'
+    lines = [header + (f' {"allocator on":>13}' if versions else '')]
+    for f in figures:
+        sat = '-' if math.isnan(f.saturated_fraction) else f'{f.saturated_fraction:.0%}'
+        row = (
+            f'{f.phase.name:<{width}} {f.phase.start:>5.1f}-{f.phase.end:<6.1f} {f.max_position_error:>16.3f} '
+            f'{f.max_tilt_deg:>15.3f} {sat:>10}'
+        )
+        if versions:
+            row += f' {"-" if f.formation_version is None else f"v{f.formation_version}":>13}'
+        lines.append(row)
+    return lines

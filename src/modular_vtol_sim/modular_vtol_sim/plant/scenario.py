@@ -1,11 +1,14 @@
 """Scenario files: what to simulate around a vehicle (setpoint, disturbances, payload, actuators).
 
-Loaded only through :func:`load_scenario`; problems raise
+Loaded only through :func:`load_scenario`, from a path or the bare name of a shipped
+scenario (``reconfigure``: ``config/scenarios/reconfigure.yaml`` of this package's share
+directory, :func:`scenario_path`); problems raise
 :class:`~modular_vtol_model.errors.ConfigError` naming the file, the field and what is
 wrong, like the vehicle loader. Schema (SI units, the paper's frames; every key
 optional)::
 
     name: lateral_step
+    vehicle: ring8.yaml                 # the vehicle it is written for (see below)
     duration: 12.0                      # s
     time_step: 0.001                    # s, plant step of eq. (9)
     mode: auto                          # auto | fa | vt (see control.select_mode)
@@ -34,6 +37,12 @@ optional)::
       - {time: 8.0, stick_vane: {module: 0, vane: vane_x, angle: 0.1}}     # vane_x | vane_y | vane_z, rad
     informed: false                     # tell the controller and allocator of each event at its time
 
+``vehicle`` names the vehicle file the scenario is written for: a file of the shipped
+vehicles (``config/vehicles`` of ``modular_vtol_model``'s share directory) or a
+``package://`` URL. It must exist; its content is the vehicle loader's to check. A
+command flies it unless given a vehicle of its own (``--config``), and planar3 when
+neither names one (:meth:`Scenario.vehicle_path`).
+
 Each event happens in the plant at the first step boundary at or after its time
 (:mod:`modular_vtol_sim.plant.events`); module indices are those of the vehicle flown at
 that time. Whether the events fit the vehicle (indices, a payload to let go, vane limits,
@@ -54,6 +63,7 @@ from modular_vtol_allocator.control.controller import AUTO_MODE, ControlMode, Po
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import payload_from_mapping
 from modular_vtol_model.model.frames import rotation_from_euler
+from modular_vtol_model.model.paths import PACKAGE_SCHEME, is_package_url, resolve_path, shipped_file, shipped_files
 from modular_vtol_model.model.reconfiguration import FlightFormation, apply_update, change_message
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Payload, Vehicle
@@ -88,9 +98,18 @@ DEFAULT_DURATION = 10.0
 DEFAULT_DIVERGENCE_THRESHOLD = 5.0
 #: Default setpoint: 1 m above the origin (NED z = -1).
 DEFAULT_SETPOINT = (0.0, 0.0, -1.0)
+#: The package whose share directory holds the shipped scenarios, and the folder there.
+SCENARIO_PACKAGE = 'modular_vtol_sim'
+SCENARIO_FOLDER = 'config/scenarios'
+#: Where a scenario's ``vehicle`` file name is looked up: the shipped vehicles.
+VEHICLE_PACKAGE = 'modular_vtol_model'
+VEHICLE_FOLDER = 'config/vehicles'
+SHIPPED_VEHICLES = f'{PACKAGE_SCHEME}{VEHICLE_PACKAGE}/{VEHICLE_FOLDER}/'
+#: The vehicle flown when neither the command nor the scenario names one.
+DEFAULT_VEHICLE = 'planar3.yaml'
 
 _TOP_KEYS = {
-    'name', 'duration', 'time_step', 'mode', 'setpoint', 'initial', 'payload', 'actuators', 'ground',
+    'name', 'vehicle', 'duration', 'time_step', 'mode', 'setpoint', 'initial', 'payload', 'actuators', 'ground',
     'divergence_threshold', 'disturbances', 'events', 'informed',
 }  # fmt: skip
 _SETPOINT_KEYS = {'position', 'yaw'}
@@ -126,6 +145,7 @@ class Scenario:
         divergence_threshold: m.
         events: what happens to the vehicle in flight, in time order.
         informed: the headless loop tells the controller and allocator of each event.
+        vehicle_file: the vehicle file it is written for, None if it names none.
         source: file it came from.
     """
 
@@ -142,7 +162,20 @@ class Scenario:
     divergence_threshold: float = DEFAULT_DIVERGENCE_THRESHOLD
     events: tuple[ScheduledEvent, ...] = ()
     informed: bool = False
+    vehicle_file: Path | None = None
     source: str = '<default>'
+
+    def vehicle_path(self, override: str | Path | None = None) -> Path:
+        """The vehicle file to fly this scenario with: ``override`` (a command's
+        ``--config``; a path or a ``package://`` URL), else :attr:`vehicle_file`, else the
+        shipped :data:`DEFAULT_VEHICLE`.
+
+        Raises:
+            ConfigError: a package URL that names no file (field ``<file>``).
+        """
+        if override is not None:
+            return resolve_path(override)
+        return self.vehicle_file or resolve_path(SHIPPED_VEHICLES + DEFAULT_VEHICLE)
 
     def vehicle_for(self, vehicle: Vehicle) -> Vehicle:
         """``vehicle`` carrying this scenario's payload (unchanged if it has none).
@@ -196,15 +229,31 @@ class Scenario:
         return tuple(after)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file.
+def scenario_path(name: str | Path) -> Path:
+    """The scenario file ``name`` names: a path, a ``package://`` URL, or the bare name of
+    a shipped scenario (no folder, no suffix, not an existing path), e.g. ``reconfigure``.
+
+    >>> scenario_path('reconfigure').parent.name, scenario_path('my/own.yaml')
+    ('scenarios', PosixPath('my/own.yaml'))
 
     Raises:
-        ConfigError: missing/unreadable file, bad YAML, unknown key, wrong type,
-            non-finite or out-of-range value.
+        ConfigError: field ``<file>``: a bare name of no shipped scenario (the message lists
+            them), or a package URL that names no file.
     """
-    data = read_yaml_file(path)
-    return scenario_from_mapping({} if data is None else data, source=str(path), default_name=Path(path).stem)
+    return shipped_file(name, SCENARIO_PACKAGE, SCENARIO_FOLDER, 'scenario')
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file, given as :func:`scenario_path` takes it.
+
+    Raises:
+        ConfigError: missing/unreadable file (or an unknown shipped name), bad YAML,
+            unknown key, wrong type, non-finite or out-of-range value, a ``vehicle`` file
+            that is not there.
+    """
+    resolved = scenario_path(path)
+    data = read_yaml_file(resolved)
+    return scenario_from_mapping({} if data is None else data, source=str(resolved), default_name=resolved.stem)
 
 
 def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: str = 'scenario') -> Scenario:
@@ -214,6 +263,7 @@ def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: st
     name = top.get('name', default_name)
     if not isinstance(name, str):
         raise ConfigError(source, 'name', f'must be a string, got {type_name(name)}')
+    vehicle_file = _vehicle_file(top['vehicle'], source) if 'vehicle' in top else None
     duration = number(top.get('duration', DEFAULT_DURATION), source, 'duration', positive=True)
     time_step = number(top.get('time_step', DEFAULT_TIME_STEP), source, 'time_step', positive=True)
     if time_step > duration:
@@ -237,11 +287,30 @@ def scenario_from_mapping(data: Any, source: str = '<mapping>', default_name: st
     return Scenario(
         name=name, duration=duration, time_step=time_step, mode=mode, setpoint=setpoint, initial_state=initial,
         disturbances=disturbances, payload=payload, actuators=actuators, ground=ground,
-        divergence_threshold=threshold, events=events, informed=informed, source=source,
+        divergence_threshold=threshold, events=events, informed=informed, vehicle_file=vehicle_file,
+        source=source,
     )  # fmt: skip
 
 
 # ----- sections ------------------------------------------------------------------------
+def _vehicle_file(value: Any, source: str) -> Path:
+    """The file of the ``vehicle`` key: a name among the shipped vehicles or a package URL."""
+    if not isinstance(value, str) or not value.strip():
+        raise ConfigError(
+            source, 'vehicle', f'must be a file name of the shipped vehicles or a package:// URL, got {value!r}'
+        )
+    if not is_package_url(value) and Path(value).is_absolute():
+        raise ConfigError(
+            source, 'vehicle', f'{value}: must be a file name of the shipped vehicles or a package:// URL, not a path'
+        )
+    try:
+        return resolve_path(value if is_package_url(value) else SHIPPED_VEHICLES + value)
+    except ConfigError as exc:  # named as the URL: name this file and key instead
+        names = ', '.join(p.name for p in shipped_files(VEHICLE_PACKAGE, VEHICLE_FOLDER).values())
+        shipped = '' if is_package_url(value) else f' (shipped: {names})'
+        raise ConfigError(source, 'vehicle', f'{value}: {exc.problem}{shipped}') from None
+
+
 def _setpoint(value: Any, source: str) -> PoseSetpoint:
     data = mapping(value, source, 'setpoint')
     no_unknown(data, _SETPOINT_KEYS, source, 'setpoint.')

@@ -40,6 +40,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from modular_vtol_allocator.control.controller import PoseSetpoint
+from modular_vtol_allocator.ros.formation import FORMATION_UPDATE
 from modular_vtol_allocator.ros.lifecycle import AUTOSTART
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import save_vehicle
@@ -74,7 +75,8 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 #: Times the setpoint is published once the controller listens, before the sim starts.
 SETPOINT_REPEATS = 5
 
-#: Which node publishes each project topic (:data:`topics.TOPIC_TYPES`) in this graph.
+#: Which node publishes each project topic (:data:`topics.TOPIC_TYPES`) in this graph,
+#: and ``formation_update`` (recorded when the estimators run).
 PUBLISHERS: dict[str, tuple[str, ...]] = {
     topics.ODOM: (SIM_NODE,),
     topics.POSE_SETPOINT: (MONITOR_NODE,),
@@ -85,6 +87,7 @@ PUBLISHERS: dict[str, tuple[str, ...]] = {
     topics.MODULE_COMMANDS: (ALLOCATOR_NODE,),
     topics.DIAGNOSTICS: (SIM_NODE, CONTROLLER_NODE, ALLOCATOR_NODE),
     topics.CLOCK: (SIM_NODE,),
+    FORMATION_UPDATE: (PAYLOAD_ESTIMATOR_NODE, FAILURE_DETECTOR_NODE),
 }
 
 #: Wall seconds without a new ``odom`` after which the run is declared stalled.
@@ -206,6 +209,8 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
                 'output': str(Path(options.record_dir).resolve()),
             }
         )
+        if options.estimators:  # the project topics and the estimators' formation updates
+            recorder.setdefault('topics', [*topics.PROJECT_TOPICS, FORMATION_UPDATE])
         specs.append(NodeSpec('modular_vtol_sim', 'recorder_node', RECORDER_NODE, recorder))
     return specs
 

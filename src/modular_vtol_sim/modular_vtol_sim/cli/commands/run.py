@@ -1,5 +1,7 @@
-"""``modular-vtol run CONFIG``: the closed loop as separate node processes (sim, controller,
-allocator, optionally the recorder), the way ``ros2 launch`` would start them.
+"""``modular-vtol run [CONFIG]``: the closed loop as separate node processes (sim, controller,
+allocator, optionally the recorder), the way ``ros2 launch`` would start them. The
+vehicle: CONFIG, else the scenario's ``vehicle``, else planar3; the scenario a file or a
+shipped scenario's name (``--scenario reconfigure``).
 
 Exit status: 0 after the flight, 2 on a bad file or argument or when a node ends
 during the run (one line naming it and how it ended), 128 + N when signal N stops the
@@ -33,11 +35,17 @@ def register(subparsers: Any) -> None:
         '2 bad input or a node ended, 128 + N on signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), '
         'always with every node stopped and the bag closed.',
     )
-    parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
+    parser.add_argument(
+        'config', metavar='CONFIG', nargs='?', help="vehicle YAML file (default: the scenario's vehicle, else planar3)"
+    )
     parser.add_argument(
         '--duration', type=float, metavar='S', help="simulated seconds (default: the scenario's, or 10)"
     )
-    parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, payload)')
+    parser.add_argument(
+        '--scenario',
+        metavar='NAME|FILE',
+        help='a shipped scenario by name (e.g. reconfigure) or a scenario YAML (setpoint, disturbances, events, ...)',
+    )
     parser.add_argument('--record', metavar='BAG_DIR', help='record the project topics to this rosbag2 directory')
     parser.add_argument('--namespace', default='/vtol', help='vehicle namespace (default /vtol)')
     parser.add_argument('--mode', choices=['fa', 'vt'], help='allocation mode (default: fa if rank B_FA = 6)')
@@ -57,13 +65,15 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Start the graph, run it, stop it, print the summary."""
     from modular_vtol_allocator.control.controller import select_mode
-    from modular_vtol_sim.plant.scenario import Scenario, load_scenario
+    from modular_vtol_sim.plant.scenario import Scenario, load_scenario, scenario_path
     from modular_vtol_sim.ros.graph import GraphError, GraphInterrupted
     from modular_vtol_sim.ros.runner import RunOptions, run_graph
 
     # Files are validated here, naming the field, before any process starts.
-    vehicle = load_vehicle(args.config)
-    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
+    scenario_file = scenario_path(args.scenario) if args.scenario else None
+    scenario = load_scenario(scenario_file) if scenario_file else Scenario()
+    vehicle_file = scenario.vehicle_path(args.config)
+    vehicle = load_vehicle(vehicle_file)
     duration = scenario.duration if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise CommandError('--duration must be > 0')
@@ -73,11 +83,11 @@ def run(args: argparse.Namespace) -> int:
     requested = args.mode or scenario.mode
     mode = select_mode(controlled, requested).value
     options = RunOptions(
-        vehicle_file=Path(args.config),
+        vehicle_file=vehicle_file,
         vehicle=controlled,
         setpoint=scenario.setpoint,
         duration=duration,
-        scenario_file=Path(args.scenario) if args.scenario else None,
+        scenario_file=scenario_file,
         record_dir=Path(args.record) if args.record else None,
         namespace=args.namespace,
         real_time_factor=args.real_time_factor,

@@ -1,9 +1,13 @@
-"""``modular-vtol simulate CONFIG``: the closed loop of eq. (9) headless, as fast as possible.
+"""``modular-vtol simulate [CONFIG]``: the closed loop of eq. (9) headless, as fast as possible.
 
 The same controller, allocator and dynamics as the node graph, in one process without
-DDS (:mod:`modular_vtol_sim.loop.closed_loop`). Exit status 0, or 1 when the run diverged
-(position error over the scenario's threshold, or non-finite); saturation alone is
-reported, not an error.
+DDS (:mod:`modular_vtol_sim.loop.closed_loop`), with the scenario's events (told to the
+controller and the allocator at their times when the scenario is ``informed``). The
+vehicle: CONFIG, else the scenario's ``vehicle``, else planar3. A scenario with events
+or windowed pushes also gets the per-phase table of ``demo``
+(:mod:`modular_vtol_sim.loop.flight_phases`; ``phases`` in the JSON). Exit status 0, or
+1 when the run diverged (position error over the scenario's threshold, or non-finite);
+saturation alone is reported, not an error.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.frames import euler_from_rotation
 from modular_vtol_sim.cli.common import add_payload_arguments, print_json, vehicle_from_args
 from modular_vtol_sim.loop.closed_loop import SimulationResult, run_closed_loop
+from modular_vtol_sim.loop.flight_phases import FlightRecord, PhaseFigures, phase_figures, phase_table, scenario_phases
 from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
 #: Exit status of a run that diverged (cli.py: "the command ran, its answer is negative").
@@ -40,9 +45,15 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         'simulate', help='simulate the closed loop (controller, allocator, eq. 9) without ROS, as fast as possible'
     )
-    parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
+    parser.add_argument(
+        'config', metavar='CONFIG', nargs='?', help="vehicle YAML file (default: the scenario's vehicle, else planar3)"
+    )
     parser.add_argument('--duration', type=float, metavar='S', help="simulated time (s); default the scenario's")
-    parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (setpoint, disturbances, actuators, ...)')
+    parser.add_argument(
+        '--scenario',
+        metavar='NAME|FILE',
+        help='a shipped scenario by name (e.g. reconfigure) or a scenario YAML (setpoint, disturbances, events, ...)',
+    )
     parser.add_argument(
         '--params',
         metavar='FILE',
@@ -64,17 +75,37 @@ def run(args: argparse.Namespace) -> int:
         check_figure_path(args.plot, '--plot')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CommandError(f'--duration must be > 0, got {args.duration:g}')
-    vehicle = vehicle_from_args(args.config, args)
     scenario = load_scenario(args.scenario) if args.scenario else Scenario(name='hover')
+    vehicle = vehicle_from_args(str(scenario.vehicle_path(args.config)), args)
     gains = load_controller_gains(args.params) if args.params else DEFAULT_GAINS
     result = run_closed_loop(vehicle, scenario, gains, duration=args.duration)
+    figures = result_phases(result, scenario, args.duration)
     if args.plot:
         write_plot(result, args.plot)
     if args.json:
-        print_json(result.summary)
+        print_json({**result.summary, 'phases': [f.as_dict() for f in figures]})
     else:
         print(format_summary(result.summary))
+        if figures:
+            print('\n'.join(phase_table(figures)))
     return DIVERGED if result.summary['diverged'] else 0
+
+
+def result_phases(result: SimulationResult, scenario: Scenario, duration: float | None = None) -> list[PhaseFigures]:
+    """The per-phase figures of a run of ``scenario`` for ``duration`` (s, default the
+    scenario's); [] when the scenario has neither events nor windowed pushes (a single
+    phase: the summary says it all)."""
+    phases = scenario_phases(scenario, duration)
+    if len(phases) <= 1:
+        return []
+    record = FlightRecord(
+        odom_time=result.time,
+        position=result.position,
+        tilt_deg=result.tilt_deg,
+        allocation_time=result.time,
+        saturated=result.saturated,
+    )
+    return phase_figures(record, phases, result.setpoint)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

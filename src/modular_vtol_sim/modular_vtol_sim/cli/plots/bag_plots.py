@@ -18,13 +18,16 @@ frame is REP-103 (``odom`` ENU, ``base_link`` FLU) unless its frame id ends in
 ``_ned``/``_frd``. Saturated intervals are shaded on every panel: allocations whose
 ``achieved_wrench`` missed the ``wrench_setpoint`` of the same stamp
 (:func:`~modular_vtol_sim.loop.metrics.saturated_by_residual`), or, without those
-topics, the allocator's explicit saturation status on ``/diagnostics``.
+topics, the allocator's explicit saturation status on ``/diagnostics``. Moments given
+as markers (a scenario's events, formation updates) are vertical lines on every panel
+(:func:`~modular_vtol_sim.cli.plots.time_series.mark_times`).
 """
 
 from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,6 +39,7 @@ from numpy.typing import NDArray
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model import frames
 from modular_vtol_sim.cli.plots import time_series as ts
+from modular_vtol_sim.loop.flight_phases import ALLOCATOR_STATUS, sim_time_of_receipt
 from modular_vtol_sim.ros.topics import (
     ACHIEVED_WRENCH,
     CLOCK,
@@ -49,8 +53,6 @@ from modular_vtol_sim.ros.topics import (
 
 #: Values per module in ``module_commands``: T, alpha_x, alpha_y, alpha_z.
 ACTUATORS_PER_MODULE = 4
-#: Diagnostic status names (substring, lower case) taken as the allocator's.
-ALLOCATOR_STATUS = 'allocator'
 #: Key of a diagnostic value that states saturation explicitly.
 SATURATION_KEYS = ('status', 'saturated')
 #: Diagnostic values that mean saturated.
@@ -205,8 +207,7 @@ class _TimeBase:
             return np.array([s or 0 for s in q.stamp], dtype=np.int64)
         receive = np.array(q.receive, dtype=np.int64)
         if self.clock_value.size:
-            k = np.searchsorted(self.clock_receive, receive, side='right') - 1
-            return np.asarray(self.clock_value[np.clip(k, 0, None)], dtype=np.int64)
+            return sim_time_of_receipt(self.clock_receive, self.clock_value, receive)
         return receive - self.delay_ns
 
     def seconds(self, q: _Samples) -> NDArray[np.float64]:
@@ -336,9 +337,10 @@ def _saturation_from_wrenches(samples: dict[str, _Samples], times: dict[str, Any
     return ts.saturated_intervals(matched, flags)
 
 
-def series_figure(series: BagSeries) -> Any:
-    """The matplotlib Figure of the series, one axis per panel (Agg backend); the caller
-    closes it. Raises CommandError when the series hold nothing to plot."""
+def series_figure(series: BagSeries, markers: Sequence[ts.TimeMarker] = ()) -> Any:
+    """The matplotlib Figure of the series, one axis per panel (Agg backend), with a
+    vertical line at each of ``markers``; the caller closes it. Raises CommandError when
+    the series hold nothing to plot."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -385,6 +387,7 @@ def series_figure(series: BagSeries) -> Any:
         ax.grid(True, alpha=0.3)
         ts.legend_outside(ax)
     ts.shade_saturation(list(axes[:, 0]), series.saturated_intervals)
+    ts.mark_times(list(axes[:, 0]), markers)
     axes[-1, 0].set_xlabel(series.time_label)
     title = f'{series.vehicle or "vehicle"}: bag {series.bag}' + (
         f', recorded {series.recorded}' if series.recorded else ''
@@ -396,11 +399,12 @@ def series_figure(series: BagSeries) -> Any:
     return fig
 
 
-def plot_series(series: BagSeries, output: str | Path) -> int:
-    """Write the figure to ``output`` (png, svg or pdf by its extension); returns the number of panels."""
+def plot_series(series: BagSeries, output: str | Path, markers: Sequence[ts.TimeMarker] = ()) -> int:
+    """Write the figure (with ``markers``, :func:`series_figure`) to ``output`` (png, svg
+    or pdf by its extension); returns the number of panels."""
     from modular_vtol_sim.cli.plots.output import save_figure
 
-    fig = series_figure(series)
+    fig = series_figure(series, markers)
     n = len(fig.axes)
     save_figure(fig, output)
     return n

@@ -1,5 +1,6 @@
 """What the flight plots (``simulate --plot``, ``bag plot``) share: axis labels that name
-each panel's frame, module names, saturated intervals and legends outside the data.
+each panel's frame, module names, saturated intervals, legends outside the data and
+moments marked by vertical lines (the events of a scenario, formation updates).
 
 Both plots show the paper's frames: positions and the disturbance force in world NED,
 attitudes as ZYX roll, pitch, yaw of body FRD in world NED, torques in body FRD. Modules
@@ -11,11 +12,15 @@ are numbered from 0, as the rows of ``module_commands`` and the allocator's mess
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from modular_vtol_sim.loop.flight_phases import DETECTED, ESTIMATED
 
 POSITION_LABEL = 'position (m, world NED)'
 POSITION_ERROR_LABEL = 'position error (m, world NED)'
@@ -34,6 +39,29 @@ VANE_STYLES = ('-', '--', ':')
 SATURATION_SHADE = {'color': 'red', 'alpha': 0.12, 'linewidth': 0}
 #: Most legend entries drawn; beyond it a panel's lines are told apart by colour only.
 MAX_LEGEND_ENTRIES = 24
+#: The kind of marker of a scenario's event (the others: the kinds of formation update).
+EVENT = 'event'
+#: Line style of each kind of marker: events solid black, formation updates dashed.
+MARKER_STYLES: dict[str, dict[str, Any]] = {
+    EVENT: {'color': 'black', 'linestyle': '-', 'linewidth': 1.2},
+    ESTIMATED: {'color': 'tab:green', 'linestyle': '--', 'linewidth': 1.0},
+    DETECTED: {'color': 'tab:purple', 'linestyle': '--', 'linewidth': 1.0},
+}
+
+
+@dataclass(frozen=True)
+class TimeMarker:
+    """A moment marked by a vertical line on every panel, labelled on the top one.
+
+    Attributes:
+        time: s, on the plot's time axis.
+        label: what happened (``module 4 fan stopped``, ``v2 detected``).
+        kind: a key of :data:`MARKER_STYLES`.
+    """
+
+    time: float
+    label: str
+    kind: str = EVENT
 
 
 def module_label(i: int) -> str:
@@ -76,6 +104,33 @@ def shade_saturation(axes: Sequence[Any], intervals: Sequence[tuple[float, float
     for ax in axes:
         for start, end in intervals:
             ax.axvspan(start, end, **SATURATION_SHADE)
+
+
+def mark_times(axes: Sequence[Any], markers: Sequence[TimeMarker]) -> None:
+    """A vertical line at each marker on every axis of ``axes`` (the style of its kind,
+    the line's ``gid`` ``marker:<kind>``), its label written beside it at the top of the
+    first axis (an event's to its left, a formation update's to its right, so that an
+    update soon after its event stays legible); markers without a finite time are left out."""
+    shown = [m for m in markers if math.isfinite(m.time)]
+    for ax in axes:
+        for m in shown:
+            ax.axvline(m.time, gid=f'marker:{m.kind}', **MARKER_STYLES[m.kind])
+    if not axes:
+        return
+    for m in shown:
+        left = m.kind == EVENT
+        axes[0].annotate(
+            m.label,
+            xy=(m.time, 1.0),
+            xycoords=('data', 'axes fraction'),
+            xytext=(-2 if left else 2, -2),
+            textcoords='offset points',
+            rotation=90,
+            ha='right' if left else 'left',
+            va='top',
+            fontsize='x-small',
+            color=MARKER_STYLES[m.kind]['color'],
+        )
 
 
 def legend_outside(ax: Any) -> None:
