@@ -48,12 +48,12 @@ def main() -> int:
     args = parser.parse_args()
 
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
     from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float64MultiArray
 
     stop = []

@@ -46,10 +46,10 @@ def main() -> int:
     args = parser.parse_args()
 
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile
+    from rclpy.signals import SignalHandlerOptions
 
     classes = {
         'nav_msgs/msg/Odometry': Odometry,
