@@ -263,7 +263,7 @@ def main() -> int:
         verdict = 'met' if factor >= TARGET else 'NOT met'
         print(f'target >= {TARGET:.0f}x real time (5 us/step), {label}: median {factor:.0f}x -> {verdict}')
     if args.batched:
-        from modular_vtol_sim.loop.batched import batched_throughput, throughput_table
+        from modular_vtol_sim.loop.sweep import batched_throughput, throughput_table
 
         vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
         scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')

@@ -7,17 +7,20 @@ the sweep's default draws (gust, payload, a failure in half the runs); plant at 
 controller and allocator at 200 Hz. Engines, each a function in :data:`ENGINES`:
 
 * the local pool (:func:`modular_vtol_sim.loop.engines.local_engine`) with 1 and 2
-  worker processes;
+  worker processes, each task a batch of runs advanced together by the batched closed
+  loop (what ``modular-vtol sweep`` does), and with 2 workers run by run
+  (``--no-batch``: ``run_closed_loop``, one run per task);
 * a Dask LocalCluster of 2 worker processes on 127.0.0.1
-  (:func:`modular_vtol_sim.loop.engines.dask_engine`);
+  (:func:`modular_vtol_sim.loop.engines.dask_engine`), batches as tasks;
 * the batched closed loop in this process (:mod:`modular_vtol_sim.loop.batched`), B =
-  1, 64, 256 and 1024 failure-free runs advanced together, us per vehicle-step.
+  1, 64, 256 and 1024 failure-free runs of 2 s advanced together, us per vehicle-step
+  (wall clock and CPU time, whole call, and the loop alone).
 
 Each engine is started and warmed up first (one short run per worker: process start,
 imports, the numba cache), reported as start-up, then timed on ``--repeats`` sweeps
 (default 3): the best (what the engine does on free cores; the machine is shared) and
 the median are reported. Every engine's rows are compared with the first engine's:
-they are bit-identical.
+bit-identical for the batched engines, equal to round-off (1e-9) run by run.
 
 Peer, in the same run: RotorPy's batched simulator (``BatchedMultirotor`` with
 ``simulate_batch``, torch on the CPU, one thread) on a hover task of its own vehicle:
@@ -76,10 +79,13 @@ SweepRunner = Callable[[SweepSpec], Rows]
 
 
 @contextmanager
-def local_pool_sweeps(workers: int, vehicle: Vehicle, scenario: Scenario) -> Iterator[SweepRunner]:
-    """The local engine's ``workers`` processes, kept for every sweep of the block."""
+def local_pool_sweeps(
+    workers: int, vehicle: Vehicle, scenario: Scenario, batched: bool = True
+) -> Iterator[SweepRunner]:
+    """The local engine's ``workers`` processes, kept for every sweep of the block; the
+    runs in batches or (not ``batched``) one by one."""
     with local_engine(workers) as engine:
-        yield lambda spec: run_sweep(vehicle, scenario, spec, executor=engine)
+        yield lambda spec: run_sweep(vehicle, scenario, spec, executor=engine, batched=batched)
 
 
 @contextmanager
@@ -95,8 +101,26 @@ def dask_local_cluster_sweeps(workers: int, vehicle: Vehicle, scenario: Scenario
 ENGINES: tuple[tuple[str, int, Callable[[Vehicle, Scenario], AbstractContextManager[SweepRunner]]], ...] = (
     ('local pool, 1 worker', 1, partial(local_pool_sweeps, 1)),
     ('local pool, 2 workers', 2, partial(local_pool_sweeps, 2)),
+    ('local pool, 2, run by run', 2, partial(local_pool_sweeps, 2, batched=False)),
     ('Dask LocalCluster, 2 workers', 2, partial(dask_local_cluster_sweeps, 2)),
 )
+
+#: Columns of two engines' rows that may differ by round-off (the two loops' allocations
+#: of a tick may take other routes); the rest are drawn or flags, and equal.
+SIMULATED_COLUMNS = ('final_error', 'max_error', 'max_attitude_deg', 'saturated_fraction')
+#: What "the same rows" means between the batched loop and the runs one by one.
+SAME = 1e-9
+
+
+def same_rows(rows: Rows, reference: Rows) -> str:
+    """'identical', 'same to 1e-9' (simulated columns within :data:`SAME`, the rest equal) or 'DIFFER'."""
+    if rows == reference:
+        return 'identical'
+    close = len(rows) == len(reference) and all(
+        a.keys() == b.keys() and all(abs(a[k] - b[k]) <= SAME if k in SIMULATED_COLUMNS else a[k] == b[k] for k in a)
+        for a, b in zip(rows, reference, strict=True)
+    )
+    return f'same to {SAME:g}' if close else 'DIFFER'
 
 
 def bench_engines(runs: int, repeats: int) -> None:
@@ -121,9 +145,12 @@ def bench_engines(runs: int, repeats: int) -> None:
                 start = time.perf_counter()
                 sweeps.append(sweep(spec))
                 walls.append(time.perf_counter() - start)
-        same = 'reference' if reference is None else 'identical'
-        reference = reference or sweeps[0]
-        same = same if all(rows == reference for rows in sweeps) else 'DIFFER'
+        if reference is None:
+            reference = sweeps[0]
+            same = 'reference' if all(rows == reference for rows in sweeps) else 'DIFFER'
+        else:
+            verdicts = {same_rows(rows, reference) for rows in sweeps}
+            same = verdicts.pop() if len(verdicts) == 1 else 'DIFFER'
         best, median = min(walls), statistics.median(walls)
         base = base or best
         simulated = runs * DURATION
@@ -218,9 +245,9 @@ def bench_rotorpy_batched(runs: int) -> None:
 
 
 def bench_batched(sizes: tuple[int, ...]) -> None:
-    """The batched closed loop (:func:`modular_vtol_sim.loop.batched.batched_throughput`) on
+    """The batched closed loop (:func:`modular_vtol_sim.loop.sweep.batched_throughput`) on
     the same vehicle and scenario, failure-free draws, B runs advanced together."""
-    from modular_vtol_sim.loop.batched import batched_throughput, throughput_table
+    from modular_vtol_sim.loop.sweep import batched_throughput, throughput_table
 
     vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
     scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')

@@ -12,8 +12,9 @@ from modular_vtol_allocator.allocation.allocator import Allocator
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.vehicle import Payload
-from modular_vtol_sim.loop.batched import BatchRun, batched_throughput, run_batch, throughput_table
+from modular_vtol_sim.loop.batched import BatchRun, run_batch
 from modular_vtol_sim.loop.closed_loop import run_closed_loop
+from modular_vtol_sim.loop.sweep import batched_throughput, throughput_table
 from modular_vtol_sim.plant.disturbances import GustDisturbance
 from modular_vtol_sim.plant.scenario import load_scenario, scenario_from_mapping
 
@@ -33,6 +34,17 @@ def _stuck_vane_allocator(vehicle):
     allocator = Allocator(vehicle, mode='fa')
     allocator.set_stuck_actuator(1, 1, 0.1)  # module 1's vane x held at 0.1 rad
     return allocator
+
+
+class _OwnAllocator:
+    """An allocator that is not the project's (the batch cannot run its fast path): the
+    project's answers through allocate() alone."""
+
+    def __init__(self, vehicle) -> None:
+        self.inner = Allocator(vehicle, mode='fa')
+
+    def allocate(self, wrench):
+        return self.inner.allocate(wrench)
 
 
 def _assert_same(batched, single):
@@ -68,7 +80,8 @@ def test_a_batch_is_its_runs_one_by_one(vehicles_dir):
         (carried, None, None),
         (blown, None, None),  # saturates, then is blown away: stops early
         (landed, None, None),  # asked below the ground: saturates, rests on it
-        (lateral, _stuck_vane_allocator, {5: 0.1}),  # a failure: allocated run by run
+        (lateral, _stuck_vane_allocator, {5: 0.1}),  # a failure: the fast path, its stuck input as set
+        (gusts, _OwnAllocator, None),  # not the project's allocator: every tick by its allocate()
     ]
     duration = 3.0
     batch = run_batch(
@@ -86,6 +99,30 @@ def test_a_batch_is_its_runs_one_by_one(vehicles_dir):
     assert outcomes[3]['saturated_fraction'] > 0 and outcomes[4]['saturated_fraction'] > 0
     assert not outcomes[0]['diverged'] and outcomes[0]['saturated_fraction'] == 0.0
     assert singles[2].summary['max_disturbance_force'] > 0.3
+
+
+def test_disturbances_the_runs_share_are_evaluated_once_and_exactly(vehicles_dir):
+    """A sweep's runs share the scenario's gusts: the batch evaluates them once and holds
+    the samples in each run's ring, which gives every run bit for bit what it gives in a
+    batch of its own (where it evaluates them itself), and run_closed_loop to round-off."""
+    from modular_vtol_sim.loop.batched import _Plants
+    from modular_vtol_sim.loop.closed_loop import prepare_run
+    from modular_vtol_sim.loop.sweep import SweepSpec, make_tasks
+
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    spec = SweepSpec(runs=4, seed=9, duration=1.0, failure_fraction=0.0)
+    tasks = make_tasks(vehicle, load_scenario(SCENARIOS / 'gusts.yaml'), spec)
+    runs = [BatchRun(task.vehicle, task.scenario) for task in tasks]
+    prepared = [prepare_run(run.vehicle, run.scenario, duration=1.0) for run in runs]
+    series, rows = _Plants(prepared).shared_disturbances(2001)
+    assert series.shape == (1, 2001, 6) and rows[:, 0].tolist() == [1, 1, 1, 1]  # the scenario's gust, row 1
+    assert np.all(np.abs(series[0, :, :3]).max(axis=0) > 0.05)  # its force sums move
+    together = run_batch(runs, duration=1.0)
+    for run, batched in zip(runs, together, strict=True):
+        (alone,) = run_batch([run], duration=1.0)
+        for name in SERIES:
+            np.testing.assert_array_equal(getattr(batched, name), getattr(alone, name), err_msg=name)
+        _assert_same(batched, run_closed_loop(run.vehicle, run.scenario, duration=1.0))
 
 
 def test_a_vectored_thrust_batch_is_its_runs_one_by_one(vehicles_dir):
@@ -139,6 +176,7 @@ def test_throughput_rows_describe_the_batches_run(vehicles_dir):
     assert [row['runs'] for row in rows] == [1.0, 3.0] and all(row['diverged'] == 0.0 for row in rows)
     for row in rows:
         assert row['us_per_vehicle_step'] >= row['loop_us_per_vehicle_step'] > 0.0
+        assert row['cpu_us_per_vehicle_step'] > 0.0
         assert row['real_time_factor'] == pytest.approx(1e3 / row['us_per_vehicle_step'], rel=1e-9)
     table = throughput_table(rows).splitlines()
     assert len(table) == 3 and table[0].split()[0] == 'B' and table[2].split()[0] == '3'

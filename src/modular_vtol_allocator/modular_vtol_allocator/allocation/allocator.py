@@ -84,7 +84,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -261,6 +261,34 @@ class AllocationResult:
         }
 
 
+class FastPathArrays(NamedTuple):
+    """What :meth:`Allocator.allocate` passes to :func:`.kernels.minimum_norm_allocation`
+    (its fast path, without rate limits) and the fixed inputs it writes into the commands
+    after it: the allocator's own arrays, not to be written to.
+
+    Attributes:
+        rows, w0, pinv, range_gap, r0, lower, upper, free, gain, effectiveness: the
+            kernel's arguments of those names (``lower``, ``upper`` the free inputs' box).
+        template: (4N,) the ``full`` the kernel starts from (the fixed inputs' wrenches).
+        fixed_columns: (F,) the fixed (failed or stuck) entries ``4 i + j`` of the commands.
+        fixed_inputs: (F,) their values (N or rad).
+    """
+
+    rows: NDArray[np.int64]
+    w0: NDArray[np.float64]
+    pinv: NDArray[np.float64]
+    range_gap: NDArray[np.float64]
+    r0: NDArray[np.float64]
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    free: NDArray[np.int64]
+    gain: NDArray[np.float64]
+    effectiveness: NDArray[np.float64]
+    template: NDArray[np.float64]
+    fixed_columns: NDArray[np.int64]
+    fixed_inputs: NDArray[np.float64]
+
+
 class Allocator:
     """FA-CCAP / VT-CCAP allocator of one vehicle (see the module docstring).
 
@@ -361,6 +389,17 @@ class Allocator:
         mask = np.zeros(ACTUATORS_PER_MODULE * self.n_modules, dtype=bool)
         mask[list(self._fixed)] = True
         return mask.reshape(self.n_modules, ACTUATORS_PER_MODULE)
+
+    def fast_path_arrays(self) -> FastPathArrays:
+        """The arrays of the fast path as :meth:`allocate` uses them (see :class:`FastPathArrays`)."""
+        if self._free is None:  # nothing fixed (the fixed columns are only built with a failure)
+            columns, inputs = np.zeros(0, dtype=np.int64), np.zeros(0)
+        else:
+            columns, inputs = self._fixed_columns.astype(np.int64, copy=False), self._fixed_inputs
+        return FastPathArrays(
+            self._rows, self._w0, self._pinv, self._range_gap, self._r0, self._free_lower, self._free_upper,
+            self._free_index, self._gain, self._fa, self._fixed_template, columns, inputs,
+        )  # fmt: skip
 
     def hover_commands(self) -> NDArray[np.float64]:
         """(N, 4): every module at ``[T_hov, 0, 0, 0]`` (N, rad)."""

@@ -2,22 +2,31 @@
 
 A sweep's runs share the vehicle's module count, the plant step, the controller rate and
 the duration; they differ in gusts, payloads and failures. :func:`run_batch` keeps their
-states as (B, ...) arrays and makes each stage of a controller tick one compiled call
-over the runs, each of which calls the single-run kernel of that stage, so every law
-keeps its one home:
+states as (B, ...) arrays and runs each run's ticks, one after another, in one compiled
+call (:func:`advance_runs`), each tick calling the single-run kernel of each stage, so
+every law keeps its one home:
 
 1. the controller, :func:`~modular_vtol_allocator.control.controller.pose_control`;
 2. the allocator's fast path, ``minimum_norm_allocation`` of
-   :mod:`modular_vtol_allocator.allocation.kernels`, on each run's own fast-path arrays;
+   :mod:`modular_vtol_allocator.allocation.kernels`, on the run's own fast-path arrays
+   (:meth:`Allocator.fast_path_arrays`), its fixed inputs written after it as
+   ``allocate()`` writes them;
 3. the plant, :func:`~modular_vtol_sim.plant.actuators.hold_commands` then
    :func:`~modular_vtol_sim.plant.dynamics.advance_plant` for one tick.
 
-A run is allocated by its own :meth:`Allocator.allocate` instead, as in the single-run
-loop, when the fast path's answer is not exact (outside the box: a saturated tick), when
-the run has failed inputs, or when its allocator is not the project's; the allocator's
-warm start is first brought up to the fast-path answers it did not see. So each run's
+A run stops where it needs its own :meth:`Allocator.allocate`, as in the single-run loop:
+a tick whose fast-path answer is not exact (outside the box: saturated), or every tick
+when its allocator is not the project's. Python allocates those runs' ticks (the
+allocator's warm start first brought up to the fast-path answers it did not see) and
+the compiled call goes on. A disturbance that several runs have alike and that acts from
+their start (a sweep's runs share the scenario's own gusts) is evaluated once for the
+batch (:func:`~modular_vtol_sim.plant.disturbances.item_series`) and held in each run's
+ring of samples (:func:`~modular_vtol_sim.plant.disturbances.hold_samples`) before the
+plant needs it: the samples its own evaluation would give, bit for bit. So each run's
 :class:`~modular_vtol_sim.loop.closed_loop.SimulationResult` is ``run_closed_loop``'s to
-round-off (tested to 1e-9); its ``wall_time`` is the batch's divided by B.
+round-off (tested to 1e-9). Its ``wall_time`` is the batch's divided by B, and its
+``mean_allocation_time`` counts the ticks its allocator allocated itself (the fast
+path's, inside the compiled call, are not timed).
 
 >>> from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
 >>> from modular_vtol_sim.plant.scenario import Scenario
@@ -30,21 +39,23 @@ round-off (tested to 1e-9); its ``wall_time`` is the batch's divided by B.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from modular_vtol_allocator.allocation.allocator import EXACT_TOLERANCE
+from modular_vtol_allocator.allocation.allocator import EXACT_TOLERANCE, FastPathArrays
 from modular_vtol_allocator.allocation.allocator import Allocator as ProjectAllocator
 from modular_vtol_allocator.allocation.kernels import entry_point, minimum_norm_allocation
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
     GAIN_ROWS,
+    STATE_SIZE,
     ControllerGains,
     ControlMode,
     pose_control,
@@ -61,6 +72,14 @@ from modular_vtol_sim.loop.closed_loop import (
     simulation_result,
 )
 from modular_vtol_sim.plant.actuators import hold_commands
+from modular_vtol_sim.plant.disturbances import (
+    AXES,
+    SAMPLES_PER_REFILL,
+    DisturbanceTable,
+    hold_samples,
+    item_series,
+    phasors,
+)
 from modular_vtol_sim.plant.dynamics import advance_plant, body_state
 from modular_vtol_sim.plant.scenario import Scenario
 
@@ -82,37 +101,14 @@ class BatchRun:
     failed_inputs: Mapping[int, float] | None = None
 
 
-class _FastPath(NamedTuple):
-    """The arrays ``minimum_norm_allocation`` takes of one project allocator (its fast path)."""
+#: Where a run of :func:`advance_runs` stands: at the start of its tick; its tick's
+#: target waits for its allocator's ``allocate()``; its tick's commands are there (the
+#: plant's turn); done.
+TICK_START, AWAITING_ALLOCATION, ALLOCATED, FINISHED = 0, 1, 2, 3
 
-    rows: NDArray[np.int64]
-    w0: NDArray[np.float64]
-    pinv: NDArray[np.float64]
-    range_gap: NDArray[np.float64]
-    r0: NDArray[np.float64]
-    lower: NDArray[np.float64]
-    upper: NDArray[np.float64]
-    free: NDArray[np.int64]
-    gain: NDArray[np.float64]
-    fa: NDArray[np.float64]
-    template: NDArray[np.float64]
-
-
-def _fast_path(allocator: Any) -> _FastPath | None:
-    """The fast-path arrays of ``allocator`` if the batch may run its fast path itself: a
-    project allocator without failed or stuck inputs (whose answers allocate() post-edits).
-
-    These are the allocator's own (private) arrays, read once, as ``allocate`` passes them
-    to the kernel; an allocator without them is simply allocated run by run.
-    """
-    if not isinstance(allocator, ProjectAllocator) or allocator.fixed_mask().any():
-        return None
-    try:
-        a = allocator
-        return _FastPath(a._rows, a._w0, a._pinv, a._range_gap, a._r0, a._free_lower, a._free_upper,
-                         a._free_index, a._gain, a._fa, a._fixed_template)  # fmt: skip
-    except AttributeError:
-        return None
+#: Plant steps one :func:`advance_plant` call of :func:`advance_runs` takes at most: the
+#: stage times of that many steps (2 per step and the first) fit in a ring of samples.
+STEPS_PER_PLANT_CALL = (SAMPLES_PER_REFILL - 1) // 2
 
 
 def _stack(parts: Sequence[NDArray[Any]], dtype: Any = np.float64) -> NDArray[Any]:
@@ -127,52 +123,22 @@ def _ragged(parts: Sequence[NDArray[Any]], dtype: Any) -> tuple[NDArray[Any], ND
     return np.ascontiguousarray(joined), offsets
 
 
-@njit(
-    'boolean(boolean[::1], float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[::1], float64,'
-    ' boolean[::1], float64[:, ::1], float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1],'
-    ' float64[::1], float64[::1], float64[:, :, ::1], boolean[::1], float64)',
-    cache=True,
-)
-def control_batch(
-    active: NDArray[np.bool_],
-    states: NDArray[np.float64],
-    setpoint_positions: NDArray[np.float64],
-    setpoint_rotations: NDArray[np.float64],
-    setpoint_yaws: NDArray[np.float64],
-    dt: float,
-    saturated: NDArray[np.bool_],
-    integrals: NDArray[np.float64],
-    new_integrals: NDArray[np.float64],
-    wrenches: NDArray[np.float64],
-    desired: NDArray[np.float64],
-    gains: NDArray[np.float64],
-    masses: NDArray[np.float64],
-    gravities: NDArray[np.float64],
-    inertias: NDArray[np.float64],
-    fully_actuated: NDArray[np.bool_],
-    max_tilt: float,
-) -> bool:
-    """:func:`pose_control` for every ``active`` run b on row b of each (B, ...) array; False if
-    a run's input was not finite."""
-    for b in range(active.shape[0]):
-        if active[b] and not pose_control(
-            states[b], setpoint_positions[b], setpoint_rotations[b], setpoint_yaws[b], dt, saturated[b],
-            integrals[b], new_integrals[b], wrenches[b], desired[b], gains, masses[b], gravities[b],
-            inertias[b], fully_actuated[b], max_tilt,
-        ):  # fmt: skip
-            return False
-    return True
+def _padded(parts: Sequence[NDArray[Any]], dtype: Any) -> NDArray[Any]:
+    """``parts`` (of one number of dimensions) in one (B, ...) array, each at the start of
+    its row, zeros after it (the largest shape along every axis)."""
+    shape = tuple(max(part.shape[axis] for part in parts) for axis in range(parts[0].ndim))
+    out = np.zeros((len(parts), *shape), dtype=dtype)
+    for b, part in enumerate(parts):
+        corner: tuple[int | slice, ...] = (b, *(slice(0, n) for n in part.shape))
+        out[corner] = part
+    return out
 
 
-@njit(
-    'void(boolean[::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, :, ::1],'
-    ' float64[:, ::1], float64[:, ::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1],'
-    ' float64, float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1], float64[::1])',
-    cache=True,
-)
-def fast_path_batch(
-    active: NDArray[np.bool_],
-    targets: NDArray[np.float64],
+@njit(cache=True, inline='always')
+def _fast_path(
+    b: int,
+    target: NDArray[np.float64],
+    dims: NDArray[np.int64],
     rows: NDArray[np.int64],
     w0: NDArray[np.float64],
     pinv: NDArray[np.float64],
@@ -182,47 +148,106 @@ def fast_path_batch(
     upper: NDArray[np.float64],
     free: NDArray[np.int64],
     gain: NDArray[np.float64],
-    fa: NDArray[np.float64],
-    tolerance: float,
+    effectiveness: NDArray[np.float64],
     template: NDArray[np.float64],
+    fixed_columns: NDArray[np.int64],
+    fixed_inputs: NDArray[np.float64],
+    tolerance: float,
     full: NDArray[np.float64],
     commands: NDArray[np.float64],
     achieved: NDArray[np.float64],
-    residual: NDArray[np.float64],
-) -> None:
-    """The allocator's fast path (``minimum_norm_allocation``) for every ``active`` run b on
-    row b of each array (the allocator's as in :class:`_FastPath`); ``full`` starts from
-    ``template``. ``residual[b]`` is the kernel's answer (a residual or its return code)."""
-    for b in range(active.shape[0]):
-        if active[b]:
-            for c in range(full.shape[1]):
-                full[b, c] = template[b, c]
-            residual[b] = minimum_norm_allocation(
-                targets[b], rows[b], w0[b], pinv[b], range_gap[b], r0[b], lower[b], upper[b], free[b], gain[b],
-                fa[b], tolerance, full[b], commands[b], achieved[b],
-            )  # fmt: skip
+) -> bool:
+    """Run b's fast path (``minimum_norm_allocation`` on its rows of the arrays of
+    :class:`_FastPaths`) for ``target`` (6,) into ``commands`` (N, 4), its fixed inputs
+    written as ``allocate()`` writes them, and ``achieved`` (6,); whether its answer is exact."""
+    m, n, g, fixed = dims[b, 0], dims[b, 1], dims[b, 2], dims[b, 3]
+    for c in range(full.shape[0]):
+        full[c] = template[b, c]
+    residual = minimum_norm_allocation(
+        target, rows[b, :m], w0[b, :n], pinv[b, :n], range_gap[b, :g], r0[b, :m], lower[b, :n], upper[b, :n],
+        free[b, :n], gain[b], effectiveness[b], tolerance, full, commands, achieved,
+    )  # fmt: skip
+    if not (0.0 <= residual <= tolerance):
+        return False
+    for f in range(fixed):
+        column = fixed_columns[b, f]
+        commands[column // 4, column % 4] = fixed_inputs[b, f]  # exactly as set, as allocate() writes them
+    return True
 
 
 @njit(
-    'void(boolean[::1], int64, float64[:, :, ::1], float64[:, ::1], float64[:, ::1], int64[::1], float64[::1],'
-    ' int64[::1], boolean[::1], boolean[::1], boolean[::1], float64[::1], int64[::1], boolean[::1],'
-    ' boolean[::1], boolean[::1], float64[::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1],'
-    ' float64[::1], float64[::1], float64, float64[:, ::1], float64[:, ::1], float64[::1], float64[::1],'
-    ' float64[:, ::1], float64[:, :, ::1], float64[:, ::1], float64[:, ::1], float64[:, ::1], int64[:, ::1],'
-    ' float64[:, ::1], int64[::1], int64[::1], float64[:, ::1], float64[:, ::1], float64[:, ::1], int64[::1],'
-    ' int64[::1], int64[::1])',
+    'int64(int64, int64, float64, float64, float64, int64[::1], int64[::1], int64[::1], boolean[::1],'
+    ' boolean[::1], boolean[::1], float64[::1], float64[:, ::1], float64[:, :, ::1], float64[:, :, :, ::1],'
+    ' float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], boolean[:, ::1],'
+    ' float64[:, ::1], float64[:, :, ::1], float64[::1], float64[:, ::1], float64[:, ::1], float64[:, :, ::1],'
+    ' float64[:, ::1], float64[::1], float64[::1], float64[:, :, ::1], boolean[::1], float64, boolean[::1],'
+    ' int64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, ::1],'
+    ' float64[:, ::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1],'
+    ' int64[:, ::1], float64[:, ::1], float64[:, ::1], boolean[::1], float64[:, :, ::1], float64[:, ::1],'
+    ' float64[:, ::1], int64[::1], float64[::1], int64[::1], boolean[::1], boolean[::1], float64[::1],'
+    ' int64[::1], boolean[::1], boolean[::1], boolean[::1], float64[::1], float64[:, ::1], float64[:, :, ::1],'
+    ' boolean[::1], float64[:, ::1], float64[::1], float64[::1], float64[:, ::1], float64[:, ::1],'
+    ' float64[::1], float64[::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1], float64[:, ::1],'
+    ' float64[:, ::1], int64[:, ::1], float64[:, ::1], int64[::1], int64[::1], float64[:, ::1], float64[:, :,'
+    ' ::1], float64[:, :, ::1], int64[:, ::1], int64[:, ::1], float64[:, :, ::1], int64[:, ::1])',
     cache=True,
 )
-def plant_batch(
-    active: NDArray[np.bool_],
-    steps: int,
-    commands: NDArray[np.float64],
+def advance_runs(
+    n_ticks: int,
+    steps_per_tick: int,
+    tick: float,
+    dt: float,
+    tolerance: float,
+    phase: NDArray[np.int64],
+    ticks: NDArray[np.int64],
+    samples: NDArray[np.int64],
+    saturated: NDArray[np.bool_],
+    diverged: NDArray[np.bool_],
+    plant_diverged: NDArray[np.bool_],
+    thresholds: NDArray[np.float64],
+    rec_time: NDArray[np.float64],
+    rec_state: NDArray[np.float64],
+    rec_commands: NDArray[np.float64],
+    rec_flat_commands: NDArray[np.float64],
+    rec_desired: NDArray[np.float64],
+    rec_achieved: NDArray[np.float64],
+    rec_true: NDArray[np.float64],
+    rec_saturated: NDArray[np.bool_],
+    setpoint_position: NDArray[np.float64],
+    setpoint_rotation: NDArray[np.float64],
+    setpoint_yaw: NDArray[np.float64],
+    integral: NDArray[np.float64],
+    new_integral: NDArray[np.float64],
+    attitude_target: NDArray[np.float64],
+    gains: NDArray[np.float64],
+    controller_mass: NDArray[np.float64],
+    controller_gravity: NDArray[np.float64],
+    controller_inertia: NDArray[np.float64],
+    fully_actuated: NDArray[np.bool_],
+    max_tilt: float,
+    fast: NDArray[np.bool_],
+    dims: NDArray[np.int64],
+    rows: NDArray[np.int64],
+    w0: NDArray[np.float64],
+    pinv: NDArray[np.float64],
+    range_gap: NDArray[np.float64],
+    r0: NDArray[np.float64],
+    fast_lower: NDArray[np.float64],
+    fast_upper: NDArray[np.float64],
+    free: NDArray[np.int64],
+    gain: NDArray[np.float64],
+    effectiveness: NDArray[np.float64],
+    template: NDArray[np.float64],
+    fixed_columns: NDArray[np.int64],
+    fixed_inputs: NDArray[np.float64],
+    full: NDArray[np.float64],
+    stale: NDArray[np.bool_],
+    last_commands: NDArray[np.float64],
     lower: NDArray[np.float64],
     upper: NDArray[np.float64],
     fixed_index: NDArray[np.int64],
     fixed_value: NDArray[np.float64],
     fixed_offsets: NDArray[np.int64],
-    held: NDArray[np.bool_],
     clipped: NDArray[np.bool_],
     settled: NDArray[np.bool_],
     start_time: NDArray[np.float64],
@@ -233,10 +258,10 @@ def plant_batch(
     ground_z: NDArray[np.float64],
     state: NDArray[np.float64],
     body_to_principal: NDArray[np.float64],
+    principal: NDArray[np.bool_],
     inertia_moments: NDArray[np.float64],
     mass: NDArray[np.float64],
     gravity: NDArray[np.float64],
-    dt: float,
     inputs: NDArray[np.float64],
     target: NDArray[np.float64],
     lag: NDArray[np.float64],
@@ -255,49 +280,115 @@ def plant_batch(
     phasor_turn: NDArray[np.float64],
     phasor_grid_index: NDArray[np.int64],
     phasor_rotations: NDArray[np.int64],
-    done: NDArray[np.int64],
-) -> None:
-    """One tick of the plant for every ``active`` run b: :func:`hold_commands` of its
-    ``commands[b]`` (``held[b]`` False when not finite, the previous ones kept), then
-    :func:`advance_plant` for ``steps`` steps on row b (its disturbance table and phasors
-    the slices ``item_offsets[b]:item_offsets[b + 1]`` and ``sinusoid_offsets[b]:...``,
-    its failed inputs those of ``fixed_offsets``); ``done[b]`` the steps it took."""
-    for b in range(active.shape[0]):
-        if not active[b]:
-            continue
+    shared_series: NDArray[np.float64],
+    shared_rows: NDArray[np.int64],
+) -> int:
+    """Every run b not done and not waiting for ``allocate()``, tick after tick, as
+    ``run_closed_loop`` does each tick, on row b of every (B, ...) array, in place.
+
+    A tick (``ticks[b]``, where ``phase[b]`` says the run stands): record the state, time
+    and applied wrench; stop the run (FINISHED) once past the last tick, or diverged (its
+    plant diverged, or ``|p - p*|`` above ``thresholds[b]`` or NaN); the controller
+    (:func:`pose_control`, the records' ``desired``); the fast path (:func:`_fast_path`)
+    if ``fast[b]``, else or if not exact the run stops (AWAITING_ALLOCATION) for Python to
+    put the tick's commands, achieved wrench and ``saturated`` in and set ALLOCATED; then
+    :func:`hold_commands` (commands not finite: the previous ones held, saturated) and
+    :func:`advance_plant` for ``steps_per_tick`` steps, in calls of at most
+    :data:`STEPS_PER_PLANT_CALL`, each after the samples of ``shared_series[g]`` (G, K, 6)
+    at its stage times are held in the ring of the run's table row ``shared_rows[b, g]``
+    (-1: none).
+
+    Arguments by group: the batch's ``n_ticks``, ``steps_per_tick``, controller ``tick``
+    and plant ``dt`` (s), the exact-allocation ``tolerance``; each run's loop state; the
+    records (B, K + 1, ...) as :class:`~modular_vtol_sim.loop.closed_loop.Records`; the
+    controllers (as :func:`pose_control` takes them); the fast paths (as :class:`_FastPaths`
+    holds them, ``full`` a work row, ``stale`` and ``last_commands`` the last fast-path
+    answer the allocator has not seen); the plants (as :func:`hold_commands` and
+    :func:`advance_plant` take them; each run's failed inputs ``fixed_offsets[b]:...``,
+    disturbance table ``item_offsets[b]:...`` and ``sinusoid_offsets[b]:...``, phasors
+    ``phasor_*[b]``); the shared disturbance samples.
+
+    Returns -1, or a run whose controller input was not finite (nothing advanced after it).
+    """
+    for b in range(phase.shape[0]):
         f0, f1 = fixed_offsets[b], fixed_offsets[b + 1]
-        finite, was_clipped, now_settled = hold_commands(
-            commands[b].ravel(), lower[b], upper[b], fixed_index[f0:f1], fixed_value[f0:f1], target[b], inputs[b]
-        )
-        held[b] = finite
-        if finite:
-            clipped[b], settled[b] = was_clipped, now_settled
         i0, i1, s0, s1 = item_offsets[b], item_offsets[b + 1], sinusoid_offsets[b], sinusoid_offsets[b + 1]
         moments = (inertia_moments[b, 0], inertia_moments[b, 1], inertia_moments[b, 2])
-        done[b], settled[b], on_ground[b] = advance_plant(
-            steps, start_time[b], plant_steps[b], settled[b], on_ground[b], disturbed[b], ground[b], ground_z[b],
-            state[b], body_to_principal[b], moments, mass[b], gravity[b], dt, inputs[b], target[b], lag[b],
-            vane_step[b], lift[b], fa[b], wrench[b], applied[b], items[i0:i1], term_bounds[i0:i1],
-            sinusoids[s0:s1], last_evaluation[b], phasor_values[s0:s1], phasor_turn[s0:s1],
-            phasor_grid_index[i0:i1], phasor_rotations[i0:i1],
-        )  # fmt: skip
+        while phase[b] == TICK_START or phase[b] == ALLOCATED:
+            k = ticks[b]
+            if phase[b] == TICK_START:
+                now = rec_state[b, k]
+                body_state(state[b], body_to_principal[b], principal[b], now)
+                rec_time[b, k] = start_time[b] + plant_steps[b] * dt
+                for r in range(AXES):
+                    rec_true[b, k, r] = applied[b, r]
+                samples[b] = k + 1
+                dx = now[0] - setpoint_position[b, 0]
+                dy = now[1] - setpoint_position[b, 1]
+                dz = now[2] - setpoint_position[b, 2]
+                if plant_diverged[b] or not math.sqrt(dx * dx + dy * dy + dz * dz) <= thresholds[b]:  # NaN: diverged
+                    diverged[b] = True
+                    phase[b] = FINISHED
+                    break
+                if k == n_ticks:
+                    phase[b] = FINISHED
+                    break
+                if not pose_control(
+                    now, setpoint_position[b], setpoint_rotation[b], setpoint_yaw[b], tick, saturated[b], integral[b],
+                    new_integral[b], rec_desired[b, k], attitude_target[b], gains, controller_mass[b],
+                    controller_gravity[b], controller_inertia[b], fully_actuated[b], max_tilt,
+                ):  # fmt: skip
+                    return b
+                for axis in range(3):
+                    integral[b, axis] = new_integral[b, axis]
+                phase[b] = AWAITING_ALLOCATION
+                exact = fast[b] and _fast_path(
+                    b, rec_desired[b, k], dims, rows, w0, pinv, range_gap, r0, fast_lower, fast_upper, free, gain,
+                    effectiveness, template, fixed_columns, fixed_inputs, tolerance, full[b], rec_commands[b, k],
+                    rec_achieved[b, k],
+                )  # fmt: skip
+                if not exact:
+                    break
+                saturated[b] = False
+                stale[b] = True
+                last_commands[b] = rec_commands[b, k]
+                phase[b] = ALLOCATED
+            finite, was_clipped, now_settled = hold_commands(
+                rec_flat_commands[b, k], lower[b], upper[b], fixed_index[f0:f1], fixed_value[f0:f1], target[b],
+                inputs[b],
+            )  # fmt: skip
+            if finite:
+                clipped[b], settled[b] = was_clipped, now_settled
+            else:  # a bad allocation never reaches the plant: the last commands held
+                saturated[b] = True
+            rec_saturated[b, k] = saturated[b]
+            remaining = steps_per_tick
+            while remaining > 0 and not plant_diverged[b]:
+                steps = min(remaining, STEPS_PER_PLANT_CALL)
+                first = plant_steps[b]
+                for g in range(shared_rows.shape[1]):
+                    if shared_rows[b, g] >= 0:
+                        hold_samples(
+                            shared_rows[b, g], 2 * first, 2 * (first + steps) + 1, shared_series[g],
+                            phasor_values[b], phasor_grid_index[b], phasor_rotations[b],
+                        )  # fmt: skip
+                done, settled[b], on_ground[b] = advance_plant(
+                    steps, start_time[b], first, settled[b], on_ground[b], disturbed[b], ground[b], ground_z[b],
+                    state[b], body_to_principal[b], moments, mass[b], gravity[b], dt, inputs[b], target[b], lag[b],
+                    vane_step[b], lift[b], fa[b], wrench[b], applied[b], items[i0:i1], term_bounds[i0:i1],
+                    sinusoids[s0:s1], last_evaluation[b], phasor_values[b], phasor_turn[b], phasor_grid_index[b],
+                    phasor_rotations[b],
+                )  # fmt: skip
+                plant_steps[b] += done
+                plant_diverged[b] = done < steps
+                remaining -= steps
+            ticks[b] = k + 1
+            phase[b] = TICK_START
+    return -1
 
 
-@njit('void(float64[:, ::1], float64[:, :, ::1], boolean[::1], float64[:, ::1])', cache=True)
-def states_batch(
-    state: NDArray[np.float64], body_to_principal: NDArray[np.float64], principal: NDArray[np.bool_],
-    out: NDArray[np.float64],
-) -> None:  # fmt: skip
-    """:func:`body_state` of every run b into ``out[b]``."""
-    for b in range(state.shape[0]):
-        body_state(state[b], body_to_principal[b], principal[b], out[b])
-
-
-#: The kernels above, called without numba's dispatch (dozens of arguments each).
-_control_batch = entry_point(control_batch)
-_fast_path_batch = entry_point(fast_path_batch)
-_plant_batch = entry_point(plant_batch)
-_states_batch = entry_point(states_batch)
+#: :func:`advance_runs` called without numba's dispatch (dozens of arguments).
+_advance_runs = entry_point(advance_runs)
 
 
 class _Plants:
@@ -313,7 +404,6 @@ class _Plants:
         fixed = [p.actuators.fixed_inputs for p in plants]
         self.fixed_index, self.fixed_offsets = _ragged([f[0] for f in fixed], np.int64)
         self.fixed_value, _ = _ragged([f[1] for f in fixed], np.float64)
-        self.held = np.ones(len(plants), dtype=bool)
         self.clipped = np.array([p.actuators.clipped for p in plants])
         self.settled = np.array([p.actuators.settled for p in plants])
         self.start_time = np.array([p.time for p in plants])
@@ -340,30 +430,54 @@ class _Plants:
         self.term_bounds, _ = _ragged([d.term_bounds for d in disturbances], np.int64)
         self.sinusoids, self.sinusoid_offsets = _ragged([d.sinusoids for d in disturbances], np.float64)
         self.last_evaluation = _stack([d.last_evaluation for d in disturbances])
-        self.phasor_values, _ = _ragged([d.phasor_values for d in disturbances], np.float64)
-        self.phasor_turn, _ = _ragged([d.phasor_turn for d in disturbances], np.float64)
-        self.phasor_grid_index, _ = _ragged([d.phasor_grid_index for d in disturbances], np.int64)
-        self.phasor_rotations, _ = _ragged([d.phasor_rotations for d in disturbances], np.int64)
-        self.done = np.zeros(len(plants), dtype=np.int64)
+        # each run's phasors at the start of its row (rows beyond its table unused)
+        self.phasor_values = _padded([d.phasor_values for d in disturbances], np.float64)
+        self.phasor_turn = _padded([d.phasor_turn for d in disturbances], np.float64)
+        self.phasor_grid_index = _padded([d.phasor_grid_index for d in disturbances], np.int64)
+        self.phasor_rotations = _padded([d.phasor_rotations for d in disturbances], np.int64)
 
-    def time(self) -> NDArray[np.float64]:
-        """(B,) each plant's time, as :attr:`Plant.time` (s)."""
-        return self.start_time + self.steps * self.dt
+    def table(self, b: int) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+        """Run b's disturbance table: items, term bounds, sinusoids."""
+        i0, i1 = self.item_offsets[b], self.item_offsets[b + 1]
+        s0, s1 = self.sinusoid_offsets[b], self.sinusoid_offsets[b + 1]
+        return self.items[i0:i1], self.term_bounds[i0:i1], self.sinusoids[s0:s1]
 
-    def tick(self, active: NDArray[np.bool_], steps: int, commands: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """Hold ``commands`` (B, N, 4) and advance the ``active`` runs ``steps`` steps; returns
-        (B,) the active runs whose commands were not finite (held: the previous ones)."""
-        _plant_batch(
-            active, steps, commands, self.lower, self.upper, self.fixed_index, self.fixed_value, self.fixed_offsets,
-            self.held, self.clipped, self.settled, self.start_time, self.steps, self.on_ground, self.disturbed,
-            self.ground, self.ground_z, self.state, self.body_to_principal, self.inertia_moments, self.mass,
-            self.gravity, self.dt, self.inputs, self.target, self.lag, self.vane_step, self.lift, self.fa,
-            self.wrench, self.applied, self.items, self.term_bounds, self.sinusoids, self.item_offsets,
-            self.sinusoid_offsets, self.last_evaluation, self.phasor_values, self.phasor_turn,
-            self.phasor_grid_index, self.phasor_rotations, self.done,
-        )  # fmt: skip
-        self.steps[active] += self.done[active]
-        return active & ~self.held
+    def shared_disturbances(self, grid_points: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The disturbance items two or more runs have alike and that act from their start,
+        evaluated once: ``(series, rows)``, ``series[g]`` (G, grid_points, 6) the sinusoid
+        sums of item g at the grid indices (:func:`item_series`), ``rows[b, g]`` its row in
+        run b's table (-1: not there, or evaluated by the run itself).
+
+        Alike: the same window start and sinusoids, on the same time grid (start time and
+        step), the run not started yet (the plant's first evaluation is at grid index 0).
+        """
+        members: dict[tuple[Any, ...], list[tuple[int, int]]] = {}
+        for b in range(len(self.start_time)):
+            if not self.disturbed[b] or self.steps[b] != 0:
+                continue
+            items, bounds, sinusoids = self.table(b)
+            t0 = float(self.start_time[b])
+            taken = set()
+            for m in range(items.shape[0]):
+                first, stop = bounds[m, 0], bounds[m, AXES]
+                if first == stop or not items[m, 0] <= t0 < items[m, 1]:
+                    continue
+                key = (t0, self.dt, items[m, 0], tuple(bounds[m] - first), sinusoids[first:stop].tobytes())
+                if key not in taken:  # a run with the same item twice shares one of them
+                    taken.add(key)
+                    members.setdefault(key, []).append((b, m))
+        groups = [runs for runs in members.values() if len(runs) > 1]
+        rows = np.full((len(self.start_time), len(groups)), -1, dtype=np.int64)
+        series = np.zeros((len(groups), grid_points, AXES))
+        for g, runs in enumerate(groups):
+            b, m = runs[0]
+            items, bounds, sinusoids = self.table(b)
+            fresh = phasors(DisturbanceTable(items, bounds, sinusoids), 0.5 * self.dt)
+            t_first = self.start_time[b] + 0 * self.dt  # the plant's first stage time, as advance_plant computes it
+            item_series(m, t_first, grid_points, items, bounds, sinusoids, *fresh, series[g])
+            for b, m in runs:
+                rows[b, g] = m
+        return series, rows
 
 
 class _Controllers:
@@ -380,53 +494,63 @@ class _Controllers:
         self.fully_actuated = np.array([c.mode is ControlMode.FULLY_ACTUATED for c in controllers])
         self.setpoint_position = _stack([s.position for s in setpoints])
         self.setpoint_rotation = _stack([s.rotation for s in setpoints])
-        self.setpoint_yaw = np.array([s.yaw for s in setpoints])
+        self.setpoint_yaw = np.array([s.yaw for s in setpoints], dtype=np.float64)
         self.integral = _stack([c.integral for c in controllers])
         self.new_integral = np.zeros_like(self.integral)
-        self.desired = np.zeros((len(controllers), 3, 3))
+        self.attitude_target = np.zeros((len(controllers), 3, 3))
 
-    def update(
-        self, active: NDArray[np.bool_], states: NDArray[np.float64], dt: float, saturated: NDArray[np.bool_],
-        wrenches: NDArray[np.float64],
-    ) -> None:  # fmt: skip
-        """One controller step of the ``active`` runs into ``wrenches`` (B, 6).
 
-        Raises:
-            ValueError: a run's state was not finite (as :meth:`PoseController.update_state`).
-        """
-        if not _control_batch(
-            active, states, self.setpoint_position, self.setpoint_rotation, self.setpoint_yaw, dt, saturated,
-            self.integral, self.new_integral, wrenches, self.desired, self.gains, self.mass, self.gravity,
-            self.inertia, self.fully_actuated, self.max_tilt,
-        ):  # fmt: skip
-            raise ValueError('controller input contains NaN or Inf')
-        self.integral[active] = self.new_integral[active]
+class _FastPaths:
+    """The fast paths of the runs whose allocator is the project's
+    (:meth:`Allocator.fast_path_arrays`) as (B, ...) arrays, each run's at the start of its
+    row (zeros after it and for the other runs): ``dims[b]`` = (m, n, g, F), the
+    allocated components, free inputs, rows of ``range_gap`` and fixed inputs of run b."""
+
+    def __init__(self, allocators: Sequence[Any], n_modules: int) -> None:
+        self.fast = np.array([isinstance(a, ProjectAllocator) for a in allocators])
+        paths = [
+            a.fast_path_arrays() if isinstance(a, ProjectAllocator) else _no_fast_path(n_modules) for a in allocators
+        ]
+        self.dims = np.array(
+            [(p.rows.shape[0], p.free.shape[0], p.range_gap.shape[0], p.fixed_columns.shape[0]) for p in paths],
+            dtype=np.int64,
+        ).reshape(-1, 4)
+
+        def padded(field: str) -> NDArray[Any]:
+            return _padded([getattr(p, field) for p in paths], getattr(paths[0], field).dtype)
+
+        self.rows, self.w0, self.pinv = padded('rows'), padded('w0'), padded('pinv')
+        self.range_gap, self.r0, self.lower, self.upper = (
+            padded('range_gap'),
+            padded('r0'),
+            padded('lower'),
+            padded('upper'),
+        )
+        self.free = padded('free')
+        self.gain, self.effectiveness, self.template = padded('gain'), padded('effectiveness'), padded('template')
+        self.fixed_columns, self.fixed_inputs = padded('fixed_columns'), padded('fixed_inputs')
+        self.full = np.zeros((len(allocators), 4 * n_modules))
+
+
+def _no_fast_path(n_modules: int) -> FastPathArrays:
+    """Arrays of no fast path, for a run allocated by its own allocator: nothing to allocate."""
+    n_inputs = 4 * n_modules
+    none, no_index = np.zeros(0), np.zeros(0, dtype=np.int64)
+    return FastPathArrays(no_index, none, np.zeros((0, 0)), np.zeros((0, 0)), none, none, none, no_index,
+                          np.ones(n_inputs), np.zeros((6, n_inputs)), np.zeros(n_inputs), no_index, none)  # fmt: skip
 
 
 class _Allocators:
-    """The runs' allocators: the fast path of those that allow it as (B, ...) arrays."""
+    """The runs' allocators: their fast paths packed (:class:`_FastPaths`), and what the
+    batch's fast path answered that each allocator has not seen."""
 
     def __init__(self, runs: Sequence[PreparedRun]) -> None:
         self.allocators = [run.allocator for run in runs]
-        paths = [_fast_path(a) for a in self.allocators]
-        reference = next((p for p in paths if p is not None), None)
-        shapes = None if reference is None else [a.shape for a in reference]
-        # a batch allocates itself the runs whose fast path has the shapes of the first one
-        self.fast = np.array([p is not None and [a.shape for a in p] == shapes for p in paths])
-        n_runs = len(runs)
+        n_runs, n_modules = len(runs), runs[0].loaded.n_modules
+        self.paths = _FastPaths(self.allocators, n_modules)
         self.stale = np.zeros(n_runs, dtype=bool)  # allocate() has not seen the last fast-path answer
-        self.last_commands = np.zeros((n_runs, runs[0].loaded.n_modules, 4))  # that answer, per run
+        self.last_commands = np.zeros((n_runs, n_modules, 4))  # that answer, per run
         self.solve_time = np.zeros(n_runs)
-        if reference is None:
-            self.arrays: tuple[NDArray[Any], ...] = ()
-            return
-        columns = []
-        for field, example in zip(_FastPath._fields, reference, strict=True):
-            parts = [getattr(p, field) if self.fast[b] else np.zeros_like(example) for b, p in enumerate(paths)]
-            columns.append(_stack(parts, example.dtype))
-        self.arrays = tuple(columns)
-        self.full = np.zeros_like(columns[-1])
-        self.residual = np.zeros(n_runs)
 
     def catch_up(self, run: int) -> None:
         """Give ``run``'s allocator the last answer the batch's fast path made for it, if it
@@ -436,37 +560,26 @@ class _Allocators:
             allocator.reset(self.last_commands[run])
             self.stale[run] = False
 
-    def allocate(
-        self, active: NDArray[np.bool_], targets: NDArray[np.float64], commands: NDArray[np.float64],
-        achieved: NDArray[np.float64], saturated: NDArray[np.bool_],
-    ) -> None:  # fmt: skip
-        """Allocate ``targets`` (B, 6) of the ``active`` runs into ``commands`` (B, N, 4) and
-        ``achieved`` (B, 6); ``saturated`` (B,) as the single-run loop sets it."""
-        exact = active & ~self.fast
-        met = np.zeros_like(active)
-        if self.arrays:
-            fast = active & self.fast
-            start = time.perf_counter()
-            rows, w0, pinv, range_gap, r0, lower, upper, free, gain, fa, template = self.arrays
-            _fast_path_batch(
-                fast, targets, rows, w0, pinv, range_gap, r0, lower, upper, free, gain, fa, EXACT_TOLERANCE,
-                template, self.full, commands, achieved, self.residual,
-            )  # fmt: skip
-            met = fast & (self.residual >= 0.0) & (self.residual <= EXACT_TOLERANCE)
-            if met.any():
-                self.solve_time[met] += (time.perf_counter() - start) / np.count_nonzero(fast)
-                self.last_commands[met] = commands[met]
-            saturated[met] = False
-            exact |= fast & ~met
-        for b in np.flatnonzero(exact).tolist() if exact.any() else ():
-            allocator = self.allocators[b]
-            start = time.perf_counter()
-            self.catch_up(b)
-            result = allocator.allocate(targets[b])
-            self.solve_time[b] += time.perf_counter() - start
-            commands[b], achieved[b] = result.commands, result.achieved_wrench
-            saturated[b] = result.status == metrics.SATURATED_STATUS
-        self.stale = (self.stale | met) & ~exact
+    def allocate(self, run: int, target: NDArray[np.float64], commands: NDArray[np.float64],
+                 achieved: NDArray[np.float64]) -> bool:  # fmt: skip
+        """``run``'s allocator's answer to ``target`` (6,) into ``commands`` (N, 4) and
+        ``achieved`` (6,); whether it was saturated."""
+        start = time.perf_counter()
+        self.catch_up(run)
+        result = self.allocators[run].allocate(target)
+        self.solve_time[run] += time.perf_counter() - start
+        commands[...], achieved[...] = result.commands, result.achieved_wrench
+        return bool(result.status == metrics.SATURATED_STATUS)
+
+
+def _records(n_runs: int, n_ticks: int, n_modules: int) -> Records:
+    """:class:`Records` of ``n_runs`` runs of ``n_ticks`` ticks, run first: (B, K + 1, ...)."""
+    rows = (n_runs, n_ticks + 1)
+    return Records(
+        np.full(rows, np.nan), np.full((*rows, STATE_SIZE), np.nan), np.full((*rows, n_modules, 4), np.nan),
+        np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan),
+        np.zeros(rows, dtype=bool),
+    )  # fmt: skip
 
 
 def run_batch(
@@ -485,6 +598,7 @@ def run_batch(
         ModelError: no runs, or runs that differ in module count, time step or number of
             controller ticks; a vehicle supports neither control mode; a scenario with
             events (the batch's bodies do not change: run those one by one).
+        ValueError: a run's controller input was not finite (as :meth:`PoseController.update_state`).
     """
     if not runs:
         raise ModelError('a batch needs at least one run')
@@ -501,95 +615,55 @@ def run_batch(
                 f'{first.loaded.name} {shape} vs {run.loaded.name} '
                 f'{(run.loaded.n_modules, run.plant.dt, run.steps_per_tick, run.n_ticks)}'
             )
-    n_runs, n_ticks = len(prepared), first.n_ticks
+    n_runs, n_ticks, steps_per_tick = len(prepared), first.n_ticks, first.steps_per_tick
     plants, controllers, allocators = _Plants(prepared), _Controllers(prepared, gains), _Allocators(prepared)
-    rec = Records.empty(n_ticks, first.loaded.n_modules, (n_runs,))
-    thresholds = np.array([run.scenario.divergence_threshold for run in prepared])
+    paths, rec = allocators.paths, _records(n_runs, n_ticks, first.loaded.n_modules)
+    thresholds = np.array([run.scenario.divergence_threshold for run in prepared], dtype=np.float64)
+    phase = np.full(n_runs, TICK_START, dtype=np.int64)
+    ticks = np.zeros(n_runs, dtype=np.int64)
+    samples = np.zeros(n_runs, dtype=np.int64)
     saturated = np.zeros(n_runs, dtype=bool)
-    finished = np.zeros(n_runs, dtype=bool)
     diverged = np.zeros(n_runs, dtype=bool)
     plant_diverged = np.zeros(n_runs, dtype=bool)
-    samples = np.zeros(n_runs, dtype=np.int64)
+    flat_commands = rec.commands.reshape(n_runs, n_ticks + 1, -1)  # the same memory as (B, K + 1, 4N)
     wall_start = time.perf_counter()
-    for k in range(n_ticks + 1):
-        states = rec.state[k]
-        _states_batch(plants.state, plants.body_to_principal, plants.principal, states)
-        rec.time[k] = plants.time()
-        rec.true[k] = plants.applied
-        samples[~finished] = k + 1
-        offset = states[:, 0:3] - controllers.setpoint_position
-        error = np.sqrt(np.sum(offset * offset, axis=1))  # |p - p*|; NaN fails the test below
-        stop = ~finished & (plant_diverged | ~(error <= thresholds))
-        diverged |= stop
-        finished |= stop
-        if k == n_ticks or finished.all():
+    shared_series, shared_rows = plants.shared_disturbances(2 * n_ticks * steps_per_tick + 1)
+    while True:
+        stopped = _advance_runs(
+            n_ticks, steps_per_tick, first.tick, plants.dt, EXACT_TOLERANCE, phase, ticks, samples, saturated,
+            diverged, plant_diverged, thresholds, rec.time, rec.state, rec.commands, flat_commands, rec.desired,
+            rec.achieved, rec.true, rec.saturated, controllers.setpoint_position, controllers.setpoint_rotation,
+            controllers.setpoint_yaw, controllers.integral, controllers.new_integral, controllers.attitude_target,
+            controllers.gains, controllers.mass, controllers.gravity,
+            controllers.inertia, controllers.fully_actuated, controllers.max_tilt, paths.fast, paths.dims, paths.rows,
+            paths.w0, paths.pinv, paths.range_gap, paths.r0, paths.lower, paths.upper, paths.free, paths.gain,
+            paths.effectiveness, paths.template, paths.fixed_columns, paths.fixed_inputs, paths.full,
+            allocators.stale, allocators.last_commands, plants.lower, plants.upper, plants.fixed_index,
+            plants.fixed_value, plants.fixed_offsets, plants.clipped, plants.settled, plants.start_time, plants.steps,
+            plants.on_ground, plants.disturbed, plants.ground, plants.ground_z, plants.state,
+            plants.body_to_principal, plants.principal, plants.inertia_moments, plants.mass, plants.gravity,
+            plants.inputs, plants.target, plants.lag, plants.vane_step, plants.lift, plants.fa, plants.wrench,
+            plants.applied, plants.items, plants.term_bounds, plants.sinusoids, plants.item_offsets,
+            plants.sinusoid_offsets, plants.last_evaluation, plants.phasor_values, plants.phasor_turn,
+            plants.phasor_grid_index, plants.phasor_rotations, shared_series, shared_rows,
+        )  # fmt: skip
+        if stopped >= 0:
+            raise ValueError(f'run {stopped}: controller input contains NaN or Inf')
+        waiting = np.flatnonzero(phase == AWAITING_ALLOCATION)
+        if not waiting.size:
             break
-        active = ~finished
-        controllers.update(active, states, first.tick, saturated, rec.desired[k])
-        allocators.allocate(active, rec.desired[k], rec.commands[k], rec.achieved[k], saturated)
-        saturated |= plants.tick(active, first.steps_per_tick, rec.commands[k])
-        rec.saturated[k] = saturated & active  # a run's last sample records no allocation
-        plant_diverged |= active & (plants.done < first.steps_per_tick)
+        for b in waiting.tolist():
+            k = ticks[b]
+            saturated[b] = allocators.allocate(b, rec.desired[b, k], rec.commands[b, k], rec.achieved[b, k])
+            phase[b] = ALLOCATED
     wall = time.perf_counter() - wall_start
     results = []
     for b, run in enumerate(prepared):
         allocators.catch_up(b)  # each allocator left as its single run leaves it
         run.plant.actuators.clipped = bool(plants.clipped[b])
-        own = Records(*(np.ascontiguousarray(getattr(rec, f.name)[:, b]) for f in dataclasses.fields(Records)))
+        # copies: a result kept does not keep the whole batch's records alive
+        own = Records(*(getattr(rec, f.name)[b].copy() for f in dataclasses.fields(Records)))
         results.append(
             simulation_result(run, own, int(samples[b]), bool(diverged[b]), allocators.solve_time[b], wall / n_runs)
         )
     return results
-
-
-#: Batch sizes :func:`batched_throughput` times by default.
-THROUGHPUT_SIZES = (1, 64, 256, 1024)
-
-
-def batched_throughput(
-    vehicle: Vehicle,
-    scenario: Scenario,
-    sizes: Sequence[int] = THROUGHPUT_SIZES,
-    duration: float = 2.0,
-    seed: int = 0,
-) -> list[dict[str, float]]:
-    """Time :func:`run_batch` on a gust sweep without failures, one batch per size in ``sizes``.
-
-    The runs are those of ``modular-vtol sweep`` (:func:`~modular_vtol_sim.loop.sweep.make_tasks`:
-    a seeded gust and payload each, ``failure_fraction`` 0) of ``duration`` s. Rows:
-    ``runs`` (B), ``us_per_vehicle_step`` (the whole call, set-up and results included),
-    ``loop_us_per_vehicle_step`` (the loop alone), ``real_time_factor`` (simulated
-    vehicle-seconds per wall second, whole call) and ``diverged`` (runs).
-    """
-    from modular_vtol_sim.loop.sweep import SweepSpec, make_tasks
-
-    rows = []
-    for size in sizes:
-        tasks = make_tasks(vehicle, scenario, SweepSpec(runs=size, seed=seed, failure_fraction=0.0))
-        runs = [BatchRun(task.vehicle, task.scenario) for task in tasks]
-        start = time.perf_counter()
-        results = run_batch(runs, duration=duration)
-        elapsed = time.perf_counter() - start
-        vehicle_steps = sum(r.summary['duration'] / r.summary['time_step'] for r in results)
-        loop = sum(r.summary['wall_time'] for r in results)  # each run's share of the loop
-        rows.append(
-            {
-                'runs': float(size),
-                'us_per_vehicle_step': elapsed / vehicle_steps * 1e6,
-                'loop_us_per_vehicle_step': loop / vehicle_steps * 1e6,
-                'real_time_factor': vehicle_steps * results[0].summary['time_step'] / elapsed,
-                'diverged': float(sum(r.summary['diverged'] for r in results)),
-            }
-        )
-    return rows
-
-
-def throughput_table(rows: Sequence[Mapping[str, float]]) -> str:
-    """:func:`batched_throughput`'s rows as a text table."""
-    lines = [f"{'B':>6}{'us/vehicle-step':>17}{'(loop)':>9}{'x real time':>13}{'diverged':>10}"]
-    for row in rows:
-        lines.append(
-            f"{row['runs']:>6.0f}{row['us_per_vehicle_step']:>17.2f}{row['loop_us_per_vehicle_step']:>9.2f}"
-            f"{row['real_time_factor']:>12.0f}x{row['diverged']:>10.0f}"
-        )
-    return '\n'.join(lines)

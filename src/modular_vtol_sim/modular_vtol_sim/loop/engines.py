@@ -75,10 +75,12 @@ class Engine(Protocol):
 
 class ExecutorEngine:
     """An :class:`Engine` over an :class:`Executor`: completion order for
-    ``concurrent.futures`` futures, submission order for any other kind."""
+    ``concurrent.futures`` futures, submission order for any other kind; ``workers``
+    the executor's processes if known (None: not known)."""
 
-    def __init__(self, executor: Executor) -> None:
+    def __init__(self, executor: Executor, workers: int | None = None) -> None:
         self.executor = executor
+        self.workers = workers
 
     def results(self, fn: Callable[[Argument], Result], arguments: Sequence[Argument]) -> Iterator[tuple[int, Result]]:
         futures = {self.executor.submit(fn, argument): index for index, argument in enumerate(arguments)}
@@ -123,7 +125,7 @@ def local_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
 def local_engine(workers: int) -> Iterator[ExecutorEngine]:
     """An :class:`ExecutorEngine` over :func:`local_pool`; the processes end with the block."""
     with local_pool(workers) as pool:
-        yield ExecutorEngine(pool)
+        yield ExecutorEngine(pool, workers)
 
 
 def check_scheduler_address(address: str) -> None:

@@ -19,8 +19,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_allocator.control.controller import rotation_angle
-
 #: The allocator's status of an allocation that did not meet the asked wrench: the value
 #: of ``modular_vtol_allocator.allocation.allocator.AllocationStatus.SATURATED`` (a str
 #: enum), as a plain str so that judging a flight does not import the allocator.
@@ -63,7 +61,8 @@ def tilt_deg(rotation: ArrayLike) -> NDArray[np.float64]:
 def attitude_error_deg(rotation: ArrayLike, setpoint_rotation: ArrayLike) -> NDArray[np.float64]:
     """Angle of the rotation from the setpoint attitude to the attitude, ``R*^T R`` (deg).
 
-    The controller's attitude error (:func:`~modular_vtol_allocator.control.controller.rotation_angle`).
+    The controller's attitude error (:func:`~modular_vtol_allocator.control.controller.rotation_angle`:
+    ``acos((trace(R*^T R) - 1) / 2)``, the trace summed in its order), on every sample at once.
 
     Args:
         rotation: (..., 3, 3) attitudes, body FRD -> world NED.
@@ -73,10 +72,14 @@ def attitude_error_deg(rotation: ArrayLike, setpoint_rotation: ArrayLike) -> NDA
         (...) angles in [0, 180] (deg); NaN where the attitude is not finite.
     """
     rotations = np.asarray(rotation, dtype=float)
-    desired = np.asarray(setpoint_rotation, dtype=float)
-    flat = rotations.reshape(-1, 3, 3)
-    angles = [math.degrees(rotation_angle(r, desired)) if np.all(np.isfinite(r)) else math.nan for r in flat]
-    return np.array(angles, dtype=float).reshape(rotations.shape[:-2])
+    desired = np.asarray(setpoint_rotation, dtype=float).reshape(3, 3)
+    trace = np.zeros(rotations.shape[:-2])
+    with np.errstate(invalid='ignore'):  # 0 * inf in an attitude that is not finite: NaN below anyway
+        for i in range(3):
+            for k in range(3):
+                trace += desired[k, i] * rotations[..., k, i]
+    angle = np.degrees(np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0)))
+    return np.asarray(np.where(np.isfinite(rotations).all(axis=(-2, -1)), angle, math.nan), dtype=float)
 
 
 def saturated_by_residual(

@@ -3,11 +3,22 @@
 Run k of a sweep draws its conditions from ``numpy.random.default_rng([seed, k])``, so
 its result depends only on (seed, k), never on how many workers ran the sweep, on which
 machine, or in which order. Each run is one self-contained, picklable
-:class:`SweepTask`, run by an engine of :mod:`modular_vtol_sim.loop.engines`: local
-processes (the default), a Dask cluster, or any executor with ``submit`` and
-``Future.result()``; nothing assumes one machine. The rows are keyed by run index:
-each run is written once, in run order, whatever order the runs finish in and however
-often an engine ran one again (a lost worker's tasks).
+:class:`SweepTask`. Consecutive runs form a :class:`SweepBatch` (the sweep's inputs and
+the run indices; the runs' tasks are drawn where it runs), the task an engine of
+:mod:`modular_vtol_sim.loop.engines` runs: local processes (the default), a Dask
+cluster, or any executor with ``submit`` and ``Future.result()``; nothing assumes one
+machine. The rows are keyed by run index: each run is written once, in run order,
+whatever order the batches finish in and however often an engine ran one again (a lost
+worker's tasks).
+
+**Batched.** A batch's runs go through the batched closed loop
+(:func:`~modular_vtol_sim.loop.batched.run_batch`: its runs advanced together, the
+scenario's own disturbances evaluated once), whose rows are ``run_task``'s to round-off
+(1e-9), unless :func:`run_by_run_reason` names a reason to run them one by one
+(``run_closed_loop``, one run per task): scenario events (the batched loop does not
+change bodies), or an allocator factory that is not the project's (the batched loop's
+gain is the project allocator's fast path). ``batched=False`` asks for that too.
+A run's row does not depend on the batch it ran in.
 
 Reproducibility: the drawn conditions of run k are bit-identical for any worker count.
 So are the outcomes: the project's allocator is deterministic (the same targets in
@@ -41,14 +52,18 @@ A run succeeds when it did not diverge and its final position error is at most
 >>> rows = run_sweep(ring(PROTOTYPE_MODULE, 3, 0.7), Scenario(duration=0.5), SweepSpec(runs=2, seed=3))
 >>> [row['run'] for row in rows], sorted(rows[0]) == sorted(CSV_COLUMNS)
 ([0, 1], True)
+>>> [len(runs) for runs in batch_runs(10, workers=1)]  # at least 4 batches per worker
+[2, 3, 2, 3]
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import itertools
 import math
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -88,6 +103,15 @@ GUST_CORNER_FREQUENCY = 0.5
 
 #: Gust seeds are drawn below this (the scenario schema's non-negative integers).
 GUST_SEED_LIMIT = 2**31
+
+#: Most runs in one batch: the batched loop's cost per run is flat from a few dozen runs
+#: on, while a batch's records (about 0.4 MB per five-second run) stay in memory until
+#: its rows are made, and a batch is what a lost worker makes the engine run again.
+MAX_BATCH_RUNS = 64
+
+#: Batches per worker at least, when there are runs enough: they finish at different
+#: times, so the workers stay busy to the end.
+BATCHES_PER_WORKER = 4
 
 
 @dataclass(frozen=True)
@@ -187,11 +211,14 @@ def make_tasks(
     spec: SweepSpec,
     gains: ControllerGains = DEFAULT_GAINS,
     allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None,
+    runs: range | None = None,
 ) -> list[SweepTask]:
-    """The K runs of a sweep; run k's draws come from ``default_rng([spec.seed, k])`` only."""
+    """The K runs of a sweep (or those of ``runs``); run k's draws come from
+    ``default_rng([spec.seed, k])`` only."""
     failures = single_failures(vehicle, spec.failure_value)
+    bare = vehicle.with_payload(None)  # every run that draws a payload flies it instead of the vehicle's own
     tasks = []
-    for k in range(spec.runs):
+    for k in range(spec.runs) if runs is None else runs:
         rng = np.random.default_rng([spec.seed, k])
         gust_std = float(rng.uniform(*spec.gust_std))
         gust_seed = int(rng.integers(GUST_SEED_LIMIT))
@@ -209,7 +236,7 @@ def make_tasks(
             SweepTask(
                 run=k,
                 seed=spec.seed,
-                vehicle=vehicle.with_payload(None) if mass > 0 else vehicle,
+                vehicle=bare if mass > 0 else vehicle,
                 scenario=run_scenario,
                 failure=failures[choice] if failed else None,
                 gains=gains,
@@ -223,26 +250,18 @@ def make_tasks(
     return tasks
 
 
-def run_task(task: SweepTask) -> dict[str, Any]:
-    """Simulate one run (in whatever process or machine it lands) and return its CSV row."""
-    from modular_vtol_sim.loop.closed_loop import run_closed_loop
-
+def _allocator_and_failed_inputs(task: SweepTask) -> tuple[Any, dict[int, float] | None]:
+    """The run's allocator (its factory's, the drawn failure declared) and the plant inputs
+    its failure holds."""
     loaded = task.scenario.vehicle_for(task.vehicle)
     requested = task.scenario.mode if task.scenario.mode != AUTO_MODE else task.gains.mode
     factory = project_allocator if task.allocator_factory is None else task.allocator_factory
     allocator = factory(loaded, select_mode(loaded, requested).value, task.failure)
-    failed = None if task.failure is None else task.failure.fixed_inputs(loaded)
-    # The run's own allocator holds the drawn failure; scenario events still happen in the
-    # plant, unannounced to the controller and allocator (informed=False).
-    summary = run_closed_loop(
-        task.vehicle,
-        task.scenario,
-        task.gains,
-        allocator=allocator,
-        duration=task.duration,
-        failed_inputs=failed,
-        informed=False,
-    ).summary
+    return allocator, None if task.failure is None else task.failure.fixed_inputs(loaded)
+
+
+def _row(task: SweepTask, summary: dict[str, Any]) -> dict[str, Any]:
+    """The CSV row of ``task`` from its run's summary."""
     payload = task.scenario.payload
     where = np.zeros(3) if payload is None else payload.position
     success = (not summary['diverged']) and summary['final_position_error'] <= task.success_error
@@ -257,6 +276,90 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def run_task(task: SweepTask) -> dict[str, Any]:
+    """Simulate one run on its own (``run_closed_loop``, in whatever process or machine it
+    lands) and return its CSV row."""
+    from modular_vtol_sim.loop.closed_loop import run_closed_loop
+
+    allocator, failed = _allocator_and_failed_inputs(task)
+    # The run's own allocator holds the drawn failure; scenario events still happen in the
+    # plant, unannounced to the controller and allocator (informed=False).
+    summary = run_closed_loop(
+        task.vehicle,
+        task.scenario,
+        task.gains,
+        allocator=allocator,
+        duration=task.duration,
+        failed_inputs=failed,
+        informed=False,
+    ).summary
+    return _row(task, summary)
+
+
+@dataclass(frozen=True, eq=False)
+class SweepBatch:
+    """Consecutive runs of a sweep, one engine task: picklable, self-contained; its runs'
+    tasks are drawn (:func:`make_tasks`) where it runs.
+
+    Attributes:
+        vehicle, scenario, spec, gains, allocator_factory: the sweep's, as :func:`make_tasks` takes them.
+        runs: the run indices, consecutive.
+        batched: run them together (:func:`~modular_vtol_sim.loop.batched.run_batch`), or
+            one by one (:func:`run_task`).
+    """
+
+    vehicle: Vehicle
+    scenario: Scenario
+    spec: SweepSpec
+    gains: ControllerGains
+    allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None
+    runs: range
+    batched: bool
+
+    def tasks(self) -> list[SweepTask]:
+        """The runs' tasks, as :func:`make_tasks` draws them."""
+        return make_tasks(self.vehicle, self.scenario, self.spec, self.gains, self.allocator_factory, self.runs)
+
+
+def run_by_run_reason(scenario: Scenario, allocator_factory: Callable[..., Any] | None = None) -> str | None:
+    """Why a sweep of ``scenario`` with ``allocator_factory`` runs its runs one by one, or None
+    if the batched loop takes them."""
+    if scenario.events:
+        return f'scenario {scenario.name!r} has events, and the batched loop does not change bodies'
+    if allocator_factory is not None and allocator_factory is not project_allocator:
+        name = getattr(allocator_factory, '__qualname__', repr(allocator_factory))
+        return f"the allocator factory {name} is not the project's, whose fast path the batched loop runs"
+    return None
+
+
+def batch_runs(runs: int, workers: int = 1, batched: bool = True) -> list[range]:
+    """Runs ``0 ... runs - 1`` in consecutive batches of sizes that differ by one at most: at
+    least :data:`BATCHES_PER_WORKER` per worker (while there are runs enough) and at most
+    :data:`MAX_BATCH_RUNS` runs each; one run per batch when not ``batched``."""
+    count = runs if not batched else max(math.ceil(runs / MAX_BATCH_RUNS), min(runs, BATCHES_PER_WORKER * workers))
+    bounds = [k * runs // count for k in range(count + 1)] if runs else [0]
+    return [range(a, b) for a, b in itertools.pairwise(bounds)]
+
+
+def run_sweep_batch(batch: SweepBatch) -> list[dict[str, Any]]:
+    """Simulate a batch's runs (in whatever process or machine it lands) and return their
+    CSV rows, in run order."""
+    tasks = batch.tasks()
+    if not batch.batched:
+        return [run_task(task) for task in tasks]
+    from modular_vtol_sim.loop.batched import BatchRun, run_batch
+
+    runs = [
+        # an intact run's allocator is the project's in the run's mode: run_batch's own
+        BatchRun(task.vehicle, task.scenario)
+        if task.failure is None and task.allocator_factory in (None, project_allocator)
+        else BatchRun(task.vehicle, task.scenario, *_allocator_and_failed_inputs(task))
+        for task in tasks
+    ]
+    results = run_batch(runs, tasks[0].gains, tasks[0].duration)
+    return [_row(task, result.summary) for task, result in zip(tasks, results, strict=True)]
+
+
 def run_sweep(
     vehicle: Vehicle,
     scenario: Scenario,
@@ -266,48 +369,60 @@ def run_sweep(
     executor: Engine | Executor | None = None,
     progress: Callable[[int, int], None] | None = None,
     allocator_factory: Callable[[Vehicle, str, Failure | None], Any] | None = None,
+    batched: bool = True,
 ) -> list[dict[str, Any]]:
     """Run the sweep; rows sorted by run index, each run once (identical for any engine
     and number of workers).
 
     Args:
         workers: processes of the default engine
-            (:func:`~modular_vtol_sim.loop.engines.local_engine`). Ignored when
-            ``executor`` is given.
+            (:func:`~modular_vtol_sim.loop.engines.local_engine`); with ``executor``, the
+            workers to make batches for unless the engine says how many it has.
         executor: an :class:`~modular_vtol_sim.loop.engines.Engine` (local processes, a
             Dask cluster: :func:`~modular_vtol_sim.loop.engines.open_engine`) or any
             object with ``submit`` whose futures have ``result()``.
         progress: called with (runs done, runs) as runs finish.
         allocator_factory: see :class:`SweepTask`.
+        batched: run the runs together in batches where :func:`run_by_run_reason` allows.
 
     Raises:
         RuntimeError: the engine returned no row for some run (an engine that lost a task).
     """
     if int(workers) != workers or workers < 1:
         raise ModelError(f'workers must be an integer >= 1, got {workers}')
-    tasks = make_tasks(vehicle, scenario, spec, gains, allocator_factory)
+    together = batched and run_by_run_reason(scenario, allocator_factory) is None
+
+    def work(parallel: int) -> list[SweepBatch]:
+        return [
+            SweepBatch(vehicle, scenario, spec, gains, allocator_factory, runs, together)
+            for runs in batch_runs(spec.runs, parallel, together)
+        ]
+
     if executor is not None:
-        return _collect(as_engine(executor), tasks, progress)
+        engine = as_engine(executor)
+        return _collect(engine, work(getattr(engine, 'workers', None) or workers), progress)
     with local_engine(workers) as engine:
-        return _collect(engine, tasks, progress)
+        return _collect(engine, work(workers), progress)
 
 
 def _collect(
-    engine: Engine, tasks: Sequence[SweepTask], progress: Callable[[int, int], None] | None
+    engine: Engine, work: Sequence[SweepBatch], progress: Callable[[int, int], None] | None
 ) -> list[dict[str, Any]]:
-    """Run every task on ``engine``; report progress as runs finish; one row per run, in run order.
+    """Run every batch on ``engine``; report progress as runs come back; one row per run, in run order.
 
-    A run that comes back twice (an engine that ran it again) keeps its first row: the
-    second is bit-identical, the run being a function of its task alone.
+    A run that comes back twice (an engine that ran its batch again) keeps its first row:
+    the second is bit-identical, the run being a function of its task alone.
     """
     rows: dict[int, dict[str, Any]] = {}
-    for index, row in engine.results(run_task, tasks):
-        if tasks[index].run in rows:
-            continue
-        rows[tasks[index].run] = row
-        if progress is not None:
-            progress(len(rows), len(tasks))
-    missing = [task.run for task in tasks if task.run not in rows]
+    runs = sum(len(batch.runs) for batch in work)
+    for _, batch_rows in engine.results(run_sweep_batch, work):
+        for row in batch_rows:
+            if row['run'] in rows:
+                continue
+            rows[row['run']] = row
+            if progress is not None:
+                progress(len(rows), runs)
+    missing = [run for batch in work for run in batch.runs if run not in rows]
     if missing:
         raise RuntimeError(f'the engine returned no row for runs {missing}')
     return [rows[run] for run in sorted(rows)]
@@ -386,16 +501,80 @@ def sweep_figure(rows: Sequence[dict[str, Any]], title: str = '') -> Any:
     return fig
 
 
+#: Batch sizes :func:`batched_throughput` times by default.
+THROUGHPUT_SIZES = (1, 64, 256, 1024)
+
+
+def batched_throughput(
+    vehicle: Vehicle,
+    scenario: Scenario,
+    sizes: Sequence[int] = THROUGHPUT_SIZES,
+    duration: float = 2.0,
+    seed: int = 0,
+) -> list[dict[str, float]]:
+    """Time the batched loop (:func:`~modular_vtol_sim.loop.batched.run_batch`) on a gust
+    sweep without failures, one batch per size in ``sizes``.
+
+    The runs are those of ``modular-vtol sweep`` (:func:`make_tasks`: a seeded gust and
+    payload each, ``failure_fraction`` 0) of ``duration`` s. Rows: ``runs`` (B),
+    ``us_per_vehicle_step`` (the whole call, set-up and results included, wall clock),
+    ``cpu_us_per_vehicle_step`` (the same in this process's CPU time: what a shared
+    machine's other load does not change), ``loop_us_per_vehicle_step`` (the loop alone,
+    wall clock), ``real_time_factor`` (simulated vehicle-seconds per wall second, whole
+    call) and ``diverged`` (runs).
+    """
+    from modular_vtol_sim.loop.batched import BatchRun, run_batch
+
+    rows = []
+    for size in sizes:
+        tasks = make_tasks(vehicle, scenario, SweepSpec(runs=size, seed=seed, failure_fraction=0.0))
+        runs = [BatchRun(task.vehicle, task.scenario) for task in tasks]
+        start, cpu_start = time.perf_counter(), time.process_time()
+        results = run_batch(runs, duration=duration)
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+        vehicle_steps = sum(r.summary['duration'] / r.summary['time_step'] for r in results)
+        loop = sum(r.summary['wall_time'] for r in results)  # each run's share of the loop
+        rows.append(
+            {
+                'runs': float(size),
+                'us_per_vehicle_step': elapsed / vehicle_steps * 1e6,
+                'cpu_us_per_vehicle_step': cpu / vehicle_steps * 1e6,
+                'loop_us_per_vehicle_step': loop / vehicle_steps * 1e6,
+                'real_time_factor': vehicle_steps * results[0].summary['time_step'] / elapsed,
+                'diverged': float(sum(r.summary['diverged'] for r in results)),
+            }
+        )
+    return rows
+
+
+def throughput_table(rows: Sequence[Mapping[str, float]]) -> str:
+    """:func:`batched_throughput`'s rows as a text table."""
+    lines = [f"{'B':>6}{'us/vehicle-step':>17}{'(CPU)':>8}{'(loop)':>9}{'x real time':>13}{'diverged':>10}"]
+    for row in rows:
+        lines.append(
+            f"{row['runs']:>6.0f}{row['us_per_vehicle_step']:>17.2f}{row['cpu_us_per_vehicle_step']:>8.2f}"
+            f"{row['loop_us_per_vehicle_step']:>9.2f}{row['real_time_factor']:>12.0f}x{row['diverged']:>10.0f}"
+        )
+    return '\n'.join(lines)
+
+
 __all__ = [
     'CSV_COLUMNS',
+    'THROUGHPUT_SIZES',
+    'SweepBatch',
     'SweepSpec',
     'SweepTask',
+    'batched_throughput',
+    'batch_runs',
     'make_tasks',
     'plot_sweep',
     'project_allocator',
+    'run_by_run_reason',
     'run_sweep',
+    'run_sweep_batch',
     'run_task',
     'summarise_sweep',
     'sweep_figure',
+    'throughput_table',
     'write_csv',
 ]

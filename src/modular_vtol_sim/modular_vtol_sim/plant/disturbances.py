@@ -12,10 +12,14 @@ Every kind is one form: on a window ``[start, end)``, an offset plus a sum of si
 them is a :class:`DisturbanceTable` of arrays, summed by one numba kernel,
 :func:`disturbance_wrench`, which every ``__call__`` here goes through. The plant's
 compiled step, whose stage times are a grid of half-steps, sums the same table with
-:func:`stepped_wrench`: each sinusoid carried from one grid point to the next by a
-rotation (four products instead of a sine) and evaluated afresh every
-:data:`ROTATIONS_PER_ANCHOR` half-steps. It differs from the direct sum by about what
-one ulp of the time changes in it (1e-14 N at t ~ 1 s, 1e-12 N at t ~ 100 s).
+:func:`stepped_wrench`: each item's sinusoids carried from one grid point to the next by
+a rotation (four products instead of a sine and a cosine, over the item's sinusoids at
+once), :data:`SAMPLES_PER_REFILL` points ahead into a ring of samples, and evaluated
+afresh every :data:`ROTATIONS_PER_ANCHOR` half-steps from the item's start on the grid.
+It differs from the direct sum by about what one ulp of the time changes in it (1e-14 N
+at t ~ 1 s, 1e-13 N at t ~ 100 s). An item's samples are a function of its grid alone,
+so a batch of runs that share an item evaluates it once (:func:`item_series`) and holds
+the samples in each run's ring (:func:`hold_samples`).
 
 >>> d = DisturbanceSet([StepDisturbance(force=(0.0, 1.0, 0.0), start=2.0)])
 >>> d.evaluate(1.0)[1], d.evaluate(2.5)[1]
@@ -148,14 +152,26 @@ def disturbance_wrench(
 
 _disturbance_wrench = entry_point(disturbance_wrench)
 
-#: Half-steps a table's sinusoids are carried forward by rotation (:func:`stepped_wrench`)
-#: before they are evaluated afresh: a rotation adds ~2 ulp of round-off, so 64 of them
-#: stay within 1e-14 of a sinusoid, below the direct sum's own uncertainty from the
-#: rounding of t once t > 1 s.
-ROTATIONS_PER_ANCHOR = 64
+#: Samples of one item's sinusoid sums a refill of :func:`stepped_wrench` computes ahead,
+#: the ring :attr:`Phasors.values` holds per item: enough for every stage time of a
+#: controller tick of the plant (2 x 5 half-steps + 1) to be one refill's.
+SAMPLES_PER_REFILL = 32
+
+#: Half-steps between two fresh evaluations (a sine and a cosine each) of a sinusoid
+#: carried forward by rotation (:func:`stepped_wrench`): a rotation adds about an ulp of
+#: round-off, so between two of them the gusts of the sweep (1 N) stay within 5e-14 N of
+#: the direct sum, what the rounding of t changes in it at t ~ 10 s, while the fresh
+#: evaluations cost a few per cent of the rotations.
+ROTATIONS_PER_ANCHOR = 2048
 
 #: :attr:`Phasors.grid_index` of an item not evaluated yet: no grid index (>= 0) is it or follows it.
 NOT_EVALUATED = int(np.iinfo(np.int64).min)
+
+#: :attr:`Phasors.rotations` of an item whose ring :func:`hold_samples` filled (its phasors not kept up).
+HELD = -1
+
+#: Columns of an item's row of :attr:`Phasors.values` before its ring of samples.
+_GRID_COLUMNS = 2
 
 
 class Phasors(NamedTuple):
@@ -163,11 +179,16 @@ class Phasors(NamedTuple):
     :func:`stepped_wrench`: the state a plant keeps between its stage times.
 
     Attributes:
-        values: (S, 2) ``[sin theta_k, cos theta_k]``, ``theta_k = omega_k (t - start) + phi_k``
-            at the grid index in ``index``.
-        turn: (S, 2) ``[sin(omega_k h), cos(omega_k h)]``: one half-step.
-        grid_index: (M,) grid index of each item's ``values``; :data:`NOT_EVALUATED` before the first.
-        rotations: (M,) half-steps each item was carried since it was evaluated afresh.
+        values: (M, 2 + 6 W) per item m, W = :data:`SAMPLES_PER_REFILL`: its grid,
+            ``[t_first, h]`` (s; t_first the time of its first evaluation), then a ring of
+            its W newest samples, ``6 j + 2 ... 6 j + 7`` the sinusoid sums on the six axes
+            (offsets excluded) at grid index i with ``i mod W = j``.
+        turn: (4, S) the sinusoids as turning phasors, columns as the table's rows:
+            ``a sin theta, a cos theta`` at the newest sample (``theta = omega (t - start) + phi``)
+            and ``sin(omega h), cos(omega h)``, one half-step's turn.
+        grid_index: (M,) grid index of each item's newest sample; :data:`NOT_EVALUATED` before the first.
+        rotations: (M,) half-steps from each item's first evaluation to its newest sample
+            (:data:`HELD` after :func:`hold_samples`).
     """
 
     values: NDArray[np.float64]
@@ -179,60 +200,85 @@ class Phasors(NamedTuple):
 def phasors(table: DisturbanceTable, half_step: float) -> Phasors:
     """Fresh :class:`Phasors` of ``table`` for a grid of ``half_step`` (s), nothing evaluated yet."""
     angle = table.sinusoids[:, 1] * half_step
-    turn = np.ascontiguousarray(np.column_stack([np.sin(angle), np.cos(angle)]))
-    values = np.zeros_like(turn)
+    turn = np.zeros((4, angle.shape[0]))
+    turn[2], turn[3] = np.sin(angle), np.cos(angle)
     rows = table.items.shape[0]
+    values = np.zeros((rows, _GRID_COLUMNS + AXES * SAMPLES_PER_REFILL))
+    values[:, 1] = half_step
     return Phasors(values, turn, np.full(rows, NOT_EVALUATED, dtype=np.int64), np.zeros(rows, dtype=np.int64))
 
 
 @njit(cache=True, inline='always')
-def _turn(values: NDArray[np.float64], turn: NDArray[np.float64], k: int) -> float:
-    """Turn sinusoid k of :class:`Phasors` by one half-step, in place; its new sine."""
-    s, c = values[k, 0], values[k, 1]
-    turned = s * turn[k, 1] + c * turn[k, 0]  # sin(theta + omega h)
-    values[k, 0] = turned
-    values[k, 1] = c * turn[k, 1] - s * turn[k, 0]  # cos(theta + omega h)
-    return turned
+def _total(values: NDArray[np.float64]) -> float:
+    """``sum(values)`` in a fixed order: four partial sums (so that the additions need not
+    wait on each other), then ``(p0 + p1) + (p2 + p3)``."""
+    p0 = p1 = p2 = p3 = 0.0
+    n = values.shape[0]
+    k = 0
+    while k + 4 <= n:
+        p0 += values[k]
+        p1 += values[k + 1]
+        p2 += values[k + 2]
+        p3 += values[k + 3]
+        k += 4
+    while k < n:
+        p0 += values[k]
+        k += 1
+    return (p0 + p1) + (p2 + p3)
 
 
-@njit(cache=True, inline='always')
-def _stepped_axis(
+@njit(cache=True, inline='always')  # a call in the lookup loop costs its loads and registers
+def _refill(
+    m: int,
+    index: int,
     t: float,
-    start: float,
-    offset: float,
-    first: int,
-    stop: int,
+    items: NDArray[np.float64],
+    term_bounds: NDArray[np.int64],
     sinusoids: NDArray[np.float64],
     values: NDArray[np.float64],
     turn: NDArray[np.float64],
-    mode: int,
-) -> float:
-    """:func:`_axis_value` from :class:`Phasors`: ``mode`` 0 uses ``values`` as they are, 1
-    turns them one half-step first, 2 evaluates them afresh at ``t``."""
-    value = 0.0
-    if mode == 1:  # four partial sums, so that the additions need not wait on each other
-        p0 = p1 = p2 = p3 = 0.0
-        k = first
-        while k + 4 <= stop:
-            p0 += sinusoids[k, 0] * _turn(values, turn, k)
-            p1 += sinusoids[k + 1, 0] * _turn(values, turn, k + 1)
-            p2 += sinusoids[k + 2, 0] * _turn(values, turn, k + 2)
-            p3 += sinusoids[k + 3, 0] * _turn(values, turn, k + 3)
-            k += 4
-        while k < stop:
-            p0 += sinusoids[k, 0] * _turn(values, turn, k)
-            k += 1
-        value = (p0 + p1) + (p2 + p3)
-    elif mode == 2:
-        for k in range(first, stop):
-            theta = sinusoids[k, 1] * (t - start) + sinusoids[k, 2]
-            values[k, 0] = math.sin(theta)
-            values[k, 1] = math.cos(theta)
-            value += sinusoids[k, 0] * values[k, 0]
-    else:
-        for k in range(first, stop):
-            value += sinusoids[k, 0] * values[k, 0]
-    return value + offset
+    grid_index: NDArray[np.int64],
+    rotations: NDArray[np.int64],
+) -> None:
+    """Item m's samples at grid indices ``index ... index + W - 1`` into its ring of
+    :class:`Phasors` (W = :data:`SAMPLES_PER_REFILL`).
+
+    Going on from the newest sample (``index`` follows it), each sample is the previous
+    one turned by a half-step: ``(a sin, a cos)(theta + omega h)`` from ``(a sin, a cos)(theta)``,
+    four products instead of a sine and a cosine. Otherwise (the first, after a jump, or
+    after :func:`hold_samples`) the item's grid starts at ``index`` at time ``t`` (s). Every
+    :data:`ROTATIONS_PER_ANCHOR` half-steps from that start the sinusoids are evaluated
+    afresh at ``t_first + r h``, so that a sample is a function of its grid alone (the same
+    whoever asks for it, and in whatever blocks).
+    """
+    first, stop = term_bounds[m, 0], term_bounds[m, AXES]
+    r = rotations[m]  # half-steps from the first evaluation to the newest sample
+    if grid_index[m] == NOT_EVALUATED or r == HELD or index != grid_index[m] + 1:
+        values[m, 0] = t
+        r = -1  # the first sample below is the start, r = 0
+    start, t_first, half_step = items[m, 0], values[m, 0], values[m, 1]
+    # the item's columns as slices from 0: indices the compiler knows are not negative
+    sine, cosine = turn[0, first:stop], turn[1, first:stop]
+    turn_sine, turn_cosine = turn[2, first:stop], turn[3, first:stop]
+    amplitude, omega, phase = sinusoids[first:stop, 0], sinusoids[first:stop, 1], sinusoids[first:stop, 2]
+    for j in range(SAMPLES_PER_REFILL):
+        r += 1
+        if r % ROTATIONS_PER_ANCHOR == 0:
+            tr = t_first + r * half_step
+            for k in range(stop - first):
+                theta = omega[k] * (tr - start) + phase[k]
+                sine[k] = amplitude[k] * math.sin(theta)
+                cosine[k] = amplitude[k] * math.cos(theta)
+        else:
+            for k in range(stop - first):
+                s, c = sine[k], cosine[k]
+                sine[k] = s * turn_cosine[k] + c * turn_sine[k]
+                cosine[k] = c * turn_cosine[k] - s * turn_sine[k]
+        slot = _GRID_COLUMNS + AXES * ((index + j) % SAMPLES_PER_REFILL)
+        for axis in range(AXES):
+            values[m, slot + axis] = _total(turn[0, term_bounds[m, axis] : term_bounds[m, axis + 1]])
+    rotations[m] = r
+    grid_index[m] = index + SAMPLES_PER_REFILL - 1
 
 
 @njit(
@@ -254,32 +300,83 @@ def stepped_wrench(
     """:func:`disturbance_wrench` at ``t`` (s), grid index ``index`` of :class:`Phasors`
     (``values``, ``turn``, ``grid_index``, ``rotations``; updated in place).
 
-    An item last evaluated at ``index - 1`` has its sinusoids turned by one half-step
-    (four products each instead of a sine), at most :data:`ROTATIONS_PER_ANCHOR` times in
-    a row; otherwise they are evaluated afresh at ``t``. The plant's stage times are the
-    grid ``t_0 + index h``, so this is the direct sum to round-off (that of t included).
+    An item with sinusoids takes its sums from its ring of samples, refilled
+    (:func:`_refill`) when ``index`` is not in it: carried forward by rotation from the
+    newest sample when ``index`` follows it. The plant's stage times are the grid
+    ``t_0 + index h``, so this is the direct sum to round-off (that of t included); each
+    item is added in its window at ``t``, in row order, as there.
     """
     f0 = f1 = f2 = q0 = q1 = q2 = 0.0
     for m in range(items.shape[0]):
         start = items[m, 0]
         if start <= t < items[m, 1]:
-            if grid_index[m] == index:
-                mode = 0
-            elif grid_index[m] == index - 1 and rotations[m] < ROTATIONS_PER_ANCHOR:
-                mode = 1
-                rotations[m] += 1
-            else:
-                mode = 2
-                rotations[m] = 0
-            grid_index[m] = index
-            b = term_bounds
-            f0 += _stepped_axis(t, start, items[m, 2], b[m, 0], b[m, 1], sinusoids, values, turn, mode)
-            f1 += _stepped_axis(t, start, items[m, 3], b[m, 1], b[m, 2], sinusoids, values, turn, mode)
-            f2 += _stepped_axis(t, start, items[m, 4], b[m, 2], b[m, 3], sinusoids, values, turn, mode)
-            q0 += _stepped_axis(t, start, items[m, 5], b[m, 3], b[m, 4], sinusoids, values, turn, mode)
-            q1 += _stepped_axis(t, start, items[m, 6], b[m, 4], b[m, 5], sinusoids, values, turn, mode)
-            q2 += _stepped_axis(t, start, items[m, 7], b[m, 5], b[m, 6], sinusoids, values, turn, mode)
+            newest = grid_index[m]
+            if term_bounds[m, 0] < term_bounds[m, AXES] and not (
+                newest != NOT_EVALUATED and index <= newest and newest - index < SAMPLES_PER_REFILL
+            ):
+                _refill(m, index, t, items, term_bounds, sinusoids, values, turn, grid_index, rotations)
+            sums = _GRID_COLUMNS + AXES * (index % SAMPLES_PER_REFILL)  # zeros for an item without sinusoids
+            f0 += values[m, sums] + items[m, 2]
+            f1 += values[m, sums + 1] + items[m, 3]
+            f2 += values[m, sums + 2] + items[m, 4]
+            q0 += values[m, sums + 3] + items[m, 5]
+            q1 += values[m, sums + 4] + items[m, 6]
+            q2 += values[m, sums + 5] + items[m, 7]
     return (f0, f1, f2, q0, q1, q2)
+
+
+@njit(
+    'void(int64, float64, int64, float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1], float64[:, ::1],'
+    ' int64[::1], int64[::1], float64[:, ::1])',
+    cache=True,
+)
+def item_series(
+    m: int,
+    t_first: float,
+    count: int,
+    items: NDArray[np.float64],
+    term_bounds: NDArray[np.int64],
+    sinusoids: NDArray[np.float64],
+    values: NDArray[np.float64],
+    turn: NDArray[np.float64],
+    grid_index: NDArray[np.int64],
+    rotations: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:
+    """``out[i]`` (count, 6): the sinusoid sums of item m (offset excluded) at grid indices
+    ``i = 0 ... count - 1`` of :class:`Phasors` fresh for this table (updated), the grid
+    starting at ``t_first`` (s): what :func:`stepped_wrench` holds in the item's ring
+    there, sample for sample, when its first call for the item is at index 0 and time
+    ``t_first`` and its indices follow each other."""
+    for block in range(0, count, SAMPLES_PER_REFILL):
+        _refill(m, block, t_first, items, term_bounds, sinusoids, values, turn, grid_index, rotations)
+        for i in range(block, min(count, block + SAMPLES_PER_REFILL)):
+            slot = _GRID_COLUMNS + AXES * (i % SAMPLES_PER_REFILL)
+            for axis in range(AXES):
+                out[i, axis] = values[m, slot + axis]
+
+
+@njit('void(int64, int64, int64, float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])', cache=True)
+def hold_samples(
+    m: int,
+    first: int,
+    stop: int,
+    series: NDArray[np.float64],
+    values: NDArray[np.float64],
+    grid_index: NDArray[np.int64],
+    rotations: NDArray[np.int64],
+) -> None:
+    """Put rows ``first ... stop - 1`` (at most :data:`SAMPLES_PER_REFILL`) of a
+    ``series`` (K, 6) of item m's sinusoid sums on the grid (an :func:`item_series`) into
+    the item's ring of :class:`Phasors` (``values``, ``grid_index``; ``rotations``
+    :data:`HELD`): :func:`stepped_wrench` then takes them from there, and its phasors
+    (not kept up) start afresh if it ever needs the index after them."""
+    for i in range(first, stop):
+        slot = _GRID_COLUMNS + AXES * (i % SAMPLES_PER_REFILL)
+        for axis in range(AXES):
+            values[m, slot + axis] = series[i, axis]
+    grid_index[m] = stop - 1
+    rotations[m] = HELD
 
 
 @njit(

@@ -1,24 +1,32 @@
 """``modular-vtol sweep CONFIG --scenario FILE --runs K``: robustness of the closed loop.
 
-Runs the headless closed loop (:mod:`modular_vtol_sim.loop.closed_loop`) K times over seeded
-random gusts, payloads and single failures (:mod:`modular_vtol_sim.loop.sweep`), with a
-progress bar, on an engine (:mod:`modular_vtol_sim.loop.engines`): ``--engine local``
-(default), ``--workers`` processes on this machine; ``--engine dask``, a Dask cluster
-at ``--scheduler ADDRESS``, or without it a LocalCluster of ``--workers`` processes on
-127.0.0.1. Writes one CSV row per run and a summary plot (success rate, error
-distributions) and prints the summary. The rows are bit-identical for any engine and
-worker count. Exit status 0; 2 for a bad option or a scheduler that does not answer
-within ``--connect-timeout``.
+Runs the headless closed loop K times over seeded random gusts, payloads and single
+failures (:mod:`modular_vtol_sim.loop.sweep`), with a progress bar, on an engine
+(:mod:`modular_vtol_sim.loop.engines`): ``--engine local`` (default), ``--workers``
+processes on this machine; ``--engine dask``, a Dask cluster at ``--scheduler ADDRESS``,
+or without it a LocalCluster of ``--workers`` processes on 127.0.0.1. Each engine task
+is a batch of runs advanced together by the batched loop
+(:mod:`modular_vtol_sim.loop.batched`); where the scenario does not allow it (events),
+or with ``--no-batch``, each run runs on its own (:mod:`modular_vtol_sim.loop.closed_loop`),
+and a fallback is said in one line on stderr. Writes one CSV row per run and a summary
+plot (success rate, error distributions) and prints the summary (``batched``, and
+``run_by_run_reason`` when not). The rows are bit-identical for any engine and worker
+count, and those of the two loops agree to round-off. Exit status 0; 2 for a bad option
+or a scheduler that does not answer within ``--connect-timeout``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from typing import Any
 
 from modular_vtol_model.errors import CommandError
 from modular_vtol_sim.cli.common import print_json
+
+#: ``run_by_run_reason`` of a sweep asked to run each run on its own.
+NO_BATCH_REASON = 'asked for (--no-batch)'
 
 
 def register(subparsers: Any) -> None:
@@ -102,6 +110,9 @@ def register(subparsers: Any) -> None:
         '--plot', default='sweep.png', metavar='OUT', help='summary plot, .png (150 dpi), .svg or .pdf (sweep.png)'
     )
     parser.add_argument('--no-plot', action='store_true', help='skip the summary plot')
+    parser.add_argument(
+        '--no-batch', action='store_true', help='run each run on its own instead of in batches advanced together'
+    )
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
     parser.set_defaults(handler=run)
 
@@ -113,7 +124,14 @@ def run(args: argparse.Namespace) -> int:
     from modular_vtol_sim.cli.plots.output import check_figure_path, save_figure
     from modular_vtol_sim.cli.progress import ProgressBar
     from modular_vtol_sim.loop.engines import DASK_ENGINE, open_engine
-    from modular_vtol_sim.loop.sweep import SweepSpec, run_sweep, summarise_sweep, sweep_figure, write_csv
+    from modular_vtol_sim.loop.sweep import (
+        SweepSpec,
+        run_by_run_reason,
+        run_sweep,
+        summarise_sweep,
+        sweep_figure,
+        write_csv,
+    )
     from modular_vtol_sim.plant.scenario import Scenario, load_scenario
 
     if not args.no_plot:
@@ -139,10 +157,16 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         success_error=args.success_error,
     )
+    reason = NO_BATCH_REASON if args.no_batch else run_by_run_reason(scenario)
+    if reason is not None and not args.no_batch:
+        print(f'sweep: running each run on its own: {reason}', file=sys.stderr)
     with open_engine(args.engine, args.workers, args.scheduler, args.connect_timeout) as engine:
         workers = getattr(engine, 'workers', args.workers)  # a cluster's own count
         bar = ProgressBar(args.runs, f'sweep {vehicle.name}')
-        rows = run_sweep(vehicle, scenario, spec, gains, executor=engine, progress=lambda done, _: bar.update(done))
+        rows = run_sweep(
+            vehicle, scenario, spec, gains, executor=engine, progress=lambda done, _: bar.update(done),
+            batched=reason is None,
+        )  # fmt: skip
         bar.close()
     write_csv(rows, args.csv)
     summary = {
@@ -152,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
         'engine': args.engine,
         'scheduler': args.scheduler,
         'workers': workers,
+        'batched': reason is None,
+        'run_by_run_reason': reason,
         'csv': args.csv,
         **summarise_sweep(rows),
     }
@@ -182,6 +208,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  diverged                              {summary['diverged']}",
         f'  final error median / p95              {final_error}',
         f"  worst max error                       {summary['max_error_max']:.4f} m",
+        f"  loop                                  {'batched' if summary['batched'] else 'run by run'}"
+        + ('' if summary['run_by_run_reason'] is None else f" ({summary['run_by_run_reason']})"),
         f"  csv                                   {summary['csv']}",
     ]
     if 'plot' in summary:
