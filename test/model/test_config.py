@@ -221,3 +221,22 @@ def test_max_thrust_is_optional_positive_and_round_trips(tmp_path, vehicles_dir)
     with pytest.raises(ConfigError, match='must be > 0') as info:
         load_vehicle(path)
     assert info.value.field == 'module.max_thrust'
+
+
+def test_config_error_crosses_a_process_pool_whole(tmp_path):
+    """A sweep worker's bad vehicle file reaches the caller as the same one-line ConfigError."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    path = tmp_path / 'bad.yaml'
+    path.write_text('name: bad\nmodules: 3\n')
+    with pytest.raises(ConfigError) as here:
+        load_vehicle(path)
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        error = pool.submit(load_vehicle, path).exception(timeout=60)
+    assert isinstance(error, ConfigError)
+    assert (str(error), error.source, error.field, error.problem) == (
+        str(here.value),
+        here.value.source,
+        here.value.field,
+        here.value.problem,
+    )

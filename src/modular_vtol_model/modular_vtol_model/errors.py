@@ -35,6 +35,10 @@ class ConfigError(ModelError):
         self.problem = problem
         super().__init__(one_line(f'{source}: {field}: {problem}'))
 
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str]]:
+        """Pickled by its three parts, so that it crosses a process pool (a sweep's worker) whole."""
+        return (type(self), (self.source, self.field, self.problem))
+
 
 class CommandError(ModelError):
     """A user error in the arguments of a command or a node (a bad option combination,

@@ -1,4 +1,4 @@
-"""``modular-vtol sweep CONFIG --scenario FILE --runs K``: robustness of the closed loop.
+"""``modular-vtol sweep [CONFIG] --scenario NAME|FILE --runs K``: robustness of the closed loop.
 
 Runs the headless closed loop K times over seeded random gusts, payloads and single
 failures (:mod:`modular_vtol_sim.loop.sweep`), with a progress bar, on an engine
@@ -36,8 +36,12 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         'sweep', help='closed-loop runs over random gusts, payloads and failures, in parallel'
     )
-    parser.add_argument('config', metavar='CONFIG', help='vehicle YAML file')
-    parser.add_argument('--scenario', metavar='FILE', help='scenario YAML (default: hover 1 m up)')
+    parser.add_argument(
+        'config', metavar='CONFIG', nargs='?', help="vehicle YAML file (default: the scenario's vehicle, else planar3)"
+    )
+    parser.add_argument(
+        '--scenario', metavar='NAME|FILE', help='a shipped scenario by name or a scenario YAML (default: hover 1 m up)'
+    )
     parser.add_argument('--runs', type=int, required=True, metavar='K', help='number of runs')
     parser.add_argument(
         '--workers',
@@ -144,8 +148,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f'--connect-timeout must be > 0 s, got {args.connect_timeout:g}')
     if not all(math.isfinite(x) for x in (*args.gust_std, *args.payload_mass, args.payload_offset)):
         raise CommandError('--gust-std, --payload-mass and --payload-offset must be finite')
-    vehicle = load_vehicle(args.config)
     scenario = load_scenario(args.scenario) if args.scenario else Scenario(name='hover')
+    vehicle = load_vehicle(scenario.vehicle_path(args.config))
     gains = load_controller_gains(args.params) if args.params else DEFAULT_GAINS
     spec = SweepSpec(
         runs=args.runs,
