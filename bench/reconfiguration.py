@@ -26,8 +26,9 @@ it). Commands matching neither model (there should be none) are counted.
 Setpoints count from the first answered one on (the warm-up waits for the answer path).
 
 The comparison in the same run: the time one re-plan takes when built on the control
-thread instead (the allocator of the new formation and its bounds, measured here in
-this process), i.e. how long a cycle would stall without the background build.
+thread instead (the update read through the vehicle loader, the node's allocator of the
+new formation and its bounds, measured here in this process), i.e. how long a cycle
+would stall without the background build.
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ def main() -> int:
     from std_msgs.msg import Float64MultiArray, String
 
     from modular_vtol_allocator.allocation.allocator import Allocator
+    from modular_vtol_allocator.ros import allocator_node
     from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_allocator.ros.formation import FORMATION_QOS
     from modular_vtol_model import load_vehicle
@@ -89,10 +91,12 @@ def main() -> int:
         formations.append(apply_update(formations[-1], change_message(formations[-1], [_change(k)])))
     nominal = Allocator(vehicle, 'fa').allocate(wrench).commands
     loaded = Allocator(formations[1].vehicle, 'fa').allocate(wrench).commands
-    builds = []
-    for formation in formations[1:21]:
+    builds = []  # the node's whole re-plan: the update read by the loader, the allocator and its bounds
+    values = dict(allocator_node.DEFAULTS)
+    for k in range(min(args.updates, 40)):
         start = time.perf_counter()
-        Allocator(formation.vehicle, 'fa').attainable_magnitude_bounds()
+        formation = apply_update(formations[k], formation_message(formations[k + 1]))
+        allocator_node.build_allocator(formation.vehicle, values, formation).attainable_magnitude_bounds()
         builds.append((time.perf_counter() - start) * 1e3)
 
     process = start_process('allocator', args.executor, VEHICLE, vehicle.n_modules)

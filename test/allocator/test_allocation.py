@@ -304,3 +304,18 @@ def test_vt_mode_ignores_lateral_force(vehicles_dir: Path) -> None:
     assert res.status == 'exact'
     np.testing.assert_allclose(res.achieved_wrench[2:], target[2:], atol=EXACT_TOLERANCE)
     assert res.as_dict()['status'] == 'exact'
+
+
+def test_one_svd_gives_numpys_pseudo_inverse_and_rank_to_the_bit():
+    """The fast path's set-up: pinv and rank from one SVD equal numpy's two calls exactly."""
+    from modular_vtol_allocator.allocation.allocator import _pseudo_inverse_and_rank
+    from modular_vtol_model.model.effectiveness import RANK_RELATIVE_TOLERANCE
+
+    rng = np.random.default_rng(7)
+    for k in range(300):
+        matrix = rng.normal(size=(int(rng.integers(3, 7)), int(rng.integers(6, 40))))
+        if k % 3 == 0:
+            matrix[-1] = 2.0 * matrix[0]  # rank-deficient, as a vane-only mode or a failure makes it
+        inverse, rank = _pseudo_inverse_and_rank(matrix)
+        assert np.array_equal(inverse, np.linalg.pinv(matrix, rcond=RANK_RELATIVE_TOLERANCE))
+        assert rank == np.linalg.matrix_rank(matrix)

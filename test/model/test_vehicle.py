@@ -105,3 +105,19 @@ def test_generators_reject_bad_sizes():
         ring(M, 1001, 64.0)
     with pytest.raises(ModelError, match='ends within 100 m'):
         stack(M, 3, 100.5)
+
+
+@pytest.mark.parametrize('n', [2, 3, 8, 64, 65, 200])
+def test_closest_pair_is_the_nearest_pair_on_either_side_of_the_direct_limit(n):
+    """Both methods (direct up to DIRECT_PAIR_LIMIT, k-d tree beyond) against every pair by math.dist."""
+    import itertools
+    import math
+
+    from modular_vtol_model.model.vehicle import closest_pair
+
+    positions = np.random.default_rng(n).uniform(-3.0, 3.0, (n, 3))
+    nearest = min(math.dist(positions[a], positions[b]) for a, b in itertools.combinations(range(n), 2))
+    i, j, distance = closest_pair(positions)
+    assert i < j
+    assert distance == pytest.approx(nearest, rel=1e-12)
+    assert math.dist(positions[i], positions[j]) == pytest.approx(nearest, rel=1e-12)

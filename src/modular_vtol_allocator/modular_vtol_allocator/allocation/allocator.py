@@ -261,6 +261,17 @@ class AllocationResult:
         }
 
 
+def _pseudo_inverse_and_rank(matrix: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
+    """``np.linalg.pinv(matrix, rcond=RANK_RELATIVE_TOLERANCE)`` and
+    ``np.linalg.matrix_rank(matrix)``, to the bit, from one SVD instead of two."""
+    u, singular, vt = np.linalg.svd(matrix, full_matrices=False)
+    largest = singular.max(initial=0.0)
+    rank = int(np.count_nonzero(singular > largest * max(matrix.shape) * np.finfo(matrix.dtype).eps))
+    kept = singular > RANK_RELATIVE_TOLERANCE * largest
+    inverse = np.divide(1.0, singular, where=kept, out=np.zeros_like(singular))
+    return np.matmul(vt.T, inverse[:, None] * u.T), rank
+
+
 class FastPathArrays(NamedTuple):
     """What :meth:`Allocator.allocate` passes to :func:`.kernels.minimum_norm_allocation`
     (its fast path, without rate limits) and the fixed inputs it writes into the commands
@@ -669,9 +680,9 @@ class Allocator:
         # Fast path: w = w_pref + D (B D)^+ (t - B w_pref), D = W_u^-1 (weighted minimum
         # norm), precomputed as w = w_0 + P t with w_0 = w_pref - P (B w_pref + fixed wrench).
         scale = 1.0 / weights
-        self._pinv = scale[:, None] * np.linalg.pinv(b * scale, rcond=RANK_RELATIVE_TOLERANCE)
+        pinv, rank = _pseudo_inverse_and_rank(b * scale)
+        self._pinv = scale[:, None] * pinv
         self._w0 = preferred - self._pinv @ (b @ preferred + self._fixed_wrench)
-        rank = int(np.linalg.matrix_rank(b * scale, tol=None))
         # B w - t = r_0 + range_gap t; checked only when B lacks full row rank (0 rows: no check).
         self._range_gap = b @ self._pinv - np.eye(m) if rank < m else np.zeros((0, m))
         self._free_index = free.astype(np.int64)

@@ -79,6 +79,8 @@ CHANGES = (
     'stick_actuator',
     'free_actuator',
 )
+#: The changes that edit the vehicle itself (the others only its failures).
+_VEHICLE_CHANGES = frozenset(CHANGES[:4])
 
 
 class StaleUpdate(ConfigError):
@@ -196,7 +198,8 @@ def apply_update(current: FlightFormation, text: str) -> FlightFormation:
     _no_unknown(data, _WHOLE_KEYS, source)
     if 'vehicle' not in data:
         raise ConfigError(source, 'vehicle', "missing (an update holds 'vehicle' or 'changes')")
-    edit = _Edit(vehicle_to_mapping(vehicle_from_mapping(data['vehicle'], source)), set(), {})
+    vehicle = vehicle_from_mapping(data['vehicle'], source)
+    edit = _Edit(vehicle_to_mapping(vehicle), set(), {}, vehicle)
     for index, module in enumerate(_list(data.get('failed_modules', []), source, 'failed_modules')):
         edit.apply({'fail_module': module}, source, f'failed_modules[{index}]')
     for index, stuck in enumerate(_list(data.get('stuck_actuators', []), source, 'stuck_actuators')):
@@ -206,16 +209,19 @@ def apply_update(current: FlightFormation, text: str) -> FlightFormation:
 
 @dataclass
 class _Edit:
-    """A formation being changed: the vehicle mapping and the failures, checked at the end."""
+    """A formation being changed: the vehicle mapping and the failures, checked at the end;
+    ``loaded`` is the vehicle the mapping describes, until a change edits the mapping (it
+    is then loaded again, once, at the end)."""
 
     vehicle: dict[str, Any]
     failed: set[int]
     stuck: dict[tuple[int, int], float]
+    loaded: Vehicle | None = None
 
     @classmethod
     def of(cls, formation: FlightFormation) -> _Edit:
         stuck = {(s.module, s.actuator): s.value for s in formation.stuck}
-        return cls(vehicle_to_mapping(formation.vehicle), set(formation.failed_modules), stuck)
+        return cls(vehicle_to_mapping(formation.vehicle), set(formation.failed_modules), stuck, formation.vehicle)
 
     @property
     def n_modules(self) -> int:
@@ -228,6 +234,8 @@ class _Edit:
         if kind not in CHANGES:
             raise ConfigError(source, where, f"unknown change '{kind}' (one of {', '.join(CHANGES)})")
         where = f'{where}.{kind}'
+        if kind in _VEHICLE_CHANGES:
+            self.loaded = None
         if kind == 'attach_payload':
             self.vehicle['payload'] = value
         elif kind == 'detach_payload':
@@ -265,7 +273,7 @@ class _Edit:
                 self.stuck[(index, actuator)] = float(held)
 
     def formation(self, source: str, version: int) -> FlightFormation:
-        vehicle = vehicle_from_mapping(self.vehicle, source)
+        vehicle = self.loaded if self.loaded is not None else vehicle_from_mapping(self.vehicle, source)
         limit = vehicle.module.vane_limit
         for (i, j), value in self.stuck.items():
             if j > 0 and abs(value) > limit:

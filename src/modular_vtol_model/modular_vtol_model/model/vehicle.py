@@ -262,16 +262,28 @@ class Vehicle:
         return float('inf') if pair is None else pair[2]
 
 
+#: Most modules whose pairwise distances :func:`closest_pair` compares directly.
+DIRECT_PAIR_LIMIT = 64
+
+
 def closest_pair(positions: NDArray[np.float64]) -> tuple[int, int, float] | None:
     """The two closest module centres (i < j, distance), None for a single module; checks (5).
 
-    A k-d tree finds every module's nearest neighbour in O(N log N) time and O(N) memory
-    (the N x N distance matrix of a 1000-module vehicle would be 24 MB per call). Of
-    equally close pairs the one with the smallest i is reported.
+    Up to :data:`DIRECT_PAIR_LIMIT` modules the N x N distances are compared directly (a
+    formation update re-checks this, so it stays within a control period); beyond, a k-d
+    tree finds every module's nearest neighbour in O(N log N) time and O(N) memory (the
+    distance matrix of a 1000-module vehicle would be 24 MB per call). Of equally close
+    pairs the one with the smallest i is reported.
     """
     n = positions.shape[0]
     if n < 2:
         return None
+    if n <= DIRECT_PAIR_LIMIT:
+        gaps = np.sqrt(((positions[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2))
+        np.fill_diagonal(gaps, np.inf)
+        i = int(np.argmin(gaps.min(axis=1)))
+        j = int(np.argmin(gaps[i]))
+        return min(i, j), max(i, j), float(gaps[i, j])
     distances, neighbours = cKDTree(positions).query(positions, k=2)
     i = int(np.argmin(distances[:, 1]))
     # a module coincident with another may be returned as its own second neighbour
