@@ -18,6 +18,17 @@ the plant at 1 kHz, the actuators of config/scenarios/gusts.yaml: 20 ms thrust l
   times after the fault, what was declared, and the position error 2 s after the fault
   with the declared fault given to the allocator. ring8: a ring of 8 prototype modules
   with T_bar = 6 N (survives any single stopped fan); planar3: stuck vanes.
+* ``faults, timed as in a graph``: the flight of the graph's reconfiguration scenario
+  (ring8 carrying 0.5 kg 5 cm forward, gusty hover, a fan stops at t = 1 s) with the
+  plant running each command 1-3 ticks late (seeded), the formation update reaching the
+  detector 2 ticks and the allocator 8 ticks (40 ms) after the declaration, and the
+  detector re-armed on it (hover_loop.fly_fault_as_in_a_graph), with the settings of
+  config/params/failure_detector.yaml and, for comparison, the same without the command
+  timing (command_lag 0), without the actuators' dynamics, or without the guards on a
+  further fault once one is held (held_isolation_margin and held_confirmation_time
+  those of a first fault). Reported: every fault
+  declared, the declaration time after the fault, the largest significance of the
+  re-armed detector (sigma) and the position error 3 s after the fault.
 * ``false alarms``: fault-free gusty hover, ``--duration`` s per seed: alarms raised and
   the largest hypothesis significance against the CUSUM threshold (sigma).
 * ``cost``: microseconds per ``update`` of each core (median, 99th percentile), timed
@@ -29,6 +40,7 @@ Run: ``.venv/bin/python bench/estimation.py [--seeds 7,1,2] [--duration 60]``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import platform
@@ -43,6 +55,7 @@ from hover_loop import (  # noqa: E402
     GUST,
     GUST_NOISE,
     GUSTS,
+    LOADED_RING8,
     PLANAR3,
     RING8,
     SETPOINT,
@@ -50,12 +63,14 @@ from hover_loop import (  # noqa: E402
     Tick,
     convergence_time,
     fly_fault,
+    fly_fault_as_in_a_graph,
     fly_pick_up,
+    graph_options,
     gusts,
     gusty_hover,
 )
 
-from modular_vtol_allocator.estimation.failure_detection import FaultDetector  # noqa: E402
+from modular_vtol_allocator.estimation.failure_detection import FaultDetector, FaultDetectorOptions  # noqa: E402
 from modular_vtol_allocator.estimation.payload import PayloadEstimator  # noqa: E402
 from modular_vtol_model.model.vehicle import Vehicle  # noqa: E402
 
@@ -104,6 +119,13 @@ def fault_row(label: str, vehicle: Vehicle, fixed: dict[int, float], seed: int) 
     declared = f'{run.faults[0].time - FAULT_TIME:.3f}' if run.faults else '-'
     what = run.faults[-1].label if run.faults else ('alarm, not isolated' if alarm is not None else 'not detected')
     print(f'  {label:<34} {seed:>4} {alarm_after:>7} {declared:>8}  {what:<36} {run.loop.position_error():>6.3f}')
+
+
+def graph_fault_row(label: str, module: int, options: FaultDetectorOptions, seed: int) -> None:
+    run = fly_fault_as_in_a_graph(LOADED_RING8, {4 * module + j: 0.0 for j in range(4)}, options, seed)
+    declared = '; '.join(f'{f.label} at +{f.time - run.fault_time:.3f} s' for f in run.declared) or 'none'
+    peak = f'{run.peak_after:.1f}' if run.declared else '-'
+    print(f'  {label:<30} {seed:>4}  {declared:<70} {peak:>6} {run.loop.position_error():>6.3f}')
 
 
 def cost_rows(vehicle: Vehicle) -> None:
@@ -156,6 +178,24 @@ def main() -> int:
         for actuator, name in ((1, 'vane_x'), (2, 'vane_y'), (3, 'vane_z')):
             for value in (0.2, -0.1):
                 fault_row(f'planar3 module 1 {name} at {value:+.1f} rad', PLANAR3, {4 + actuator: value}, seed)
+
+    print('\nfaults timed as in a graph (ring8 + 0.5 kg, fan stopped at t = 1 s, commands 1-3 ticks late):')
+    print(f'  {"detector":<30} {"seed":>4}  {"declared":<70} {"peak":>6} {"perr m":>6}')
+    shipped = graph_options()
+    variants = {
+        'params file': shipped,
+        'params file, command_lag 0': dataclasses.replace(shipped, command_lag=0),
+        'params file, ideal actuators': dataclasses.replace(
+            shipped, thrust_time_constant=0.0, vane_rate_limit=math.inf
+        ),
+        'no held guards': dataclasses.replace(shipped, held_isolation_margin=4.0, held_confirmation_time=0.0),
+        'no held guards, command_lag 0': dataclasses.replace(
+            shipped, held_isolation_margin=4.0, held_confirmation_time=0.0, command_lag=0
+        ),
+    }
+    for label, options in variants.items():
+        for seed in seeds:
+            graph_fault_row(label, 4, options, seed)
 
     threshold = GUST_NOISE.threshold
     print(f'\nfalse alarms ({args.duration:g} s of fault-free gusty hover per seed; threshold {threshold:g} sigma):')

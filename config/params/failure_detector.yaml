@@ -12,6 +12,9 @@
     expected_rate: 200.0             # Hz, the controller rate the samples arrive at (diagnostics); 0 = none
     diagnostics_period: 0.5          # s
     stuck_settle_time: 0.3           # s from a stuck actuator's declaration to its update (a stopped fan: at once)
+    # the commands answering odometry sample k act from sample k + command_delay: 1 for a
+    # free-running sim (it steps right after publishing, with the commands it has), 0 for lockstep
+    command_delay: 1
     # the detector (modular_vtol_allocator/estimation/failure_detection.py); the noise model is
     # that of config/scenarios/gusts.yaml
     force_std: [0.3, 0.3, 0.15]      # N, fault-free force residual per body FRD axis
@@ -22,5 +25,15 @@
     persistence: 0.05                # sigma s, CUSUM decision level (the alarm)
     min_fit: 0.8                     # share of the whitened residual a hypothesis must explain, in (0, 1]
     isolation_margin: 4.0            # sigma by which the best column of B_FA beats the second (the declaration)
+    held_isolation_margin: 20.0      # the same once the formation holds a failure (a second fault, in the recovery)
+    held_confirmation_time: 0.5      # s such a second fault must stay isolated, sample after sample
     stopped_fraction: 0.1            # a thrust held below this fraction of T_hov is a stopped fan
     value_memory: 0.1                # s, forgetting time constant of the held-value estimate
+    # what the actuators make of the commands: those of the shipped scenarios' `actuators:`
+    # (config/scenarios/*.yaml); a scenario with other actuators needs these set to its own
+    thrust_time_constant: 0.02       # s, first-order thrust lag (0 = none)
+    vane_rate_limit: 10.0            # rad/s, largest vane speed (0 = none)
+    # samples the commands may act later than command_delay says (a free-running sim on a
+    # loaded machine takes them up to ~7 control periods late); 0 = exactly then
+    command_lag: 8
+    learning_time: 0.25              # s of quiet flight the baseline is learnt over (start, a new vehicle)

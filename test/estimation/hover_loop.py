@@ -19,6 +19,7 @@ controller, the allocator's wrench and the estimators all refer to it.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from collections.abc import Callable, Mapping
@@ -37,12 +38,20 @@ from modular_vtol_allocator.control.controller import (
     PoseSetpoint,
     select_mode,
 )
-from modular_vtol_allocator.estimation.failure_detection import ActuatorFault, FaultDetector, FaultDetectorOptions
+from modular_vtol_allocator.estimation.failure_detection import (
+    ActuatorFault,
+    FaultDetector,
+    FaultDetectorOptions,
+    with_fault,
+)
 from modular_vtol_allocator.estimation.payload import PayloadEstimate, PayloadEstimator
+from modular_vtol_allocator.reconfiguration.replanner import declare_failures
 from modular_vtol_model import load_vehicle
 from modular_vtol_model.model.generate import PROTOTYPE_MODULE, ring
+from modular_vtol_model.model.reconfiguration import FlightFormation
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Payload, Vehicle
+from modular_vtol_model.model.yaml_fields import read_yaml_file
 from modular_vtol_sim.plant.actuators import ActuatorOptions
 from modular_vtol_sim.plant.disturbances import DisturbanceSet, GustDisturbance
 from modular_vtol_sim.plant.dynamics import Plant
@@ -52,6 +61,8 @@ from modular_vtol_sim.plant.scenario import load_scenario
 #: Plant step (s) and plant steps per controller tick: 1 kHz and 200 Hz.
 PLANT_STEP = 1e-3
 STEPS_PER_TICK = 5
+#: The most ticks :meth:`HoverLoop.run` may take commands late.
+LATE_TICKS = 8
 
 
 def shifted(state: RigidBodyState, offset: NDArray[np.float64]) -> RigidBodyState:
@@ -109,6 +120,7 @@ class HoverLoop:
             plant_vehicle, dt=PLANT_STEP, actuators=actuators, disturbances=disturbances, initial_state=start
         )
         self.saturated_ticks = 0
+        self._sent: collections.deque[NDArray[np.float64]] = collections.deque(maxlen=LATE_TICKS + 1)
 
     def use_control_vehicle(self, vehicle: Vehicle) -> None:
         """Controller and allocator for ``vehicle`` (whose centre of mass must stay the reference point)."""
@@ -136,8 +148,13 @@ class HoverLoop:
         """Hold entries ``4 i + j`` of the plant's inputs at their values from now on."""
         self.plant.actuators.fix_inputs(fixed_inputs)
 
-    def run(self, duration: float, observer: Callable[[Tick], None] | None = None) -> bool:
-        """Fly ``duration`` s (whole ticks); False if the plant diverged."""
+    def run(
+        self, duration: float, observer: Callable[[Tick], None] | None = None, late: Callable[[], int] | None = None
+    ) -> bool:
+        """Fly ``duration`` s (whole ticks); False if the plant diverged. ``late`` gives, each
+        tick, how many ticks late the plant takes the commands (the plant of a free-running
+        graph runs a command from its next step, a loaded machine later): it runs the
+        commands sent that many ticks before (the oldest kept, at most :data:`LATE_TICKS`)."""
         ticks = int(round(duration / self.tick))
         vector = np.empty(STATE_SIZE)
         saturated = False
@@ -149,7 +166,8 @@ class HoverLoop:
             result = self.allocator.allocate(wrench)
             saturated = result.status == 'saturated'
             self.saturated_ticks += saturated
-            self.plant.set_commands(result.commands)
+            self._sent.appendleft(result.commands)
+            self.plant.set_commands(self._sent[min(late(), len(self._sent) - 1)] if late else result.commands)
             if observer is not None:
                 observer(Tick(self.plant.time, odometry, result.commands, result.achieved_wrench, str(result.status)))
             if not self.plant.advance(STEPS_PER_TICK):
@@ -181,8 +199,13 @@ def _scenario_gust() -> GustDisturbance:
 
 
 GUST = _scenario_gust()
-#: The detector's noise model: the gust scenario's standard deviations.
-GUST_NOISE = FaultDetectorOptions(force_std=GUST.force_std, torque_std=GUST.torque_std)
+#: The detector's noise model: the gust scenario's standard deviations; its actuators.
+GUST_NOISE = FaultDetectorOptions(
+    force_std=GUST.force_std,
+    torque_std=GUST.torque_std,
+    thrust_time_constant=GUSTS.actuators.thrust_time_constant,
+    vane_rate_limit=GUSTS.actuators.vane_rate_limit,
+)
 SETPOINT = PoseSetpoint.level([0.0, 0.0, -1.0])
 
 
@@ -289,3 +312,90 @@ def gusty_hover(
 
     assert loop.run(duration, observe)
     return detector, peak
+
+
+def graph_options() -> FaultDetectorOptions:
+    """The detector's settings in a graph: those of the node's parameter file
+    (config/params/failure_detector.yaml; the scenario's actuators, the command timing)."""
+    values = read_yaml_file(REPO / 'config' / 'params' / 'failure_detector.yaml')['/**']['ros__parameters']
+    names = (
+        'filter_time_constant', 'baseline_time_constant', 'threshold', 'persistence', 'min_fit', 'isolation_margin',
+        'held_isolation_margin', 'held_confirmation_time', 'stopped_fraction', 'value_memory',
+        'thrust_time_constant', 'vane_rate_limit', 'learning_time',
+    )  # fmt: skip
+    return FaultDetectorOptions(
+        force_std=tuple(values['force_std']),
+        torque_std=tuple(values['torque_std']),
+        command_lag=int(values['command_lag']),
+        **{name: float(values[name]) for name in names},
+    )
+
+
+#: The scenario of the graph's reconfiguration flight (config/scenarios/reconfigure.yaml on
+#: config/vehicles/ring8.yaml): RING8 carrying 0.5 kg 5 cm forward of its centre.
+LOADED_RING8 = RING8.with_payload(Payload(0.5, np.array([0.05, 0.0, 0.0])))
+
+
+@dataclass(eq=False)
+class GraphFaultRun:
+    """:func:`fly_fault_as_in_a_graph`: every fault declared (in order), the detector watching
+    at the end, the loop, the fault time (s) and the largest significance the detectors
+    re-armed after a declaration saw (sigma)."""
+
+    declared: list[ActuatorFault]
+    detector: FaultDetector
+    loop: HoverLoop
+    fault_time: float
+    peak_after: float
+
+
+def fly_fault_as_in_a_graph(
+    vehicle: Vehicle,
+    fixed_inputs: Mapping[int, float],
+    options: FaultDetectorOptions,
+    seed: int,
+    fault_time: float = 1.0,
+    after: float = 3.0,
+    late: tuple[int, int] = (1, 3),
+    update_ticks: int = 2,
+    replan_ticks: int = 8,
+) -> GraphFaultRun:
+    """Gusty hover (seed ``seed``), inputs held from ``fault_time``, ``after`` s more, with
+    the detector, the formation updates and the allocator timed as in a free-running graph
+    under load: the detector takes the commands as sent while the plant runs each
+    ``late`` (lowest, highest) ticks late (drawn each tick, seeded); each declared fault's
+    formation reaches the detector ``update_ticks`` after the declaration (a detector for
+    it takes over, as the node's does) and the allocator ``replan_ticks`` after."""
+    loop = HoverLoop(vehicle, vehicle, SETPOINT, actuators=GUSTS.actuators, disturbances=gusts(seed))
+    jitter = np.random.default_rng(seed)
+    detector = FaultDetector.for_formation(FlightFormation(vehicle), options)
+    declared: list[ActuatorFault] = []
+    updates: list[tuple[int, FlightFormation]] = []  # (tick of the declaration, the formation holding it)
+    ticks, peak, rearmed = 0, 0.0, False
+
+    def observe(tick: Tick) -> None:
+        nonlocal detector, ticks, peak, rearmed
+        ticks += 1
+        for declared_at, formation in updates:
+            if ticks - declared_at == replan_ticks:
+                declare_failures(loop.allocator, formation)
+            if ticks - declared_at == update_ticks:
+                successor = FaultDetector.for_formation(formation, options)
+                successor.take_over(detector)
+                detector, rearmed = successor, True
+        fault = detector.update(tick.time, tick.odometry, tick.commands)
+        if rearmed:
+            peak = max(peak, float(detector.significance.max()))
+        if fault is not None and (not declared or fault.time != declared[-1].time):
+            declared.append(fault)
+            formation = with_fault(updates[-1][1] if updates else FlightFormation(vehicle), fault)
+            updates.append((ticks, dataclasses.replace(formation, version=len(declared))))
+
+    def lateness() -> int:
+        return int(jitter.integers(late[0], late[1] + 1))
+
+    assert loop.run(fault_time, observe, lateness)
+    assert not declared and not detector.alarm, 'alarm before the fault'
+    loop.fail(fixed_inputs)
+    assert loop.run(after, observe, lateness)
+    return GraphFaultRun(declared, detector, loop, fault_time, peak)

@@ -167,20 +167,30 @@ def estimator_input(probe: Probe) -> Callable[[Tick], None]:
 
 
 def detector_input(detector: Any, probe: Probe) -> Callable[[Tick], None]:
-    """Publish a tick's odometry, then, once the detector has it, the commands answering it."""
+    """Publish a tick's odometry, then, once the detector has it, the commands answering it
+    and their achieved wrench (stamped with the tick: the detector stamps the commands by
+    it). The harness's plant runs each tick's commands from that tick, as a lockstep sim
+    does: the detector runs with ``command_delay`` 0 (:func:`detector_parameters`)."""
 
     def publish(tick: Tick) -> None:
         received = detector.odometry_received + 1
         probe.publish_odometry(tick.time, tick.odometry)
         wait_for(lambda: detector.odometry_received == received, 'the odometry taken')
         probe.publish_commands(tick.commands)
+        probe.publish_wrench(tick.time, tick.achieved_wrench)
 
     return publish
 
 
-def gust_noise() -> dict[str, Any]:
-    """The detector's noise parameters: the gust scenario's standard deviations."""
-    return {'force_std': list(GUST_NOISE.force_std), 'torque_std': list(GUST_NOISE.torque_std)}
+def detector_parameters() -> dict[str, Any]:
+    """The detector's parameters in the harness: the gust scenario's standard deviations,
+    the commands in force from the sample they answer (lockstep), on time."""
+    return {
+        'force_std': list(GUST_NOISE.force_std),
+        'torque_std': list(GUST_NOISE.torque_std),
+        'command_delay': 0,
+        'command_lag': 0,
+    }
 
 
 def without_payload(vehicle: Vehicle) -> dict[str, Any]:
@@ -300,7 +310,7 @@ def test_a_stopped_fan_is_published_and_gusty_hover_is_not(ros_context, tmp_path
         FailureDetectorNode(
             context=ros_context,
             namespace=namespace,
-            parameter_overrides=overrides(tmp_path / 'ring8.yaml', **gust_noise()),
+            parameter_overrides=overrides(tmp_path / 'ring8.yaml', **detector_parameters()),
         )
     )
     probe = Probe(ros_context, namespace)
@@ -353,7 +363,9 @@ def test_a_stuck_vane_is_published_with_its_angle_or_raises_the_alarm(ros_contex
     namespace = f'/stuck_{vane}'
     detector = started(
         FailureDetectorNode(
-            context=ros_context, namespace=namespace, parameter_overrides=overrides(PLANAR3_FILE, **gust_noise())
+            context=ros_context,
+            namespace=namespace,
+            parameter_overrides=overrides(PLANAR3_FILE, **detector_parameters()),
         )
     )
     probe = Probe(ros_context, namespace)
@@ -410,11 +422,11 @@ def test_bad_input_is_counted_and_changes_nothing(ros_context) -> None:
 
     def valid_sample(sample_time: float) -> None:
         taken = (estimator.samples + 1, detector.samples + 1)
-        received = (estimator.odometry_received + 1, detector.odometry_received + 1)
+        commands = detector.commands_received + 1
+        probe.publish_commands(hover_commands)  # in force from the next sample (command_delay 1)
+        probe.publish_wrench(sample_time, hover_wrench)  # their achieved wrench, stamped
+        wait_for(lambda: detector.commands_received == commands, 'the commands')
         probe.publish_odometry(sample_time, RigidBodyState())
-        wait_for(lambda: (estimator.odometry_received, detector.odometry_received) == received, 'the odometry')
-        probe.publish_wrench(sample_time, hover_wrench)
-        probe.publish_commands(hover_commands)
         wait_for(lambda: (estimator.samples, detector.samples) == taken, 'the sample taken')
 
     def rejected() -> tuple[int, int]:
@@ -422,7 +434,7 @@ def test_bad_input_is_counted_and_changes_nothing(ros_context) -> None:
 
     with spinning(ros_context, estimator, detector, probe.node):
         for topic in ('odom', 'achieved_wrench', 'module_commands'):
-            probe.wait_for_subscribers(topic, 2 if topic == 'odom' else 1)
+            probe.wait_for_subscribers(topic, 1 if topic == 'module_commands' else 2)
         valid_sample(0.0)
 
         nan_odometry = rm.odometry_to_msg(RigidBodyState(), rm.seconds_to_stamp(0.005))
@@ -435,14 +447,14 @@ def test_bad_input_is_counted_and_changes_nothing(ros_context) -> None:
         nan_wrench = rm.wrench_to_msg(hover_wrench, rm.seconds_to_stamp(0.005))
         nan_wrench.wrench.torque.y = float('nan')
         probe.wrench.publish(nan_wrench)
-        wait_for(lambda: rejected() == (3, 2), 'the NaN wrench rejected')
+        wait_for(lambda: rejected() == (3, 3), 'the NaN wrench rejected')  # the detector stamps commands by it
         short = rm.module_commands_to_msg(np.zeros((2, 4)))
         probe.commands.publish(short)
-        wait_for(lambda: rejected() == (3, 3), 'the short commands rejected')
+        wait_for(lambda: rejected() == (3, 4), 'the short commands rejected')
         infinite = rm.module_commands_to_msg(hover_commands)
         infinite.data[5] = float('inf')
         probe.commands.publish(infinite)
-        wait_for(lambda: rejected() == (3, 4), 'the infinite commands rejected')
+        wait_for(lambda: rejected() == (3, 5), 'the infinite commands rejected')
         for name in (ESTIMATE, DETECTION):  # WARN while the rejections are recent, naming the last
             probe.wait_for_status(name, lambda s: s.level == s.WARN and 'rejected' in s.message, 'the warning')
 
@@ -458,7 +470,8 @@ def test_bad_input_is_counted_and_changes_nothing(ros_context) -> None:
             assert node.samples == 42
         assert estimator.updates_published == detector.updates_published == 0
         assert not probe.updates
-        assert probe.value(DETECTION, 'unpaired_commands') == '0'
+        assert probe.value(DETECTION, 'unmatched_commands') == '0'  # each stamped by its achieved wrench
+        assert probe.value(DETECTION, 'late_samples') == '0'
 
 
 # ----- parameters ------------------------------------------------------------------------------

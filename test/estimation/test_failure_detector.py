@@ -95,6 +95,10 @@ def test_no_false_alarm_in_a_minute_of_gusty_hover(vehicle: Vehicle) -> None:
 CALM = FaultDetectorOptions(force_std=(0.03, 0.03, 0.015), torque_std=(0.002, 0.002, 0.001))
 
 
+#: Samples (5 ms) of fault-free hover before a static fault: the detector's learning time and more.
+QUIET_SAMPLES = int(round(CALM.learning_time / 0.005)) + 20
+
+
 def static_detector(vehicle: Vehicle, column: int, error: float) -> FaultDetector:
     """A vehicle at rest, commanded at hover plus ``error`` on input ``column`` that it does
     not make (it keeps making the hover wrench): the residual is exactly along column k."""
@@ -102,8 +106,8 @@ def static_detector(vehicle: Vehicle, column: int, error: float) -> FaultDetecto
     hover = np.tile([vehicle.hover_thrust, 0.0, 0.0, 0.0], (vehicle.n_modules, 1))
     faulty = hover.copy()
     faulty.reshape(-1)[column] += error
-    for k in range(60):
-        detector.update(0.005 * k, RigidBodyState(), hover if k < 20 else faulty)
+    for k in range(QUIET_SAMPLES + 40):
+        detector.update(0.005 * k, RigidBodyState(), hover if k < QUIET_SAMPLES else faulty)
     return detector
 
 

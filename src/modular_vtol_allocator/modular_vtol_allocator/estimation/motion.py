@@ -143,12 +143,14 @@ class FirstOrderFilter:
         """Forget the signal: the next sample sets the output."""
         self.value = None
 
-    def update(self, sample: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
-        """Filter one sample held over ``dt`` (s); returns the output (a copy)."""
+    def update(self, sample: NDArray[np.float64], dt: float, weight: float = 1.0) -> NDArray[np.float64]:
+        """Filter one sample held over ``dt`` (s); returns the output (a copy). ``weight`` in
+        [0, 1] scales the sample's step: 1 the filter above, 0 the sample ignored (once
+        there is an output)."""
         if self.value is None or self.time_constant == 0.0:
             self.value = np.array(sample, dtype=np.float64)
         else:
-            self.value += -math.expm1(-dt / self.time_constant) * (sample - self.value)
+            self.value += -weight * math.expm1(-dt / self.time_constant) * (sample - self.value)
         return self.value.copy()
 
 
