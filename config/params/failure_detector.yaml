@@ -30,7 +30,7 @@
     stopped_fraction: 0.1            # a thrust held below this fraction of T_hov is a stopped fan
     value_memory: 0.1                # s, forgetting time constant of the held-value estimate
     # what the actuators make of the commands: those of the shipped scenarios' `actuators:`
-    # (config/scenarios/*.yaml); a scenario with other actuators needs these set to its own
+    # (config/scenarios/*.yaml); `modular-vtol run` and `demo` set them to their scenario's
     thrust_time_constant: 0.02       # s, first-order thrust lag (0 = none)
     vane_rate_limit: 10.0            # rad/s, largest vane speed (0 = none)
     # samples the commands may act later than command_delay says (a free-running sim on a

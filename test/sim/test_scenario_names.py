@@ -167,3 +167,26 @@ def test_the_recorder_records_the_formation_updates_when_the_estimators_run(esti
         assert 'formation_update' in recorder.parameters['topics'] and 'odom' in recorder.parameters['topics']
     else:
         assert 'topics' not in recorder.parameters  # the recorder's default: the project topics
+
+
+@pytest.mark.parametrize(('scenario', 'lockstep'), [('reconfigure', False), ('reconfigure', True), ('hover', False)])
+def test_the_failure_detector_is_told_the_scenarios_actuators(scenario: str, lockstep: bool) -> None:
+    """Its actuator model is the sim's (from the scenario file's `actuators:`, 0 for none),
+    and in lockstep the commands act on the sample they answer."""
+    vehicle_file = VEHICLES / 'ring8.yaml'
+    options = RunOptions(
+        vehicle_file=vehicle_file,
+        vehicle=load_vehicle(vehicle_file),
+        setpoint=load_scenario(scenario).setpoint,
+        scenario_file=SCENARIOS / f'{scenario}.yaml',
+        lockstep=lockstep,
+        estimators=True,
+    )
+    detector = next(s for s in node_specs(options, 'fa', vehicle_file) if s.name == 'failure_detector')
+    written = yaml.safe_load((SCENARIOS / f'{scenario}.yaml').read_text()).get('actuators', {})
+    assert detector.parameters['thrust_time_constant'] == written.get('thrust_time_constant', 0.0)
+    assert detector.parameters['vane_rate_limit'] == written.get('vane_rate_limit', 0.0)
+    defaults = yaml.safe_load((REPO / 'config' / 'params' / 'failure_detector.yaml').read_text())
+    assert detector.parameters['command_delay'] == (
+        0 if lockstep else next(iter(defaults.values()))['ros__parameters']['command_delay']
+    )

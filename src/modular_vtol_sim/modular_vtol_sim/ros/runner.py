@@ -49,6 +49,8 @@ from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import read_yaml_file
 from modular_vtol_sim.loop import metrics
+from modular_vtol_sim.plant.actuators import ActuatorOptions
+from modular_vtol_sim.plant.scenario import load_scenario
 from modular_vtol_sim.ros import topics
 from modular_vtol_sim.ros.graph import POLL_SECONDS, Graph, GraphError, NodeSpec
 
@@ -148,6 +150,22 @@ class RunOptions:
     estimators: bool = False
 
 
+def detector_parameters(options: RunOptions) -> dict[str, Any]:
+    """What ``failure_detector`` is told of the flight: the scenario's actuator model (the
+    sim's thrust lag and vane rate limit, 0 for none), and in lockstep that the commands
+    answering an odometry sample act from the next step on (``command_delay`` 0: the sim
+    waits for them)."""
+    actuators = load_scenario(options.scenario_file).actuators if options.scenario_file else ActuatorOptions()
+    rate = actuators.vane_rate_limit
+    values: dict[str, Any] = {
+        'thrust_time_constant': float(actuators.thrust_time_constant),
+        'vane_rate_limit': float(rate) if math.isfinite(rate) else 0.0,
+    }
+    if options.lockstep:
+        values['command_delay'] = 0
+    return values
+
+
 def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) -> list[NodeSpec]:
     """The nodes of the closed loop with their parameters. The sim applies the scenario's
     payload itself; the controller and allocator get ``controlled_vehicle_file``, the same
@@ -198,6 +216,7 @@ def node_specs(options: RunOptions, mode: str, controlled_vehicle_file: Path) ->
                 load_node_parameters(options.params_dir / f'{name}.yaml')
                 | common
                 | {'vehicle_file': controlled}
+                | (detector_parameters(options) if name == FAILURE_DETECTOR_NODE else {})
                 | managed
             )
             specs.append(NodeSpec('modular_vtol_allocator', name, name, parameters, managed=True))
