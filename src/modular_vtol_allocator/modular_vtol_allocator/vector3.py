@@ -61,9 +61,9 @@ def product(a: Matrix, b: Matrix) -> Matrix:
 
 
 @njit(cache=True)
-def rows(array: NDArray[np.float64], offset: int) -> Matrix:
-    """The 3x3 matrix stored row-major in ``array`` (any shape, C order) from flat index ``offset``."""
-    flat = array.ravel()
+def rows(flat: NDArray[np.float64], offset: int) -> Matrix:
+    """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset`` (a 2-D array's
+    ``ravel()`` where it is C-contiguous by its type, or ravel would copy)."""
     return (
         (flat[offset], flat[offset + 1], flat[offset + 2]),
         (flat[offset + 3], flat[offset + 4], flat[offset + 5]),

@@ -200,7 +200,7 @@ def rkmk4_step(
     ``R_{k+1} = R_k exp(skew(theta_{k+1}))``. Returns False, leaving ``state`` untouched,
     if the new state is not finite.
     """
-    to_principal = rows(body_to_principal, 0)
+    to_principal = rows(body_to_principal.ravel(), 0)
     rotation = rows(state, 6)
     force = apply(to_principal, wrench[0:3])
 
