@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import platform
 import statistics
@@ -112,12 +113,17 @@ SIMULATED_COLUMNS = ('final_error', 'max_error', 'max_attitude_deg', 'saturated_
 SAME = 1e-9
 
 
+def _same_value(a: float, b: float) -> bool:
+    """Within :data:`SAME`, or both NaN (a diverged run's figures)."""
+    return abs(a - b) <= SAME or (math.isnan(a) and math.isnan(b))
+
+
 def same_rows(rows: Rows, reference: Rows) -> str:
     """'identical', 'same to 1e-9' (simulated columns within :data:`SAME`, the rest equal) or 'DIFFER'."""
     if rows == reference:
         return 'identical'
     close = len(rows) == len(reference) and all(
-        a.keys() == b.keys() and all(abs(a[k] - b[k]) <= SAME if k in SIMULATED_COLUMNS else a[k] == b[k] for k in a)
+        a.keys() == b.keys() and all(_same_value(a[k], b[k]) if k in SIMULATED_COLUMNS else a[k] == b[k] for k in a)
         for a, b in zip(rows, reference, strict=True)
     )
     return f'same to {SAME:g}' if close else 'DIFFER'

@@ -8,9 +8,9 @@ detector, the formation updates and the allocator behave as in a free-running gr
 under load:
 
 * the plant has the scenario's actuators (20 ms thrust lag, 10 rad/s vanes);
-* the detector takes the commands as they are sent (the node's pairing: the newest
-  received before each odometry sample) while the plant runs each 1 to 3 ticks late
-  (seeded jitter): a free-running sim applies a command from its next step, load adds more;
+* the detector takes each sample's commands as they are sent, while the plant runs each
+  1 to 3 ticks late (seeded jitter): a free-running sim applies a command from its next
+  step and load adds more, the lateness the node's ``command_lag`` allows for;
 * the formation with the failed module comes back to the detector 2 ticks after the
   declaration (a detector for it takes over, as the node's does), and the allocator
   re-plans on it 8 ticks (40 ms) after: until then it still asks the stopped fan for thrust.

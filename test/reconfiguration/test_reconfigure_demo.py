@@ -3,8 +3,9 @@ of the shipped scenario: ring8 (named by the scenario) picks up the payload, the
 estimator and the failure detector publish their formation updates, and the report and
 the plot split the flight at the events and mark the updates.
 
-Runs only inside scripts/netns-run (loopback-only network namespace). The flight after
-the stopped fan is not judged here (the detector can declare a second, false fault)."""
+Runs only inside scripts/netns-run (loopback-only network namespace). How well the flight
+holds after the stopped fan is not judged here: that depends on the machine's load (the
+detector's single declaration is tested in test/estimation/test_failure_detector_rearm.py)."""
 
 from __future__ import annotations
 

@@ -212,3 +212,20 @@ def test_the_plot_marks_events_and_updates_on_every_panel(flight_bag: Path) -> N
         assert labels == ['payload attached 0.5 kg', 'v1 estimated', 'module 4 fan stopped', 'v2 detected']
     finally:
         plt.close(fig)
+
+
+def test_windows_beyond_a_shortened_flight_or_overlapping_make_no_backward_phase() -> None:
+    from modular_vtol_sim.loop.flight_phases import phases_from_windows
+
+    windows = [('1 N push', 3.0, 8.0), ('6 N push', 10.0, 13.0)]
+    assert [(p.name, p.start, p.end) for p in phases_from_windows(5.0, windows)] == [
+        ('hover', 0.0, 3.0),
+        ('1 N push', 3.0, 5.0),
+    ]
+    overlapping = [('a', 1.0, 4.0), ('b', 3.0, 6.0)]
+    assert [(p.name, p.start, p.end) for p in phases_from_windows(8.0, overlapping)] == [
+        ('hover', 0.0, 1.0),
+        ('a', 1.0, 4.0),
+        ('b', 4.0, 6.0),
+        ('recovery', 6.0, 8.0),
+    ]

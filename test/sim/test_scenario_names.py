@@ -78,7 +78,8 @@ def test_reconfigure_is_written_for_ring8() -> None:
     ('value', 'problem'),
     [
         ('ring9.yaml', f"of modular_vtol_model (shipped: {', '.join(SHIPPED_VEHICLES)})"),
-        ('../vehicles/ring8.yaml', 'without ..'),
+        ('../vehicles/ring8.yaml', 'not a path'),
+        ('more/ring8.yaml', 'not a path'),
         (str(VEHICLES / 'ring8.yaml'), 'must be a file name of the shipped vehicles or a package:// URL, not a path'),
         ('package://modular_vtol_model/config/vehicles/ring9.yaml', 'ring9.yaml: no such file in the share directory'),
         (8, 'must be a file name of the shipped vehicles or a package:// URL, got 8'),

@@ -104,7 +104,7 @@ def test_what_falls_back_to_run_by_run(planar3) -> None:
     assert 'not the project' in run_by_run_reason(Scenario(name='hover'), _stand_in_allocator)
     spec = SweepSpec(runs=3, seed=2, duration=0.5, failure_fraction=0.0)
     rows = run_sweep(planar3, events, spec, executor=_Inline())  # run by run: the event happens in the plant
-    assert rows == run_sweep(planar3, events, spec, executor=_Inline(), batched=False)
+    assert rows == [run_task(task) for task in make_tasks(planar3, events, spec)]  # each run on its own
     assert [row['run'] for row in rows] == [0, 1, 2]
 
 

@@ -41,14 +41,14 @@ from modular_vtol_allocator.reconfiguration.replanner import Plan
 from modular_vtol_allocator.ros import messages as rm
 from modular_vtol_allocator.ros.callback_guard import ERROR_HOLD_S, CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
-from modular_vtol_allocator.ros.formation import FORMATION_QOS, FORMATION_UPDATE, FormationFollower
+from modular_vtol_allocator.ros.formation import FORMATION_QOS, FormationFollower
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
 from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH
 from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.config import load_vehicle
-from modular_vtol_model.model.reconfiguration import FlightFormation, apply_update, formation_message
+from modular_vtol_model.model.reconfiguration import FORMATION_UPDATE, FlightFormation, apply_update, formation_message
 from modular_vtol_model.model.state import RigidBodyState
 
 #: History of the input subscriptions (keep last, reliable): a backlog of this many

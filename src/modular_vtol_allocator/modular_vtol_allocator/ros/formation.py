@@ -27,10 +27,7 @@ from std_msgs.msg import String
 
 from modular_vtol_allocator.reconfiguration.replanner import Built, Plan, Refusal, Replanner
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
-from modular_vtol_model.model.reconfiguration import FlightFormation
-
-#: The topic of formation updates.
-FORMATION_UPDATE = 'formation_update'
+from modular_vtol_model.model.reconfiguration import FORMATION_UPDATE, FlightFormation
 
 #: Updates kept for late subscribers.
 FORMATION_DEPTH = 10

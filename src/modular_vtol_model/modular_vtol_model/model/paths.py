@@ -107,7 +107,7 @@ def shipped_file(name: str | Path, package: str, folder: str, kind: str) -> Path
     """
     text = str(name)
     bare = bool(text) and PurePosixPath(text).name == text and not PurePosixPath(text).suffix
-    if not bare or Path(text).exists():
+    if not bare or Path(text).is_file():
         return resolve_path(name)
     shipped = shipped_files(package, folder)
     if text in shipped:

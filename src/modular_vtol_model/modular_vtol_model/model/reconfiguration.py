@@ -80,7 +80,12 @@ CHANGES = (
     'free_actuator',
 )
 #: The changes that edit the vehicle itself (the others only its failures).
-_VEHICLE_CHANGES = frozenset(CHANGES[:4])
+_VEHICLE_CHANGES = frozenset({'attach_payload', 'detach_payload', 'add_module', 'remove_module'})
+
+
+#: The ROS topic (relative to a node's namespace) that carries these updates as
+#: std_msgs/String, named here so that readers of bags need no ROS import.
+FORMATION_UPDATE = 'formation_update'
 
 
 class StaleUpdate(ConfigError):

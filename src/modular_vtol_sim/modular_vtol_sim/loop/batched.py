@@ -473,7 +473,7 @@ class _Plants:
             b, m = runs[0]
             items, bounds, sinusoids = self.table(b)
             fresh = phasors(DisturbanceTable(items, bounds, sinusoids), 0.5 * self.dt)
-            t_first = self.start_time[b] + 0 * self.dt  # the plant's first stage time, as advance_plant computes it
+            t_first = self.start_time[b]  # the plant's first stage time, as advance_plant computes it
             item_series(m, t_first, grid_points, items, bounds, sinusoids, *fresh, series[g])
             for b, m in runs:
                 rows[b, g] = m

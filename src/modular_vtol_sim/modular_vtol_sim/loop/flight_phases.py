@@ -206,10 +206,14 @@ def phases_from_windows(duration: float, windows: Iterable[tuple[str, float, flo
     phases: list[Phase] = []
     cursor = 0.0
     for name, start, end in sorted(windows, key=lambda w: w[1]):
+        start = max(start, cursor)  # an overlapping window starts where the one before ended
+        if start >= duration:  # after the flight (a shortened run): no phase
+            break
         if start > cursor:
             phases.append(Phase('hover' if not phases else 'recovery', cursor, start))
-        phases.append(Phase(name, start, min(end, duration)))
-        cursor = min(end, duration)
+        end = min(max(end, start), duration)
+        phases.append(Phase(name, start, end))
+        cursor = end
     if cursor < duration:
         phases.append(Phase('hover' if not phases else 'recovery', cursor, duration))
     return phases
@@ -307,7 +311,7 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
     (version 0), as every node follows them: repeated or older ones (stale) and refused
     ones are left out. Without ``start`` none is read.
     """
-    from modular_vtol_allocator.ros.formation import FORMATION_UPDATE
+    from modular_vtol_model.model.reconfiguration import FORMATION_UPDATE
     from modular_vtol_sim.bags.reader import iter_decoded, read_summary
 
     wanted: tuple[str, ...] = (

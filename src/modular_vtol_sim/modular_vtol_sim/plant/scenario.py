@@ -299,7 +299,7 @@ def _vehicle_file(value: Any, source: str) -> Path:
         raise ConfigError(
             source, 'vehicle', f'must be a file name of the shipped vehicles or a package:// URL, got {value!r}'
         )
-    if not is_package_url(value) and Path(value).is_absolute():
+    if not is_package_url(value) and Path(value).name != value:
         raise ConfigError(
             source, 'vehicle', f'{value}: must be a file name of the shipped vehicles or a package:// URL, not a path'
         )

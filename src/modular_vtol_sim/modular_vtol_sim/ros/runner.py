@@ -40,11 +40,11 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from modular_vtol_allocator.control.controller import PoseSetpoint
-from modular_vtol_allocator.ros.formation import FORMATION_UPDATE
 from modular_vtol_allocator.ros.lifecycle import AUTOSTART
 from modular_vtol_model.errors import ConfigError
 from modular_vtol_model.model.config import save_vehicle
 from modular_vtol_model.model.paths import package_share_directory
+from modular_vtol_model.model.reconfiguration import FORMATION_UPDATE
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_model.model.yaml_fields import read_yaml_file
