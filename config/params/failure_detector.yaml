@@ -34,6 +34,7 @@
     thrust_time_constant: 0.02       # s, first-order thrust lag (0 = none)
     vane_rate_limit: 10.0            # rad/s, largest vane speed (0 = none)
     # samples the commands may act later than command_delay says (a free-running sim on a
-    # loaded machine takes them up to ~7 control periods late); 0 = exactly then
+    # loaded machine usually takes them up to 7 control periods late; the rarer lags of up
+    # to 34 are left to held_isolation_margin and held_confirmation_time); 0 = exactly then
     command_lag: 8
     learning_time: 0.25              # s of quiet flight the baseline is learnt over (start, a new vehicle)

@@ -77,7 +77,7 @@ a thrust beyond its range): the residual is then not that input's fault. Once th
 formation holds a failure, a further fault must beat the second column by
 ``held_isolation_margin`` on every sample for ``held_confirmation_time``: the recovery
 from the first, the commands at their limits, is when the residual is least reliable
-(in a loaded graph the sim may run commands 100 ms late), and a held input persists.
+(in a loaded graph the sim may run commands up to 170 ms late), and a held input persists.
 
 Detectability: a held input shows only while its command differs from the held value
 (a vane stuck where it is commanded is invisible, and harmless), and is isolated only if

@@ -42,7 +42,8 @@ nothing is learnt again, and a fault in the first moments of a formation is not 
 Each re-arming is logged (INFO). While the formation holds a failure, a further fault is
 declared only if it stands out by ``held_isolation_margin`` and stays isolated for
 ``held_confirmation_time``: the recovery, commands at their limits and, in a loaded
-graph, run up to ~0.15 s late by the sim, is when the residual is least reliable.
+graph, run late by the sim (usually up to 7 control periods, at times up to 34, 170 ms),
+is when the residual is least reliable.
 
 A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the detector,
 activate starts it from the next sample, deactivate stops the updates; ``autostart:
@@ -115,12 +116,13 @@ _OPTIONS: dict[str, tuple[str, Range]] = {
 #: a loaded graph's recovery stood out by 15 sigma at most, a stopped fan by 25 and more.
 HELD_ISOLATION_MARGIN = 20.0
 #: How long a further fault must stay isolated once one is held (s): the false ones seen in
-#: a loaded graph's recovery (the sim running commands up to ~0.15 s late) lasted 0.1 s.
+#: a loaded graph's recovery (the sim running commands up to 170 ms late) lasted 0.1 s.
 HELD_CONFIRMATION_TIME = 0.5
 
 #: The actuators and the command timing of a graph run on the shipped scenarios
 #: (config/scenarios/*.yaml: a 20 ms thrust lag, 10 rad/s vanes; under load a free-running
-#: sim takes commands up to ~7 control periods late): the node's defaults, not the core's
+#: sim usually takes commands up to 7 control periods late, which ``command_lag`` covers;
+#: the rarer lags of up to 34 periods are left to the held-failure guards): the node's defaults, not the core's
 #: (which assume ideal actuators and commands on time, as a one-process loop has).
 GRAPH_DEFAULTS = {
     'thrust_time_constant': 0.02,
