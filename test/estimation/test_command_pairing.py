@@ -81,22 +81,3 @@ def test_commands_without_an_achieved_wrench_are_stamped_by_their_arrival() -> N
     assert pairing.unmatched_commands > 0
     for _, k, commands in handed:
         np.testing.assert_array_equal(commands, commands_of(k))
-
-
-def test_time_going_back_forgets_the_commands_of_the_run_before() -> None:
-    """A restarted sim: its first samples wait for their own commands, never take the old run's."""
-    pairing: CommandPairing[int] = CommandPairing(delay=1)
-    for k in range(10):
-        pairing.odometry(1.0 + k * PERIOD, k)
-        pairing.commands(commands_of(k), wrench_of(k))
-        pairing.answer(1.0 + k * PERIOD, wrench_of(k))
-        list(pairing.ready())
-    pairing.odometry(0.0, 100)  # the new run's first sample, older than every stamp seen
-    assert list(pairing.ready()) == []  # nothing of the old run pairs with it
-    pairing.commands(commands_of(50), wrench_of(50))
-    pairing.answer(0.0, wrench_of(50))
-    pairing.odometry(PERIOD, 101)
-    handed = list(pairing.ready())
-    assert [state for _, state, _ in handed] == [100, 101]
-    for _, _, commands in handed:
-        np.testing.assert_array_equal(commands, commands_of(50))

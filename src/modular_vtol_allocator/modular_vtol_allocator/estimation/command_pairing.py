@@ -107,10 +107,7 @@ class CommandPairing(Generic[State]):
         self._answers.append((stamp, wrench))
 
     def odometry(self, stamp: float, state: State) -> None:
-        """An odometry sample at ``stamp`` (s); one before the newest (the sim restarted:
-        time went back) first forgets every sample and command of the run before."""
-        if self._recent and stamp < self._recent[-1]:
-            self.reset()
+        """An odometry sample at ``stamp`` (s)."""
         if self.delay == 0:
             reference = stamp
         else:  # the stamp ``delay`` samples before; before that many samples, none (-inf)
