@@ -498,37 +498,16 @@ class Allocator:
         residual, method, phase, iterations, free_target = NOT_IN_BOX, FAST_PATH_METHOD, FINISHED, 0, None
         if self._inside:
             residual = minimum_norm_allocation(
-                target,
-                self._rows,
-                self._w0,
-                self._pinv,
-                self._range_gap,
-                self._r0,
-                lower,
-                upper,
-                self._free_index,
-                self._gain,
-                self._fa,
-                EXACT_TOLERANCE,
-                full,
-                commands,
-                achieved,
+                target, *self._fast_head, lower, upper, *self._fast_tail, full, commands, achieved
             )
         if residual == NOT_IN_BOX:
             free_target, progress = self._free_target, self._progress
             residual = cascade_allocation(
                 target,
-                self._rows,
-                self._w0,
-                self._pinv,
-                self._range_gap,
-                self._r0,
+                *self._fast_head,
                 lower,
                 upper,
-                self._free_index,
-                self._gain,
-                self._fa,
-                EXACT_TOLERANCE,
+                *self._fast_tail,
                 self._target_centre,
                 self._far_reach,
                 self._fixed_wrench,
@@ -699,6 +678,9 @@ class Allocator:
         self._free_target = np.empty(m)  # work arrays of the cascade route, read right after
         self._progress = np.zeros(2, dtype=np.int64)
         self._out_of_range = None if rank == m else np.eye(m) - self._unbounded_cascade_map()
+        # The fast path's arguments both kernels take, before and after the box (lower, upper).
+        self._fast_head = (self._rows, self._w0, self._pinv, self._range_gap, self._r0)
+        self._fast_tail = (self._free_index, self._gain, self._fa, EXACT_TOLERANCE)
 
     def _unbounded_cascade_map(self) -> NDArray[np.float64]:
         """(m, m) the map t -> B w of the cascade without the box (linear in t): column j
