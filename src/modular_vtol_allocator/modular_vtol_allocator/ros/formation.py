@@ -68,6 +68,7 @@ class FormationFollower(Generic[Built]):
         self.last_latency: float | None = None
         self.max_latency = 0.0
         self._awaiting_output: float | None = None  # arrival time of the update swapped in last
+        self._unlogged: list[str] = []  # formations swapped in and not yet logged
         node.subscription(String, FORMATION_UPDATE, self._on_update, FORMATION_QOS, while_inactive=True)
         node.add_teardown(self._replanner.close)
 
@@ -78,6 +79,7 @@ class FormationFollower(Generic[Built]):
         """Take finished re-plans in (the newest wins) and report refusals; whether the
         formation changed. Called by the control loop at the start of each cycle."""
         changed = False
+        self._log_pending()  # swapped in a cycle ago or more
         while (outcome := self._replanner.take()) is not None:
             if isinstance(outcome, Refusal):
                 self._refuse(outcome)
@@ -86,8 +88,8 @@ class FormationFollower(Generic[Built]):
             self.formation = outcome.formation
             self.applied += 1
             self._awaiting_output = outcome.received
+            self._unlogged.append(outcome.formation.describe())
             changed = True
-            self._node.get_logger().info(f'now on {outcome.formation.describe()}')
         return changed
 
     def output_made(self) -> None:
@@ -98,6 +100,13 @@ class FormationFollower(Generic[Built]):
         self._awaiting_output = None
         self.last_latency = latency
         self.max_latency = max(self.max_latency, latency)
+        self._log_pending()
+
+    def _log_pending(self) -> None:
+        """Log the formations swapped in: after the first output on them, as a log line
+        costs about a control period."""
+        while self._unlogged:
+            self._node.get_logger().info(f'now on {self._unlogged.pop(0)}')
 
     def status_values(self) -> dict[str, Any]:
         """Key/values for the node's DiagnosticStatus."""
