@@ -240,3 +240,25 @@ def test_config_error_crosses_a_process_pool_whole(tmp_path):
         here.value.field,
         here.value.problem,
     )
+
+
+def test_inertia_is_refused_exactly_when_numpy_finds_it_not_positive_definite(tmp_path):
+    """The loader's positive-definiteness check agrees with the smallest eigenvalue over
+    random symmetric matrices either side of singular (and the principal-moment form)."""
+    rng = np.random.default_rng(7)
+    path = tmp_path / 'v.yaml'
+    for _ in range(200):
+        a = rng.normal(size=(3, 3))
+        shift = rng.uniform(-1.0, 1.0)
+        matrix = a @ a.T / 3 + shift * np.eye(3)
+        matrix = (matrix + matrix.T) / 2
+        positive = bool(np.linalg.eigvalsh(matrix).min() > 0)
+        path.write_text(yaml.safe_dump(_with('module.inertia', matrix.tolist())))
+        if positive:
+            assert np.array_equal(load_vehicle(path).module.inertia, matrix)
+        else:
+            with pytest.raises(ConfigError, match='module.inertia.*positive definite'):
+                load_vehicle(path)
+    path.write_text(yaml.safe_dump(_with('module.inertia', [0.02, -0.01, 0.03])))
+    with pytest.raises(ConfigError, match='positive definite'):
+        load_vehicle(path)

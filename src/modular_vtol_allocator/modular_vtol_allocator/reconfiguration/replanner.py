@@ -131,6 +131,8 @@ def declare_failures(allocator: Allocator, formation: FlightFormation, held: Seq
         if not 0 <= i < allocator.n_modules:
             raise ModelError(f'module index {i} out of range 0..{allocator.n_modules - 1}')
     stopped = [i for i in formation.failed_modules if i not in held]
+    if not (stopped or held or formation.stuck or allocator.failed_modules or allocator.stuck_actuators):
+        return  # nothing failed, nothing to clear
     last = allocator.last_commands()
     modules = [*stopped, *held]
     commands = np.array([np.zeros(4) for _ in stopped] + [last[i] for i in held]).reshape(len(modules), 4)

@@ -350,7 +350,9 @@ class AllocatorNode(ManagedNode):
         allocator, bounds = plan.built
         if self._last_result is not None and allocator.n_modules == self.allocator.n_modules:
             allocator.reset(self.allocator.last_commands())
-            declare_failures(allocator, plan.formation, held=failed_modules(self._values))
+            held = failed_modules(self._values)
+            if held:  # they hold the commands of now, not of the build
+                declare_failures(allocator, plan.formation, held=held)
         self.vehicle = plan.formation.vehicle
         self.allocator = allocator
         self._attainable_bounds = bounds

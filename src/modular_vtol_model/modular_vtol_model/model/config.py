@@ -233,11 +233,15 @@ def _inertia(value: Any, source: str) -> np.ndarray:
         matrix = np.diag(vector3(value, source, field))
     else:
         raise ConfigError(source, field, 'must be 3 principal moments or a 3x3 matrix')
-    if np.abs(matrix).max() > MAX_INERTIA:
+    m = matrix.tolist()  # the checks below run per formation update: plain floats, no numpy calls
+    if max(abs(v) for row in m for v in row) > MAX_INERTIA:
         raise ConfigError(source, field, f'entries must be at most {MAX_INERTIA:g} kg m^2 in magnitude')
-    if not np.allclose(matrix, matrix.T, atol=1e-12):
+    # symmetric to np.allclose(matrix, matrix.T, atol=1e-12)
+    if any(abs(m[i][j] - m[j][i]) > 1e-12 + 1e-5 * abs(m[j][i]) for i in range(3) for j in range(3)):
         raise ConfigError(source, field, 'must be symmetric')
-    if np.linalg.eigvalsh(matrix).min() <= 0:
+    # positive definite (Sylvester's criterion): the leading principal minors are > 0
+    (a, b, c), (d, e, f), (g, h, k) = m
+    if not (a > 0 and a * e - b * d > 0 and a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g) > 0):
         raise ConfigError(source, field, 'must be positive definite')
     return matrix
 

@@ -95,14 +95,26 @@ def fa_matrix(psi: ArrayLike, r: ArrayLike, h: ArrayLike, d: float) -> NDArray[n
 
 def fa_matrix_at(positions: ArrayLike, yaws: ArrayLike, d: float) -> NDArray[np.float64]:
     """B_FA from module positions about the centre of mass (N, 3, body FRD) and module yaws
-    (N,), shape (6, 4N). Equal to :func:`fa_matrix` when the modules follow Definition 1."""
+    (N,), shape (6, 4N). Equal to :func:`fa_matrix` when the modules follow Definition 1.
+
+    Block i is ``[R_i G_f; R_i G_tau(q_i)]`` with ``q_i = R_i^T p_i`` (:func:`torque_map_at`),
+    all modules at once (a formation update rebuilds it).
+    """
     positions_a = np.asarray(positions, dtype=float).reshape(-1, 3)
     yaws_a = np.asarray(yaws, dtype=float).reshape(-1)
-    blocks = []
-    for p, yaw in zip(positions_a, yaws_a, strict=False):
-        rot = yaw_rotation(yaw)
-        blocks.append(np.vstack([rot @ FORCE_MAP, rot @ torque_map_at(rot.T @ p, d)]))
-    return np.hstack(blocks)
+    n = positions_a.shape[0]
+    c, s = np.cos(yaws_a), np.sin(yaws_a)
+    rotations = np.zeros((n, 3, 3))
+    rotations[:, 0, 0], rotations[:, 0, 1], rotations[:, 1, 0], rotations[:, 1, 1] = c, -s, s, c
+    rotations[:, 2, 2] = 1.0
+    x, y, z = np.matmul(positions_a[:, None, :], rotations)[:, 0].T  # q_i = R_i^T p_i
+    zp = z + d
+    torque = np.zeros((n, 3, 4))  # G_tau(q_i), the layout of torque_map_at
+    torque[:, 0, 0], torque[:, 0, 2] = -y, -zp
+    torque[:, 1, 0], torque[:, 1, 1] = x, zp
+    torque[:, 2, 1], torque[:, 2, 2], torque[:, 2, 3] = -y, x, 1.0
+    blocks = np.concatenate([np.matmul(rotations, FORCE_MAP), np.matmul(rotations, torque)], axis=1)
+    return blocks.transpose(1, 0, 2).reshape(6, 4 * n)
 
 
 def force_matrix_from_fa(b_fa: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -61,7 +61,11 @@ class ModuleParams:
 
     def gain(self, thrust: float) -> NDArray[np.float64]:
         """K(T) = diag(1, kL T, kL T, kL' T), the map from u to w (eq. 3), shape (4, 4)."""
-        return np.diag([1.0, self.k_lift * thrust, self.k_lift * thrust, self.k_lift_yaw * thrust])
+        return np.diag(self.gain_diagonal(thrust))
+
+    def gain_diagonal(self, thrust: float) -> NDArray[np.float64]:
+        """The diagonal of K(T) (eq. 3), shape (4,)."""
+        return np.array([1.0, self.k_lift * thrust, self.k_lift * thrust, self.k_lift_yaw * thrust])
 
     def input_box(self, hover_thrust: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Bounds of u: Omega_T_bar x Omega_alpha_bar^3 around ``T_hov`` (eq. 4), thrust
@@ -92,7 +96,7 @@ class ModuleParams:
         [11.2, 0.816, 0.816, 0.328]
         """
         lower, upper = self.input_box(hover_thrust)
-        gain = np.diag(self.gain(hover_thrust))
+        gain = self.gain_diagonal(hover_thrust)
         return gain * lower, gain * upper
 
 
@@ -120,4 +124,4 @@ def stacked_gain(params: ModuleParams, thrust: float, n_modules: int) -> NDArray
     >>> stacked_gain(m, 10.0, 2).tolist()
     [1.0, 2.0, 2.0, 1.0, 1.0, 2.0, 2.0, 1.0]
     """
-    return np.tile(np.diag(params.gain(thrust)), n_modules)
+    return np.tile(params.gain_diagonal(thrust), n_modules)

@@ -204,7 +204,7 @@ def apply_update(current: FlightFormation, text: str) -> FlightFormation:
     if 'vehicle' not in data:
         raise ConfigError(source, 'vehicle', "missing (an update holds 'vehicle' or 'changes')")
     vehicle = vehicle_from_mapping(data['vehicle'], source)
-    edit = _Edit(vehicle_to_mapping(vehicle), set(), {}, vehicle)
+    edit = _Edit(data['vehicle'], set(), {}, vehicle)
     for index, module in enumerate(_list(data.get('failed_modules', []), source, 'failed_modules')):
         edit.apply({'fail_module': module}, source, f'failed_modules[{index}]')
     for index, stuck in enumerate(_list(data.get('stuck_actuators', []), source, 'stuck_actuators')):
