@@ -201,12 +201,12 @@ def prepare_run(
     failed_inputs: Mapping[int, float] | None = None,
 ) -> PreparedRun:
     """The parts of :func:`run_closed_loop` (same arguments), ready to run."""
-    loaded = scenario.vehicle_for(vehicle)
+    plant = scenario.make_plant(vehicle)
+    loaded = plant.vehicle  # the vehicle with the scenario's payload, for all three
     requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
     mode = select_mode(loaded, requested)
     controller = PoseController(loaded, mode, gains)
     alloc = allocator if allocator is not None else default_allocator(loaded, mode)
-    plant = scenario.make_plant(vehicle)
     if failed_inputs:
         plant.actuators.fix_inputs(failed_inputs)
     run_time = scenario.duration if duration is None else float(duration)

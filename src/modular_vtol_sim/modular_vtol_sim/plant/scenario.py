@@ -188,9 +188,10 @@ class Scenario:
     def make_plant(self, vehicle: Vehicle, dt: float | None = None) -> Plant:
         """The plant of this scenario for ``vehicle`` (payload applied), step ``dt`` or
         :attr:`time_step`, with the events (checked first: :meth:`formations`)."""
-        self.formations(vehicle)
+        loaded = self.vehicle_for(vehicle)
+        self._formations_of(loaded)
         return Plant(
-            self.vehicle_for(vehicle),
+            loaded,
             dt=self.time_step if dt is None else dt,
             actuators=self.actuators,
             disturbances=DisturbanceSet(self.disturbances),
@@ -209,7 +210,13 @@ class Scenario:
                 out of range, a second payload, none to let go, a vane angle beyond the
                 limit, no module or no fan left), naming this file and ``events[k]``.
         """
-        formation = FlightFormation(self.vehicle_for(vehicle))
+        return self._formations_of(self.vehicle_for(vehicle))
+
+    def _formations_of(self, loaded: Vehicle) -> tuple[FlightFormation, ...]:
+        """:meth:`formations` for ``loaded``, the vehicle with this scenario's payload."""
+        if not self.events:
+            return ()
+        formation = FlightFormation(loaded)
         after = []
         for k, scheduled in enumerate(self.events):
             event, where = scheduled.event, f'events[{k}].{scheduled.event.name}'
