@@ -81,3 +81,17 @@ def test_commands_without_an_achieved_wrench_are_stamped_by_their_arrival() -> N
     assert pairing.unmatched_commands > 0
     for _, k, commands in handed:
         np.testing.assert_array_equal(commands, commands_of(k))
+
+
+def test_commands_evicted_before_any_odometry_are_counted_as_dropped() -> None:
+    from modular_vtol_allocator.estimation.command_pairing import UNMATCHED_KEPT
+
+    pairing: CommandPairing[int] = CommandPairing(delay=0)
+    extra = 3
+    for k in range(UNMATCHED_KEPT + extra):  # no achieved wrench, no odometry yet
+        pairing.commands(commands_of(k), wrench_of(k))
+    assert (pairing.dropped_commands, pairing.unmatched_commands) == (extra, 0)
+    pairing.odometry(0.0, 0)
+    for k in range(2 * UNMATCHED_KEPT):  # push out the kept ones, then some that came after the sample
+        pairing.commands(commands_of(k), wrench_of(k) + 1.0)
+    assert (pairing.dropped_commands, pairing.unmatched_commands) == (UNMATCHED_KEPT + extra, UNMATCHED_KEPT)

@@ -59,10 +59,15 @@ def formations() -> tuple[FlightFormation, FlightFormation, FlightFormation]:
 
 @pytest.fixture
 def flight_bag(tmp_path: Path) -> Path:
+    return write_flight_bag(tmp_path / 'flight')
+
+
+def write_flight_bag(path: Path, clock: bool = True) -> Path:
     """ring8 hovering at NED (0, 0, -1): 0.2 m off in y while it carries the payload, the
     allocations saturated after the fan stops; v1 received at tick 80 + 3 ms (sim 0.4 s),
     v2 at tick 121 + 3 ms (sim 0.605 s), a repeat of v1 and a refused text in between;
-    the allocator reports its version every 0.1 s of simulated time."""
+    the allocator reports its version every 0.1 s of simulated time. Without ``clock``
+    no ``/clock`` is recorded."""
     from builtin_interfaces.msg import Time
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
@@ -71,7 +76,6 @@ def flight_bag(tmp_path: Path) -> Path:
     from std_msgs.msg import String
 
     _, loaded, failed = formations()
-    path = tmp_path / 'flight'
     with BagWriter(path) as bag:
         handles = {
             'clock': bag.add_topic('/clock', 'rosgraph_msgs/msg/Clock'),
@@ -90,7 +94,8 @@ def flight_bag(tmp_path: Path) -> Path:
         for k in range(TICKS):
             t = sim_ns(k)
             stamp = Time(sec=t // NS, nanosec=t % NS)
-            bag.write(handles['clock'], wall_ns(k), serialize_message(Clock(clock=stamp)))
+            if clock:
+                bag.write(handles['clock'], wall_ns(k), serialize_message(Clock(clock=stamp)))
             odom = Odometry()
             odom.header.stamp = stamp
             odom.pose.pose.position.z = 1.0  # ENU: 1 m up
@@ -176,6 +181,15 @@ def test_figures_per_event_phase_from_the_bag(flight_bag: Path) -> None:
     assert (detected.version, detected.kind, detected.time) == (2, DETECTED, pytest.approx(sim_ns(121) / NS))
     assert detected.change == 'module 4 fan stopped' and detected.formation == failed.describe()
     assert estimated.formation == loaded.describe()
+
+
+def test_without_clock_an_update_is_at_its_receive_time(tmp_path: Path) -> None:
+    start, loaded, failed = formations()
+    record = read_flight(write_flight_bag(tmp_path / 'flight', clock=False), start)
+    assert [(u.version, u.time) for u in record.formation_updates] == [
+        (1, pytest.approx((wall_ns(80) + 3_000_000) / NS)),
+        (2, pytest.approx((wall_ns(121) + 3_000_000) / NS)),
+    ]
 
 
 def test_without_the_start_formation_no_update_is_read(flight_bag: Path) -> None:

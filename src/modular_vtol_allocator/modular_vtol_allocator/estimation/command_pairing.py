@@ -80,6 +80,9 @@ class CommandPairing(Generic[State]):
         self._waiting: deque[tuple[float, float, State]] = deque()  # (stamp, reference stamp, state)
         #: Commands stamped by their arrival, their achieved wrench not found.
         self.unmatched_commands = 0
+        #: Commands dropped with their achieved wrench not found and no odometry sample
+        #: before them to stamp them by.
+        self.dropped_commands = 0
         #: Samples handed out with no commands answering an earlier one (none yet, or a skip).
         self.late_samples = 0
 
@@ -87,7 +90,9 @@ class CommandPairing(Generic[State]):
         """A commands message, (N, 4), and its ``B_FA K(T_hov) u`` (6,)."""
         while len(self._pending) >= UNMATCHED_KEPT:  # its achieved wrench did not come in time
             earlier, _, arrival = self._pending.popleft()
-            if arrival is not None:
+            if arrival is None:
+                self.dropped_commands += 1
+            else:
                 self.unmatched_commands += 1
                 self._stamp(arrival, earlier)
         for k, (stamp, achieved) in enumerate(self._answers):

@@ -442,7 +442,7 @@ class FaultDetector:
         if previous.vehicle.n_modules != self._n:
             raise ModelError(f'cannot take over a detector of {previous.vehicle.n_modules} modules with {self._n}')
         self.reset()
-        self._motion = copy.copy(previous._motion)
+        self._motion = copy.deepcopy(previous._motion)  # a copy of its own: both may go on being fed
         self._actuators.take_over(previous._actuators)
         self._late_actuators.take_over(previous._late_actuators)
         self._given.extend(previous._given)
@@ -544,10 +544,11 @@ class FaultDetector:
         residual (its frozen baseline after an alarm) plus ``change`` (6,), what this
         model leaves of the residual more than ``previous``'s on the same interval."""
         level = previous.quiet_baseline if previous.alarm else previous._residual_filter.value
-        assert level is not None
+        self._recentre = None
+        if level is None:  # ``previous`` had learnt nothing yet: this one learns from scratch
+            return
         self.quiet_baseline = level + change
         self._baseline.value = self.quiet_baseline.copy()
-        self._recentre = None
 
     def _residual(self, inputs: NDArray[np.float64], interval: MotionInterval) -> NDArray[np.float64]:
         """``r`` of the module docstring (6,) for the mean ``inputs`` (N, 4) over ``interval``."""

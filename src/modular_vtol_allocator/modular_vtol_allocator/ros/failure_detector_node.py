@@ -16,7 +16,8 @@ Topics (relative names):
   ``command_lag`` covers what load adds to that
   (:mod:`~modular_vtol_allocator.estimation.failure_detection`). Counted on
   ``/diagnostics``: commands stamped by their arrival (``unmatched_commands``, their
-  achieved wrench not found) and samples that went with earlier commands than theirs
+  achieved wrench not found), commands dropped unmatched before any odometry
+  (``dropped_commands``) and samples that went with earlier commands than theirs
   (``late_samples``: none known yet, or the controller skipped one);
 - sub and pub ``formation_update`` (std_msgs/String, :mod:`.formation`): the detector
   follows the formation (B_FA of eq. 10, mass and inertia of eq. 9: those of the
@@ -334,6 +335,7 @@ class FailureDetectorNode(EstimationNode[FaultDetector]):
             'command_doubt': float(np.trace(detector.doubt)),
             'commands_received': self.commands_received,
             'unmatched_commands': self.pairing.unmatched_commands,
+            'dropped_commands': self.pairing.dropped_commands,
             'late_samples': self.pairing.late_samples,
         }
         if held:

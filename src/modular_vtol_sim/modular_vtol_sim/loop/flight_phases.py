@@ -368,15 +368,17 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
 def _followed(
     start: FlightFormation, updates: list[tuple[int, str]], clock: list[tuple[int, int]]
 ) -> tuple[FormationUpdate, ...]:
-    """The updates taken from ``start`` on, at the simulated time they were received."""
+    """The updates taken from ``start`` on, at the simulated time they were received; in a
+    bag without ``/clock`` (nodes on the system clock, which stamps the other topics and
+    the receipts alike) at their receive time."""
     if not updates:
         return ()
     updates.sort()
-    times = (
-        sim_time_of_receipt([c[0] for c in clock], [c[1] for c in clock], [u[0] for u in updates]) / 1e9
-        if clock
-        else np.full(len(updates), math.nan)
-    )
+    receipts = [u[0] for u in updates]
+    if clock:
+        times = sim_time_of_receipt([c[0] for c in clock], [c[1] for c in clock], receipts) / 1e9
+    else:
+        times = np.asarray(receipts, dtype=np.int64) / 1e9
     formation = start
     taken: list[FormationUpdate] = []
     for (_, text), at in zip(updates, times, strict=True):
