@@ -139,7 +139,7 @@ def vehicle_from_mapping(data: Any, source: str = '<mapping>') -> Vehicle:
     for key in ('module', 'modules'):
         if key not in top:
             raise ConfigError(source, key, 'missing (required)')
-    name = top.get('name', Path(source).stem)
+    name = top['name'] if 'name' in top else Path(source).stem
     if not isinstance(name, str):
         raise ConfigError(source, 'name', f'must be a string, got {type_name(name)}')
     if len(name) > MAX_NAME_LENGTH or not name.isprintable():
@@ -283,10 +283,9 @@ def _angle(value: Any, source: str, field: str) -> float:
 def _position(value: Any, source: str, field: str) -> np.ndarray:
     """A structure-frame position (m, (3,)) at most :data:`MAX_DISTANCE` from the origin."""
     position = vector3(value, source, field)
-    if float(np.linalg.norm(position)) > MAX_DISTANCE:
-        raise ConfigError(
-            source, field, f'must be within {MAX_DISTANCE:g} m of the origin, ' f'got {np.linalg.norm(position):g} m'
-        )
+    distance = math.hypot(*position.tolist())
+    if distance > MAX_DISTANCE:
+        raise ConfigError(source, field, f'must be within {MAX_DISTANCE:g} m of the origin, got {distance:g} m')
     return position
 
 

@@ -69,7 +69,7 @@ def finite_vector(
     """
     requirement = 'finite numbers' if size is None else f'{size} finite numbers'
     vector = _as_float_array(value, name, requirement, error).reshape(-1)
-    if (size is not None and vector.shape != (size,)) or not np.all(np.isfinite(vector)):
+    if (size is not None and vector.shape != (size,)) or not np.isfinite(vector).all():
         raise error(f'{name} must be {requirement}, got {_shown(value)}')
     return vector
 
@@ -88,7 +88,7 @@ def finite_array(
     """
     requirement = f'finite with shape {tuple(shape)}'
     array = _as_float_array(value, name, requirement, error)
-    if array.shape != tuple(shape) or not np.all(np.isfinite(array)):
+    if array.shape != tuple(shape) or not np.isfinite(array).all():
         raise error(f'{name} must be {requirement}, got {_shown(value)}')
     return array
 

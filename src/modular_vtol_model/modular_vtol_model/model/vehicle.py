@@ -91,7 +91,7 @@ class Vehicle:
             raise ModelError('module positions must have shape (N, 3) with N >= 1')
         if yaws.shape != (positions.shape[0],):
             raise ModelError('one yaw per module is required')
-        if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(yaws))):
+        if not (np.isfinite(positions).all() and np.isfinite(yaws).all()):
             raise ModelError('module positions and yaws must be finite')
         object.__setattr__(self, 'positions', positions)
         object.__setattr__(self, 'yaws', yaws)
