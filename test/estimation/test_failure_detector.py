@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -150,3 +151,36 @@ def test_options_are_checked() -> None:
         FaultDetectorOptions(force_std=(0.3, 0.0, 0.1))
     with pytest.raises(ModelError):
         FaultDetectorOptions(min_fit=1.5)
+
+
+def test_a_take_over_chain_keeps_the_first_detectors_level() -> None:
+    """A detector that takes over from one that took over and saw no interval since
+    (two formation updates back to back) moves its baseline from the level the first
+    one had: back on the first one's vehicle, the baseline is that level itself."""
+    from hover_loop import GUSTS, SETPOINT, HoverLoop, gusts
+
+    from modular_vtol_model.model.vehicle import Payload
+
+    loop = HoverLoop(PLANAR3, PLANAR3, SETPOINT, actuators=GUSTS.actuators, disturbances=gusts())
+    first = FaultDetector(PLANAR3, GUST_NOISE)
+    ticks = []
+
+    def observe(tick: Any) -> None:
+        first.update(tick.time, tick.odometry, tick.commands)
+        ticks.append(tick)
+
+    assert loop.run(2.0, observe)
+    assert first.quiet_baseline is not None and not first.alarm
+    level = first._residual_filter.value.copy()  # what the first detector's baseline stood at
+    loaded = FaultDetector(PLANAR3.with_payload(Payload(mass=0.5, position=np.array([0.05, 0.0, 0.0]))), GUST_NOISE)
+    loaded.take_over(first)
+    back = FaultDetector(PLANAR3, GUST_NOISE)
+    back.take_over(loaded)  # before ``loaded`` saw an interval
+    assert back.quiet_baseline is None
+    next_tick = []
+    assert loop.run(loop.tick, next_tick.append)
+    back.update(next_tick[0].time, next_tick[0].odometry, next_tick[0].commands)
+    assert back.quiet_baseline is not None  # not learnt again from scratch
+    # that level, then tracked slowly: one interval moves it by well under a millinewton
+    np.testing.assert_allclose(back.quiet_baseline, level, rtol=0.0, atol=1e-3)
+    assert not np.allclose(level, 0.0, atol=1e-2)  # a level far from what learning afresh starts at

@@ -243,15 +243,18 @@ def test_config_error_crosses_a_process_pool_whole(tmp_path):
 
 
 def test_inertia_is_refused_exactly_when_numpy_finds_it_not_positive_definite(tmp_path):
-    """The loader's positive-definiteness check agrees with the smallest eigenvalue over
-    random symmetric matrices either side of singular (and the principal-moment form)."""
+    """The loader's positive-definiteness check agrees with numpy's smallest eigenvalue (of
+    the lower triangle) over random matrices either side of singular, of any scale, with
+    the asymmetry the symmetry check admits (and the principal-moment form)."""
     rng = np.random.default_rng(7)
     path = tmp_path / 'v.yaml'
-    for _ in range(200):
+    for k in range(300):
         a = rng.normal(size=(3, 3))
         shift = rng.uniform(-1.0, 1.0)
         matrix = a @ a.T / 3 + shift * np.eye(3)
-        matrix = (matrix + matrix.T) / 2
+        matrix = (matrix + matrix.T) / 2 * 10.0 ** rng.uniform(-120, 5)
+        if k % 2:  # the upper triangle off by a relative 1e-6, within np.allclose's rtol of 1e-5
+            matrix[np.triu_indices(3, 1)] *= 1 + 1e-6 * rng.choice([-1.0, 1.0], size=3)
         positive = bool(np.linalg.eigvalsh(matrix).min() > 0)
         path.write_text(yaml.safe_dump(_with('module.inertia', matrix.tolist())))
         if positive:

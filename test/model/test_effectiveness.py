@@ -10,8 +10,10 @@ from hypothesis import strategies as st
 from modular_vtol_model.model.effectiveness import (
     FORCE_MAP,
     fa_matrix,
+    fa_matrix_at,
     matrix_rank,
     torque_map,
+    torque_map_at,
     vt_matrix_from_fa,
     yaw_rotation,
 )
@@ -182,3 +184,16 @@ def test_vehicle_matrix_from_positions_equals_definition1_matrix(n, radius, psi1
     h = np.zeros(n)
     vehicle = Vehicle.from_formation(PROTOTYPE_MODULE, psi, r, h)
     np.testing.assert_allclose(vehicle.fa_matrix, fa_matrix(psi, r, h, PROTOTYPE_MODULE.cop_offset), atol=1e-12)
+
+
+def test_b_fa_at_any_positions_is_each_modules_block() -> None:
+    """Block i of B_FA is [R_i G_f; R_i G_tau(R_i^T p_i)] (torque_map_at), for modules
+    anywhere about the centre of mass (an off-axis payload moves it off Definition 1)."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 17):
+        positions, yaws, d = rng.normal(size=(n, 3)), rng.uniform(-7.0, 7.0, n), float(rng.normal())
+        blocks = []
+        for p, yaw in zip(positions, yaws, strict=True):
+            rotation = yaw_rotation(yaw)
+            blocks.append(np.vstack([rotation @ FORCE_MAP, rotation @ torque_map_at(rotation.T @ p, d)]))
+        np.testing.assert_allclose(fa_matrix_at(positions, yaws, d), np.hstack(blocks), rtol=0.0, atol=1e-14)

@@ -263,3 +263,23 @@ def test_the_loop_records_what_its_parts_do_tick_by_tick(vehicles_dir):
         for _ in range(steps):
             plant.step()
     assert result.time[-1] == pytest.approx(2.5) and result.disturbance[:, 1].max() == 1.0  # the push began at 2 s
+
+
+def test_a_run_is_set_up_for_the_scenario_payload_not_for_an_event_due_at_the_start() -> None:
+    """The plant applies events due at t = 0 when it is made; the controller and the
+    allocator are set up for the vehicle before them (the scenario's payload only)."""
+    from modular_vtol_sim.loop.closed_loop import prepare_run
+
+    vehicle = load_vehicle(SCENARIOS.parents[0] / 'vehicles' / 'ring8.yaml')
+    scenario = scenario_from_mapping(
+        {
+            'payload': {'mass': 0.3},
+            'events': [{'time': 0.0, 'detach_payload': True}, {'time': 0.0, 'undock_module': 7}],
+        }
+    )
+    prepared = prepare_run(vehicle, scenario, duration=0.1)
+    assert prepared.loaded.n_modules == vehicle.n_modules
+    assert prepared.loaded.total_mass == pytest.approx(vehicle.total_mass + 0.3)
+    assert prepared.allocator.n_modules == vehicle.n_modules
+    flown = prepared.plant.vehicle  # the events are the plant's
+    assert (flown.n_modules, flown.payload) == (vehicle.n_modules - 1, None)

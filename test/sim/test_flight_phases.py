@@ -67,7 +67,7 @@ def write_flight_bag(path: Path, clock: bool = True) -> Path:
     allocations saturated after the fan stops; v1 received at tick 80 + 3 ms (sim 0.4 s),
     v2 at tick 121 + 3 ms (sim 0.605 s), a repeat of v1 and a refused text in between;
     the allocator reports its version every 0.1 s of simulated time. Without ``clock``
-    no ``/clock`` is recorded."""
+    the graph ran on the system clock: no ``/clock``, the header stamps are wall times."""
     from builtin_interfaces.msg import Time
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import WrenchStamped
@@ -92,7 +92,7 @@ def write_flight_bag(path: Path, clock: bool = True) -> Path:
             121: formation_message(failed),
         }
         for k in range(TICKS):
-            t = sim_ns(k)
+            t = sim_ns(k) if clock else wall_ns(k)
             stamp = Time(sec=t // NS, nanosec=t % NS)
             if clock:
                 bag.write(handles['clock'], wall_ns(k), serialize_message(Clock(clock=stamp)))
@@ -183,13 +183,22 @@ def test_figures_per_event_phase_from_the_bag(flight_bag: Path) -> None:
     assert estimated.formation == loaded.describe()
 
 
-def test_without_clock_an_update_is_at_its_receive_time(tmp_path: Path) -> None:
-    start, loaded, failed = formations()
+def test_without_clock_an_update_is_on_the_stamps_axis_at_its_receipt(tmp_path: Path) -> None:
+    """The recorder receives odometry 1 ms after its stamp: an update received 3 ms after
+    tick k's stamp is at 2 ms after it on the stamps' axis."""
+    start, _, _ = formations()
     record = read_flight(write_flight_bag(tmp_path / 'flight', clock=False), start)
     assert [(u.version, u.time) for u in record.formation_updates] == [
-        (1, pytest.approx((wall_ns(80) + 3_000_000) / NS)),
-        (2, pytest.approx((wall_ns(121) + 3_000_000) / NS)),
+        (
+            1,
+            pytest.approx((wall_ns(80) + 2_000_000) / NS, abs=1e-6),
+        ),  # seconds since the epoch: float resolution 0.2 us
+        (
+            2,
+            pytest.approx((wall_ns(121) + 2_000_000) / NS, abs=1e-6),
+        ),  # seconds since the epoch: float resolution 0.2 us
     ]
+    assert record.odom_time[80] < record.formation_updates[0].time < record.odom_time[81]
 
 
 def test_without_the_start_formation_no_update_is_read(flight_bag: Path) -> None:

@@ -16,7 +16,8 @@ lockstep sim waits for the answer). A sample waits for those commands until
 newest commands answering an earlier sample; the first sample takes the first commands.
 Commands whose achieved wrench does not come within a few messages (another formation's
 model during a swap) are stamped with the newest odometry stamp received before them
-(counted).
+(counted); those that came before any odometry have nothing to be stamped by and are
+dropped (counted apart).
 
 >>> import numpy as np
 >>> pairing = CommandPairing(delay=1)

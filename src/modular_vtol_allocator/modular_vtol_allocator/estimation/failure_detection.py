@@ -423,7 +423,8 @@ class FaultDetector:
         #: tested nor any since a hypothesis began to accumulate (a fault's first samples);
         #: frozen from the declaration. None before the first sample.
         self.quiet_baseline: NDArray[np.float64] | None = None
-        self._recentre: FaultDetector | None = None  # the detector of another vehicle this one took over from
+        #: The detector of another vehicle this one took over from, and the level its baseline moves from.
+        self._recentre: tuple[FaultDetector, NDArray[np.float64]] | None = None
         self._fault: ActuatorFault | None = None
         self._value_sums = (0.0, 0.0)
         self._candidate: tuple[int, float] | None = None  # (hypothesis, since when it is isolated)
@@ -442,7 +443,7 @@ class FaultDetector:
         if previous.vehicle.n_modules != self._n:
             raise ModelError(f'cannot take over a detector of {previous.vehicle.n_modules} modules with {self._n}')
         self.reset()
-        self._motion = copy.deepcopy(previous._motion)  # a copy of its own: both may go on being fed
+        self._motion = copy.copy(previous._motion)
         self._actuators.take_over(previous._actuators)
         self._late_actuators.take_over(previous._late_actuators)
         self._given.extend(previous._given)
@@ -453,13 +454,18 @@ class FaultDetector:
             mine.value = None if theirs.value is None else theirs.value.copy()
         self.doubt = previous.doubt.copy()
         self.learnt, self._learnt_weight = previous.learnt, previous._learnt_weight
+        if previous._recentre is not None:  # it saw no interval since its own take-over: its level still waits
+            self._recentre = previous._recentre
+            return
         if previous.quiet_baseline is None:
             return
         if vehicle_to_mapping(previous.vehicle) == vehicle_to_mapping(self.vehicle):
             self.quiet_baseline = previous.quiet_baseline.copy()
             self._baseline.value = previous.quiet_baseline.copy()
-        else:
-            self._recentre = previous
+        else:  # its filtered residual (its frozen baseline after an alarm or before any interval)
+            filtered = previous._residual_filter.value
+            level = previous.quiet_baseline if previous.alarm or filtered is None else filtered
+            self._recentre = (previous, level.copy())
 
     def allocated_wrench(self, commands: NDArray[np.float64]) -> NDArray[np.float64]:
         """``B_FA K(T_hov) u`` (6,), body FRD, of ``commands`` (N, 4): the wrench the allocator
@@ -508,7 +514,8 @@ class FaultDetector:
         made = self._actuators.advance(commanded, dt)  # the mean inputs over the interval
         raw = self._residual(made, interval)
         if self._recentre is not None:
-            self._recentre_baseline(self._recentre, raw - self._recentre._residual(made, interval))
+            previous, level = self._recentre
+            self._recentre_baseline(level + raw - previous._residual(made, interval))
         self._doubt_timing(commanded, made, ahead, dt)
         residual = self._residual_filter.update(raw, dt)
         filtered_inputs = self._input_filter.update(made.reshape(-1), dt).reshape(self._n, INPUTS_PER_MODULE)
@@ -539,16 +546,13 @@ class FaultDetector:
             self._isolate(interval.time, dt, projection, fit, (raw - baseline) / self._sigma, made)
         return self._fault
 
-    def _recentre_baseline(self, previous: FaultDetector, change: NDArray[np.float64]) -> None:
-        """:meth:`take_over` from another vehicle: the baseline is ``previous``'s filtered
-        residual (its frozen baseline after an alarm) plus ``change`` (6,), what this
-        model leaves of the residual more than ``previous``'s on the same interval."""
-        level = previous.quiet_baseline if previous.alarm else previous._residual_filter.value
+    def _recentre_baseline(self, baseline: NDArray[np.float64]) -> None:
+        """:meth:`take_over` from another vehicle, at the first interval: ``baseline`` (6,)
+        is the level the previous detector had plus what this model leaves of the residual
+        more than the previous one's on that interval."""
+        self.quiet_baseline = baseline
+        self._baseline.value = baseline.copy()
         self._recentre = None
-        if level is None:  # ``previous`` had learnt nothing yet: this one learns from scratch
-            return
-        self.quiet_baseline = level + change
-        self._baseline.value = self.quiet_baseline.copy()
 
     def _residual(self, inputs: NDArray[np.float64], interval: MotionInterval) -> NDArray[np.float64]:
         """``r`` of the module docstring (6,) for the mean ``inputs`` (N, 4) over ``interval``."""

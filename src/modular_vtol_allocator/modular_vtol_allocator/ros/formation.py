@@ -79,7 +79,6 @@ class FormationFollower(Generic[Built]):
         """Take finished re-plans in (the newest wins) and report refusals; whether the
         formation changed. Called by the control loop at the start of each cycle."""
         changed = False
-        self._log_pending()  # swapped in a cycle ago or more
         while (outcome := self._replanner.take()) is not None:
             if isinstance(outcome, Refusal):
                 self._refuse(outcome)
@@ -103,13 +102,15 @@ class FormationFollower(Generic[Built]):
         self._log_pending()
 
     def _log_pending(self) -> None:
-        """Log the formations swapped in: after the first output on them, as a log line
-        costs about a control period."""
+        """Log the formations swapped in, after the first output on them (a log line costs
+        about a control period) or from the diagnostics (:meth:`status_values`) when none
+        came."""
         while self._unlogged:
             self._node.get_logger().info(f'now on {self._unlogged.pop(0)}')
 
     def status_values(self) -> dict[str, Any]:
         """Key/values for the node's DiagnosticStatus."""
+        self._log_pending()
         return {
             'formation_version': self.formation.version,
             'formation': self.formation.describe(),

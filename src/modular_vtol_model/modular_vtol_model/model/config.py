@@ -234,14 +234,17 @@ def _inertia(value: Any, source: str) -> np.ndarray:
     else:
         raise ConfigError(source, field, 'must be 3 principal moments or a 3x3 matrix')
     m = matrix.tolist()  # the checks below run per formation update: plain floats, no numpy calls
-    if max(abs(v) for row in m for v in row) > MAX_INERTIA:
+    biggest = max(abs(v) for row in m for v in row)
+    if biggest > MAX_INERTIA:
         raise ConfigError(source, field, f'entries must be at most {MAX_INERTIA:g} kg m^2 in magnitude')
     # symmetric to np.allclose(matrix, matrix.T, atol=1e-12)
     if any(abs(m[i][j] - m[j][i]) > 1e-12 + 1e-5 * abs(m[j][i]) for i in range(3) for j in range(3)):
         raise ConfigError(source, field, 'must be symmetric')
-    # positive definite (Sylvester's criterion): the leading principal minors are > 0
-    (a, b, c), (d, e, f), (g, h, k) = m
-    if not (a > 0 and a * e - b * d > 0 and a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g) > 0):
+    # positive definite as np.linalg.eigvalsh sees it (the lower triangle), by Sylvester's
+    # criterion on the matrix scaled to entries of at most 1: the leading minors are > 0
+    scale = 1.0 / biggest if biggest > 0 else 0.0
+    a, d, e, g, h, k = (scale * v for v in (m[0][0], m[1][0], m[1][1], m[2][0], m[2][1], m[2][2]))
+    if not (a > 0 and a * e - d * d > 0 and a * (e * k - h * h) - d * (d * k - h * g) + g * (d * h - e * g) > 0):
         raise ConfigError(source, field, 'must be positive definite')
     return matrix
 

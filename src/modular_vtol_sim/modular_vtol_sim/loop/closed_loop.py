@@ -201,8 +201,8 @@ def prepare_run(
     failed_inputs: Mapping[int, float] | None = None,
 ) -> PreparedRun:
     """The parts of :func:`run_closed_loop` (same arguments), ready to run."""
-    plant = scenario.make_plant(vehicle)
-    loaded = plant.vehicle  # the vehicle with the scenario's payload, for all three
+    loaded = scenario.vehicle_for(vehicle)
+    plant = scenario.plant_of(loaded)
     requested = scenario.mode if scenario.mode != AUTO_MODE else gains.mode
     mode = select_mode(loaded, requested)
     controller = PoseController(loaded, mode, gains)

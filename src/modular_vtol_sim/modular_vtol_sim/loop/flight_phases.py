@@ -13,9 +13,10 @@ From a bag: ``odom`` (position, attitude), ``wrench_setpoint`` and ``achieved_wr
 (matched by header stamp: the allocator stamps its answer with the setpoint's stamp;
 saturated when achieved differs from requested by more than
 :data:`~modular_vtol_sim.loop.metrics.SATURATION_TOLERANCE`), the allocator's
-``formation_version`` on ``/diagnostics``, and ``formation_update``. Times are simulated
-time: header stamps, and for ``formation_update`` (a std_msgs/String, no header) the
-``/clock`` value the recorder had received last before it (:func:`sim_time_of_receipt`).
+``formation_version`` on ``/diagnostics``, and ``formation_update``. Times are those of
+the header stamps (simulated time in a graph on ``/clock``); a ``formation_update`` (a
+std_msgs/String, no header) is at the time of its receipt on that axis
+(:func:`time_of_receipt`).
 """
 
 from __future__ import annotations
@@ -258,6 +259,23 @@ def sim_time_of_receipt(clock_receive: ArrayLike, clock_value: ArrayLike, receiv
     return np.asarray(values[np.clip(k, 0, None)], dtype=np.int64)
 
 
+def time_of_receipt(
+    receive: ArrayLike, clock_receive: ArrayLike, clock_value: ArrayLike, delay_ns: int
+) -> NDArray[np.int64]:
+    """The header-stamp time (ns) of messages without a header, received at ``receive``
+    (ns): with ``/clock`` recorded (``clock_receive``, ``clock_value``: :func:`sim_time_of_receipt`)
+    its value received last before; without, the receive time less ``delay_ns``, the
+    recorder's usual delay after the stamps (the median of receive - stamp of the stamped
+    messages: nodes on the system clock stamp with the clock the recorder receives by).
+
+    >>> time_of_receipt([105, 207], [], [], delay_ns=5).tolist()
+    [100, 202]
+    """
+    if len(np.asarray(clock_receive)):
+        return sim_time_of_receipt(clock_receive, clock_value, receive)
+    return np.asarray(np.asarray(receive, dtype=np.int64) - int(delay_ns), dtype=np.int64)
+
+
 def formation_change(before: FlightFormation, after: FlightFormation) -> tuple[str, str]:
     """(kind, what changed) of the update from ``before`` to ``after``: :data:`DETECTED`
     when the failures changed, else :data:`ESTIMATED`."""
@@ -324,6 +342,7 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
     wanted += (FORMATION_UPDATE,) if start is not None else ()
     names = [t.name for t in read_summary(bag).topics if topics.basename(t.name) in wanted]
     odom_t: list[float] = []
+    odom_delays: list[int] = []  # receive - stamp (ns)
     positions: list[NDArray[np.float64]] = []  # world NED (m)
     attitudes: list[NDArray[np.float64]] = []  # body FLU -> world ENU
     requested: dict[float, NDArray[np.float64]] = {}
@@ -344,6 +363,7 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
         elif kind == topics.ODOM:
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             odom_t.append(_seconds(msg.header.stamp))
+            odom_delays.append(receive - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
             positions.append(frames.enu_to_ned([p.x, p.y, p.z]))
             attitudes.append(frames.quaternion_to_matrix([q.x, q.y, q.z, q.w]))
         elif kind == topics.WRENCH_SETPOINT:
@@ -361,24 +381,24 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
         allocation_time=np.asarray(matched, dtype=float),
         saturated=saturated,
         allocator_versions=tuple(sorted(versions)),
-        formation_updates=_followed(start, updates, sorted(clock)) if start is not None else (),
+        formation_updates=(
+            _followed(start, updates, sorted(clock), int(np.median(odom_delays)) if odom_delays else 0)
+            if start is not None
+            else ()
+        ),
     )
 
 
 def _followed(
-    start: FlightFormation, updates: list[tuple[int, str]], clock: list[tuple[int, int]]
+    start: FlightFormation, updates: list[tuple[int, str]], clock: list[tuple[int, int]], delay_ns: int
 ) -> tuple[FormationUpdate, ...]:
-    """The updates taken from ``start`` on, at the simulated time they were received; in a
-    bag without ``/clock`` (nodes on the system clock, which stamps the other topics and
-    the receipts alike) at their receive time."""
+    """The updates taken from ``start`` on, at the time they were received
+    (:func:`time_of_receipt`)."""
     if not updates:
         return ()
     updates.sort()
     receipts = [u[0] for u in updates]
-    if clock:
-        times = sim_time_of_receipt([c[0] for c in clock], [c[1] for c in clock], receipts) / 1e9
-    else:
-        times = np.asarray(receipts, dtype=np.int64) / 1e9
+    times = time_of_receipt(receipts, [c[0] for c in clock], [c[1] for c in clock], delay_ns) / 1e9
     formation = start
     taken: list[FormationUpdate] = []
     for (_, text), at in zip(updates, times, strict=True):

@@ -188,7 +188,11 @@ class Scenario:
     def make_plant(self, vehicle: Vehicle, dt: float | None = None) -> Plant:
         """The plant of this scenario for ``vehicle`` (payload applied), step ``dt`` or
         :attr:`time_step`, with the events (checked first: :meth:`formations`)."""
-        loaded = self.vehicle_for(vehicle)
+        return self.plant_of(self.vehicle_for(vehicle), dt)
+
+    def plant_of(self, loaded: Vehicle, dt: float | None = None) -> Plant:
+        """:meth:`make_plant` for ``loaded``, a vehicle :meth:`vehicle_for` made (the
+        payload already applied, so that the caller can share it)."""
         self._formations_of(loaded)
         return Plant(
             loaded,

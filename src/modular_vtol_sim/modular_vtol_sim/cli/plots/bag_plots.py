@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model import frames
 from modular_vtol_sim.cli.plots import time_series as ts
-from modular_vtol_sim.loop.flight_phases import ALLOCATOR_STATUS, sim_time_of_receipt
+from modular_vtol_sim.loop.flight_phases import ALLOCATOR_STATUS, time_of_receipt
 from modular_vtol_sim.ros.topics import (
     ACHIEVED_WRENCH,
     CLOCK,
@@ -205,10 +205,7 @@ class _TimeBase:
     def times_ns(self, q: _Samples) -> NDArray[np.int64]:
         if q.stamped():
             return np.array([s or 0 for s in q.stamp], dtype=np.int64)
-        receive = np.array(q.receive, dtype=np.int64)
-        if self.clock_value.size:
-            return sim_time_of_receipt(self.clock_receive, self.clock_value, receive)
-        return receive - self.delay_ns
+        return time_of_receipt(q.receive, self.clock_receive, self.clock_value, self.delay_ns)
 
     def seconds(self, q: _Samples) -> NDArray[np.float64]:
         return np.asarray((self.times_ns(q) - self.origin_ns) / 1e9, dtype=float)
