@@ -33,6 +33,7 @@ True
 
 from __future__ import annotations
 
+import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -48,6 +49,12 @@ from modular_vtol_model.model.reconfiguration import FlightFormation, StaleUpdat
 
 #: What a build makes from a formation (an allocator, a controller, ...).
 Built = TypeVar('Built')
+
+#: How long one thread may hold the GIL while another waits for it (s; Python's default
+#: is 5 ms). A :class:`Replanner` sets the process's interval down to this: its worker
+#: builds beside callbacks that come every millisecond, which would otherwise wait for
+#: the GIL in 5 ms steps (a controller's 10-message odometry queue then overflows).
+SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,8 @@ class Replanner(Generic[Built]):
     """
 
     def __init__(self, formation: FlightFormation, build: Callable[[FlightFormation], Built]) -> None:
+        if sys.getswitchinterval() > SWITCH_INTERVAL_S:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._formation = formation  # the worker's: the last formation it built
         self._build = build
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='replanner')

@@ -129,11 +129,6 @@ EXECUTORS = ('events', 'single')
 #: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
 SPIN_POLL_S = 0.1
 
-#: How long one thread may hold the GIL while another waits for it (s; Python's default
-#: is 5 ms): the re-plan of a formation update runs on a worker thread beside the 1 kHz
-#: setpoint callbacks, and would otherwise wait for the GIL in 5 ms steps.
-GIL_SWITCH_INTERVAL_S = 0.0005
-
 #: QoS of the ``wrench_setpoint`` subscription: reliable, keep all. With keep-last 10 a
 #: 10 kHz burst of 6001 setpoints reached the callback as 402, and with keep-last 10000
 #: as 5083 (Fast DDS caps a history at 5000 samples by default): the reader overwrote
@@ -350,9 +345,7 @@ class AllocatorNode(ManagedNode):
         allocator, bounds = plan.built
         if self._last_result is not None and allocator.n_modules == self.allocator.n_modules:
             allocator.reset(self.allocator.last_commands())
-            held = failed_modules(self._values)
-            if held:  # they hold the commands of now, not of the build
-                declare_failures(allocator, plan.formation, held=held)
+            declare_failures(allocator, plan.formation, held=failed_modules(self._values))
         self.vehicle = plan.formation.vehicle
         self.allocator = allocator
         self._attainable_bounds = bounds
@@ -595,7 +588,6 @@ def spin(node: AllocatorNode) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
     gc.collect()  # free what the node made before the interpreter exits
     return status
