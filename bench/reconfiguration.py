@@ -358,7 +358,7 @@ def main() -> int:
         weight = vehicle.total_mass * vehicle.gravity
         loaded_weight = loaded_vehicle.total_mass * loaded_vehicle.gravity
         figures = measure(ControllerUnderTest(weight, loaded_weight), messages, args.updates, args.interval)
-        report('controller_node', 'odometry', 'wrench setpoints', figures)
+        report('controller_node (events executor)', 'odometry', 'wrench setpoints', figures)
     print(f'machine at the end: {load()}')
     return 0
 

@@ -81,7 +81,6 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -108,7 +107,13 @@ from modular_vtol_allocator.ros.messages import (
     wrench_from_msg,
     wrench_to_msg,
 )
-from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.ros.node_main import (
+    EXECUTOR_PARAMETER,
+    PUBLISHER_DEPTH,
+    check_executor,
+    run_node,
+    spin_on_its_executor,
+)
 from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
 from modular_vtol_model.model.config import load_vehicle
@@ -119,15 +124,6 @@ NODE_NAME = 'allocator_node'
 
 #: ROS parameter arrays cannot be empty in a YAML file: ``failed_modules: [-1]`` means none.
 NO_MODULE = -1
-
-#: Values of the read-only ``executor`` parameter (see :func:`make_executor`).
-EXECUTORS = ('events', 'single')
-
-#: Longest wait of one ``EventsExecutor.spin_once`` (s). Its ``spin()`` (rclpy 7.1.5)
-#: busy-waits at 100 % of a core as soon as the node has a timer and does not return
-#: when the context shuts down (measured: SIGINT ignored); a ``spin_once`` loop uses
-#: 1-2 % of a core idle, fires the watchdog at its period and stops within this time.
-SPIN_POLL_S = 0.1
 
 #: QoS of the ``wrench_setpoint`` subscription: reliable, keep all. With keep-last 10 a
 #: 10 kHz burst of 6001 setpoints reached the callback as 402, and with keep-last 10000
@@ -188,9 +184,7 @@ PARAMETERS = (
     ),
     ParameterSpec('watchdog_period', 0.01, 'period of the output failsafe check (s)', POSITIVE),
     ParameterSpec('diagnostics_period', 0.5, 'period of /diagnostics (s)', POSITIVE),
-    ParameterSpec(
-        'executor', 'events', f"executor, one of {', '.join(EXECUTORS)} (events: lowest latency)", read_only=True
-    ),
+    EXECUTOR_PARAMETER,
 )
 
 #: Parameter defaults by name.
@@ -280,10 +274,7 @@ class AllocatorNode(ManagedNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, PARAMETERS, **kwargs)
         self._values: dict[str, Any] = {name: self.parameter_values[name] for name in DEFAULTS}
-        if self._values['executor'] not in EXECUTORS:
-            raise ModelError(
-                f"{NODE_NAME}: executor must be one of {', '.join(EXECUTORS)}, got {self._values['executor']!r}"
-            )
+        check_executor(NODE_NAME, self._values['executor'])
         self._node_clock = self.get_clock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._lost = 0
@@ -554,41 +545,9 @@ def allocation_summary(result: AllocationResult) -> str:
     return '; '.join(parts)
 
 
-def make_executor(kind: str, context: Any = None) -> Any:
-    """An executor of :data:`EXECUTORS`: ``events`` (rclpy.experimental.EventsExecutor) or
-    ``single`` (rclpy.executors.SingleThreadedExecutor)."""
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
-
-
-def spin(node: AllocatorNode) -> None:
-    """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
-    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
-    (see :data:`SPIN_POLL_S`)."""
-    kind = node.get_parameter('executor').value
-    executor = make_executor(kind, node.context)
-    executor.add_node(node)
-    try:
-        if kind == 'events':
-            while node.context.ok():
-                executor.spin_once(timeout_sec=SPIN_POLL_S)
-        else:
-            executor.spin()
-    except Exception:
-        # SIGINT/SIGTERM shut the context down under a running callback (its publish
-        # then fails): a normal shutdown. Anything else is a bug and is raised.
-        if node.context.ok():
-            raise
-    finally:
-        executor.shutdown()
-
-
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``allocator_node`` (exit status as :func:`.node_main.run_node`)."""
-    status = run_node(AllocatorNode, NODE_NAME, args, spin=spin)
+    status = run_node(AllocatorNode, NODE_NAME, args, spin=spin_on_its_executor)
     gc.collect()  # free what the node made before the interpreter exits
     return status
 

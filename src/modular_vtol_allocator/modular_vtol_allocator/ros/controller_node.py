@@ -18,6 +18,8 @@ A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
 controller, activate starts it from the next odometry (holding that position until a
 pose setpoint arrives), deactivate stops ``wrench_setpoint``; diagnostics report the
 control rate against ``rate``. ``autostart: true`` configures and activates at start-up.
+``executor`` (read-only): ``events`` (the EventsExecutor, lowest latency; the default) or
+``single``, as for the allocator (:func:`.node_main.spin_on_its_executor`).
 """
 
 from __future__ import annotations
@@ -45,7 +47,13 @@ from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.formation import FormationFollower
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
 from modular_vtol_allocator.ros.loop_rate import LoopRate
-from modular_vtol_allocator.ros.node_main import PUBLISHER_DEPTH, run_node
+from modular_vtol_allocator.ros.node_main import (
+    EXECUTOR_PARAMETER,
+    PUBLISHER_DEPTH,
+    check_executor,
+    run_node,
+    spin_on_its_executor,
+)
 from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.reconfiguration import FlightFormation
@@ -95,6 +103,7 @@ PARAMETERS = (
     ParameterSpec(
         'body_frame', rm.BODY_FRAME, "frame id of the wrenches: FLU (REP-103), or with '_frd'", read_only=True
     ),
+    EXECUTOR_PARAMETER,
     *(
         ParameterSpec(name, default, _GAIN_DESCRIPTIONS[name][0], _GAIN_DESCRIPTIONS[name][1], read_only=True)
         for name, default in _flat_gain_defaults().items()
@@ -108,6 +117,7 @@ class ControllerNode(ManagedNode):
     def __init__(self, **kwargs: Any) -> None:
         """``kwargs`` go to rclpy's Node (e.g. ``context``, ``parameter_overrides`` in-process)."""
         super().__init__('controller_node', PARAMETERS, **kwargs)
+        check_executor('controller_node', self.parameter_values['executor'])
         self.rejected = 0
         self.last_rejection = ''
         self.published = 0
@@ -263,7 +273,7 @@ class ControllerNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``ros2 run modular_vtol_allocator controller_node --ros-args --params-file FILE``."""
-    return run_node(ControllerNode, 'controller_node', args)
+    return run_node(ControllerNode, 'controller_node', args, spin=spin_on_its_executor)
 
 
 if __name__ == '__main__':

@@ -40,7 +40,13 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from modular_vtol_allocator.ros.lifecycle import AUTOSTART, ManagedNode, TransitionRefused
-from modular_vtol_allocator.ros.parameters import params_file_arguments, read_params_files, report_unknown
+from modular_vtol_allocator.ros.parameters import (
+    ParameterSpec,
+    params_file_arguments,
+    read_params_files,
+    report_unknown,
+)
+from modular_vtol_model.errors import ModelError
 
 #: History depth of the nodes' publishers: a reliable reader that falls behind (the
 #: recorder, while a lockstep run goes faster than real time) loses nothing until it is
@@ -174,6 +180,59 @@ def run_node(
         except Exception:  # already shut down by the signal handler at the same moment
             pass
     return status
+
+
+#: Values of a node's read-only ``executor`` parameter (:data:`EXECUTOR_PARAMETER`).
+EXECUTORS = ('events', 'single')
+
+#: The ``executor`` parameter of the nodes on the control path (allocator, controller).
+EXECUTOR_PARAMETER = ParameterSpec(
+    'executor', 'events', f"executor, one of {', '.join(EXECUTORS)} (events: lowest latency)", read_only=True
+)
+
+#: Longest wait of one ``EventsExecutor.spin_once`` (s). Its ``spin()`` (rclpy 7.1.5)
+#: busy-waits at 100 % of a core as soon as the node has a timer and does not return
+#: when the context shuts down (measured: SIGINT ignored); a ``spin_once`` loop uses
+#: 1-2 % of a core idle, fires the node's timers at their periods and stops within this time.
+SPIN_POLL_S = 0.1
+
+
+def check_executor(node_name: str, kind: str) -> None:
+    """Raise ModelError unless ``kind`` is one of :data:`EXECUTORS`."""
+    if kind not in EXECUTORS:
+        raise ModelError(f"{node_name}: executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+
+
+def make_executor(kind: str, context: Any = None) -> Any:
+    """An executor of :data:`EXECUTORS`: ``events`` (rclpy.experimental.EventsExecutor) or
+    ``single`` (rclpy.executors.SingleThreadedExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_on_its_executor(node: Node) -> None:
+    """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
+    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
+    (see :data:`SPIN_POLL_S`)."""
+    kind = node.get_parameter('executor').value
+    executor = make_executor(kind, node.context)
+    executor.add_node(node)
+    try:
+        if kind == 'events':
+            while node.context.ok():
+                executor.spin_once(timeout_sec=SPIN_POLL_S)
+        else:
+            executor.spin()
+    except Exception:
+        # SIGINT/SIGTERM shut the context down under a running callback (its publish
+        # then fails): a normal shutdown. Anything else is a bug and is raised.
+        if node.context.ok():
+            raise
+    finally:
+        executor.shutdown()
 
 
 def start_if_asked(node: Node) -> None:

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_endpoint_info import TopicEndpointInfo
@@ -50,7 +50,7 @@ from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 
 from modular_vtol_allocator.ros.callback_guard import CallbackGuard
-from modular_vtol_allocator.ros.node_main import stoppable_context
+from modular_vtol_allocator.ros.node_main import make_executor, stoppable_context
 from modular_vtol_model.errors import CommandError
 from modular_vtol_sim.bags.writer import BagStorageError, BagWriteError, BagWriter, StorageFormat, qos_time
 from modular_vtol_sim.ros.bag_options import RecordSettings, add_record_arguments
@@ -203,15 +203,6 @@ def _parameter_default(value: Any) -> Any:
     if isinstance(value, tuple):
         return list(value) or ['']
     return value
-
-
-def make_executor(kind: str, context: Any) -> Any:
-    """``events`` (rclpy.experimental.EventsExecutor) or ``single`` executor."""
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
 
 
 def record(defaults: RecordSettings, *, namespace: str = '/', ros_args: Sequence[str] | None = None) -> int:
