@@ -8,8 +8,8 @@ Usage (from the repository root; DDS runs only in the loopback-only namespace)::
 
 Each node runs in its own process as installed (``autostart``, planar3): ``allocator_node``
 with ``config/params/allocator.yaml`` (``--executor``: the EventsExecutor by default),
-``controller_node`` with ``config/params/controller.yaml`` at ``rate`` 2000 Hz (so that its
-rate limit lets every 1 kHz input through). A probe feeds the node at 1 kHz, catching up
+``controller_node`` with ``config/params/controller.yaml`` on the EventsExecutor at
+``rate`` 2000 Hz (so that its rate limit lets every 1 kHz input through). A probe feeds the node at 1 kHz, catching up
 on late ticks and stamping each input with its tick's time: the allocator the nominal
 hover wrench as ``wrench_setpoint``, the controller ``odom`` at rest at the origin. Every
 ``--interval`` seconds the probe publishes a formation update on ``formation_update``: a
@@ -153,7 +153,7 @@ class ControllerUnderTest(NodeUnderTest):
 
     def start(self) -> subprocess.Popen[bytes]:
         command = [str(CONTROLLER), '--ros-args', '-p', 'autostart:=true', '--params-file', str(CONTROLLER_PARAMS)]
-        command += ['-p', f'vehicle_file:={VEHICLE}', '-p', f'rate:={2 * RATE_HZ}']
+        command += ['-p', f'vehicle_file:={VEHICLE}', '-p', f'rate:={2 * RATE_HZ}', '-p', 'executor:=events']
         return subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
     def subscribe(self, node: Any, record: Callable[[int, int], None]) -> None:

@@ -88,3 +88,16 @@ def test_run_json_stdout_is_only_the_json(ros_context) -> None:  # noqa: ANN001
 
 def _strict(constant: str) -> float:
     raise AssertionError(f'{constant} in the JSON output')
+
+
+def test_the_graph_commands_pace_a_lockstep_graph_with_estimators_at_half_the_wall_clock() -> None:
+    from modular_vtol_model.errors import CommandError
+    from modular_vtol_sim.cli.common import ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR, real_time_factor
+
+    assert ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR == 0.5
+    assert real_time_factor(None, lockstep=True, estimators=True) == 0.5
+    assert real_time_factor(None, lockstep=True, estimators=False) == 1.0
+    assert real_time_factor(None, lockstep=False, estimators=True) == 1.0
+    assert real_time_factor(0.0, lockstep=True, estimators=True) == 0.0  # asked for: as fast as possible
+    with pytest.raises(CommandError, match='--real-time-factor must be >= 0'):
+        real_time_factor(-1.0, lockstep=False, estimators=False)

@@ -18,13 +18,17 @@ A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
 controller, activate starts it from the next odometry (holding that position until a
 pose setpoint arrives), deactivate stops ``wrench_setpoint``; diagnostics report the
 control rate against ``rate``. ``autostart: true`` configures and activates at start-up.
-``executor`` (read-only): ``events`` (the EventsExecutor, lowest latency; the default) or
-``single``, as for the allocator (:func:`.node_main.spin_on_its_executor`).
+``executor`` (read-only): ``single`` (the default) or ``events`` (the EventsExecutor, lower
+latency: for 1 kHz odometry), as for the allocator (:func:`.node_main.spin_on_its_executor`).
+The default leaves the CPU to the estimators of a lockstep graph on a small machine:
+with ``events`` the loop ran up to 30 % faster on 2 cores and the failure detector fell
+behind it in simulated time (``modular-vtol demo --scenario reconfigure``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -103,7 +107,7 @@ PARAMETERS = (
     ParameterSpec(
         'body_frame', rm.BODY_FRAME, "frame id of the wrenches: FLU (REP-103), or with '_frd'", read_only=True
     ),
-    EXECUTOR_PARAMETER,
+    replace(EXECUTOR_PARAMETER, default='single'),
     *(
         ParameterSpec(name, default, _GAIN_DESCRIPTIONS[name][0], _GAIN_DESCRIPTIONS[name][1], read_only=True)
         for name, default in _flat_gain_defaults().items()

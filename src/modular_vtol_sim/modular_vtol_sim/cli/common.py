@@ -14,16 +14,44 @@ from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
 from modular_vtol_model.model.vehicle import Payload, Vehicle
 
+#: The sim's pace (x the wall clock) in a lockstep graph with the estimators, unless
+#: ``--real-time-factor`` is given. The payload estimator and the failure detector take
+#: odometry beside the lockstep handshake (the sim waits for the allocator only), so a
+#: sim that runs as fast as the controller and allocator answer can leave them behind in
+#: simulated time, most when the allocator saturates after a fault and takes more CPU:
+#: on 2 cores, with a loop at 0.7-0.95 of the wall clock, a stopped fan of ring8
+#: carrying 0.5 kg reached the allocator 120-160 ms late in simulated time in 2 of 4 runs
+#: at 1 (the vehicle was lost); at 0.5, 5-10 ms late in each of 6.
+ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR = 0.5
+
 
 def add_real_time_factor_argument(parser: argparse.ArgumentParser) -> None:
-    """``--real-time-factor R`` of the commands that fly the node graph."""
+    """``--real-time-factor R`` of the commands that fly the node graph (resolved by
+    :func:`real_time_factor`)."""
     parser.add_argument(
         '--real-time-factor',
         type=float,
-        default=1.0,
+        default=None,
         metavar='R',
-        help='1 = wall clock (default), 0 = as fast as possible',
+        help=(
+            f'1 = wall clock (default; {ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR:g} in lockstep with the estimators), '
+            '0 = as fast as possible'
+        ),
     )
+
+
+def real_time_factor(requested: float | None, lockstep: bool, estimators: bool) -> float:
+    """The sim's real-time factor: ``requested`` if given (>= 0), else 1, or
+    :data:`ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR` for a lockstep graph with the estimators.
+
+    Raises:
+        CommandError: a negative factor.
+    """
+    if requested is None:
+        return ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR if lockstep and estimators else 1.0
+    if not requested >= 0:
+        raise CommandError('--real-time-factor must be >= 0')
+    return float(requested)
 
 
 def add_payload_arguments(parser: argparse.ArgumentParser) -> None:

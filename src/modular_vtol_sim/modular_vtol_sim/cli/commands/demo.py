@@ -22,7 +22,12 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from modular_vtol_sim.cli.common import add_real_time_factor_argument, null_for_non_finite, print_json
+from modular_vtol_sim.cli.common import (
+    add_real_time_factor_argument,
+    null_for_non_finite,
+    print_json,
+    real_time_factor,
+)
 
 if TYPE_CHECKING:
     from modular_vtol_model.model.vehicle import Vehicle
@@ -105,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         scenario_file=scenario_file,
         record_dir=bag,
         namespace='/demo',
-        real_time_factor=args.real_time_factor,
+        real_time_factor=real_time_factor(args.real_time_factor, True, bool(scenario.events)),
         lockstep=True,
         estimators=bool(scenario.events),
     )

@@ -23,7 +23,12 @@ from typing import Any
 
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model.config import load_vehicle
-from modular_vtol_sim.cli.common import add_real_time_factor_argument, null_for_non_finite, print_json
+from modular_vtol_sim.cli.common import (
+    add_real_time_factor_argument,
+    null_for_non_finite,
+    print_json,
+    real_time_factor,
+)
 
 
 def register(subparsers: Any) -> None:
@@ -77,9 +82,8 @@ def run(args: argparse.Namespace) -> int:
     duration = scenario.duration if args.duration is None else args.duration
     if not (math.isfinite(duration) and duration > 0):
         raise CommandError('--duration must be > 0')
-    if args.real_time_factor < 0:
-        raise CommandError('--real-time-factor must be >= 0')
     controlled = scenario.vehicle_for(vehicle)
+    estimators = bool(scenario.events) if args.estimators is None else args.estimators
     requested = args.mode or scenario.mode
     mode = select_mode(controlled, requested).value
     options = RunOptions(
@@ -90,9 +94,9 @@ def run(args: argparse.Namespace) -> int:
         scenario_file=scenario_file,
         record_dir=Path(args.record) if args.record else None,
         namespace=args.namespace,
-        real_time_factor=args.real_time_factor,
+        real_time_factor=real_time_factor(args.real_time_factor, args.lockstep, estimators),
         lockstep=args.lockstep,
-        estimators=bool(scenario.events) if args.estimators is None else args.estimators,
+        estimators=estimators,
     )
     if args.params_dir is not None:
         options.params_dir = args.params_dir
