@@ -19,9 +19,10 @@ from modular_vtol_model.model.vehicle import Payload, Vehicle
 #: odometry beside the lockstep handshake (the sim waits for the allocator only), so a
 #: sim that runs as fast as the controller and allocator answer can leave them behind in
 #: simulated time, most when the allocator saturates after a fault and takes more CPU:
-#: on 2 cores, with a loop at 0.7-0.95 of the wall clock, a stopped fan of ring8
-#: carrying 0.5 kg reached the allocator 120-160 ms late in simulated time in 2 of 4 runs
-#: at 1 (the vehicle was lost); at 0.5, 5-10 ms late in each of 6.
+#: on 2 cores, with the controller on the EventsExecutor and the loop at 0.7-0.95 of the
+#: wall clock, a stopped fan of ring8 carrying 0.5 kg reached the allocator 120-160 ms
+#: late in simulated time in 2 of 4 runs at 1 (the vehicle was lost), in 1 of 5 at 0.5;
+#: with the single-threaded controller (the default) at 0.5, 5-10 ms late in each of 4.
 ESTIMATORS_LOCKSTEP_REAL_TIME_FACTOR = 0.5
 
 
