@@ -90,6 +90,7 @@ class NodeUnderTest:
     """How the probe feeds one kind of node and tells its outputs' models apart."""
 
     name = ''
+    input_topic = ''
 
     def start(self) -> subprocess.Popen[bytes]:
         raise NotImplementedError
@@ -106,6 +107,7 @@ class NodeUnderTest:
 
 class AllocatorUnderTest(NodeUnderTest):
     name = 'allocator_node'
+    input_topic = 'wrench_setpoint'
 
     def __init__(self, executor: str, nominal: np.ndarray, loaded: np.ndarray, wrench: np.ndarray) -> None:
         self.executor, self.nominal, self.loaded, self.wrench = executor, nominal, loaded, wrench
@@ -135,7 +137,7 @@ class AllocatorUnderTest(NodeUnderTest):
 
         from modular_vtol_allocator.ros import messages as rm
 
-        publisher = node.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
+        publisher = node.create_publisher(WrenchStamped, self.input_topic, 100)
         message = rm.wrench_to_msg(self.wrench, rm.seconds_to_stamp(0.0), rm.BODY_FRAME + '_frd')
 
         def publish(stamp: Any) -> None:
@@ -147,6 +149,7 @@ class AllocatorUnderTest(NodeUnderTest):
 
 class ControllerUnderTest(NodeUnderTest):
     name = 'controller_node'
+    input_topic = 'odom'
 
     def __init__(self, nominal_thrust: float, loaded_thrust: float) -> None:
         self.thrusts = np.array([[nominal_thrust], [loaded_thrust]])
@@ -171,7 +174,7 @@ class ControllerUnderTest(NodeUnderTest):
         from modular_vtol_allocator.ros import messages as rm
         from modular_vtol_model.model.state import RigidBodyState
 
-        publisher = node.create_publisher(Odometry, 'odom', 100)
+        publisher = node.create_publisher(Odometry, self.input_topic, 100)
         message = rm.odometry_to_msg(RigidBodyState(), rm.seconds_to_stamp(0.0))
 
         def publish(stamp: Any) -> None:
@@ -228,10 +231,9 @@ def measure(under_test: NodeUnderTest, messages: list[str], updates: int, interv
     sent: list[int] = []
     published: list[float] = []
     published_stamps: list[int] = []  # node-clock stamps of the updates, to compare with input stamps
-    topic = 'wrench_setpoint' if isinstance(under_test, AllocatorUnderTest) else 'odom'
     try:
         end = time.monotonic() + 30.0
-        while node.count_subscribers(topic) < 1 or node.count_subscribers('formation_update') < 1:
+        while node.count_subscribers(under_test.input_topic) < 1 or node.count_subscribers('formation_update') < 1:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > end:
                 raise SystemExit(f'{under_test.name} did not come up')

@@ -259,14 +259,25 @@ def sim_time_of_receipt(clock_receive: ArrayLike, clock_value: ArrayLike, receiv
     return np.asarray(values[np.clip(k, 0, None)], dtype=np.int64)
 
 
+def recorder_delay_ns(receive: Sequence[int], stamp: Sequence[int], default: int = 0) -> int:
+    """The recorder's usual delay after the header stamps (ns): the median of receive -
+    stamp over stamped messages, ``default`` without any (:func:`time_of_receipt`).
+
+    >>> recorder_delay_ns([12, 25, 31], [10, 20, 30])
+    2
+    """
+    delays = [r - s for r, s in zip(receive, stamp, strict=True)]
+    return int(np.median(delays)) if delays else default
+
+
 def time_of_receipt(
     receive: ArrayLike, clock_receive: ArrayLike, clock_value: ArrayLike, delay_ns: int
 ) -> NDArray[np.int64]:
     """The header-stamp time (ns) of messages without a header, received at ``receive``
     (ns): with ``/clock`` recorded (``clock_receive``, ``clock_value``: :func:`sim_time_of_receipt`)
     its value received last before; without, the receive time less ``delay_ns``, the
-    recorder's usual delay after the stamps (the median of receive - stamp of the stamped
-    messages: nodes on the system clock stamp with the clock the recorder receives by).
+    recorder's usual delay after the stamps (:func:`recorder_delay_ns`: nodes on the
+    system clock stamp with the clock the recorder receives by).
 
     >>> time_of_receipt([105, 207], [], [], delay_ns=5).tolist()
     [100, 202]
@@ -342,7 +353,8 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
     wanted += (FORMATION_UPDATE,) if start is not None else ()
     names = [t.name for t in read_summary(bag).topics if topics.basename(t.name) in wanted]
     odom_t: list[float] = []
-    odom_delays: list[int] = []  # receive - stamp (ns)
+    odom_receive: list[int] = []  # ns, for the recorder's delay after the stamps
+    odom_stamp: list[int] = []
     positions: list[NDArray[np.float64]] = []  # world NED (m)
     attitudes: list[NDArray[np.float64]] = []  # body FLU -> world ENU
     requested: dict[float, NDArray[np.float64]] = {}
@@ -363,7 +375,8 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
         elif kind == topics.ODOM:
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             odom_t.append(_seconds(msg.header.stamp))
-            odom_delays.append(receive - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
+            odom_receive.append(receive)
+            odom_stamp.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
             positions.append(frames.enu_to_ned([p.x, p.y, p.z]))
             attitudes.append(frames.quaternion_to_matrix([q.x, q.y, q.z, q.w]))
         elif kind == topics.WRENCH_SETPOINT:
@@ -382,7 +395,7 @@ def read_flight(bag: str | Path, start: FlightFormation | None = None) -> Flight
         saturated=saturated,
         allocator_versions=tuple(sorted(versions)),
         formation_updates=(
-            _followed(start, updates, sorted(clock), int(np.median(odom_delays)) if odom_delays else 0)
+            _followed(start, updates, sorted(clock), recorder_delay_ns(odom_receive, odom_stamp))
             if start is not None
             else ()
         ),

@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from modular_vtol_model.errors import CommandError
 from modular_vtol_model.model import frames
 from modular_vtol_sim.cli.plots import time_series as ts
-from modular_vtol_sim.loop.flight_phases import ALLOCATOR_STATUS, time_of_receipt
+from modular_vtol_sim.loop.flight_phases import ALLOCATOR_STATUS, recorder_delay_ns, time_of_receipt
 from modular_vtol_sim.ros.topics import (
     ACHIEVED_WRENCH,
     CLOCK,
@@ -193,8 +193,7 @@ class _TimeBase:
         self.clock_value = np.array([c[1] for c in clock], dtype=np.int64)
         pairs = [(r, s) for q in samples.values() if q.stamped() for r, s in zip(q.receive, q.stamp, strict=True) if s]
         self.any_stamps = bool(pairs)
-        delays = [r - s for r, s in pairs]
-        self.delay_ns = int(np.median(delays)) if delays else start_ns
+        self.delay_ns = recorder_delay_ns([r for r, _ in pairs], [s for _, s in pairs], start_ns)
         stamps = [s for _, s in pairs]
         self.sim = bool(clock) or (bool(stamps) and max(stamps) < SIM_STAMP_LIMIT_S * NS_PER_S)
         self.origin_ns = 0
