@@ -48,7 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -261,10 +261,15 @@ def spin_for(executor: Any, seconds: float) -> None:
         executor.spin_once(timeout_sec=0.01)
 
 
-def start_process(node: str, kind: str, vehicle_file: Path, n_modules: int) -> subprocess.Popen[bytes]:
+def start_process(
+    node: str, kind: str, vehicle_file: Path, n_modules: int, parameters: Sequence[str] = ()
+) -> subprocess.Popen[bytes]:
+    """Start the allocator node (with the further ``parameters``, ``NAME:=VALUE``) or the echo node."""
     if node == 'allocator':
         command = [str(EXECUTABLE), '--ros-args', '-p', 'autostart:=true', '--params-file', str(PARAMS)]
         command += ['-p', f'vehicle_file:={vehicle_file}', '-p', f'executor:={kind}']
+        for parameter in parameters:
+            command += ['-p', parameter]
     else:
         command = [sys.executable, str(Path(__file__).resolve()), '--echo-node', str(n_modules)]
         command += ['--ros-args', '-p', f'executor:={kind}']

@@ -5,6 +5,7 @@ Usage (from the repository root; DDS runs only in the loopback-only namespace)::
 
     scripts/netns-run .venv/bin/python bench/reconfiguration.py              # 100 updates per node
     scripts/netns-run .venv/bin/python bench/reconfiguration.py --updates 200 --interval 0.05 --nodes allocator
+    scripts/netns-run .venv/bin/python bench/reconfiguration.py --realtime-priority 10   # SCHED_FIFO
 
 Each node runs in its own process as installed (``autostart``, planar3): ``allocator_node``
 with ``config/params/allocator.yaml`` (``--executor``: the EventsExecutor by default),
@@ -31,6 +32,11 @@ first output made on it). Outputs matching neither model (there should be none) 
 
 Inputs count from the first answered one on (the warm-up waits for the answer path).
 
+``--realtime-priority N`` runs the nodes with ``realtime_priority:=N`` (every thread under
+SCHED_FIFO) and the probe under SCHED_FIFO N too, so that a busy machine (e.g. a CPU hog
+per core beside the run) delays neither; the node's scheduler is printed from its
+diagnostics.
+
 The comparison in the same run: the time one re-plan of the allocator takes when built on
 the control thread instead (the update read through the vehicle loader, the node's
 allocator of the new formation and its bounds, measured here in this process), i.e. how
@@ -40,6 +46,7 @@ long a cycle would stall without the background build.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -91,6 +98,8 @@ class NodeUnderTest:
 
     name = ''
     input_topic = ''
+    #: Further parameters of the node, ``NAME:=VALUE``.
+    parameters: tuple[str, ...] = ()
 
     def start(self) -> subprocess.Popen[bytes]:
         raise NotImplementedError
@@ -113,7 +122,7 @@ class AllocatorUnderTest(NodeUnderTest):
         self.executor, self.nominal, self.loaded, self.wrench = executor, nominal, loaded, wrench
 
     def start(self) -> subprocess.Popen[bytes]:
-        return start_process('allocator', self.executor, VEHICLE, 3)
+        return start_process('allocator', self.executor, VEHICLE, 3, self.parameters)
 
     def subscribe(self, node: Any, record: Callable[[int, int], None]) -> None:
         from geometry_msgs.msg import WrenchStamped
@@ -157,6 +166,8 @@ class ControllerUnderTest(NodeUnderTest):
     def start(self) -> subprocess.Popen[bytes]:
         command = [str(CONTROLLER), '--ros-args', '-p', 'autostart:=true', '--params-file', str(CONTROLLER_PARAMS)]
         command += ['-p', f'vehicle_file:={VEHICLE}', '-p', f'rate:={2 * RATE_HZ}', '-p', 'executor:=events']
+        for parameter in self.parameters:
+            command += ['-p', parameter]
         return subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
     def subscribe(self, node: Any, record: Callable[[int, int], None]) -> None:
@@ -312,6 +323,7 @@ def report(name: str, inputs: str, outputs: str, figures: Figures) -> None:
     status = figures.node_status
     applied, refused = status.get('formation_updates_applied'), status.get('formation_updates_refused')
     print(f"  node: updates applied {applied}, refused {refused} ({status.get('last_formation_refusal')})")
+    print(f"  node: scheduling {status.get('scheduling')}")
 
 
 def main() -> int:
@@ -320,8 +332,19 @@ def main() -> int:
     parser.add_argument('--executor', choices=('events', 'single'), default='events', help="allocator_node's executor")
     parser.add_argument('--interval', type=float, default=0.05, help='seconds between updates (default 0.05)')
     parser.add_argument('--nodes', choices=('both', 'allocator', 'controller'), default='both')
+    parser.add_argument(
+        '--realtime-priority',
+        type=int,
+        default=0,
+        help="the nodes' realtime_priority, and the probe's own SCHED_FIFO priority (default 0: normal scheduler)",
+    )
     args = parser.parse_args()
     require_private_network()
+    parameters: tuple[str, ...] = ()
+    if args.realtime_priority:
+        # the probe first: the threads rclpy starts later inherit the policy
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime_priority))
+        parameters = (f'realtime_priority:={args.realtime_priority}',)
 
     from modular_vtol_allocator.allocation.allocator import Allocator
     from modular_vtol_allocator.ros import allocator_node
@@ -353,13 +376,16 @@ def main() -> int:
         nominal = Allocator(vehicle, 'fa').allocate(wrench).commands
         loaded = Allocator(loaded_vehicle, 'fa').allocate(wrench).commands
         allocator = AllocatorUnderTest(args.executor, nominal, loaded, wrench)
+        allocator.parameters = parameters
         figures = measure(allocator, messages, args.updates, args.interval)
         report(f'allocator_node ({args.executor} executor)', 'setpoints', 'commands', figures)
         print(f'  the same re-plan on the control thread would stall one cycle by (ms): {percentile_row(builds)}')
     if args.nodes in ('both', 'controller'):
         weight = vehicle.total_mass * vehicle.gravity
         loaded_weight = loaded_vehicle.total_mass * loaded_vehicle.gravity
-        figures = measure(ControllerUnderTest(weight, loaded_weight), messages, args.updates, args.interval)
+        controller = ControllerUnderTest(weight, loaded_weight)
+        controller.parameters = parameters
+        figures = measure(controller, messages, args.updates, args.interval)
         report('controller_node (events executor)', 'odometry', 'wrench setpoints', figures)
     print(f'machine at the end: {load()}')
     return 0

@@ -19,3 +19,4 @@
     max_solve_time: 0.0004                       # s per allocation (a cut-short answer stays feasible; counted on diagnostics)
     watchdog_period: 0.01                        # s
     diagnostics_period: 0.5                      # s
+    realtime_priority: 0                         # SCHED_FIFO 1-99 for every thread (needs CAP_SYS_NICE); 0 = normal scheduler

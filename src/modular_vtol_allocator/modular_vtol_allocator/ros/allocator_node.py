@@ -17,8 +17,8 @@ Topics (relative names, so they follow the node's namespace):
   active limits, rejected messages, watchdog, the formation version and the latency from
   an update to the first command on it.
 
-Parameters (``config/params/allocator.yaml``; all but ``vehicle_file`` and ``executor``
-may change at run time, each change is validated by building a new allocator first):
+Parameters (``config/params/allocator.yaml``; all but ``vehicle_file``, ``executor`` and
+``realtime_priority`` may change at run time, each change is validated by building a new allocator first):
 ``vehicle_file``, ``mode`` (fa|vt), ``body_frame``, ``priorities`` (string list, e.g.
 ``['tx,ty,tz', 'fx,fy', 'fz']``; vt mode drops fx, fy), ``wrench_weights`` (6), ``input_weights`` (4),
 ``preferred_input`` (4; T = 0 means T_hov), ``thrust_rate_limit`` (N/s, 0 = none),
@@ -29,7 +29,10 @@ one allocation, default 0.4 ms; a cut-short answer is feasible and counted on
 diagnostics), ``expected_rate`` (Hz, the setpoint rate diagnostics check the loop
 against; 0 = none), ``watchdog_period`` (s), ``diagnostics_period`` (s), ``executor``
 (``events``: rclpy's EventsExecutor, the default, lowest latency; ``single``:
-SingleThreadedExecutor, the fallback), ``autostart`` (see below).
+SingleThreadedExecutor, the fallback), ``realtime_priority`` (0, the default: the normal
+scheduler; 1-99: every thread under SCHED_FIFO at that priority, so a busy machine does
+not delay the control loop or its re-plans, see :func:`.node_main.use_realtime_priority`;
+the scheduler in use is ``scheduling`` on diagnostics), ``autostart`` (see below).
 
 A managed node (:mod:`.lifecycle`): configure loads the vehicle and builds the
 allocator (a bad vehicle file or parameter refuses it), activate starts the output in
@@ -110,9 +113,11 @@ from modular_vtol_allocator.ros.messages import (
 from modular_vtol_allocator.ros.node_main import (
     EXECUTOR_PARAMETER,
     PUBLISHER_DEPTH,
+    REALTIME_PRIORITY_PARAMETER,
     check_executor,
     run_node,
     spin_on_its_executor,
+    thread_scheduling,
 )
 from modular_vtol_allocator.ros.parameters import NON_NEGATIVE, POSITIVE, ParameterSpec
 from modular_vtol_model.errors import ModelError
@@ -185,6 +190,7 @@ PARAMETERS = (
     ParameterSpec('watchdog_period', 0.01, 'period of the output failsafe check (s)', POSITIVE),
     ParameterSpec('diagnostics_period', 0.5, 'period of /diagnostics (s)', POSITIVE),
     EXECUTOR_PARAMETER,
+    REALTIME_PRIORITY_PARAMETER,
 )
 
 #: Parameter defaults by name.
@@ -491,6 +497,7 @@ class AllocatorNode(ManagedNode):
             'watchdog_timeouts': self._timeouts,
             'output': self._output_state(),
             **self.lifecycle_values(),
+            'scheduling': thread_scheduling(),
             **self._loop_rate.status_values(now),
             **self._formation.status_values(),
             **self._guard.status_values(),

@@ -23,6 +23,8 @@ latency: for 1 kHz odometry), as for the allocator (:func:`.node_main.spin_on_it
 The default leaves the CPU to the estimators of a lockstep graph on a small machine:
 with ``events`` the loop ran up to 30 % faster on 2 cores and the failure detector fell
 behind it in simulated time (``modular-vtol demo --scenario reconfigure``).
+``realtime_priority`` (read-only; 0, the default: the normal scheduler; 1-99: SCHED_FIFO)
+as for the allocator; the scheduler in use is ``scheduling`` on diagnostics.
 """
 
 from __future__ import annotations
@@ -54,9 +56,11 @@ from modular_vtol_allocator.ros.loop_rate import LoopRate
 from modular_vtol_allocator.ros.node_main import (
     EXECUTOR_PARAMETER,
     PUBLISHER_DEPTH,
+    REALTIME_PRIORITY_PARAMETER,
     check_executor,
     run_node,
     spin_on_its_executor,
+    thread_scheduling,
 )
 from modular_vtol_allocator.ros.parameters import POSITIVE, ParameterSpec, Range
 from modular_vtol_model.model.config import load_vehicle
@@ -108,6 +112,7 @@ PARAMETERS = (
         'body_frame', rm.BODY_FRAME, "frame id of the wrenches: FLU (REP-103), or with '_frd'", read_only=True
     ),
     replace(EXECUTOR_PARAMETER, default='single'),
+    REALTIME_PRIORITY_PARAMETER,
     *(
         ParameterSpec(name, default, _GAIN_DESCRIPTIONS[name][0], _GAIN_DESCRIPTIONS[name][1], read_only=True)
         for name, default in _flat_gain_defaults().items()
@@ -267,6 +272,7 @@ class ControllerNode(ManagedNode):
             'rejected_messages': str(self.rejected),
             'last_rejection': self.last_rejection,
             **self.lifecycle_values(),
+            'scheduling': thread_scheduling(),
             **self.loop_rate.status_values(now),
             **self.formation.status_values(),
             **{k: str(v) for k, v in self.guard.status_values().items()},

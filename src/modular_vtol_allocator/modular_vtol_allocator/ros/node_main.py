@@ -42,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from modular_vtol_allocator.ros.lifecycle import AUTOSTART, ManagedNode, TransitionRefused
 from modular_vtol_allocator.ros.parameters import (
     ParameterSpec,
+    closed,
     params_file_arguments,
     read_params_files,
     report_unknown,
@@ -197,6 +198,59 @@ EXECUTOR_PARAMETER = ParameterSpec(
 SPIN_POLL_S = 0.1
 
 
+#: Highest priority of Linux's SCHED_FIFO policy.
+MAX_REALTIME_PRIORITY = 99
+
+#: The ``realtime_priority`` parameter of the nodes on the control path (see
+#: :func:`use_realtime_priority`).
+REALTIME_PRIORITY_PARAMETER = ParameterSpec(
+    'realtime_priority',
+    0,
+    f'SCHED_FIFO priority of every thread of the node while it spins, 1-{MAX_REALTIME_PRIORITY} (higher first; '
+    'needs CAP_SYS_NICE or an rtprio limit, else a WARN line and the normal scheduler); 0: the normal scheduler',
+    closed(0, MAX_REALTIME_PRIORITY),
+    read_only=True,
+)
+
+
+def use_realtime_priority(priority: int) -> str:
+    """Put every thread of this process under SCHED_FIFO at ``priority`` (1-99) and say
+    what happened: '' when done, else why not (the threads keep their scheduler).
+
+    Threads started afterwards inherit the policy from the thread that starts them (the
+    worker a :class:`~modular_vtol_allocator.reconfiguration.replanner.Replanner` starts
+    from the executor's thread). Such a thread runs as soon as it is ready, before any
+    thread of the normal scheduler on its core, so a busy machine no longer delays the
+    control loop and its re-plans by whole scheduler time slices; the node's threads
+    block in waits between messages and leave the cores to the rest.
+    """
+    param = os.sched_param(priority)
+    try:
+        threads = [int(tid) for tid in os.listdir('/proc/self/task')]
+    except OSError as exc:
+        return f'cannot list the threads: {exc.strerror}'
+    for tid in threads:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+        except ProcessLookupError:
+            continue  # the thread ended meanwhile
+        except OSError as exc:
+            for done in threads[: threads.index(tid)]:  # all or none: back to the normal scheduler
+                try:
+                    os.sched_setscheduler(done, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+            return exc.strerror or str(exc)
+    return ''
+
+
+def thread_scheduling() -> str:
+    """The calling thread's scheduler, for diagnostics: ``SCHED_FIFO 50`` or ``normal``."""
+    if os.sched_getscheduler(0) == os.SCHED_FIFO:
+        return f'SCHED_FIFO {os.sched_getparam(0).sched_priority}'
+    return 'normal'
+
+
 def check_executor(node_name: str, kind: str) -> None:
     """Raise ModelError unless ``kind`` is one of :data:`EXECUTORS`."""
     if kind not in EXECUTORS:
@@ -215,8 +269,16 @@ def make_executor(kind: str, context: Any = None) -> Any:
 
 def spin_on_its_executor(node: Node) -> None:
     """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
-    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
-    (see :data:`SPIN_POLL_S`)."""
+    names, until the context shuts down, its threads first at its ``realtime_priority``
+    (:func:`use_realtime_priority`; a refusal is a WARN line). The EventsExecutor is
+    driven by ``spin_once`` (see :data:`SPIN_POLL_S`)."""
+    priority = node.get_parameter(REALTIME_PRIORITY_PARAMETER.name).value
+    if priority:
+        refused = use_realtime_priority(priority)
+        if refused:
+            node.get_logger().warning(f'realtime_priority {priority} refused ({refused}): normal scheduler')
+        else:
+            node.get_logger().info(f'threads at SCHED_FIFO priority {priority}')
     kind = node.get_parameter('executor').value
     executor = make_executor(kind, node.context)
     executor.add_node(node)
