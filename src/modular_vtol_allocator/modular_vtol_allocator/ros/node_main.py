@@ -234,12 +234,7 @@ def use_realtime_priority(priority: int) -> str:
             os.sched_setscheduler(tid, os.SCHED_FIFO, param)
         except ProcessLookupError:
             continue  # the thread ended meanwhile
-        except OSError as exc:
-            for done in threads[: threads.index(tid)]:  # all or none: back to the normal scheduler
-                try:
-                    os.sched_setscheduler(done, os.SCHED_OTHER, os.sched_param(0))
-                except OSError:
-                    pass
+        except OSError as exc:  # the right is the process's: refused for the first thread, so for none
             return exc.strerror or str(exc)
     return ''
 
