@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -74,3 +75,17 @@ def wait_until(
             return
         assert time.monotonic() < deadline, f'condition not met within {timeout} s'
         time.sleep(poll)
+
+
+def may_use_fifo() -> bool:
+    """Whether this machine lets a process of this user take SCHED_FIFO (a bare child tries)."""
+    check = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-S', '-c', check], capture_output=True).returncode == 0
+
+
+def thread_policies(pid: int) -> set[tuple[int, int]]:
+    """``(policy, priority)`` of the threads of process ``pid``, read from outside it."""
+    import os
+
+    threads = [int(tid) for tid in os.listdir(f'/proc/{pid}/task')]
+    return {(os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) for tid in threads}

@@ -44,3 +44,4 @@
     diagnostics_period: 1.0          # s
     world_frame: odom                # ENU (REP-103); odom_ned for NED
     body_frame: base_link            # FLU (REP-103); base_link_frd for FRD
+    realtime_priority: 0             # SCHED_FIFO 1-99 for every thread (needs CAP_SYS_NICE); 0 = normal scheduler

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import interrupt, spinning, wait_until  # noqa: E402
+from node_testing import interrupt, may_use_fifo, spinning, thread_policies, wait_until  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 VEHICLE = REPO / 'config' / 'vehicles' / 'planar3.yaml'
@@ -45,12 +45,6 @@ THREADS_SCRIPT = textwrap.dedent(
 )
 
 
-def _may_use_fifo() -> bool:
-    """Whether this machine lets a process of this user take SCHED_FIFO (a bare child)."""
-    check = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
-    return subprocess.run([sys.executable, '-S', '-c', check], capture_output=True).returncode == 0
-
-
 def _without_privilege() -> list[str]:
     """The command prefix that runs a program without the right to SCHED_FIFO: root
     drops CAP_SYS_NICE from its bounding set; another user has it only by rlimit."""
@@ -73,7 +67,7 @@ def _threads_report(prefix: list[str]) -> dict:
 
 
 def test_every_thread_takes_the_priority_and_new_threads_inherit_it() -> None:
-    if not _may_use_fifo():
+    if not may_use_fifo():
         pytest.skip('this user may not use SCHED_FIFO here (no CAP_SYS_NICE, rtprio limit 0)')
     report = _threads_report([])
     assert report['refused'] == ''
@@ -125,7 +119,7 @@ def _start(executable: str, prefix: list[str], parameters: list[str]) -> subproc
 def test_allocator_node_runs_its_threads_at_the_priority(ros_context) -> None:
     """Every thread of the node process, seen from outside, is SCHED_FIFO at the
     parameter's priority, and its diagnostics say so."""
-    if not _may_use_fifo():
+    if not may_use_fifo():
         pytest.skip('this user may not use SCHED_FIFO here (no CAP_SYS_NICE, rtprio limit 0)')
     process = _start('allocator_node', [], ['diagnostics_period:=0.1'])
     probe = DiagnosticsProbe(ros_context, 'allocator_node')
@@ -133,9 +127,7 @@ def test_allocator_node_runs_its_threads_at_the_priority(ros_context) -> None:
         with spinning(ros_context, probe.node):
             wait_until(lambda: probe.scheduling() is not None or process.poll() is not None)
             assert probe.scheduling() == f'SCHED_FIFO {PRIORITY}'
-            threads = [int(tid) for tid in os.listdir(f'/proc/{process.pid}/task')]
-            policies = {(os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) for tid in threads}
-            assert len(threads) > 1 and policies == {(os.SCHED_FIFO, PRIORITY)}
+            assert thread_policies(process.pid) == {(os.SCHED_FIFO, PRIORITY)}
     finally:
         output = interrupt(process)
     assert process.returncode == 0, output[-2000:]
@@ -151,8 +143,7 @@ def test_controller_node_refused_the_priority_runs_on_normally(ros_context) -> N
         with spinning(ros_context, probe.node):
             wait_until(lambda: probe.scheduling() is not None or process.poll() is not None)
             assert probe.scheduling() == 'normal'
-            threads = [int(tid) for tid in os.listdir(f'/proc/{process.pid}/task')]
-            assert {os.sched_getscheduler(tid) for tid in threads} == {os.SCHED_OTHER}
+            assert thread_policies(process.pid) == {(os.SCHED_OTHER, 0)}
     finally:
         output = interrupt(process)
     assert process.returncode == 0, output[-2000:]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,7 @@ import yaml
 from harness import COMMAND_ROW, STATE, Client, GraphProbe, expected_pwm, single_link_data
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from node_testing import started  # noqa: E402
+from node_testing import interrupt, may_use_fifo, started, thread_policies  # noqa: E402
 
 from modular_vtol_model.model import frames
 
@@ -161,3 +162,30 @@ def test_bridge_entry_point_rejects_a_bad_map(tmp_path):
     )
     assert result.returncode == 2
     assert 'missing.yaml: <file>: no such file' in result.stderr
+
+
+def test_bridge_process_runs_at_its_realtime_priority(ros_context, emulators, tmp_path):
+    """``realtime_priority``: every thread of the bridge process, its MAVLink links' too,
+    under SCHED_FIFO at that priority, seen from outside and on its diagnostics."""
+    if not may_use_fifo():
+        pytest.skip('this user may not use SCHED_FIFO here (no CAP_SYS_NICE, rtprio limit 0)')
+    emulator = emulators(heartbeat_rate=20.0)
+    map_file = tmp_path / 'map.yaml'
+    map_file.write_text(yaml.safe_dump(single_link_data(f'udpout:127.0.0.1:{emulator.port}', 'ardupilot_rc_override')))
+    command = [str(BRIDGE_SCRIPT), '--ros-args', '-p', 'autostart:=true', '-p', f'output_map_file:={map_file}']
+    command += ['-p', 'realtime_priority:=3', '-p', 'diagnostics_period:=0.2']
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    tester = GraphProbe(ros_context)
+    callbacks = 'mavlink_bridge: callbacks'
+    try:
+        tester.spin(30.0, until=lambda: callbacks in tester.status or process.poll() is not None)
+        assert callbacks in tester.status, 'no diagnostics from the bridge process'
+        values = {kv.key: kv.value for kv in tester.status[callbacks].values}
+        policies = thread_policies(process.pid)
+    finally:
+        tester.executor.shutdown()
+        tester.node.destroy_node()
+        output = interrupt(process)
+    assert process.returncode == 0, output[-2000:]
+    assert values['scheduling'] == 'SCHED_FIFO 3'
+    assert policies == {(os.SCHED_FIFO, 3)}

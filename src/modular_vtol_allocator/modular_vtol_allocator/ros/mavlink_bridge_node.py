@@ -56,7 +56,7 @@ from modular_vtol_allocator.ros.callback_guard import CallbackGuard
 from modular_vtol_allocator.ros.diagnostics import make_array, make_status
 from modular_vtol_allocator.ros.lifecycle import ManagedNode
 from modular_vtol_allocator.ros.loop_rate import LoopRate
-from modular_vtol_allocator.ros.node_main import run_node
+from modular_vtol_allocator.ros.node_main import REALTIME_PRIORITY_PARAMETER, run_node, thread_scheduling
 from modular_vtol_allocator.ros.parameters import COUNT, POSITIVE, ParameterSpec, closed
 from modular_vtol_model.model.config import load_vehicle
 
@@ -105,7 +105,7 @@ PARAMETERS = tuple(
         ('world_frame', rm.WORLD_FRAME, "frame id of odom: ENU (REP-103), or with '_ned'", None),
         ('body_frame', rm.BODY_FRAME, "child frame id of odom: FLU (REP-103), or with '_frd'", None),
     )
-)
+) + (REALTIME_PRIORITY_PARAMETER,)
 
 
 class MavlinkBridgeNode(ManagedNode):
@@ -259,7 +259,12 @@ class MavlinkBridgeNode(ManagedNode):
             level, message = 'warn', f'MAVLink {slow} (loop_rate)'
         else:
             level, message = 'ok', 'running'
-        values = {**self.lifecycle_values(), **self.loop_rate.status_values(now), **self.guard.status_values()}
+        values = {
+            **self.lifecycle_values(),
+            'scheduling': thread_scheduling(),
+            **self.loop_rate.status_values(now),
+            **self.guard.status_values(),
+        }
         statuses.append(make_status(f'{NODE_NAME}: callbacks', level, message, values, hardware_id=NODE_NAME))
         self.diag_pub.publish(make_array(statuses, self.get_clock().now().to_msg()))
 

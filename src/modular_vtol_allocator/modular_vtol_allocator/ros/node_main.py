@@ -156,6 +156,7 @@ def run_node(
         # Start-up made every long-lived object (modules, messages, solvers): freeze them
         # so the collector's full passes scan only what the callbacks allocate since.
         gc.freeze()
+        raise_priority_if_asked(node)
         if spin is None:
             executor = SingleThreadedExecutor()
             executor.add_node(node)
@@ -201,8 +202,8 @@ SPIN_POLL_S = 0.1
 #: Highest priority of Linux's SCHED_FIFO policy.
 MAX_REALTIME_PRIORITY = 99
 
-#: The ``realtime_priority`` parameter of the nodes on the control path (see
-#: :func:`use_realtime_priority`).
+#: The ``realtime_priority`` parameter of the nodes on the control path (allocator,
+#: controller, MAVLink bridge), applied by :func:`run_node` before it spins the node.
 REALTIME_PRIORITY_PARAMETER = ParameterSpec(
     'realtime_priority',
     0,
@@ -239,6 +240,22 @@ def use_realtime_priority(priority: int) -> str:
     return ''
 
 
+def raise_priority_if_asked(node: Node) -> None:
+    """Put ``node``'s process under SCHED_FIFO at its ``realtime_priority`` parameter, if
+    it declares one above 0 (:func:`use_realtime_priority`); an INFO line when done, a
+    WARN line naming the reason when refused (the node runs on, normally scheduled)."""
+    if not node.has_parameter(REALTIME_PRIORITY_PARAMETER.name):
+        return
+    priority = node.get_parameter(REALTIME_PRIORITY_PARAMETER.name).value
+    if not priority:
+        return
+    refused = use_realtime_priority(priority)
+    if refused:
+        node.get_logger().warning(f'realtime_priority {priority} refused ({refused}): normal scheduler')
+    else:
+        node.get_logger().info(f'threads at SCHED_FIFO priority {priority}')
+
+
 def thread_scheduling() -> str:
     """The calling thread's scheduler, for diagnostics: ``SCHED_FIFO 50`` or ``normal``."""
     if os.sched_getscheduler(0) == os.SCHED_FIFO:
@@ -264,16 +281,8 @@ def make_executor(kind: str, context: Any = None) -> Any:
 
 def spin_on_its_executor(node: Node) -> None:
     """Spin ``node`` on this (the main) thread with the executor its ``executor`` parameter
-    names, until the context shuts down, its threads first at its ``realtime_priority``
-    (:func:`use_realtime_priority`; a refusal is a WARN line). The EventsExecutor is
-    driven by ``spin_once`` (see :data:`SPIN_POLL_S`)."""
-    priority = node.get_parameter(REALTIME_PRIORITY_PARAMETER.name).value
-    if priority:
-        refused = use_realtime_priority(priority)
-        if refused:
-            node.get_logger().warning(f'realtime_priority {priority} refused ({refused}): normal scheduler')
-        else:
-            node.get_logger().info(f'threads at SCHED_FIFO priority {priority}')
+    names, until the context shuts down. The EventsExecutor is driven by ``spin_once``
+    (see :data:`SPIN_POLL_S`)."""
     kind = node.get_parameter('executor').value
     executor = make_executor(kind, node.context)
     executor.add_node(node)
