@@ -21,6 +21,22 @@ def wrench_of(k: int) -> np.ndarray:
     return np.array([0.0, 0.0, -(10.0 + k), 0.01 * k, 0.0, 0.0])
 
 
+def feed(pairing: CommandPairing, order: str, stamp: float, state: object, k: int) -> None:
+    """Sample ``state`` at ``stamp`` and the commands answering it (those of k), in ``order``."""
+    if order == 'odometry first':
+        pairing.odometry(stamp, state)
+        pairing.commands(commands_of(k), wrench_of(k))
+        pairing.answer(stamp, wrench_of(k))
+    elif order == 'answers first':
+        pairing.commands(commands_of(k), wrench_of(k))
+        pairing.answer(stamp, wrench_of(k))
+        pairing.odometry(stamp, state)
+    else:
+        pairing.answer(stamp, wrench_of(k))
+        pairing.commands(commands_of(k), wrench_of(k))
+        pairing.odometry(stamp, state)
+
+
 @pytest.mark.parametrize('delay', [0, 1, 2])
 @pytest.mark.parametrize('order', ['odometry first', 'answers first', 'wrench before commands'])
 def test_each_sample_gets_the_commands_answering_the_sample_delay_before(delay: int, order: str) -> None:
@@ -29,20 +45,7 @@ def test_each_sample_gets_the_commands_answering_the_sample_delay_before(delay: 
     n = 30
     handed: list[tuple[float, int, np.ndarray]] = []
     for k in range(n):
-        stamp = k * PERIOD
-        odometry = (stamp, k)
-        if order == 'odometry first':
-            pairing.odometry(*odometry)
-            pairing.commands(commands_of(k), wrench_of(k))
-            pairing.answer(stamp, wrench_of(k))
-        elif order == 'answers first':
-            pairing.commands(commands_of(k), wrench_of(k))
-            pairing.answer(stamp, wrench_of(k))
-            pairing.odometry(*odometry)
-        else:
-            pairing.answer(stamp, wrench_of(k))
-            pairing.commands(commands_of(k), wrench_of(k))
-            pairing.odometry(*odometry)
+        feed(pairing, order, k * PERIOD, k, k)
         handed.extend(pairing.ready())
     # the samples come out once each, in order; the last few may still wait for their answer
     assert [state for _, state, _ in handed] == list(range(len(handed)))
@@ -95,3 +98,25 @@ def test_commands_evicted_before_any_odometry_are_counted_as_dropped() -> None:
     for k in range(2 * UNMATCHED_KEPT):  # push out the kept ones, then some that came after the sample
         pairing.commands(commands_of(k), wrench_of(k) + 1.0)
     assert (pairing.dropped_commands, pairing.unmatched_commands) == (UNMATCHED_KEPT + extra, UNMATCHED_KEPT)
+
+
+@pytest.mark.parametrize('delay', [0, 1, 2])
+@pytest.mark.parametrize('order', ['odometry first', 'answers first', 'wrench before commands'])
+def test_a_restarted_clock_pairs_the_new_run_with_its_own_commands(delay: int, order: str) -> None:
+    """The clock going back (the sim restarted, at a time inside the old run's) starts a
+    new run of it, whichever stream shows it first: no sample of the new run gets a
+    command of the old one, and each gets its own, as in a first run."""
+    pairing: CommandPairing[tuple[int, int]] = CommandPairing(delay)
+    handed: list[tuple[float, tuple[int, int], np.ndarray]] = []
+    for run, first, samples in ((0, 0, 40), (1, 10, 30)):  # the second run restarts the clock at 0.05 s
+        for k in range(first, first + samples):
+            feed(pairing, order, k * PERIOD, (run, k), 100 * run + k)
+            handed.extend(pairing.ready())
+    second = [(stamp, k, commands) for stamp, (run, k), commands in handed if run == 1]
+    assert [k for _, k, _ in second] == list(range(10, 10 + len(second)))
+    assert len(second) >= 30 - 1
+    for stamp, k, commands in second:
+        assert stamp == pytest.approx(k * PERIOD)
+        np.testing.assert_array_equal(commands, commands_of(100 + max(k - delay, 10)))
+    assert pairing.restarts == 1
+    assert pairing.late_samples == 0 and pairing.unmatched_commands == 0
