@@ -66,6 +66,19 @@ def test_planar_triangle_margin_is_matched_or_beaten() -> None:
     assert result.stack_value is None  # the stack is not planar
 
 
+@pytest.mark.parametrize('seed', range(6))
+@pytest.mark.parametrize('objective', [Objective.WRENCH_MARGIN, Objective.N_MINUS_1_MARGIN])
+def test_the_result_is_never_below_the_ring_or_the_stack_even_by_round_off(seed, objective) -> None:
+    """Too short a search to beat its seeds ends on one of them, exactly: its value is the
+    seed's own, not that of the cache cell around it."""
+    space = DesignSpace(PROTOTYPE_MODULE, 3, keep_planar=seed % 2 == 0)
+    result = design_search(space, objective, population=6, generations=1, seed=seed)
+    for seed_value in (result.ring_value, result.stack_value):
+        if seed_value is not None:
+            assert result.value >= seed_value
+    assert result.value == objective_value(space, result.vehicle, objective)
+
+
 def test_three_dimensional_search_beats_ring_and_stack_for_four_modules() -> None:
     space = DesignSpace(PROTOTYPE_MODULE, 4)
     result = design_search(space, Objective.WRENCH_MARGIN, population=16, generations=10, seed=0)

@@ -20,7 +20,9 @@ def test_a_series_is_the_controllers_angle_and_scipys():
     errors = attitude_error_deg(rotations, setpoint)
     assert errors.shape == (5, 100)
     controller = np.degrees([rotation_angle(r, setpoint) for r in rotations.reshape(-1, 3, 3)]).reshape(5, 100)
-    np.testing.assert_array_equal(errors, controller)  # the same formula, summed in the same order
+    # the same formula, the trace summed in the same order; numpy's vectorised arccos (its
+    # AVX-512 kernel where the CPU has one) may differ from libm's acos by an ulp
+    np.testing.assert_allclose(errors, controller, rtol=4 * np.finfo(float).eps, atol=0)
     relative = Rotation.from_matrix(setpoint).inv() * Rotation.from_matrix(rotations.reshape(-1, 3, 3))
     np.testing.assert_allclose(errors.ravel(), np.degrees(relative.magnitude()), rtol=0, atol=1e-5)
     assert errors.max() > 150.0 and errors.min() < 30.0  # the whole range was checked

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -300,12 +300,18 @@ class CachedObjective:
         if violation > 0.0:
             value = INFEASIBLE_PENALTY + violation
         else:
-            vehicle = self.space.vehicle(positions, yaws)
-            value = -objective_value(self.space, vehicle, self.objective)
-            if self.objective is not Objective.WRENCH_MARGIN:
-                value -= TIE_BREAK_WEIGHT * objective_value(self.space, vehicle, Objective.WRENCH_MARGIN)
+            value = -search_value(self.space, self.space.vehicle(positions, yaws), self.objective)
         self._cache[key] = value
         return value
+
+
+def search_value(space: DesignSpace, vehicle: Vehicle, objective: Objective) -> float:
+    """What the search maximises: ``objective``'s value, plus :data:`TIE_BREAK_WEIGHT`
+    times the wrench margin for the other objectives."""
+    value = objective_value(space, vehicle, objective)
+    if objective is not Objective.WRENCH_MARGIN:
+        value += TIE_BREAK_WEIGHT * objective_value(space, vehicle, Objective.WRENCH_MARGIN)
+    return value
 
 
 @dataclass(frozen=True, eq=False)
@@ -392,15 +398,20 @@ def design_search(
             callback=callback,
         )
         best = result.x
-    # the seeds compete on equal terms (DE keeps its best member, this guards round-off)
-    candidates = [best] + [space.parameters_of(v) for v in seeds]
-    best = min(candidates, key=cost)
-    if cost(best) >= INFEASIBLE_PENALTY:
+    # The seeds compete on equal terms, each by its own value: the cache's cells round the
+    # parameters, so the optimiser's best may be a seed's cell a little off the seed. A
+    # design found is kept only if it beats them (max keeps the first of equals), so the
+    # result is never below the ring or the stack by round-off.
+    candidates = list(seeds)
+    if cost(best) < INFEASIBLE_PENALTY:
+        found = space.vehicle(*space.positions_and_yaws(best))
+        if not space.inside(found):
+            raise ModelError('the optimiser returned a design outside the space')  # a bug, never a user error
+        candidates.append(found)
+    if not candidates:
         raise ModelError('no design keeps the minimum spacing in this space: enlarge the radius or height')
-    positions, yaws = space.positions_and_yaws(best)
-    vehicle = space.vehicle(positions, yaws, name=f'design{space.n_modules}')
-    if not space.inside(vehicle):
-        raise ModelError('the optimiser returned a design outside the space')  # a bug, never a user error
+    chosen = max(candidates, key=lambda v: search_value(space, v, kind))
+    vehicle = replace(chosen, name=f'design{space.n_modules}')
     return DesignResult(
         vehicle=vehicle,
         value=objective_value(space, vehicle, kind),
