@@ -10,7 +10,11 @@ Paths measured, each at every rate:
   published on DDS -> ``mavlink_bridge`` node -> packet.
 
 Run: ``.venv/bin/python bench/mavlink.py`` or
-``scripts/netns-run .venv/bin/python bench/mavlink.py --ros``.
+``scripts/netns-run .venv/bin/python bench/mavlink.py --ros``. With ``--realtime-priority N``
+the whole benchmark process (the bridge, its links, the publisher and the socket that plays
+the autopilot) runs under SCHED_FIFO N, as the node's ``realtime_priority`` parameter puts
+a node process (:func:`~modular_vtol_allocator.ros.node_main.use_realtime_priority`): the
+figure beside other load (e.g. a CPU hog per core).
 """
 
 from __future__ import annotations
@@ -319,7 +323,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--ros', action='store_true', help='also the DDS path (run through scripts/netns-run)')
     parser.add_argument('--no-mavproxy', action='store_true', help='skip the MAVProxy peer figure')
+    parser.add_argument('--realtime-priority', type=int, default=0, help='SCHED_FIFO priority (0: none)')
     args = parser.parse_args()
+    if args.realtime_priority:
+        from modular_vtol_allocator.ros.node_main import thread_scheduling, use_realtime_priority
+
+        refused = use_realtime_priority(args.realtime_priority)
+        if refused:
+            raise SystemExit(f'--realtime-priority {args.realtime_priority} refused: {refused}')
+        print(f'scheduling: {thread_scheduling()}')
     print(f'MAVLink output latency, {DURATION:g} s per row, 127.0.0.1 UDP, latency = send call -> packet arrival')
     print('| path      | backend                     |    Hz | samples | lost | p50 (us) | p99 (us) |')
     print('|-----------|-----------------------------|-------|---------|------|----------|----------|')
