@@ -60,7 +60,7 @@ def product(a: Matrix, b: Matrix) -> Matrix:
     return (apply(columns, a[0]), apply(columns, a[1]), apply(columns, a[2]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def rows(flat: NDArray[np.float64], offset: int) -> Matrix:
     """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset`` (a 2-D array's
     ``ravel()`` where it is C-contiguous by its type, or ravel would copy)."""
@@ -71,7 +71,7 @@ def rows(flat: NDArray[np.float64], offset: int) -> Matrix:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def store(array: NDArray[np.float64], offset: int, x: Vector) -> None:
     """Write ``x`` into ``array[offset:offset + 3]``."""
     for i in range(3):

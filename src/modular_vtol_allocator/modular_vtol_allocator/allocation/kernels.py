@@ -49,6 +49,7 @@ SOLVE_FAILED = -3.0
 @njit(
     types.float64(VECTOR, INDICES, VECTOR, MATRIX, VECTOR, INDICES, VECTOR, MATRIX, VECTOR),
     cache=True,
+    inline='always',
 )
 def write_answer(
     w: NDArray[np.float64],
@@ -93,6 +94,7 @@ def write_answer(
         VECTOR, MATRIX, VECTOR,
     ),
     cache=True,
+    inline='always',
 )  # fmt: skip
 def minimum_norm_allocation(
     target: NDArray[np.float64],

@@ -372,7 +372,7 @@ GAIN_ROWS = ('position_kp', 'position_ki', 'position_kd', 'integral_limit', 'att
 STATE_SIZE = 18
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _position_axis(
     axis: int,
     state: NDArray[np.float64],
@@ -400,6 +400,7 @@ def _position_axis(
     'boolean(float64[::1], float64[::1], float64[:, ::1], float64, float64, boolean, float64[::1], float64[::1],'
     ' float64[::1], float64[:, ::1], float64[:, ::1], float64, float64, float64[:, ::1], boolean, float64)',
     cache=True,
+    inline='always',
 )
 def pose_control(
     state: NDArray[np.float64],

@@ -14,6 +14,12 @@ every law keeps its one home:
 3. the plant, :func:`~modular_vtol_sim.plant.actuators.hold_commands` then
    :func:`~modular_vtol_sim.plant.dynamics.advance_plant` for one tick.
 
+Those kernels, and the ones they call with arrays, are inlined into the loop (numba's
+``inline='always'``; each keeps its explicit signature for Python callers): a call that
+passes arrays to a separately compiled kernel costs some 25 ns of argument handling,
+and a vehicle-step made about ten of them. Inlined, the loop went from 0.75 to 0.45 us
+per vehicle-step at B = 256 (bench/sim.py --batched), for 12 s more compilation once.
+
 A run stops where it needs its own :meth:`Allocator.allocate`, as in the single-run loop:
 a tick whose fast-path answer is not exact (outside the box: saturated), or every tick
 when its allocator is not the project's. Python allocates those runs' ticks (the

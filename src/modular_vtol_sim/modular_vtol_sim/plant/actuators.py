@@ -79,6 +79,7 @@ class ActuatorOptions:
     'UniTuple(boolean, 3)(float64[::1], float64[::1], float64[::1], int64[::1], float64[::1], float64[::1],'
     ' float64[::1])',
     cache=True,
+    inline='always',
 )
 def hold_commands(
     commands: NDArray[np.float64],
@@ -116,7 +117,7 @@ def hold_commands(
     return True, clipped, settled
 
 
-@njit('void(float64[::1], float64[::1], float64[:, ::1], float64[::1])', cache=True)
+@njit('void(float64[::1], float64[::1], float64[:, ::1], float64[::1])', cache=True, inline='always')
 def inputs_wrench(
     inputs: NDArray[np.float64], lift: NDArray[np.float64], fa: NDArray[np.float64], wrench: NDArray[np.float64]
 ) -> None:
@@ -137,6 +138,7 @@ def inputs_wrench(
 @njit(
     'boolean(float64[::1], float64[::1], float64, float64, float64[::1], float64[:, ::1], float64[::1], boolean)',
     cache=True,
+    inline='always',
 )
 def actuator_step(
     inputs: NDArray[np.float64],

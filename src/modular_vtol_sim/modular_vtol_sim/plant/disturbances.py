@@ -285,6 +285,7 @@ def _refill(
     'UniTuple(float64, 6)(float64, int64, float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1],'
     ' float64[:, ::1], int64[::1], int64[::1])',
     cache=True,
+    inline='always',
 )
 def stepped_wrench(
     t: float,
@@ -356,7 +357,9 @@ def item_series(
                 out[i, axis] = values[m, slot + axis]
 
 
-@njit('void(int64, int64, int64, float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])', cache=True)
+@njit(
+    'void(int64, int64, int64, float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])', cache=True, inline='always'
+)
 def hold_samples(
     m: int,
     first: int,

@@ -175,6 +175,7 @@ def _advance(stage: StageState, h: float, rate: StageState) -> StageState:
     'boolean(float64[::1], UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6),'
     ' float64[:, ::1], UniTuple(float64, 3), float64, float64, float64)',
     cache=True,
+    inline='always',
 )
 def rkmk4_step(
     state: NDArray[np.float64],
@@ -230,7 +231,7 @@ def rkmk4_step(
     return True
 
 
-@njit('boolean(float64[::1], float64)', cache=True)
+@njit('boolean(float64[::1], float64)', cache=True, inline='always')
 def rest_on_ground(state: NDArray[np.float64], ground_z: float) -> bool:
     """Keep the centre of mass of ``state`` (see :func:`rkmk4_step`) at or above the plane
     ``z = ground_z`` (world NED, m), in place.
@@ -251,7 +252,7 @@ def rest_on_ground(state: NDArray[np.float64], ground_z: float) -> bool:
     return True
 
 
-@njit('void(float64[::1], float64[:, ::1], boolean, float64[::1])', cache=True)
+@njit('void(float64[::1], float64[:, ::1], boolean, float64[::1])', cache=True, inline='always')
 def body_state(
     state: NDArray[np.float64], body_to_principal: NDArray[np.float64], principal: bool, out: NDArray[np.float64]
 ) -> None:
@@ -450,6 +451,7 @@ class DisturbanceArrays(NamedTuple):
     ' float64, float64, float64[::1], float64[:, ::1], float64[::1], float64[::1], float64[:, ::1], int64[:, ::1],'
     ' float64[:, ::1], float64[::1], float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])',
     cache=True,
+    inline='always',
 )
 def advance_plant(
     steps: int,
@@ -506,7 +508,6 @@ def advance_plant(
     if disturbed:
         end = (last_evaluation[1], last_evaluation[2], last_evaluation[3], last_evaluation[4], last_evaluation[5],
                last_evaluation[6])  # fmt: skip
-    table = (items, term_bounds, sinusoids, phasor_values, phasor_turn, phasor_grid_index, phasor_rotations)
     for k in range(steps):
         t = start_time + (first_step + k) * dt
         settled = actuator_step(inputs, target, lag, vane_step, lift, fa, wrench, settled)
@@ -514,10 +515,15 @@ def advance_plant(
             applied[r] = wrench[r]
         if disturbed:
             grid = 2 * (first_step + k)  # half-steps from start_time
-            start = end if t == end_time else stepped_wrench(t, grid, *table)
-            middle = stepped_wrench(t + 0.5 * dt, grid + 1, *table)
+            # the table spelled out in each call: numba inlines no call that passes *args
+            start = end if t == end_time else stepped_wrench(
+                t, grid, items, term_bounds, sinusoids, phasor_values, phasor_turn, phasor_grid_index, phasor_rotations
+            )  # fmt: skip
+            middle = stepped_wrench(t + 0.5 * dt, grid + 1, items, term_bounds, sinusoids, phasor_values, phasor_turn,
+                                    phasor_grid_index, phasor_rotations)  # fmt: skip
             end_time = t + dt
-            end = stepped_wrench(end_time, grid + 2, *table)
+            end = stepped_wrench(end_time, grid + 2, items, term_bounds, sinusoids, phasor_values, phasor_turn,
+                                 phasor_grid_index, phasor_rotations)  # fmt: skip
             last_evaluation[0] = end_time
             for r in range(6):
                 last_evaluation[1 + r] = end[r]
