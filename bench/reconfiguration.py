@@ -46,7 +46,6 @@ long a cycle would stall without the background build.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import time
@@ -342,8 +341,12 @@ def main() -> int:
     require_private_network()
     parameters: tuple[str, ...] = ()
     if args.realtime_priority:
+        from modular_vtol_allocator.ros.node_main import use_realtime_priority
+
         # the probe first: the threads rclpy starts later inherit the policy
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime_priority))
+        refused = use_realtime_priority(args.realtime_priority)
+        if refused:
+            raise SystemExit(f'--realtime-priority {args.realtime_priority} refused: {refused}')
         parameters = (f'realtime_priority:={args.realtime_priority}',)
 
     from modular_vtol_allocator.allocation.allocator import Allocator
