@@ -62,12 +62,21 @@ def product(a: Matrix, b: Matrix) -> Matrix:
 
 @njit(cache=True, inline='always')
 def rows(flat: NDArray[np.float64], offset: int) -> Matrix:
-    """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset`` (a 2-D array's
-    ``ravel()`` where it is C-contiguous by its type, or ravel would copy)."""
+    """The 3x3 matrix stored row-major in the 1-D ``flat`` from ``offset``."""
     return (
         (flat[offset], flat[offset + 1], flat[offset + 2]),
         (flat[offset + 3], flat[offset + 4], flat[offset + 5]),
         (flat[offset + 6], flat[offset + 7], flat[offset + 8]),
+    )
+
+
+@njit(cache=True, inline='always')
+def matrix(array: NDArray[np.float64]) -> Matrix:
+    """The (3, 3) ``array`` as a matrix (no view of it is made: a view counts a reference)."""
+    return (
+        (array[0, 0], array[0, 1], array[0, 2]),
+        (array[1, 0], array[1, 1], array[1, 2]),
+        (array[2, 0], array[2, 1], array[2, 2]),
     )
 
 

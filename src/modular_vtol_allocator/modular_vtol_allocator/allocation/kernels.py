@@ -46,29 +46,33 @@ NOT_FINITE = -2.0
 SOLVE_FAILED = -3.0
 
 
+#: numba options of a kernel on the control path that allocates nothing: compiled
+#: without numba's runtime (NRT), so no array it touches is reference counted. Each
+#: view or array argument otherwise costs an atomic increment and decrement (a locked
+#: instruction each); in the batched closed loop those were a third of its time.
+#: numba then refuses, at compile time, any allocation in the kernel and in what it inlines.
+ALLOCATION_FREE: dict[str, Any] = {'_nrt': False}
+
+
 @njit(
-    types.float64(VECTOR, INDICES, VECTOR, MATRIX, VECTOR, INDICES, VECTOR, MATRIX, VECTOR),
+    types.float64(VECTOR, VECTOR, MATRIX, VECTOR, INDICES, MATRIX, VECTOR),
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
-def write_answer(
-    w: NDArray[np.float64],
-    free: NDArray[np.int64],
+def write_outputs(
+    full: NDArray[np.float64],
     gain: NDArray[np.float64],
     effectiveness: NDArray[np.float64],
     target: NDArray[np.float64],
     rows: NDArray[np.int64],
-    full: NDArray[np.float64],
     commands: NDArray[np.float64],
     achieved: NDArray[np.float64],
 ) -> float:
-    """Write the free inputs' wrenches ``w`` into their ``free`` entries of ``full``
-    (4N; the fixed entries hold the fixed inputs' wrenches), the inputs ``full / gain``
-    into ``commands`` (N, 4, eq. 3) and ``B_FA full`` into ``achieved`` (6); returns the
+    """From the inputs' wrenches ``full`` (4N): the inputs ``full / gain`` into
+    ``commands`` (N, 4, eq. 3) and ``B_FA full`` into ``achieved`` (6); returns the
     residual ``||target - achieved||`` over the assigned ``rows`` (the largest float if
     it would overflow)."""
-    for i in range(free.shape[0]):
-        full[free[i]] = w[i]
     per_module = commands.shape[1]
     for c in range(full.shape[0]):
         commands[c // per_module, c % per_module] = full[c] / gain[c]
@@ -89,11 +93,46 @@ def write_answer(
 
 
 @njit(
+    types.float64(VECTOR, INDICES, VECTOR, MATRIX, VECTOR, INDICES, VECTOR, MATRIX, VECTOR),
+    cache=True,
+    **ALLOCATION_FREE,
+    inline='always',
+)
+def write_answer(
+    w: NDArray[np.float64],
+    free: NDArray[np.int64],
+    gain: NDArray[np.float64],
+    effectiveness: NDArray[np.float64],
+    target: NDArray[np.float64],
+    rows: NDArray[np.int64],
+    full: NDArray[np.float64],
+    commands: NDArray[np.float64],
+    achieved: NDArray[np.float64],
+) -> float:
+    """Write the free inputs' wrenches ``w`` into their ``free`` entries of ``full``
+    (4N; the fixed entries hold the fixed inputs' wrenches), then :func:`write_outputs`."""
+    for i in range(free.shape[0]):
+        full[free[i]] = w[i]
+    return write_outputs(full, gain, effectiveness, target, rows, commands, achieved)
+
+
+@njit(cache=True, inline='always')
+def _free_input(
+    i: int, target: NDArray[np.float64], rows: NDArray[np.int64], w0: NDArray[np.float64], pinv: NDArray[np.float64]
+) -> float:
+    """Free input i's wrench on the fast path, ``w0[i] + pinv[i] t`` with ``t = target[rows]``."""
+    value = w0[i]
+    for k in range(rows.shape[0]):
+        value += pinv[i, k] * target[rows[k]]
+    return value
+
+
+@njit(
     types.float64(
         VECTOR, INDICES, VECTOR, MATRIX, MATRIX, VECTOR, VECTOR, VECTOR, INDICES, VECTOR, MATRIX, types.float64,
         VECTOR, MATRIX, VECTOR,
     ),
-    cache=True,
+    cache=True, **ALLOCATION_FREE,
     inline='always',
 )  # fmt: skip
 def minimum_norm_allocation(
@@ -137,16 +176,13 @@ def minimum_norm_allocation(
         gap_squared += gap * gap
     if gap_squared > tolerance * tolerance:
         return NOT_IN_BOX
-    n_free = free.shape[0]
-    w = np.empty(n_free)
-    for i in range(n_free):
-        value = w0[i]
-        for k in range(m):
-            value += pinv[i, k] * target[rows[k]]
-        if not (lower[i] <= value <= upper[i]):  # also rejects NaN
+    # twice the same sums, checked then written: no work array (the kernel allocates nothing)
+    for i in range(free.shape[0]):
+        if not (lower[i] <= _free_input(i, target, rows, w0, pinv) <= upper[i]):  # also rejects NaN
             return NOT_IN_BOX
-        w[i] = value
-    return write_answer(w, free, gain, effectiveness, target, rows, full, commands, achieved)
+    for i in range(free.shape[0]):
+        full[free[i]] = _free_input(i, target, rows, w0, pinv)
+    return write_outputs(full, gain, effectiveness, target, rows, commands, achieved)
 
 
 @njit(types.void(VECTOR, VECTOR, types.float64, INDICES, types.int64), cache=True)

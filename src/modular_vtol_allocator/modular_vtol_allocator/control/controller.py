@@ -64,7 +64,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from modular_vtol_allocator import vector3
-from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_point
 from modular_vtol_allocator.vector3 import Matrix, Vector
 from modular_vtol_model.errors import ConfigError, ModelError
 from modular_vtol_model.model.vehicle import Vehicle
@@ -400,6 +400,7 @@ def _position_axis(
     'boolean(float64[::1], float64[::1], float64[:, ::1], float64, float64, boolean, float64[::1], float64[::1],'
     ' float64[::1], float64[:, ::1], float64[:, ::1], float64, float64, float64[:, ::1], boolean, float64)',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def pose_control(
@@ -451,7 +452,7 @@ def pose_control(
     force_world = (mass * a0, mass * a1, mass * (a2 - gravity))  # M (a_cmd - g e3)
     rotation = vector3.rows(state, 6)
     if fully_actuated:
-        target = vector3.rows(setpoint_rotation.ravel(), 0)
+        target = vector3.matrix(setpoint_rotation)
         force_body = vector3.apply_transposed(rotation, force_world)
     else:
         target = _thrust_attitude(force_world, setpoint_yaw, max_tilt)
@@ -460,7 +461,7 @@ def pose_control(
     e_r = _attitude_error(rotation, target)
     omega = (state[15], state[16], state[17])
     kr, kw = gains[4], gains[5]
-    j_m = vector3.rows(inertia.ravel(), 0)
+    j_m = vector3.matrix(inertia)
     angular = (
         -kr[0] * e_r[0] - kw[0] * omega[0],
         -kr[1] * e_r[1] - kw[1] * omega[1],

@@ -19,6 +19,11 @@ Those kernels, and the ones they call with arrays, are inlined into the loop (nu
 passes arrays to a separately compiled kernel costs some 25 ns of argument handling,
 and a vehicle-step made about ten of them. Inlined, the loop went from 0.75 to 0.45 us
 per vehicle-step at B = 256 (bench/sim.py --batched), for 12 s more compilation once.
+The loop and every kernel it inlines allocate nothing and are compiled without numba's
+runtime (:data:`~modular_vtol_allocator.allocation.kernels.ALLOCATION_FREE`): with it,
+each array view and inlined array argument cost a locked increment and decrement of a
+reference count, over a third of the loop's time (0.59 against 0.37 us per
+vehicle-step at B = 256 on the README's benchmark machine).
 
 A run stops where it needs its own :meth:`Allocator.allocate`, as in the single-run loop:
 a tick whose fast-path answer is not exact (outside the box: saturated), or every tick
@@ -57,7 +62,7 @@ from numpy.typing import NDArray
 
 from modular_vtol_allocator.allocation.allocator import EXACT_TOLERANCE, FastPathArrays
 from modular_vtol_allocator.allocation.allocator import Allocator as ProjectAllocator
-from modular_vtol_allocator.allocation.kernels import entry_point, minimum_norm_allocation
+from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_point, minimum_norm_allocation
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
     GAIN_ROWS,
@@ -197,6 +202,7 @@ def _fast_path(
     ' float64[:, ::1], int64[:, ::1], float64[:, ::1], int64[::1], int64[::1], float64[:, ::1], float64[:, :,'
     ' ::1], float64[:, :, ::1], int64[:, ::1], int64[:, ::1], float64[:, :, ::1], int64[:, ::1])',
     cache=True,
+    **ALLOCATION_FREE,
 )
 def advance_runs(
     n_ticks: int,
@@ -357,7 +363,9 @@ def advance_runs(
                     break
                 saturated[b] = False
                 stale[b] = True
-                last_commands[b] = rec_commands[b, k]
+                for i in range(last_commands.shape[1]):
+                    for j in range(last_commands.shape[2]):
+                        last_commands[b, i, j] = rec_commands[b, k, i, j]
                 phase[b] = ALLOCATED
             finite, was_clipped, now_settled = hold_commands(
                 rec_flat_commands[b, k], lower[b], upper[b], fixed_index[f0:f1], fixed_value[f0:f1], target[b],

@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_point
 from modular_vtol_model.model.module import module_wrench
 from modular_vtol_model.model.vehicle import Vehicle
 
@@ -79,6 +79,7 @@ class ActuatorOptions:
     'UniTuple(boolean, 3)(float64[::1], float64[::1], float64[::1], int64[::1], float64[::1], float64[::1],'
     ' float64[::1])',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def hold_commands(
@@ -117,7 +118,7 @@ def hold_commands(
     return True, clipped, settled
 
 
-@njit('void(float64[::1], float64[::1], float64[:, ::1], float64[::1])', cache=True, inline='always')
+@njit('void(float64[::1], float64[::1], float64[:, ::1], float64[::1])', cache=True, **ALLOCATION_FREE, inline='always')
 def inputs_wrench(
     inputs: NDArray[np.float64], lift: NDArray[np.float64], fa: NDArray[np.float64], wrench: NDArray[np.float64]
 ) -> None:
@@ -138,6 +139,7 @@ def inputs_wrench(
 @njit(
     'boolean(float64[::1], float64[::1], float64, float64, float64[::1], float64[:, ::1], float64[::1], boolean)',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def actuator_step(

@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_point
 from modular_vtol_model.model.validation import finite_vector
 
 #: A 3-vector as floats (frame and unit as documented where used).
@@ -285,6 +285,7 @@ def _refill(
     'UniTuple(float64, 6)(float64, int64, float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1],'
     ' float64[:, ::1], int64[::1], int64[::1])',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def stepped_wrench(
@@ -330,6 +331,7 @@ def stepped_wrench(
     'void(int64, float64, int64, float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1], float64[:, ::1],'
     ' int64[::1], int64[::1], float64[:, ::1])',
     cache=True,
+    **ALLOCATION_FREE,
 )
 def item_series(
     m: int,
@@ -358,7 +360,10 @@ def item_series(
 
 
 @njit(
-    'void(int64, int64, int64, float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])', cache=True, inline='always'
+    'void(int64, int64, int64, float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])',
+    cache=True,
+    **ALLOCATION_FREE,
+    inline='always',
 )
 def hold_samples(
     m: int,
@@ -386,6 +391,7 @@ def hold_samples(
     'void(float64[::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, ::1], float64[:, ::1],'
     ' int64[::1], int64[::1], float64[:, ::1])',
     cache=True,
+    **ALLOCATION_FREE,
 )
 def wrench_series(
     times: NDArray[np.float64],

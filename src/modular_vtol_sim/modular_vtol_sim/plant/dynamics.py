@@ -49,9 +49,20 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from modular_vtol_allocator.allocation.kernels import entry_point
+from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_point
 from modular_vtol_allocator.control.controller import STATE_SIZE
-from modular_vtol_allocator.vector3 import Matrix, Vector, add_scaled, apply, cross, is_finite, product, rows, store
+from modular_vtol_allocator.vector3 import (
+    Matrix,
+    Vector,
+    add_scaled,
+    apply,
+    cross,
+    is_finite,
+    matrix,
+    product,
+    rows,
+    store,
+)
 from modular_vtol_model.model.state import RigidBodyState
 from modular_vtol_model.model.vehicle import Vehicle
 from modular_vtol_sim.plant.actuators import ActuatorModel, ActuatorOptions, actuator_step
@@ -175,6 +186,7 @@ def _advance(stage: StageState, h: float, rate: StageState) -> StageState:
     'boolean(float64[::1], UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6), UniTuple(float64, 6),'
     ' float64[:, ::1], UniTuple(float64, 3), float64, float64, float64)',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def rkmk4_step(
@@ -201,7 +213,7 @@ def rkmk4_step(
     ``R_{k+1} = R_k exp(skew(theta_{k+1}))``. Returns False, leaving ``state`` untouched,
     if the new state is not finite.
     """
-    to_principal = rows(body_to_principal.ravel(), 0)
+    to_principal = matrix(body_to_principal)
     rotation = rows(state, 6)
     force = apply(to_principal, wrench[0:3])
 
@@ -252,7 +264,7 @@ def rest_on_ground(state: NDArray[np.float64], ground_z: float) -> bool:
     return True
 
 
-@njit('void(float64[::1], float64[:, ::1], boolean, float64[::1])', cache=True, inline='always')
+@njit('void(float64[::1], float64[:, ::1], boolean, float64[::1])', cache=True, **ALLOCATION_FREE, inline='always')
 def body_state(
     state: NDArray[np.float64], body_to_principal: NDArray[np.float64], principal: bool, out: NDArray[np.float64]
 ) -> None:
@@ -451,6 +463,7 @@ class DisturbanceArrays(NamedTuple):
     ' float64, float64, float64[::1], float64[:, ::1], float64[::1], float64[::1], float64[:, ::1], int64[:, ::1],'
     ' float64[:, ::1], float64[::1], float64[:, ::1], float64[:, ::1], int64[::1], int64[::1])',
     cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )
 def advance_plant(
