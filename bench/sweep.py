@@ -13,8 +13,9 @@ controller and allocator at 200 Hz. Engines, each a function in :data:`ENGINES`:
 * a Dask LocalCluster of 2 worker processes on 127.0.0.1
   (:func:`modular_vtol_sim.loop.engines.dask_engine`), batches as tasks;
 * the batched closed loop in this process (:mod:`modular_vtol_sim.loop.batched`), B =
-  1, 64, 256 and 1024 failure-free runs of 2 s advanced together, us per vehicle-step
-  (wall clock and CPU time, whole call, and the loop alone).
+  1, 64, 256 and 1024 failure-free runs of 5 s advanced together, us per vehicle-step:
+  each size's first call, then the median and max of ``--repeats`` calls (wall clock,
+  whole call), their CPU time and the loop alone.
 
 Each engine is started and warmed up first (one short run per worker: process start,
 imports, the numba cache), reported as start-up, then timed on ``--repeats`` sweeps
@@ -64,9 +65,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DURATION = 5.0
 #: Runs of the default sweep.
 DEFAULT_RUNS = 16
-#: Batch sizes of the batched closed loop, and its simulated seconds per run.
+#: Batch sizes of the batched closed loop.
 BATCHED_SIZES = (1, 64, 256, 1024)
-BATCHED_DURATION = 2.0
 #: Simulated time of a warm-up run (s): enough to import and call every kernel once.
 WARM_UP_DURATION = 0.05
 #: RotorPy's step (s): plant and controller together, so 200 Hz like our controller.
@@ -250,32 +250,51 @@ def bench_rotorpy_batched(runs: int) -> None:
           f"largest position error {data['max_error']:.3f} m")  # fmt: skip
 
 
-def bench_batched(sizes: tuple[int, ...]) -> None:
+def bench_batched(sizes: tuple[int, ...], repeats: int) -> None:
     """The batched closed loop (:func:`modular_vtol_sim.loop.sweep.batched_throughput`) on
-    the same vehicle and scenario, failure-free draws, B runs advanced together."""
-    from modular_vtol_sim.loop.sweep import batched_throughput, throughput_table
+    the same vehicle and scenario, failure-free draws, B runs of :data:`DURATION` advanced
+    together: each size's first call (it also pays for memory this process has not used
+    yet, which a sweep worker's later batches reuse), then ``repeats`` calls, whole call
+    (median and max) and the loop alone (median)."""
+    from modular_vtol_sim.loop.sweep import batched_throughput
 
     vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
     scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
     batched_throughput(vehicle, scenario, sizes=(1,), duration=WARM_UP_DURATION)  # compile and warm up
-    rows = batched_throughput(vehicle, scenario, sizes=sizes, duration=BATCHED_DURATION)
-    print(f'batched closed loop, one process (planar3 / gusts, no failures, {BATCHED_DURATION:g} s per run):')
-    print(throughput_table(rows))
-    for row in rows:
-        print(f"  B = {row['runs']:.0f}: {row['real_time_factor'] / DURATION:.1f} five-second runs/s")
+    first = batched_throughput(vehicle, scenario, sizes=sizes, duration=DURATION)
+    timed = [batched_throughput(vehicle, scenario, sizes=sizes, duration=DURATION) for _ in range(repeats)]
+    print(f'batched closed loop, one process (planar3 / gusts, no failures, {DURATION:g} s per run), '
+          f'us per vehicle-step: first call, then median and max of {repeats} calls')  # fmt: skip
+    header = (f"{'B':>6}{'first':>8}{'median':>8}{'max':>8}{'CPU':>8}{'loop':>8}{'x real time':>13}"
+              f"{'runs/s':>9}{'diverged':>10}")  # fmt: skip
+    print(header)
+    print('-' * len(header))
+    for k, size in enumerate(sizes):
+        rows = [calls[k] for calls in timed]
+        whole = [row['us_per_vehicle_step'] for row in rows]
+        median = statistics.median(whole)
+        cpu = statistics.median(row['cpu_us_per_vehicle_step'] for row in rows)
+        loop = statistics.median(row['loop_us_per_vehicle_step'] for row in rows)
+        speed = statistics.median(row['real_time_factor'] for row in rows)  # vehicle-seconds per wall second
+        diverged = max(row['diverged'] for row in rows)
+        print(f"{size:>6}{first[k]['us_per_vehicle_step']:>8.3f}{median:>8.3f}{max(whole):>8.3f}{cpu:>8.3f}"
+              f"{loop:>8.3f}{speed:>12.0f}x{speed / DURATION:>9.1f}{diverged:>10.0f}")  # fmt: skip
+    print('(x real time and runs/s from the median; target: 0.5 us per vehicle-step, 2000x, at B = 256)')
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=DEFAULT_RUNS, help=f'runs per sweep (default {DEFAULT_RUNS})')
-    parser.add_argument('--repeats', type=int, default=3, help='timed sweeps per engine (default 3)')
+    parser.add_argument(
+        '--repeats', type=int, default=3, help='timed sweeps per engine, timed batched calls per size (default 3)'
+    )
     parser.add_argument('--no-rotorpy', action='store_true', help="skip RotorPy's batched simulator")
     args = parser.parse_args()
     if args.runs < 1 or args.repeats < 1:
         parser.error('--runs and --repeats must be >= 1')
     print(f'Python {platform.python_version()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     bench_engines(args.runs, args.repeats)
-    bench_batched(BATCHED_SIZES)
+    bench_batched(BATCHED_SIZES, args.repeats)
     if not args.no_rotorpy:
         bench_rotorpy_batched(args.runs)
     print(f'(load average {os.getloadavg()[0]:.2f} at the end)')

@@ -59,3 +59,28 @@ def test_saturation_by_residual_and_its_fraction() -> None:
 
 def test_the_saturated_status_is_the_allocators() -> None:
     assert metrics.SATURATED_STATUS == AllocationStatus.SATURATED
+
+
+def _intervals_sample_by_sample(time: np.ndarray, saturated: np.ndarray) -> list[list[float]]:
+    """The spans walked one sample at a time: opened on a saturated sample, closed on
+    the next unsaturated one, or on the last sample."""
+    spans: list[list[float]] = []
+    for k, flag in enumerate(saturated):
+        if flag and (not spans or spans[-1][1] != -1.0):
+            spans.append([float(time[k]), -1.0])
+        elif not flag and spans and spans[-1][1] == -1.0:
+            spans[-1][1] = float(time[k])
+    if spans and spans[-1][1] == -1.0:
+        spans[-1][1] = float(time[-1])
+    return spans
+
+
+@pytest.mark.parametrize('samples', [0, 1, 2, 5, 200])
+def test_saturated_intervals_open_on_a_saturated_sample_and_close_on_the_next_clear_one(samples: int) -> None:
+    rng = np.random.default_rng(samples)
+    for _ in range(50):
+        time = np.cumsum(rng.uniform(0.001, 0.01, samples))
+        saturated = rng.uniform(size=samples) < rng.uniform()
+        assert metrics.saturated_intervals(time, saturated) == _intervals_sample_by_sample(time, saturated)
+    assert metrics.saturated_intervals([0.0, 1.0, 2.0], [True, True, True]) == [[0.0, 2.0]]
+    assert metrics.saturated_intervals([0.0, 1.0, 2.0], [False, True, False]) == [[1.0, 2.0]]

@@ -66,7 +66,6 @@ from modular_vtol_allocator.allocation.kernels import ALLOCATION_FREE, entry_poi
 from modular_vtol_allocator.control.controller import (
     DEFAULT_GAINS,
     GAIN_ROWS,
-    STATE_SIZE,
     ControllerGains,
     ControlMode,
     pose_control,
@@ -189,8 +188,9 @@ def _fast_path(
 @njit(
     'int64(int64, int64, float64, float64, float64, int64[::1], int64[::1], int64[::1], boolean[::1],'
     ' boolean[::1], boolean[::1], float64[::1], float64[:, ::1], float64[:, :, ::1], float64[:, :, :, ::1],'
-    ' float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], boolean[:, ::1],'
-    ' float64[:, ::1], float64[:, :, ::1], float64[::1], float64[:, ::1], float64[:, ::1], float64[:, :, ::1],'
+    ' float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, :, ::1],'
+    ' boolean[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[::1], float64[:, ::1], float64[:, ::1],'
+    ' float64[:, :, ::1],'
     ' float64[:, ::1], float64[::1], float64[::1], float64[:, :, ::1], boolean[::1], float64, boolean[::1],'
     ' int64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, :, ::1], float64[:, ::1],'
     ' float64[:, ::1], float64[:, ::1], int64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[:, ::1],'
@@ -224,6 +224,7 @@ def advance_runs(
     rec_desired: NDArray[np.float64],
     rec_achieved: NDArray[np.float64],
     rec_true: NDArray[np.float64],
+    rec_disturbance: NDArray[np.float64],
     rec_saturated: NDArray[np.bool_],
     setpoint_position: NDArray[np.float64],
     setpoint_rotation: NDArray[np.float64],
@@ -334,6 +335,9 @@ def advance_runs(
                 rec_time[b, k] = start_time[b] + plant_steps[b] * dt
                 for r in range(AXES):
                     rec_true[b, k, r] = applied[b, r]
+                if k > 0 and not plant_diverged[b]:  # the wrench the plant's last step ended on
+                    for r in range(AXES):
+                        rec_disturbance[b, k, r] = last_evaluation[b, 1 + r] if disturbed[b] else 0.0
                 samples[b] = k + 1
                 dx = now[0] - setpoint_position[b, 0]
                 dy = now[1] - setpoint_position[b, 1]
@@ -586,21 +590,14 @@ class _Allocators:
         return bool(result.status == metrics.SATURATED_STATUS)
 
 
-def _records(n_runs: int, n_ticks: int, n_modules: int) -> Records:
-    """:class:`Records` of ``n_runs`` runs of ``n_ticks`` ticks, run first: (B, K + 1, ...)."""
-    rows = (n_runs, n_ticks + 1)
-    return Records(
-        np.full(rows, np.nan), np.full((*rows, STATE_SIZE), np.nan), np.full((*rows, n_modules, 4), np.nan),
-        np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan),
-        np.zeros(rows, dtype=bool),
-    )  # fmt: skip
-
-
 def run_batch(
     runs: Sequence[BatchRun], gains: ControllerGains = DEFAULT_GAINS, duration: float | None = None
 ) -> list[SimulationResult]:
     """Simulate every run of ``runs`` in closed loop, all at once: what ``run_closed_loop``
     returns for each (to round-off), in order.
+
+    The results' arrays are views of the batch's records (one block each, no copy): a
+    result kept alone keeps them all; copy its arrays to keep one run without the rest.
 
     Args:
         runs: the runs; their vehicles have the same number of modules, their scenarios
@@ -631,7 +628,7 @@ def run_batch(
             )
     n_runs, n_ticks, steps_per_tick = len(prepared), first.n_ticks, first.steps_per_tick
     plants, controllers, allocators = _Plants(prepared), _Controllers(prepared, gains), _Allocators(prepared)
-    paths, rec = allocators.paths, _records(n_runs, n_ticks, first.loaded.n_modules)
+    paths, rec = allocators.paths, Records.empty(n_ticks, first.loaded.n_modules, runs=n_runs)
     thresholds = np.array([run.scenario.divergence_threshold for run in prepared], dtype=np.float64)
     phase = np.full(n_runs, TICK_START, dtype=np.int64)
     ticks = np.zeros(n_runs, dtype=np.int64)
@@ -646,10 +643,10 @@ def run_batch(
         stopped = _advance_runs(
             n_ticks, steps_per_tick, first.tick, plants.dt, EXACT_TOLERANCE, phase, ticks, samples, saturated,
             diverged, plant_diverged, thresholds, rec.time, rec.state, rec.commands, flat_commands, rec.desired,
-            rec.achieved, rec.true, rec.saturated, controllers.setpoint_position, controllers.setpoint_rotation,
-            controllers.setpoint_yaw, controllers.integral, controllers.new_integral, controllers.attitude_target,
-            controllers.gains, controllers.mass, controllers.gravity,
-            controllers.inertia, controllers.fully_actuated, controllers.max_tilt, paths.fast, paths.dims, paths.rows,
+            rec.achieved, rec.true, rec.disturbance, rec.saturated, controllers.setpoint_position,
+            controllers.setpoint_rotation, controllers.setpoint_yaw, controllers.integral, controllers.new_integral,
+            controllers.attitude_target, controllers.gains, controllers.mass, controllers.gravity, controllers.inertia,
+            controllers.fully_actuated, controllers.max_tilt, paths.fast, paths.dims, paths.rows,
             paths.w0, paths.pinv, paths.range_gap, paths.r0, paths.lower, paths.upper, paths.free, paths.gain,
             paths.effectiveness, paths.template, paths.fixed_columns, paths.fixed_inputs, paths.full,
             allocators.stale, allocators.last_commands, plants.lower, plants.upper, plants.fixed_index,
@@ -675,9 +672,9 @@ def run_batch(
     for b, run in enumerate(prepared):
         allocators.catch_up(b)  # each allocator left as its single run leaves it
         run.plant.actuators.clipped = bool(plants.clipped[b])
-        # copies: a result kept does not keep the whole batch's records alive
-        own = Records(*(getattr(rec, f.name)[b].copy() for f in dataclasses.fields(Records)))
-        results.append(
-            simulation_result(run, own, int(samples[b]), bool(diverged[b]), allocators.solve_time[b], wall / n_runs)
-        )
+        own = Records(*(getattr(rec, f.name)[b] for f in dataclasses.fields(Records)))  # views of the batch's
+        count = int(samples[b])
+        for k in np.flatnonzero(np.isnan(own.disturbance[:count, 0])).tolist():  # tick 0; a diverged run's last
+            own.disturbance[k] = run.plant.disturbances.evaluate(float(own.time[k]))
+        results.append(simulation_result(run, own, count, bool(diverged[b]), allocators.solve_time[b], wall / n_runs))
     return results

@@ -223,6 +223,7 @@ class Records:
     Attributes:
         time: (K + 1,) s; state: (K + 1, 18) ``[p, v, R row-major, omega]`` (Plant.write_state);
         commands: (K + 1, N, 4); desired, achieved, true: (K + 1, 6) wrenches, body FRD;
+        disturbance: (K + 1, 6) ``(f_d world NED, tau_d body FRD)`` at the tick;
         saturated: (K + 1,) flags.
     """
 
@@ -232,16 +233,18 @@ class Records:
     desired: NDArray[np.float64]
     achieved: NDArray[np.float64]
     true: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
     saturated: NDArray[np.bool_]
 
     @classmethod
-    def empty(cls, ticks: int, n_modules: int, runs: tuple[int, ...] = ()) -> Records:
-        """Records of ``ticks`` ticks (``ticks + 1`` rows), each row of shape ``runs + (...)``."""
-        rows = (ticks + 1, *runs)
+    def empty(cls, ticks: int, n_modules: int, runs: int | None = None) -> Records:
+        """Records of ``ticks`` ticks (``ticks + 1`` rows), NaN; with ``runs``, those of
+        that many runs, run first: (runs, ticks + 1, ...)."""
+        rows = (ticks + 1,) if runs is None else (runs, ticks + 1)
         return cls(
             np.full(rows, np.nan), np.full((*rows, STATE_SIZE), np.nan), np.full((*rows, n_modules, 4), np.nan),
             np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan), np.full((*rows, 6), np.nan),
-            np.zeros(rows, dtype=bool),
+            np.full((*rows, 6), np.nan), np.zeros(rows, dtype=bool),
         )  # fmt: skip
 
 
@@ -329,6 +332,7 @@ def run_closed_loop(
         rec_wd[k], rec_wa[k], rec_sat[k] = wrench, result.achieved_wrench, saturated
         plant.advance(run.steps_per_tick)
     wall = time.perf_counter() - wall_start
+    rec.disturbance[:samples] = plant.disturbances.evaluate_grid(rec.time[:samples], tick)
     return simulation_result(run, rec, samples, diverged, solve_time, wall)
 
 
@@ -346,11 +350,10 @@ def simulation_result(
     setpoint = run.scenario.setpoint
     att = metrics.attitude_error_deg(rot, setpoint.rotation)
     tilt = metrics.tilt_deg(rot)
-    disturbance = run.plant.disturbances.evaluate_grid(rec.time[sl], run.tick)
     result = SimulationResult(
         time=rec.time[sl], position=rec.state[sl, 0:3], velocity=rec.state[sl, 3:6], rotation=rot,
         attitude_error_deg=att, tilt_deg=tilt, commands=rec.commands[sl], desired_wrench=rec.desired[sl],
-        achieved_wrench=rec.achieved[sl], true_wrench=rec.true[sl], disturbance=disturbance,
+        achieved_wrench=rec.achieved[sl], true_wrench=rec.true[sl], disturbance=rec.disturbance[sl],
         saturated=rec.saturated[sl], setpoint=setpoint.position.copy(),
     )  # fmt: skip
     result.summary = summarise(result, diverged=diverged)
@@ -384,16 +387,6 @@ def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
     error = metrics.position_error(result.position, result.setpoint)
     finite = np.isfinite(error)
     sat = result.saturated[:-1] if len(result.saturated) > 1 else result.saturated
-    intervals: list[list[float]] = []
-    start = None
-    for t, s in zip(result.time, result.saturated, strict=False):
-        if s and start is None:
-            start = float(t)
-        elif not s and start is not None:
-            intervals.append([start, float(t)])
-            start = None
-    if start is not None:
-        intervals.append([start, float(result.time[-1])])
     return {
         'final_position_error': float(error[-1]) if finite[-1] else math.inf,
         'max_position_error': float(error[finite].max()) if finite.any() else math.inf,
@@ -401,7 +394,7 @@ def summarise(result: SimulationResult, diverged: bool) -> dict[str, Any]:
         'final_attitude_error_deg': float(result.attitude_error_deg[-1]),
         'max_tilt_deg': float(np.nanmax(result.tilt_deg)),
         'saturated_fraction': metrics.saturated_fraction(sat, empty=0.0),
-        'saturated_intervals': intervals,
+        'saturated_intervals': metrics.saturated_intervals(result.time, result.saturated),
         'max_disturbance_force': float(np.nanmax(np.linalg.norm(result.disturbance[:, :3], axis=1))),
         'diverged': bool(diverged or not finite.all()),
     }

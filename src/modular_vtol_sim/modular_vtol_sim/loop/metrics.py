@@ -108,3 +108,24 @@ def saturated_fraction(saturated: ArrayLike, empty: float = math.nan) -> float:
     """
     flags = np.asarray(saturated, dtype=bool)
     return float(np.mean(flags)) if flags.size else float(empty)
+
+
+def saturated_intervals(time: ArrayLike, saturated: ArrayLike) -> list[list[float]]:
+    """The spans of consecutive saturated samples, ``[start, end]`` (s) each: from the
+    first saturated sample's time to the next unsaturated one's (or the last sample's).
+
+    Args:
+        time: (K,) sample times (s), increasing.
+        saturated: (K,) flags, one per sample.
+
+    >>> saturated_intervals([0.0, 0.1, 0.2, 0.3, 0.4], [False, True, True, False, True])
+    [[0.1, 0.3], [0.4, 0.4]]
+    """
+    times = np.asarray(time, dtype=float)
+    flags = np.asarray(saturated, dtype=bool)
+    before = np.concatenate(([False], flags[:-1]))
+    starts = np.flatnonzero(flags & ~before)
+    ends = np.flatnonzero(~flags & before)
+    if flags.size and flags[-1]:
+        ends = np.append(ends, flags.size - 1)
+    return [[float(times[a]), float(times[b])] for a, b in zip(starts, ends, strict=True)]

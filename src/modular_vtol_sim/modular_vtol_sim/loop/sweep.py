@@ -509,7 +509,7 @@ def batched_throughput(
     vehicle: Vehicle,
     scenario: Scenario,
     sizes: Sequence[int] = THROUGHPUT_SIZES,
-    duration: float = 2.0,
+    duration: float = 5.0,
     seed: int = 0,
 ) -> list[dict[str, float]]:
     """Time the batched loop (:func:`~modular_vtol_sim.loop.batched.run_batch`) on a gust
