@@ -25,8 +25,9 @@ way in its own virtual environment (``$ROTORPY_VENV``, default /tmp/rotorpy-venv
 called through a subprocess so its dependencies never touch .venv.
 
 With ``--batched``, also the batched closed loop (:mod:`modular_vtol_sim.loop.batched`)
-on the sweep's gust runs of gusts.yaml without failures, B = 1, 64, 256, 1024, 2 s each:
-microseconds per vehicle-step and the aggregate real-time factor on one core.
+on the sweep's gust runs of gusts.yaml without failures, B = 1, 64, 256, 1024, 5 s each,
+one call per size: microseconds per vehicle-step and the aggregate real-time factor on
+one core (bench/sweep.py times repeated calls).
 
 Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--runs 5] [--no-rotorpy] [--batched]``.
 Targets: the plant with its actuator model (``plant, lag + rate``) and the closed loop
@@ -267,7 +268,7 @@ def main() -> int:
 
         vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
         scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
-        print('batched closed loop, gust sweep of gusts.yaml without failures, 2 s per run (one core):')
+        print('batched closed loop, gust runs of gusts.yaml without failures, 5 s each, one call per size (one core):')
         print(throughput_table(batched_throughput(vehicle, scenario)))
     return 0
 

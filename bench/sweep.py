@@ -282,6 +282,32 @@ def bench_batched(sizes: tuple[int, ...], repeats: int) -> None:
     print('(x real time and runs/s from the median; target: 0.5 us per vehicle-step, 2000x, at B = 256)')
 
 
+def bench_batched_with_failures(size: int, repeats: int) -> None:
+    """The default sweep's draws (a failure in half the runs, so some ticks leave the fast
+    path's box and go to the run's own allocator), B = ``size`` runs of :data:`DURATION`:
+    the whole call and where its time goes, medians of ``repeats`` calls after one."""
+    from modular_vtol_sim.loop.sweep import SweepSpec, batched_throughput
+
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    fraction = SweepSpec(runs=1).failure_fraction
+
+    def call() -> dict[str, float]:
+        return batched_throughput(vehicle, scenario, (size,), DURATION, failure_fraction=fraction)[0]
+
+    call()
+    rows = [call() for _ in range(repeats)]
+
+    def median(key: str) -> float:
+        return statistics.median(row[key] for row in rows)
+
+    whole, loop = median('us_per_vehicle_step'), median('loop_us_per_vehicle_step')
+    allocate = median('allocate_us_per_vehicle_step')
+    print(f'with the default draws (failure fraction {fraction:g}), B = {size}: {whole:.3f} us per vehicle-step '
+          f'({1e3 / whole:.0f}x real time) = compiled loop and hand-overs {loop - allocate:.3f} + the runs\' own '
+          f'allocate() {allocate:.3f} + set-up and results {whole - loop:.3f}')  # fmt: skip
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=DEFAULT_RUNS, help=f'runs per sweep (default {DEFAULT_RUNS})')
@@ -295,6 +321,7 @@ def main() -> int:
     print(f'Python {platform.python_version()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     bench_engines(args.runs, args.repeats)
     bench_batched(BATCHED_SIZES, args.repeats)
+    bench_batched_with_failures(256, args.repeats)
     if not args.no_rotorpy:
         bench_rotorpy_batched(args.runs)
     print(f'(load average {os.getloadavg()[0]:.2f} at the end)')

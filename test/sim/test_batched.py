@@ -176,7 +176,18 @@ def test_throughput_rows_describe_the_batches_run(vehicles_dir):
     assert [row['runs'] for row in rows] == [1.0, 3.0] and all(row['diverged'] == 0.0 for row in rows)
     for row in rows:
         assert row['us_per_vehicle_step'] >= row['loop_us_per_vehicle_step'] > 0.0
+        assert row['allocate_us_per_vehicle_step'] == 0.0  # no failure: the fast path answers every tick
         assert row['cpu_us_per_vehicle_step'] > 0.0
         assert row['real_time_factor'] == pytest.approx(1e3 / row['us_per_vehicle_step'], rel=1e-9)
     table = throughput_table(rows).splitlines()
     assert len(table) == 3 and table[0].split()[0] == 'B' and table[2].split()[0] == '3'
+
+
+def test_throughput_with_failures_counts_the_allocators_own_ticks(vehicles_dir):
+    vehicle = load_vehicle(vehicles_dir / 'planar3.yaml')
+    (row,) = batched_throughput(
+        vehicle, load_scenario(SCENARIOS / 'gusts.yaml'), sizes=(8,), duration=0.5, failure_fraction=1.0
+    )
+    # every run flies a failure (seeded draws): where the fast path leaves the box, the run's own
+    # allocate() answers, inside the loop's time
+    assert row['loop_us_per_vehicle_step'] >= row['allocate_us_per_vehicle_step'] > 0.0

@@ -66,7 +66,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -77,6 +77,9 @@ from modular_vtol_model.model.vehicle import Payload, Vehicle
 from modular_vtol_sim.loop.engines import Engine, Executor, as_engine, local_engine
 from modular_vtol_sim.plant.disturbances import GustDisturbance
 from modular_vtol_sim.plant.scenario import Scenario
+
+if TYPE_CHECKING:
+    from modular_vtol_sim.loop.batched import BatchRun
 
 #: Columns of the sweep CSV, one row per run (SI units; errors in m, attitude in deg).
 CSV_COLUMNS = (
@@ -347,17 +350,21 @@ def run_sweep_batch(batch: SweepBatch) -> list[dict[str, Any]]:
     tasks = batch.tasks()
     if not batch.batched:
         return [run_task(task) for task in tasks]
-    from modular_vtol_sim.loop.batched import BatchRun, run_batch
+    from modular_vtol_sim.loop.batched import run_batch
 
-    runs = [
-        # an intact run's allocator is the project's in the run's mode: run_batch's own
-        BatchRun(task.vehicle, task.scenario)
-        if task.failure is None and task.allocator_factory in (None, project_allocator)
-        else BatchRun(task.vehicle, task.scenario, *_allocator_and_failed_inputs(task))
-        for task in tasks
-    ]
-    results = run_batch(runs, tasks[0].gains, tasks[0].duration)
+    results = run_batch([batch_run_of(task) for task in tasks], tasks[0].gains, tasks[0].duration)
     return [_row(task, result.summary) for task, result in zip(tasks, results, strict=True)]
+
+
+def batch_run_of(task: SweepTask) -> BatchRun:
+    """The run of ``task`` for :func:`~modular_vtol_sim.loop.batched.run_batch`: an intact
+    run's allocator is the project's in the run's mode (run_batch's own), a failed run's
+    its factory's with the failure declared, and the plant holds its failed inputs."""
+    from modular_vtol_sim.loop.batched import BatchRun
+
+    if task.failure is None and task.allocator_factory in (None, project_allocator):
+        return BatchRun(task.vehicle, task.scenario)
+    return BatchRun(task.vehicle, task.scenario, *_allocator_and_failed_inputs(task))
 
 
 def run_sweep(
@@ -511,35 +518,41 @@ def batched_throughput(
     sizes: Sequence[int] = THROUGHPUT_SIZES,
     duration: float = 5.0,
     seed: int = 0,
+    failure_fraction: float = 0.0,
 ) -> list[dict[str, float]]:
     """Time the batched loop (:func:`~modular_vtol_sim.loop.batched.run_batch`) on a gust
-    sweep without failures, one batch per size in ``sizes``.
+    sweep, one batch per size in ``sizes``.
 
     The runs are those of ``modular-vtol sweep`` (:func:`make_tasks`: a seeded gust and
-    payload each, ``failure_fraction`` 0) of ``duration`` s. Rows: ``runs`` (B),
-    ``us_per_vehicle_step`` (the whole call, set-up and results included, wall clock),
-    ``cpu_us_per_vehicle_step`` (the same in this process's CPU time: what a shared
-    machine's other load does not change), ``loop_us_per_vehicle_step`` (the loop alone,
-    wall clock), ``real_time_factor`` (simulated vehicle-seconds per wall second, whole
-    call) and ``diverged`` (runs).
+    payload each, a failure in ``failure_fraction`` of them, 0 by default) of ``duration``
+    s. Rows: ``runs`` (B), ``us_per_vehicle_step`` (the whole call, set-up and results
+    included, wall clock), ``cpu_us_per_vehicle_step`` (the same in this process's CPU
+    time: what a shared machine's other load does not change), ``loop_us_per_vehicle_step``
+    (the loop alone, wall clock), ``allocate_us_per_vehicle_step`` (the part of the loop
+    in the allocators' own ``allocate()``, for the ticks the fast path could not answer),
+    ``real_time_factor`` (simulated vehicle-seconds per wall second, whole call) and
+    ``diverged`` (runs).
     """
-    from modular_vtol_sim.loop.batched import BatchRun, run_batch
+    from modular_vtol_sim.loop.batched import run_batch
 
     rows = []
     for size in sizes:
-        tasks = make_tasks(vehicle, scenario, SweepSpec(runs=size, seed=seed, failure_fraction=0.0))
-        runs = [BatchRun(task.vehicle, task.scenario) for task in tasks]
+        tasks = make_tasks(vehicle, scenario, SweepSpec(runs=size, seed=seed, failure_fraction=failure_fraction))
+        runs = [batch_run_of(task) for task in tasks]
         start, cpu_start = time.perf_counter(), time.process_time()
         results = run_batch(runs, duration=duration)
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
         vehicle_steps = sum(r.summary['duration'] / r.summary['time_step'] for r in results)
         loop = sum(r.summary['wall_time'] for r in results)  # each run's share of the loop
+        allocate = sum(r.summary['mean_allocation_time'] * r.summary['duration'] * r.summary['controller_rate']
+                       for r in results)  # fmt: skip
         rows.append(
             {
                 'runs': float(size),
                 'us_per_vehicle_step': elapsed / vehicle_steps * 1e6,
                 'cpu_us_per_vehicle_step': cpu / vehicle_steps * 1e6,
                 'loop_us_per_vehicle_step': loop / vehicle_steps * 1e6,
+                'allocate_us_per_vehicle_step': allocate / vehicle_steps * 1e6,
                 'real_time_factor': vehicle_steps * results[0].summary['time_step'] / elapsed,
                 'diverged': float(sum(r.summary['diverged'] for r in results)),
             }
@@ -549,11 +562,13 @@ def batched_throughput(
 
 def throughput_table(rows: Sequence[Mapping[str, float]]) -> str:
     """:func:`batched_throughput`'s rows as a text table."""
-    lines = [f"{'B':>6}{'us/vehicle-step':>17}{'(CPU)':>8}{'(loop)':>9}{'x real time':>13}{'diverged':>10}"]
+    header = f"{'B':>6}{'us/vehicle-step':>17}{'(CPU)':>8}{'(loop)':>9}{'(alloc)':>9}"
+    lines = [header + f"{'x real time':>13}{'diverged':>10}"]
     for row in rows:
         lines.append(
             f"{row['runs']:>6.0f}{row['us_per_vehicle_step']:>17.2f}{row['cpu_us_per_vehicle_step']:>8.2f}"
-            f"{row['loop_us_per_vehicle_step']:>9.2f}{row['real_time_factor']:>12.0f}x{row['diverged']:>10.0f}"
+            f"{row['loop_us_per_vehicle_step']:>9.2f}{row['allocate_us_per_vehicle_step']:>9.2f}"
+            f"{row['real_time_factor']:>12.0f}x{row['diverged']:>10.0f}"
         )
     return '\n'.join(lines)
 
@@ -564,6 +579,7 @@ __all__ = [
     'SweepBatch',
     'SweepSpec',
     'SweepTask',
+    'batch_run_of',
     'batched_throughput',
     'batch_runs',
     'make_tasks',
