@@ -132,7 +132,8 @@ def _free_input(
         VECTOR, INDICES, VECTOR, MATRIX, MATRIX, VECTOR, VECTOR, VECTOR, INDICES, VECTOR, MATRIX, types.float64,
         VECTOR, MATRIX, VECTOR,
     ),
-    cache=True, **ALLOCATION_FREE,
+    cache=True,
+    **ALLOCATION_FREE,
     inline='always',
 )  # fmt: skip
 def minimum_norm_allocation(
