@@ -26,8 +26,9 @@ called through a subprocess so its dependencies never touch .venv.
 
 With ``--batched``, also the batched closed loop (:mod:`modular_vtol_sim.loop.batched`)
 on the sweep's gust runs of gusts.yaml without failures, B = 1, 64, 256, 1024, 5 s each,
-one call per size: microseconds per vehicle-step and the aggregate real-time factor on
-one core (bench/sweep.py times repeated calls).
+the second call per size (the first also pays for memory the process has not used yet):
+microseconds per vehicle-step and the aggregate real-time factor on one core
+(bench/sweep.py shows both and the spread of repeated calls).
 
 Run: ``.venv/bin/python bench/sim.py [--steps 20000] [--runs 5] [--no-rotorpy] [--batched]``.
 Targets: the plant with its actuator model (``plant, lag + rate``) and the closed loop
@@ -268,7 +269,8 @@ def main() -> int:
 
         vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
         scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
-        print('batched closed loop, gust runs of gusts.yaml without failures, 5 s each, one call per size (one core):')
+        batched_throughput(vehicle, scenario)  # each size's first call: memory this process has not used yet
+        print('batched closed loop, gust runs of gusts.yaml without failures, 5 s each, second call per size:')
         print(throughput_table(batched_throughput(vehicle, scenario)))
     return 0
 
