@@ -15,7 +15,9 @@ controller and allocator at 200 Hz. Engines, each a function in :data:`ENGINES`:
 * the batched closed loop in this process (:mod:`modular_vtol_sim.loop.batched`), B =
   1, 64, 256 and 1024 failure-free runs of 5 s advanced together, us per vehicle-step:
   each size's first call, then the median and max of ``--repeats`` calls (wall clock,
-  whole call), their CPU time and the loop alone.
+  whole call), their CPU time and the loop alone;
+* the same at B = 256 with the default draws (a failure in half the runs): the whole
+  call and where its time goes (compiled loop, the runs' own ``allocate()``, set-up).
 
 Each engine is started and warmed up first (one short run per worker: process start,
 imports, the numba cache), reported as start-up, then timed on ``--repeats`` sweeps
