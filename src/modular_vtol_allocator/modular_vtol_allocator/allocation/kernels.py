@@ -116,17 +116,6 @@ def write_answer(
     return write_outputs(full, gain, effectiveness, target, rows, commands, achieved)
 
 
-@njit(cache=True, inline='always')
-def _free_input(
-    i: int, target: NDArray[np.float64], rows: NDArray[np.int64], w0: NDArray[np.float64], pinv: NDArray[np.float64]
-) -> float:
-    """Free input i's wrench on the fast path, ``w0[i] + pinv[i] t`` with ``t = target[rows]``."""
-    value = w0[i]
-    for k in range(rows.shape[0]):
-        value += pinv[i, k] * target[rows[k]]
-    return value
-
-
 @njit(
     types.float64(
         VECTOR, INDICES, VECTOR, MATRIX, MATRIX, VECTOR, VECTOR, VECTOR, INDICES, VECTOR, MATRIX, types.float64,
@@ -162,8 +151,9 @@ def minimum_norm_allocation(
     ``free`` entries; ``commands`` (N, 4) gets ``full / gain`` row by row
     (the caller restores the fixed inputs' exact values), ``achieved`` (6) ``B_FA full``.
 
-    Returns the residual ``||t - achieved[rows]||``, or NOT_IN_BOX (nothing is written
-    to ``full``), or NOT_FINITE when the target has NaN or Inf.
+    Returns the residual ``||t - achieved[rows]||``, or NOT_IN_BOX (``full``'s free
+    entries then hold part of an answer outside the box: every caller writes them all
+    before it reads them), or NOT_FINITE when the target has NaN or Inf (nothing written).
     """
     for j in range(target.shape[0]):
         if not math.isfinite(target[j]):
@@ -177,12 +167,13 @@ def minimum_norm_allocation(
         gap_squared += gap * gap
     if gap_squared > tolerance * tolerance:
         return NOT_IN_BOX
-    # twice the same sums, checked then written: no work array (the kernel allocates nothing)
-    for i in range(free.shape[0]):
-        if not (lower[i] <= _free_input(i, target, rows, w0, pinv) <= upper[i]):  # also rejects NaN
+    for i in range(free.shape[0]):  # written straight into full: the kernel allocates nothing
+        value = w0[i]
+        for k in range(m):
+            value += pinv[i, k] * target[rows[k]]
+        if not (lower[i] <= value <= upper[i]):  # also rejects NaN
             return NOT_IN_BOX
-    for i in range(free.shape[0]):
-        full[free[i]] = _free_input(i, target, rows, w0, pinv)
+        full[free[i]] = value
     return write_outputs(full, gain, effectiveness, target, rows, commands, achieved)
 
 
