@@ -109,6 +109,70 @@ def test_allocator_flies_the_new_formation_from_the_next_setpoint(ros_context) -
         assert float(latest(statuses, 'max_formation_latency_ms')) > 0.0
 
 
+def test_the_first_command_on_a_new_formation_is_reported_at_once(ros_context) -> None:
+    """With a diagnostics period far beyond the test, the only status the allocator can
+    publish is the one its first command on the new formation makes."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64MultiArray, String
+
+    from modular_vtol_allocator.ros import messages as rm
+    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
+    from modular_vtol_allocator.ros.formation import FORMATION_QOS
+    from modular_vtol_model import load_vehicle
+    from modular_vtol_model.model.reconfiguration import FlightFormation, change_message
+
+    namespace = '/formation_report'
+    node = started(
+        AllocatorNode(
+            context=ros_context,
+            namespace=namespace,
+            parameter_overrides=[
+                Parameter('vehicle_file', value=str(VEHICLE)),
+                Parameter('diagnostics_period', value=1.0e4),
+            ],
+        )
+    )
+    probe = rclpy.create_node('formation_probe', namespace=namespace, context=ros_context)
+    commands: list[Any] = []
+    statuses: list[Any] = []
+    probe.create_subscription(Float64MultiArray, 'module_commands', commands.append, 100)
+    probe.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: statuses.extend(s for s in m.status if s.name == 'allocator_node: allocation'),
+        100,
+    )
+    setpoints = probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
+    updates = probe.create_publisher(String, 'formation_update', FORMATION_QOS)
+    vehicle = load_vehicle(VEHICLE)
+    message = rm.wrench_to_msg(vehicle.hover_wrench(), rm.seconds_to_stamp(0.0), rm.BODY_FRAME + '_frd')
+
+    def answer() -> None:
+        before = len(commands)
+        setpoints.publish(message)
+        wait_until(lambda: len(commands) > before)
+
+    with spinning(ros_context, node, probe):
+        wait_until(lambda: probe.count_subscribers(f'{namespace}/wrench_setpoint') == 1)
+        wait_until(lambda: node.count_subscribers('/diagnostics') >= 1)
+        answer()
+        answer()
+        assert statuses == []  # nothing periodic within the test, nothing on plain commands
+        start = FlightFormation(vehicle)
+        updates.publish(String(data=change_message(start, [{'attach_payload': {'mass': 0.5}}])))
+        wait_until(lambda: bool(statuses), action=answer)
+        assert len(statuses) == 1
+        assert latest(statuses, 'formation_version') == '1'
+        assert latest(statuses, 'formation_updates_applied') == '1'
+        assert float(latest(statuses, 'formation_latency_ms')) > 0.0
+        answer()
+        answer()
+        assert len(statuses) == 1  # once per formation, not per command
+
+
 def test_controller_follows_the_new_mass(ros_context) -> None:
     import rclpy
     from geometry_msgs.msg import WrenchStamped

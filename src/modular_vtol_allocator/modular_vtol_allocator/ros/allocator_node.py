@@ -15,7 +15,8 @@ Topics (relative names, so they follow the node's namespace):
   swapped in at the start of a cycle; a refused update changes nothing.
 - pub ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): status, residual, solve time,
   active limits, rejected messages, watchdog, the formation version and the latency from
-  an update to the first command on it.
+  an update to the first command on it; every ``diagnostics_period`` and at that first
+  command.
 
 Parameters (``config/params/allocator.yaml``; all but ``vehicle_file``, ``executor`` and
 ``realtime_priority`` may change at run time, each change is validated by building a new allocator first):
@@ -302,7 +303,7 @@ class AllocatorNode(ManagedNode):
         self._attainable_bounds = self.allocator.attainable_magnitude_bounds()
         self._use_values()
         self._formation: FormationFollower[tuple[Allocator, tuple[float, float]]] = FormationFollower(
-            self, FlightFormation(self.vehicle), self._build_for, self._swap
+            self, FlightFormation(self.vehicle), self._build_for, self._swap, self.publish_diagnostics
         )
         self._commands_pub = self.output_publisher(Float64MultiArray, 'module_commands', PUBLISHER_DEPTH)
         self._commands_msg = Float64MultiArray()  # filled and published per allocation

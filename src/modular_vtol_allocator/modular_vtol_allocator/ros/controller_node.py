@@ -140,7 +140,7 @@ class ControllerNode(ManagedNode):
         self.controller = PoseController(self.vehicle, self.mode, gains)
         self.gains = gains
         self.formation: FormationFollower[PoseController] = FormationFollower(
-            self, FlightFormation(self.vehicle), self._build_for, self._swap
+            self, FlightFormation(self.vehicle), self._build_for, self._swap, self._publish_diagnostics
         )
         self.min_period = 1.0 / gains.rate
         self.world_frame = values['world_frame']

@@ -159,7 +159,9 @@ class EstimationNode(ManagedNode, Generic[CoreT]):
         self.body_frame: str = values['body_frame']
         start = FlightFormation(self.vehicle)
         self.core: CoreT = self.build_core(start)
-        self.follower: FormationFollower[CoreT] = FormationFollower(self, start, self.build_core, self._swap)
+        self.follower: FormationFollower[CoreT] = FormationFollower(
+            self, start, self.build_core, self._swap, self._publish_diagnostics
+        )
         self.loop_rate = LoopRate(float(values['expected_rate']))
         self.update_pub = self.output_publisher(String, FORMATION_UPDATE, FORMATION_QOS)
         self.diagnostics_pub = self.diagnostics_publisher(PUBLISHER_DEPTH)

@@ -13,7 +13,10 @@ the formation: its subscription (taken in every configured state, also inactive)
 :class:`~modular_vtol_allocator.reconfiguration.replanner.Replanner` building off the
 control path, and the accounting the node reports on ``/diagnostics``: the formation
 version it runs on, updates applied and refused (with the last reason), and the latency
-from an update's arrival to the first output made on it.
+from an update's arrival to the first output made on it. That first output also makes
+the node publish its diagnostics at once, besides their period, so the moment a node
+starts flying a new formation is on ``/diagnostics`` (and in a bag) to within one
+control cycle.
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ class FormationFollower(Generic[Built]):
         formation: the formation it starts on (its vehicle file: version 0).
         build: what the node needs for a formation, built on the worker thread.
         swap: takes a finished plan in, on the control thread (from :meth:`poll`).
+        report: publishes the node's diagnostics; called after the first output made
+            on a formation swapped in (:meth:`output_made`).
     """
 
     def __init__(
@@ -57,10 +62,12 @@ class FormationFollower(Generic[Built]):
         formation: FlightFormation,
         build: Callable[[FlightFormation], Built],
         swap: Callable[[Plan[Built]], None],
+        report: Callable[[], None],
     ) -> None:
         self.formation = formation
         self._node = node
         self._swap = swap
+        self._report = report
         self._replanner: Replanner[Built] = Replanner(formation, build)
         self.applied = 0
         self.refused = 0
@@ -92,7 +99,8 @@ class FormationFollower(Generic[Built]):
         return changed
 
     def output_made(self) -> None:
-        """The control loop published an output: the first after a swap ends its latency."""
+        """The control loop published an output: the first after a swap ends its latency
+        and is reported (log, diagnostics)."""
         if self._awaiting_output is None:
             return
         latency = time.monotonic() - self._awaiting_output
@@ -100,6 +108,7 @@ class FormationFollower(Generic[Built]):
         self.last_latency = latency
         self.max_latency = max(self.max_latency, latency)
         self._log_pending()
+        self._report()
 
     def _log_pending(self) -> None:
         """Log the formations swapped in, after the first output on them (a log line costs
