@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from modular_vtol_sim.bags.reader import read_summary
+from modular_vtol_sim.loop.flight_phases import read_flight
 
 pytestmark = pytest.mark.ros
 
@@ -91,7 +92,8 @@ def test_the_demo_splits_the_flight_at_the_events_and_marks_the_updates(ros_cont
     assert PAYLOAD_AT < estimated['time'] < FAN_AT
     mass = re.match(r'payload ([0-9.]+) kg at', estimated['change'])
     assert mass is not None and float(mass.group(1)) == pytest.approx(payload['mass'], rel=0.05)
-    assert carrying['formation_version_at_end'] >= 1
+    reported = read_flight(report['bag']).allocator_versions  # (time, version) on /diagnostics
+    assert carrying['formation_version_at_end'] >= 1, (estimated, reported)
 
     # the stopped fan, detected in its phase
     detected = [u for u in report['formation_updates'] if u['kind'] == 'detected']

@@ -405,16 +405,18 @@ class Graph:
         """The fully qualified name of a node (``/ns/name``)."""
         return f'{namespace.rstrip("/")}/{name}'
 
-    def stop(self, first: Iterable[str] = ()) -> dict[str, int | None]:
+    def stop(self, first: Iterable[str] = (), last: Iterable[str] = ()) -> dict[str, int | None]:
         """SIGINT, then SIGTERM, then SIGKILL to the nodes named in ``first``, then the
-        same to the others; returns each node's exit status. Stopping the source of the
-        traffic first (the sim) leaves the others idle when their turn comes, so none is
-        inside a callback when its context shuts down. The spawner thread and the
-        parent pipe go last, once every node has exited."""
-        leading = set(first)
+        same to the others but those named in ``last``, then to those; returns each node's
+        exit status. Stopping the source of the traffic first (the sim) leaves the others
+        idle when their turn comes, so none is inside a callback when its context shuts
+        down; stopping the recorder last lets it take what the others sent until they
+        exit. The spawner thread and the parent pipe go last, once every node has exited."""
+        leading, trailing = set(first), set(last)
         for group in (
             [n for n in self.nodes if n.spec.name in leading],
-            [n for n in self.nodes if n.spec.name not in leading],
+            [n for n in self.nodes if n.spec.name not in leading | trailing],
+            [n for n in self.nodes if n.spec.name in trailing - leading],
         ):
             _stop_processes(group)
         for node in self.nodes:

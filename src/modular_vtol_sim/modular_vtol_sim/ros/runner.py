@@ -11,9 +11,10 @@ every topic is connected and, when recording, until the recorder subscribes ever
 recorded topic of every publisher; only then does it release the sim (parameter
 ``paused``), so the bag holds the flight from t = 0. It watches ``odom`` until the
 simulated duration has passed, then stops every node (SIGINT first, so the recorder
-closes its bag; the sim before the others, so the loop is quiet when they stop) and
-returns a summary. The nodes' output lines (prefixed with the node name) and the
-runner's own progress lines (``[run] ...``) go to ``log``, stderr by default.
+closes its bag; the sim before the others, so the loop is quiet when they stop; the
+recorder after them, so the bag has what they sent) and returns a summary. The
+nodes' output lines (prefixed with the node name) and the runner's own progress lines
+(``[run] ...``) go to ``log``, stderr by default.
 
 The run ends early, with every node stopped, the bag closed and the temporary folder
 removed, when a node ends (:class:`GraphError` naming it and how it ended) or a stop
@@ -467,7 +468,7 @@ def _run(
                 raise GraphError(f'no odom for {STALL_TIMEOUT:g} s')
             time.sleep(0.01)
     finally:
-        exit_codes = graph.stop(first=[SIM_NODE])
+        exit_codes = graph.stop(first=[SIM_NODE], last=[RECORDER_NODE])
     summary = monitor.finish()
     summary.exit_codes = exit_codes
     return summary
