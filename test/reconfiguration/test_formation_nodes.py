@@ -5,6 +5,7 @@ changes nothing and is reported on /diagnostics."""
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,43 +25,68 @@ def latest(statuses: list[Any], key: str) -> str:
     return next(v.value for v in statuses[-1].values if v.key == key)
 
 
-def test_allocator_flies_the_new_formation_from_the_next_setpoint(ros_context) -> None:
+@dataclass
+class AllocatorUnderTest:
+    """An allocator node on planar3 and a probe node that feeds it setpoints and formation
+    updates and keeps its ``module_commands`` and allocator statuses."""
+
+    node: Any
+    probe: Any
+    setpoints: Any
+    updates: Any
+    commands: list[Any] = field(default_factory=list)
+    statuses: list[Any] = field(default_factory=list)
+
+
+def allocator_under_test(context: Any, namespace: str, diagnostics_period: float) -> AllocatorUnderTest:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray, String
 
-    from modular_vtol_allocator.allocation.allocator import Allocator
-    from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_allocator.ros.allocator_node import AllocatorNode
     from modular_vtol_allocator.ros.formation import FORMATION_QOS
+
+    node = started(
+        AllocatorNode(
+            context=context,
+            namespace=namespace,
+            parameter_overrides=[
+                Parameter('vehicle_file', value=str(VEHICLE)),
+                Parameter('diagnostics_period', value=diagnostics_period),
+            ],
+        )
+    )
+    probe = rclpy.create_node('formation_probe', namespace=namespace, context=context)
+    setup = AllocatorUnderTest(
+        node,
+        probe,
+        probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100),
+        probe.create_publisher(String, 'formation_update', FORMATION_QOS),
+    )
+    probe.create_subscription(Float64MultiArray, 'module_commands', setup.commands.append, 100)
+    probe.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: setup.statuses.extend(s for s in m.status if s.name == 'allocator_node: allocation'),
+        100,
+    )
+    return setup
+
+
+def test_allocator_flies_the_new_formation_from_the_next_setpoint(ros_context) -> None:
+    from std_msgs.msg import String
+
+    from modular_vtol_allocator.allocation.allocator import Allocator
+    from modular_vtol_allocator.ros import messages as rm
     from modular_vtol_model import load_vehicle
     from modular_vtol_model.model.reconfiguration import FlightFormation, apply_update, change_message
 
     namespace = '/formation_allocator'
-    node = started(
-        AllocatorNode(
-            context=ros_context,
-            namespace=namespace,
-            parameter_overrides=[
-                Parameter('vehicle_file', value=str(VEHICLE)),
-                Parameter('diagnostics_period', value=0.05),
-            ],
-        )
-    )
-    probe = rclpy.create_node('formation_probe', namespace=namespace, context=ros_context)
-    commands: list[Any] = []
-    statuses: list[Any] = []
-    probe.create_subscription(Float64MultiArray, 'module_commands', commands.append, 100)
-    probe.create_subscription(
-        DiagnosticArray,
-        '/diagnostics',
-        lambda m: statuses.extend(s for s in m.status if s.name == 'allocator_node: allocation'),
-        100,
-    )
-    setpoints = probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
-    updates = probe.create_publisher(String, 'formation_update', FORMATION_QOS)
+    setup = allocator_under_test(ros_context, namespace, diagnostics_period=0.05)
+    node, probe, setpoints, updates = setup.node, setup.probe, setup.setpoints, setup.updates
+    commands, statuses = setup.commands, setup.statuses
     vehicle = load_vehicle(VEHICLE)
     wrench = vehicle.hover_wrench()  # the nominal hover wrench, sent before and after
     message = rm.wrench_to_msg(wrench, rm.seconds_to_stamp(0.0), rm.BODY_FRAME + '_frd')
@@ -112,41 +138,16 @@ def test_allocator_flies_the_new_formation_from_the_next_setpoint(ros_context) -
 def test_the_first_command_on_a_new_formation_is_reported_at_once(ros_context) -> None:
     """With a diagnostics period far beyond the test, the only status the allocator can
     publish is the one its first command on the new formation makes."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
-    from rclpy.parameter import Parameter
-    from std_msgs.msg import Float64MultiArray, String
+    from std_msgs.msg import String
 
     from modular_vtol_allocator.ros import messages as rm
-    from modular_vtol_allocator.ros.allocator_node import AllocatorNode
-    from modular_vtol_allocator.ros.formation import FORMATION_QOS
     from modular_vtol_model import load_vehicle
     from modular_vtol_model.model.reconfiguration import FlightFormation, change_message
 
     namespace = '/formation_report'
-    node = started(
-        AllocatorNode(
-            context=ros_context,
-            namespace=namespace,
-            parameter_overrides=[
-                Parameter('vehicle_file', value=str(VEHICLE)),
-                Parameter('diagnostics_period', value=1.0e4),
-            ],
-        )
-    )
-    probe = rclpy.create_node('formation_probe', namespace=namespace, context=ros_context)
-    commands: list[Any] = []
-    statuses: list[Any] = []
-    probe.create_subscription(Float64MultiArray, 'module_commands', commands.append, 100)
-    probe.create_subscription(
-        DiagnosticArray,
-        '/diagnostics',
-        lambda m: statuses.extend(s for s in m.status if s.name == 'allocator_node: allocation'),
-        100,
-    )
-    setpoints = probe.create_publisher(WrenchStamped, 'wrench_setpoint', 100)
-    updates = probe.create_publisher(String, 'formation_update', FORMATION_QOS)
+    setup = allocator_under_test(ros_context, namespace, diagnostics_period=1.0e4)
+    node, probe, setpoints, updates = setup.node, setup.probe, setup.setpoints, setup.updates
+    commands, statuses = setup.commands, setup.statuses
     vehicle = load_vehicle(VEHICLE)
     message = rm.wrench_to_msg(vehicle.hover_wrench(), rm.seconds_to_stamp(0.0), rm.BODY_FRAME + '_frd')
 
