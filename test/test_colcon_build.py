@@ -36,7 +36,8 @@ CONFIG = REPO / 'config'
 
 #: The owning package of each shipped config file: vehicles with the model, the parameter
 #: files of the allocator's nodes and the MAVLink output maps with the allocator,
-#: scenarios and the parameter files of the sim's nodes with the sim.
+#: scenarios, the parameter files of the sim's nodes and the runner's Fast DDS profile
+#: with the sim.
 INSTALLED_CONFIG = {
     'modular_vtol_model': sorted(CONFIG.glob('vehicles/*.yaml')),
     'modular_vtol_allocator': [
@@ -45,7 +46,8 @@ INSTALLED_CONFIG = {
     ]
     + sorted(CONFIG.glob('mavlink/*.yaml')),
     'modular_vtol_sim': [CONFIG / 'params' / f'{node}.yaml' for node in ('sim', 'mavlink_vehicle')]
-    + sorted(CONFIG.glob('scenarios/*.yaml')),
+    + sorted(CONFIG.glob('scenarios/*.yaml'))
+    + [CONFIG / 'dds' / 'fastdds_writers.xml'],
 }
 
 #: Wall seconds for an installed node to load its vehicle and say so.

@@ -1,7 +1,9 @@
-"""The Fast DDS profile every test, demo and benchmark runs under
-(``config/dds/fastdds_loopback.xml``, set by ``scripts/netns-run``) is the one in this
-checkout and parses whole: Fast DDS drops a file with any error in it, and with it the
-loopback-only transports and the writers' short heartbeat period."""
+"""The Fast DDS profiles of the project parse whole: the one every test, demo and
+benchmark runs under (``config/dds/fastdds_loopback.xml``, set by ``scripts/netns-run``,
+checked to be this checkout's) and the one the graph runner gives its nodes when none is
+set (``config/dds/fastdds_writers.xml``). Fast DDS drops a file with any error in it,
+and with it the loopback-only transports and the writers' short heartbeat period. A
+reader frozen under a flood gets a slow writer's samples at once when it resumes."""
 
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ from node_testing import wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
-PROFILE = Path(__file__).resolve().parents[1] / 'config' / 'dds' / 'fastdds_loopback.xml'
+PROFILES = Path(__file__).resolve().parents[1] / 'config' / 'dds'
+VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 #: A participant with a reliable writer and a reader: every profile kind the file holds is loaded.
 ENDPOINTS = """
@@ -36,10 +39,17 @@ print('endpoints made')
 """
 
 
-def test_the_loopback_profile_is_this_checkouts_and_parses(ros_context) -> None:  # noqa: ANN001, ARG001 (the namespace check)
-    for variable in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
-        assert Path(os.environ[variable]).resolve() == PROFILE
-    result = subprocess.run([sys.executable, '-c', ENDPOINTS], capture_output=True, text=True, timeout=120)
+def test_the_loopback_profile_is_this_checkouts(ros_context) -> None:  # noqa: ANN001, ARG001 (the namespace check)
+    for variable in VARIABLES:
+        assert Path(os.environ[variable]).resolve() == PROFILES / 'fastdds_loopback.xml'
+
+
+@pytest.mark.parametrize('profile', ['fastdds_loopback.xml', 'fastdds_writers.xml'])
+def test_the_profile_parses(ros_context, profile: str) -> None:  # noqa: ANN001, ARG001 (the namespace check)
+    environment = {**os.environ, **dict.fromkeys(VARIABLES, str(PROFILES / profile))}
+    result = subprocess.run(
+        [sys.executable, '-c', ENDPOINTS], capture_output=True, text=True, timeout=120, env=environment
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip().endswith('endpoints made')
     output = result.stdout + result.stderr  # Fast DDS logs on stdout

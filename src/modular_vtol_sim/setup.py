@@ -1,7 +1,8 @@
 """ament_python package modular_vtol_sim; built by colcon or installed by pip.
 
-Installs the launch file, the scenarios and the parameter files of its nodes (sim,
-MAVLink vehicle) into ``share/modular_vtol_sim/{launch,config/scenarios,config/params}``
+Installs the launch file, the scenarios, the parameter files of its nodes (sim,
+MAVLink vehicle) and the Fast DDS profile the graph runner gives its nodes into
+``share/modular_vtol_sim/{launch,config/scenarios,config/params,config/dds}``
 (``config/`` here links to the checkout's files).
 """
 
@@ -24,6 +25,7 @@ setup(
         ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE_NAME + '/config/params', NODE_PARAMS),
         ('share/' + PACKAGE_NAME + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
+        ('share/' + PACKAGE_NAME + '/config/dds', ['config/dds/fastdds_writers.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -14,7 +14,9 @@ simulated duration has passed, then stops every node (SIGINT first, so the recor
 closes its bag; the sim before the others, so the loop is quiet when they stop; the
 recorder after them, so the bag has what they sent) and returns a summary. The
 nodes' output lines (prefixed with the node name) and the runner's own progress lines
-(``[run] ...``) go to ``log``, stderr by default.
+(``[run] ...``) go to ``log``, stderr by default. The nodes run with the runner's
+environment plus, when it names no Fast DDS profile, ``config/dds/fastdds_writers.xml``
+(:func:`node_environment`).
 
 The run ends early, with every node stopped, the bag closed and the temporary folder
 removed, when a node ends (:class:`GraphError` naming it and how it ended) or a stop
@@ -111,6 +113,24 @@ def default_params_dir() -> Path:
         if candidate.is_dir():
             return candidate
     return Path.cwd() / 'config' / 'params'
+
+
+#: Environment variables naming the Fast DDS profiles file (Fast DDS 2 reads the first).
+FASTDDS_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+#: The profile the nodes get when none is set, beside the parameter files (``../dds``).
+WRITER_PROFILE = 'fastdds_writers.xml'
+
+
+def node_environment(environment: Mapping[str, str], params_dir: Path) -> dict[str, str]:
+    """The environment of the graph's nodes: ``environment`` and, when it names no Fast
+    DDS profile, the one at ``params_dir/../dds/`` :data:`WRITER_PROFILE` (reliable
+    writers with a 50 ms heartbeat, so samples a reader missed are resent at once and
+    the bag has the end of the run). A profile of the user's is left as it is."""
+    nodes = dict(environment)
+    profile = params_dir.parent / 'dds' / WRITER_PROFILE
+    if not any(nodes.get(name) for name in FASTDDS_PROFILE_VARIABLES) and profile.is_file():
+        nodes.update(dict.fromkeys(FASTDDS_PROFILE_VARIABLES, str(profile.resolve())))
+    return nodes
 
 
 def load_node_parameters(path: Path) -> dict[str, Any]:
@@ -421,7 +441,7 @@ def _run(
     controlled_vehicle_file = workdir / 'vehicle.yaml'
     save_vehicle(options.vehicle, controlled_vehicle_file)
     specs = node_specs(options, mode, controlled_vehicle_file)
-    graph = Graph(specs, options.namespace, workdir, env=dict(os.environ), log=log)
+    graph = Graph(specs, options.namespace, workdir, env=node_environment(os.environ, options.params_dir), log=log)
     graph.stop_request = stop_request
     try:
         graph.start()
