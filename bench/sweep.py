@@ -81,6 +81,19 @@ Rows = list[dict[str, Any]]
 SweepRunner = Callable[[SweepSpec], Rows]
 
 
+def the_task() -> tuple[Vehicle, Scenario]:
+    """The benchmark's vehicle and scenario: planar3 in ``config/scenarios/gusts.yaml``."""
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
+    return vehicle, load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+
+
+def print_table_head(title: str, header: str) -> None:
+    """A table's title, its column header and a rule as wide as the header."""
+    print(title)
+    print(header)
+    print('-' * len(header))
+
+
 @contextmanager
 def local_pool_sweeps(
     workers: int, vehicle: Vehicle, scenario: Scenario, batched: bool = True
@@ -132,15 +145,14 @@ def same_rows(rows: Rows, reference: Rows) -> str:
 
 
 def bench_engines(runs: int, repeats: int) -> None:
-    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
-    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    vehicle, scenario = the_task()
     spec = SweepSpec(runs=runs, seed=0, duration=DURATION)
-    print(f'planar3 / gusts: {runs} runs of {DURATION:g} s simulated, seed 0 (plant 1 ms, controller 200 Hz); '
-          f'best and median of {repeats} sweeps')  # fmt: skip
-    header = (f"{'engine':<30}{'start-up s':>11}{'sweep s':>9}{'(median)':>9}{'runs/s':>8}{'(median)':>9}"
-              f"{'sim s/wall s':>13}{'(median)':>9}{'speed-up':>9}  rows")  # fmt: skip
-    print(header)
-    print('-' * len(header))
+    print_table_head(
+        f'planar3 / gusts: {runs} runs of {DURATION:g} s simulated, seed 0 (plant 1 ms, controller 200 Hz); '
+        f'best and median of {repeats} sweeps',
+        f"{'engine':<30}{'start-up s':>11}{'sweep s':>9}{'(median)':>9}{'runs/s':>8}{'(median)':>9}"
+        f"{'sim s/wall s':>13}{'(median)':>9}{'speed-up':>9}  rows",
+    )
     reference: Rows | None = None
     base = 0.0
     for label, workers, opener in ENGINES:
@@ -260,17 +272,16 @@ def bench_batched(sizes: tuple[int, ...], repeats: int) -> None:
     (median and max) and the loop alone (median)."""
     from modular_vtol_sim.loop.sweep import batched_throughput
 
-    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
-    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    vehicle, scenario = the_task()
     batched_throughput(vehicle, scenario, sizes=(1,), duration=WARM_UP_DURATION)  # compile and warm up
     first = batched_throughput(vehicle, scenario, sizes=sizes, duration=DURATION)
     timed = [batched_throughput(vehicle, scenario, sizes=sizes, duration=DURATION) for _ in range(repeats)]
-    print(f'batched closed loop, one process (planar3 / gusts, no failures, {DURATION:g} s per run), '
-          f'us per vehicle-step: first call, then median and max of {repeats} calls')  # fmt: skip
-    header = (f"{'B':>6}{'first':>8}{'median':>8}{'max':>8}{'CPU':>8}{'loop':>8}{'x real time':>13}"
-              f"{'runs/s':>9}{'diverged':>10}")  # fmt: skip
-    print(header)
-    print('-' * len(header))
+    print_table_head(
+        f'batched closed loop, one process (planar3 / gusts, no failures, {DURATION:g} s per run), '
+        f'us per vehicle-step: first call, then median and max of {repeats} calls',
+        f"{'B':>6}{'first':>8}{'median':>8}{'max':>8}{'CPU':>8}{'loop':>8}{'x real time':>13}"
+        f"{'runs/s':>9}{'diverged':>10}",
+    )
     for k, size in enumerate(sizes):
         rows = [calls[k] for calls in timed]
         whole = [row['us_per_vehicle_step'] for row in rows]
@@ -290,8 +301,7 @@ def bench_batched_with_failures(size: int, repeats: int) -> None:
     the whole call and where its time goes, medians of ``repeats`` calls after one."""
     from modular_vtol_sim.loop.sweep import SweepSpec, batched_throughput
 
-    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'planar3.yaml')
-    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'gusts.yaml')
+    vehicle, scenario = the_task()
     fraction = SweepSpec(runs=1).failure_fraction
 
     def call() -> dict[str, float]:
